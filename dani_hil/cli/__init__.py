@@ -1,0 +1,1 @@
+"""Thin command-line entry points: the only code in dani_hil that prints."""

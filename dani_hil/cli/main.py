@@ -1,0 +1,50 @@
+"""`dani-hil` top-level command: dispatches to sub-command modules, imported lazily.
+
+Each sub-command lives in ``dani_hil.cli.<module>`` and exposes ``main(argv) -> int``. Importing
+it only when chosen keeps ``dani-hil --help`` fast (filterpy alone takes over a second).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+from dani_hil import __version__
+from dani_hil.cli.common import OneLineParser
+
+# name -> (module, one-line help). Later issues register their sub-commands here.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
+}
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(
+        prog="dani-hil",
+        description="Hardware-in-the-loop bridge and driver for DaNI-class sonar robots.",
+    )
+    parser.add_argument("--version", action="version", version=f"dani-hil {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not args or args[0].startswith("-"):
+        parser.parse_args(args)  # handles --help / --version / bad options
+        parser.print_help()
+        return 0 if not args else 2
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        parser.error(f"unknown command {name!r} (choose from {', '.join(COMMANDS)})")
+    module = importlib.import_module(COMMANDS[name][0])
+    result: int = module.main(rest)
+    return result
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,53 @@
+"""One error tree for the whole package.
+
+Split by who is at fault, as h11 does: the peer or the line (``RemoteError``) versus the caller
+misusing an API (``LocalError``). Line noise is *not* an error: the decoder reports it as data.
+"""
+
+from __future__ import annotations
+
+
+class DaniHilError(Exception):
+    """Base of every error raised by dani_hil."""
+
+
+class LocalError(DaniHilError):
+    """The caller misused an API (bad argument, out-of-range field, wrong state)."""
+
+
+class ConfigError(LocalError, ValueError):
+    """A configuration, scene or command-line value is invalid."""
+
+
+class RemoteError(DaniHilError):
+    """The device, the link or the peer misbehaved."""
+
+
+class ConnectionError_(RemoteError):
+    """The link could not be opened or was lost."""
+
+
+class HandshakeError(RemoteError):
+    """HELLO/HELLO_ACK failed; names the field that differs and both values."""
+
+    def __init__(self, field: str, host_value: object, device_value: object) -> None:
+        self.field = field
+        self.host_value = host_value
+        self.device_value = device_value
+        super().__init__(
+            f"handshake mismatch on {field}: host has {host_value!r}, device has {device_value!r}"
+        )
+
+
+class LinkTimeout(RemoteError, TimeoutError):
+    """No answer from the device within the allowed time (after any retries)."""
+
+
+class DeviceNack(RemoteError):
+    """The device refused a command with an error code."""
+
+    def __init__(self, code: int, name: str, detail: str = "") -> None:
+        self.code = code
+        self.name = name
+        text = f"device refused the command: {name} (code {code})"
+        super().__init__(f"{text}: {detail}" if detail else text)

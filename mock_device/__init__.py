@@ -1,0 +1,1 @@
+"""The emulated DaNI 2.0 robot: scenes, physics, sonar model, firmware behaviour, pty server."""
