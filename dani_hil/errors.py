@@ -51,3 +51,11 @@ class DeviceNack(RemoteError):
         self.name = name
         text = f"device refused the command: {name} (code {code})"
         super().__init__(f"{text}: {detail}" if detail else text)
+
+
+class MessageFieldError(LocalError, ValueError):
+    """A protocol message was built with a missing, mistyped or out-of-range field."""
+
+
+class EncodeError(LocalError, ValueError):
+    """encode() was called with something that cannot be framed (bad seq, not a message)."""
