@@ -52,3 +52,14 @@ def test_schema_hash_changes_with_a_field_type(tmp_path: Path) -> None:
     sonar = {m.name: m for m in original.messages}["SONAR"]
     sonar2 = {m.name: m for m in altered.messages}["SONAR"]
     assert sonar.crc_extra != sonar2.crc_extra
+
+
+def test_vectors_are_up_to_date() -> None:
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "gen_vectors.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr

@@ -16,6 +16,7 @@ from dani_hil.cli.common import OneLineParser
 # name -> (module, one-line help). Later issues register their sub-commands here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
+    "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
 }
 
 

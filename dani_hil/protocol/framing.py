@@ -41,6 +41,7 @@ BAD_REASONS: tuple[str, ...] = (
     "crc",  # CRC mismatch (noise, or a different definition of the message)
     "version",  # CRC fine but the protocol version byte differs from ours
     "bad_length",  # payload longer than the message's definition
+    "truncated",  # only from finish(): the stream ended inside a frame
 )
 """Every reason a BadFrame can carry, in the order the checks run."""
 
@@ -215,6 +216,15 @@ class Decoder:
             self._discarding = True
             tail = b""
         self._buf = tail
+        return out
+
+    def finish(self) -> list[Frame | BadFrame]:
+        """End of stream: report a partial frame still buffered (then forget it)."""
+        out: list[Frame | BadFrame] = []
+        if self._buf:
+            self._bad(out, "truncated")
+        self._buf = b""
+        self._discarding = False
         return out
 
     def _bad(self, out: list[Frame | BadFrame], reason: str) -> None:
