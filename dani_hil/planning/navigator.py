@@ -1,0 +1,279 @@
+"""The stateful, I/O-free navigator the mission calls once per control period.
+
+Mode "field": the paper's choice rule (Fig. 9) on U = U_att + U_rep (Eq. 14, 16, 17), with
+candidate headings within the sonar's field of view around the current heading. The attraction is
+``U_att = ½ k_att d²`` with d either the Euclidean distance to the goal (the paper, Eq. 16) or the
+navigation function's geodesic distance (``Attraction.GEODESIC``, the default), which removes the
+local minima that obstacles between the robot and the goal create in the Euclidean field.
+
+Local minima are detected two ways: no safe candidate lowers the potential (the robot stands in a
+minimum, at step resolution), or the distance to the goal (the one the attraction uses) improved
+by less than ``stuck_min_progress_m`` over a window of ``stuck_window_plans`` plans or
+``stuck_travel_m`` of travel (creeping, oscillation).
+
+Mode "escape" (when ``params.escape``; otherwise the navigator reports STUCK): the robot descends
+the navigation function alone (geodesic distance through the known map inflated by radius +
+margin; no repulsion, so no new minimum), with candidates all around (it may turn in place). The
+field is "usable again" once its potential at the robot is below the lowest value it had reached
+before the trap; then the mode returns to "field". Each later trap thus has a lower potential than
+the one before, so the robot cannot cycle between traps. A goal the navigation function cannot
+reach from the robot is reported UNREACHABLE: the mission stops the motors, reports, exits
+non-zero.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
+from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
+from dani_hil.planning.navfn import NavigationFunction
+from dani_hil.planning.params import Attraction, PlannerParams
+
+
+class NavStatus(Enum):
+    MOVING = "moving"  # follow heading_rad / target_xy_m (field mode)
+    ESCAPING = "escaping"  # follow heading_rad / target_xy_m (escape mode)
+    REACHED = "reached"  # within goal tolerance: stop
+    STUCK = "stuck"  # local minimum and no escape (or the escape is blocked): stop
+    UNREACHABLE = "unreachable"  # the known map has no path to the goal: stop
+
+    @property
+    def terminal(self) -> bool:
+        return self in (NavStatus.REACHED, NavStatus.STUCK, NavStatus.UNREACHABLE)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One plan. Drive along ``heading_rad`` unless ``terminal``; the rest is for the TUI/log."""
+
+    status: NavStatus
+    heading_rad: float | None  # where to drive (None when terminal)
+    target_xy_m: tuple[float, float] | None  # the point one step ahead on that heading
+    mode: str  # "field" or "escape"
+    distance_to_goal_m: float  # Euclidean
+    potential: float  # the followed potential at the robot (nan when not evaluated)
+    clearance_m: float  # robot surface to the nearest obstacle cell centre (inf if none near)
+    reason: str  # one line for the TUI / log
+    candidate_headings_rad: tuple[float, ...] = ()
+    candidate_potentials: tuple[float, ...] = ()  # inf = unsafe step
+    escapes: int = 0  # escapes started so far
+
+    @property
+    def terminal(self) -> bool:
+        return self.status.terminal
+
+
+@dataclass
+class _Progress:
+    """Best distance to the goal in the current window, and the window's size so far."""
+
+    at_window_start: float = math.inf
+    best: float = math.inf
+    plans: int = 0
+    travelled_m: float = 0.0
+
+    def reset(self, value: float) -> None:
+        self.at_window_start = self.best = value
+        self.plans = 0
+        self.travelled_m = 0.0
+
+    def update(self, value: float, moved_m: float, params: PlannerParams) -> bool:
+        """Record one plan; True when the window closed without enough progress."""
+        if self.at_window_start == math.inf:
+            self.reset(value)
+        self.best = min(self.best, value)
+        self.plans += 1
+        self.travelled_m += moved_m
+        if self.plans < params.stuck_window_plans and self.travelled_m < params.stuck_travel_m:
+            return False
+        stalled = self.at_window_start - self.best < params.stuck_min_progress_m
+        self.reset(self.best)
+        return stalled
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """What one plan knows: the map's obstacles near the robot, the robot and the goal."""
+
+    frame: GridFrame
+    mask: BoolArray
+    obstacles: NearestObstacles
+    here: FloatArray
+    yaw_rad: float
+    goal: FloatArray
+    to_goal_m: float
+    step_m: float
+    clearance_m: float
+
+
+class Navigator:
+    """Call :meth:`step` each control period with the latest map, pose and goal."""
+
+    def __init__(self, params: PlannerParams | None = None) -> None:
+        self.params = PlannerParams() if params is None else params
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the goal, the mode, the progress window and the cached navigation function."""
+        self._goal: tuple[float, float] | None = None
+        self._mode = "field"
+        self._escape_exit_u = math.inf
+        self._best_field_u = math.inf
+        self._escapes = 0
+        self._last_xy: tuple[float, float] | None = None
+        self._progress = _Progress()
+        self._navfn_key: tuple[object, ...] | None = None
+        self._navfn: NavigationFunction | None = None
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    def navigation_function(
+        self, mask: BoolArray, frame: GridFrame, goal_xy_m: FloatArray
+    ) -> NavigationFunction:
+        """The navigation function of this obstacle mask and goal, rebuilt only when they change."""
+        key = (frame, mask.shape, hash(mask.tobytes()), float(goal_xy_m[0]), float(goal_xy_m[1]))
+        if self._navfn is None or key != self._navfn_key:
+            self._navfn = NavigationFunction.build(
+                mask, frame, goal_xy_m, self.params.keep_out_m, self.params.goal_tolerance_m
+            )
+            self._navfn_key = key
+        return self._navfn
+
+    def step(
+        self,
+        prob_grid: npt.NDArray[np.floating],
+        resolution_m: float,
+        origin_xy_m: tuple[float, float],
+        pose: tuple[float, float, float],
+        goal: tuple[float, float],
+    ) -> Decision:
+        """Plan once. ``pose`` = (x m, y m, yaw rad) and ``goal`` = (x m, y m) in the map frame."""
+        p = self.params
+        frame = GridFrame.of(prob_grid, resolution_m, origin_xy_m)
+        x, y, yaw = (float(v) for v in pose)
+        goal_t = (float(goal[0]), float(goal[1]))
+        if self._goal != goal_t:
+            self.reset()
+            self._goal = goal_t
+        moved = 0.0 if self._last_xy is None else math.dist(self._last_xy, (x, y))
+        self._last_xy = (x, y)
+
+        mask = obstacle_mask(prob_grid, p)
+        here = np.array([x, y])
+        goal_xy = np.array(goal_t)
+        to_goal = math.dist((x, y), goal_t)
+        step_m = min(p.step_m, to_goal)
+        reach = step_m + max(p.rho0_m + p.robot_radius_m, p.keep_out_m) + frame.resolution_m
+        obstacles = NearestObstacles.around(mask, frame, here, reach)
+        centre_dist, _ = obstacles.query(here)
+        scene = _Scene(frame, mask, obstacles, here, yaw, goal_xy, to_goal, step_m,
+                       float(centre_dist) - p.robot_radius_m)  # fmt: skip
+
+        if to_goal <= p.goal_tolerance_m:
+            return self._stop(scene, NavStatus.REACHED, f"goal within {p.goal_tolerance_m:.2f} m")
+        goal_row, goal_col = frame.cells_of(goal_xy)
+        if not frame.inside(goal_row, goal_col):
+            return self._stop(scene, NavStatus.UNREACHABLE, "goal outside the map")
+        if mask[goal_row, goal_col]:
+            return self._stop(scene, NavStatus.UNREACHABLE, "goal cell is an obstacle")
+        if self._mode == "escape":
+            field = self._field_potential(scene)
+            if field is not None and float(field[0](here[None, :])[0]) < self._escape_exit_u:
+                self._mode = "field"
+                self._progress = _Progress()
+            else:
+                return self._escape_step(scene, moved, "escaping")
+        return self._field_step(scene, moved)
+
+    def _field_potential(self, s: _Scene) -> tuple[Potential, float] | None:
+        """U = ½ k_att d² + U_rep with the configured distance d, and d at the robot; None when
+        the navigation function (geodesic attraction) cannot reach the goal from the robot."""
+        p = self.params
+        if p.attraction is Attraction.GEODESIC:
+            navfn = self.navigation_function(s.mask, s.frame, s.goal)
+            d_here = float(navfn.value(s.here, reach_cells=2))
+            if not math.isfinite(d_here):
+                return None
+
+            def attraction(points: FloatArray) -> FloatArray:
+                d = navfn.value(points)
+                return 0.5 * p.k_att * d * d  # type: ignore[no-any-return]
+        else:
+            d_here = s.to_goal_m
+
+            def attraction(points: FloatArray) -> FloatArray:
+                return attractive_potential(points, s.goal, p.k_att)
+
+        def potential(points: FloatArray) -> FloatArray:
+            dist, _ = s.obstacles.query(points)
+            rep = repulsive_potential(dist - p.robot_radius_m, p.k_rep, p.rho0_m)
+            return attraction(points) + rep  # type: ignore[no-any-return]
+
+        return potential, d_here
+
+    def _field_step(self, s: _Scene, moved: float) -> Decision:
+        p = self.params
+        field = self._field_potential(s)
+        if field is None:
+            return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
+        u, d_here = field
+        headings = candidate_headings(s.yaw_rad, p.candidate_count, p.fov_rad)
+        choice = choose_heading(u, s.obstacles, s.here, headings, s.step_m, p)
+        self._best_field_u = min(self._best_field_u, choice.current_potential)
+        stalled = self._progress.update(d_here, moved, p)
+        if choice.lowers_potential and not stalled:
+            return self._move(s, NavStatus.MOVING, choice, "descending the field")
+        why = "no progress in the window" if stalled else "local minimum"
+        if not p.escape:
+            return self._stop(s, NavStatus.STUCK, why, choice.current_potential)
+        self._mode = "escape"
+        self._escapes += 1
+        self._escape_exit_u = self._best_field_u - p.escape_exit_margin
+        self._progress = _Progress()
+        return self._escape_step(s, 0.0, f"{why}: escaping along the navigation function")
+
+    def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
+        p = self.params
+        navfn = self.navigation_function(s.mask, s.frame, s.goal)
+        d_here = float(navfn.value(s.here, reach_cells=2))
+        if not math.isfinite(d_here):
+            return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
+        if self._progress.update(d_here, moved, p):
+            return self._stop(s, NavStatus.STUCK, "escape made no progress", d_here)
+        headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
+        choice = choose_heading(navfn.value, s.obstacles, s.here, headings, s.step_m, p)
+        if not choice.lowers_potential:
+            return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
+        return self._move(s, NavStatus.ESCAPING, choice, reason)
+
+    def _stop(
+        self, s: _Scene, status: NavStatus, reason: str, potential: float = math.nan
+    ) -> Decision:
+        return Decision(status, None, None, self._mode, s.to_goal_m, potential, s.clearance_m,
+                        reason, escapes=self._escapes)  # fmt: skip
+
+    def _move(self, s: _Scene, status: NavStatus, choice: Choice, reason: str) -> Decision:
+        assert choice.best is not None
+        target = choice.targets_xy_m[choice.best]
+        return Decision(
+            status=status,
+            heading_rad=float(choice.headings_rad[choice.best]),
+            target_xy_m=(float(target[0]), float(target[1])),
+            mode=self._mode,
+            distance_to_goal_m=s.to_goal_m,
+            potential=choice.current_potential,
+            clearance_m=s.clearance_m,
+            reason=reason,
+            candidate_headings_rad=tuple(float(h) for h in choice.headings_rad),
+            candidate_potentials=tuple(float(v) for v in choice.potentials),
+            escapes=self._escapes,
+        )

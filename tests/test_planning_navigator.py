@@ -1,0 +1,188 @@
+"""The choice rule, the navigator's states (reached, U-trap escape, unreachable) and safety."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from dani_hil.planning import (
+    Attraction,
+    Decision,
+    GridFrame,
+    Navigator,
+    NavStatus,
+    NearestObstacles,
+    PlannerParams,
+    UnknownPolicy,
+    candidate_headings,
+    choose_heading,
+    motion_is_safe,
+    obstacle_mask,
+    paper_potential,
+)
+
+RES = 0.1
+
+
+def room(rows: int = 40, cols: int = 60) -> np.ndarray:
+    """A walled room, free inside (probability 0.1), walls 0.95; origin (0, 0)."""
+    grid = np.full((rows, cols), 0.1)
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 0.95
+    return grid
+
+
+def u_trap() -> np.ndarray:
+    """A U open toward the start (x = 0.8) on the start-goal line y = 2.0."""
+    grid = room()
+    grid[12, 25:37] = grid[28, 25:37] = 0.95  # arms, x 2.5 .. 3.6
+    grid[12:29, 36] = 0.95  # bottom at x = 3.65
+    return grid
+
+
+def drive(nav: Navigator, grid: np.ndarray, start: tuple[float, float],
+          goal: tuple[float, float], max_plans: int = 600,
+          ) -> tuple[list[Decision], list[tuple[float, float]]]:  # fmt: skip
+    """Move exactly to each decision's target, as the bench does; bounded."""
+    x, y = start
+    yaw = math.atan2(goal[1] - y, goal[0] - x)
+    decisions, path = [], [(x, y)]
+    for _ in range(max_plans):
+        d = nav.step(grid, RES, (0.0, 0.0), (x, y, yaw), goal)
+        decisions.append(d)
+        if d.terminal:
+            break
+        assert d.target_xy_m is not None and d.heading_rad is not None
+        x, y = d.target_xy_m
+        yaw = d.heading_rad
+        path.append((x, y))
+    return decisions, path
+
+
+def test_candidate_headings_span_the_field_of_view_or_the_circle() -> None:
+    fov = candidate_headings(0.5, 5, math.pi)
+    assert np.allclose(fov, [0.5 - math.pi / 2, 0.5 - math.pi / 4, 0.5, 0.5 + math.pi / 4,
+                             0.5 + math.pi / 2])  # fmt: skip
+    circle = candidate_headings(0.0, 4, 2 * math.pi)
+    assert np.allclose(np.sort(circle), [-math.pi, -math.pi / 2, 0, math.pi / 2])
+
+
+def test_choice_rule_picks_the_heading_that_descends_most_and_never_an_unsafe_one() -> None:
+    grid = room()
+    params = PlannerParams.paper_rule()
+    frame = GridFrame.of(grid, RES, (0.0, 0.0))
+    here, goal = np.array([1.0, 1.0]), np.array([3.0, 3.0])
+    obstacles = NearestObstacles.around(obstacle_mask(grid, params), frame, here, 1.0)
+    headings = candidate_headings(0.0, 37, math.pi)
+
+    def u(points: np.ndarray) -> np.ndarray:
+        return paper_potential(points, goal, obstacles, params)
+
+    choice = choose_heading(u, obstacles, here, headings, 0.1, params)
+    assert choice.best is not None and choice.lowers_potential
+    assert choice.headings_rad[choice.best] == pytest.approx(math.pi / 4, abs=math.radians(5.1))
+    assert choice.potentials[choice.best] == np.min(choice.potentials)
+    # next to a wall on the right, the steps into it are refused whatever their potential
+    grid[:, 14] = 0.95  # wall at x = 1.45; robot at 1.2, radius 0.2 + margin 0.05
+    obstacles = NearestObstacles.around(
+        obstacle_mask(grid, params), frame, np.array([1.2, 1.0]), 1.0
+    )
+    choice = choose_heading(u, obstacles, np.array([1.2, 1.0]), headings, 0.1, params)
+    ahead = np.abs(headings) < math.radians(30)
+    assert not choice.safe[ahead].any() and np.isinf(choice.potentials[ahead]).all()
+    assert choice.best is not None and not ahead[choice.best]
+
+
+def test_free_room_goal_is_reached_on_a_near_straight_path() -> None:
+    decisions, path = drive(Navigator(), room(), (0.6, 0.6), (5.0, 3.2))
+    assert decisions[-1].status is NavStatus.REACHED
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(path))
+    assert length < 1.05 * math.dist((0.6, 0.6), (5.0, 3.2))
+
+
+def test_paper_rule_is_caught_in_the_u_trap() -> None:
+    decisions, path = drive(Navigator(PlannerParams.paper_rule()), u_trap(), (0.8, 2.0), (5.2, 2.0))
+    assert decisions[-1].status is NavStatus.STUCK
+    assert 2.5 < path[-1][0] < 3.65 and abs(path[-1][1] - 2.0) < 0.2  # inside the U
+
+
+def test_euclidean_field_with_escape_leaves_the_u_trap_and_reaches_the_goal() -> None:
+    params = PlannerParams(attraction=Attraction.EUCLIDEAN)
+    decisions, path = drive(Navigator(params), u_trap(), (0.8, 2.0), (5.2, 2.0))
+    assert decisions[-1].status is NavStatus.REACHED
+    assert decisions[-1].escapes >= 1
+    assert any(d.status is NavStatus.ESCAPING for d in decisions)
+    assert any(d.mode == "field" for d in decisions[-5:])  # back on the field after escaping
+    mask = obstacle_mask(u_trap(), params)
+    rows, cols = np.nonzero(mask)
+    obstacle_xy = GridFrame.of(mask, RES, (0.0, 0.0)).centres_of(rows, cols)
+    pts = np.asarray(path)
+    gap = np.min(np.hypot(*(pts[:, None, :] - obstacle_xy[None]).transpose(2, 0, 1)))
+    assert gap > params.keep_out_m  # never inside radius + margin
+
+
+def test_default_planner_goes_round_the_u_trap_without_entering_it() -> None:
+    decisions, path = drive(Navigator(), u_trap(), (0.8, 2.0), (5.2, 2.0))
+    assert decisions[-1].status is NavStatus.REACHED
+    assert not any(2.6 < x < 3.6 and 1.3 < y < 2.7 for x, y in path)
+
+
+def test_enclosed_goal_is_reported_unreachable() -> None:
+    grid = room()
+    grid[25, 40:50] = grid[35, 40:50] = 0.95
+    grid[25:36, 40] = grid[25:36, 49] = 0.95  # a closed box around (4.45, 3.05)
+    nav = Navigator()
+    decisions, _ = drive(nav, grid, (0.6, 0.6), (4.45, 3.05))
+    assert decisions[-1].status is NavStatus.UNREACHABLE
+    assert len(decisions) == 1  # the geodesic attraction knows at once
+    decisions, _ = drive(Navigator(PlannerParams(attraction=Attraction.EUCLIDEAN)), grid,
+                         (0.6, 0.6), (4.45, 3.05))  # fmt: skip
+    assert decisions[-1].status is NavStatus.UNREACHABLE  # found when the field gets stuck
+
+
+def test_goal_in_an_obstacle_or_off_the_map_is_unreachable() -> None:
+    grid = room()
+    nav = Navigator()
+    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (0.05, 2.0)).status is NavStatus.UNREACHABLE
+    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (9.0, 2.0)).reason == "goal outside the map"
+
+
+def test_unknown_space_is_crossed_when_free_and_refused_when_an_obstacle() -> None:
+    grid = room()
+    grid[1:-1, 25:35] = 0.5  # an unobserved band across the room
+    decisions, _ = drive(Navigator(), grid, (0.6, 2.0), (5.0, 2.0))
+    assert decisions[-1].status is NavStatus.REACHED
+    conservative = Navigator(PlannerParams(unknown_policy=UnknownPolicy.OBSTACLE))
+    decisions, _ = drive(conservative, grid, (0.6, 2.0), (5.0, 2.0))
+    assert decisions[-1].status is NavStatus.UNREACHABLE
+
+
+def test_stall_window_reports_stuck_without_escape_when_the_robot_does_not_move() -> None:
+    params = PlannerParams.paper_rule(stuck_window_plans=5)
+    nav = Navigator(params)
+    statuses = [nav.step(room(), RES, (0, 0), (1.0, 1.0, 0.0), (4.0, 3.0)).status for _ in range(6)]
+    assert statuses[:4] == [NavStatus.MOVING] * 4 and NavStatus.STUCK in statuses[4:]
+
+
+def test_decision_carries_diagnostics_for_the_tui() -> None:
+    d = Navigator().step(room(), RES, (0, 0), (1.05, 1.05, 0.3), (4.0, 3.0))
+    assert d.status is NavStatus.MOVING and d.mode == "field"
+    assert len(d.candidate_headings_rad) == len(d.candidate_potentials) == 37
+    assert d.clearance_m == pytest.approx(1.0 - 0.2)  # wall cell centres at x or y = 0.05
+    assert d.distance_to_goal_m == pytest.approx(math.dist((1.05, 1.05), (4, 3)))
+
+
+def test_motion_safety_refuses_steps_into_the_inflated_obstacle() -> None:
+    grid = room()
+    grid[10:30, 30] = 0.95  # wall at x = 3.05
+    p = PlannerParams()
+    args = (grid, RES, (0.0, 0.0))
+    assert motion_is_safe(*args, (2.5, 2.0), 0.0, 0.2, p)  # ends 0.35 from the wall
+    assert not motion_is_safe(*args, (2.5, 2.0), 0.0, 0.35, p)  # ends 0.2 < 0.25 keep-out
+    assert not motion_is_safe(*args, (2.5, 2.0), 0.0, 1.2, p)  # through the wall: sampled
+    assert motion_is_safe(*args, (2.5, 2.0), math.pi, 0.5, p)
+    # already too close (map update): only steps that do not get closer
+    assert motion_is_safe(*args, (2.85, 2.0), math.pi, 0.1, p)
+    assert not motion_is_safe(*args, (2.85, 2.0), 0.0, 0.05, p)
