@@ -1,0 +1,336 @@
+"""Command line of the mock device.
+
+``python -m mock_device SCENE [options]`` serves the emulated robot on a pty (prints
+``PORT <slave path>`` first); ``python -m mock_device truth SCENE --resolution R --out DIR``
+writes the scene's true occupancy map. Bad arguments or scenes: one error line, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from mock_device.faults import FaultConfig, LinkFaults
+from mock_device.firmware import FirmwareConfig
+from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
+from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, SceneError, builtin_names, load_scene
+from mock_device.sonar import ServoParams, SonarParams, SweepSettings
+
+PROG = "mock_device"
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors are one line on stderr and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _fail(message: str) -> int:
+    sys.stderr.write(f"{PROG}: error: {message}\n")
+    return 2
+
+
+def _scene_help() -> str:
+    return f"built-in name ({', '.join(builtin_names())}), random:SEED, or a TOML file"
+
+
+def serve_parser() -> _Parser:
+    p = _Parser(
+        prog=PROG,
+        description="Emulated DaNI 2.0 robot on a pty. Prints 'PORT <path>' first, serves "
+        "until SIGINT/SIGTERM. 'python -m mock_device truth SCENE ...' writes a truth map.",
+    )
+    p.add_argument("scene", metavar="SCENE", help=_scene_help())
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor (default 1)")
+    p.add_argument("--link", type=Path, help="also keep a symlink to the pty at this path")
+    p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
+    f = p.add_argument_group("faults (all off by default, seeded)")
+    f.add_argument("--ber", type=float, default=0.0, help="bit-error rate, both directions")
+    f.add_argument("--drop", type=float, default=0.0, help="whole-frame loss probability")
+    f.add_argument(
+        "--garbage",
+        type=float,
+        default=0.0,
+        metavar="RATE",
+        help="noise bursts per real second, device to host",
+    )
+    f.add_argument(
+        "--latency",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="one-way delay in real milliseconds, both directions",
+    )
+    f.add_argument(
+        "--disconnect-after",
+        type=float,
+        metavar="S",
+        help="close the pty after S real seconds connected (repeats)",
+    )
+    f.add_argument(
+        "--reconnect-delay",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="real seconds until a new pty opens (default 1)",
+    )
+    r = p.add_argument_group("robot model")
+    r.add_argument(
+        "--robot-radius",
+        type=float,
+        default=DEFAULT_ROBOT_RADIUS_M,
+        metavar="M",
+        help=f"body disc radius around P (default {DEFAULT_ROBOT_RADIUS_M})",
+    )
+    r.add_argument(
+        "--wheel-radius",
+        type=float,
+        default=NOMINAL_GEOMETRY.wheel_radius_left_m,
+        metavar="M",
+        help="nominal wheel radius (default 0.116, the paper's figure)",
+    )
+    r.add_argument(
+        "--half-wheelbase",
+        type=float,
+        default=NOMINAL_GEOMETRY.half_wheelbase_m,
+        metavar="M",
+        help="nominal l, P to each wheel (default 0.1778)",
+    )
+    r.add_argument(
+        "--ticks-per-rev",
+        type=int,
+        default=NOMINAL_GEOMETRY.ticks_per_rev,
+        help="encoder ticks per wheel revolution (default 1440)",
+    )
+    r.add_argument(
+        "--no-odometry-errors",
+        action="store_true",
+        help="true geometry = nominal (no UMBmark type A/B errors)",
+    )
+    r.add_argument(
+        "--turn-ratio",
+        type=float,
+        default=PAPER_TURN_RATIO,
+        help="true/commanded pivot angle, sets the true wheelbase (default 86/90)",
+    )
+    r.add_argument(
+        "--wheel-ratio",
+        type=float,
+        default=1.003,
+        help="true right/left wheel diameter ratio (default 1.003)",
+    )
+    r.add_argument(
+        "--slip",
+        type=float,
+        default=0.002,
+        metavar="SIGMA",
+        help="random slip, m per sqrt(m) of wheel travel (default 0.002; 0 = off)",
+    )
+    r.add_argument("--physics-hz", type=float, default=250.0, help="integration rate (>= 200)")
+    s = p.add_argument_group("sonar model")
+    s.add_argument(
+        "--beam-width", type=float, default=15.0, metavar="DEG", help="full cone width (default 15)"
+    )
+    s.add_argument("--max-range", type=float, default=3.0, metavar="M", help="default 3.0")
+    s.add_argument("--sweep-min", type=float, default=-90.0, metavar="DEG", help="default -90")
+    s.add_argument("--sweep-max", type=float, default=90.0, metavar="DEG", help="default 90")
+    s.add_argument("--sweep-step", type=float, default=3.0, metavar="DEG", help="default 3")
+    s.add_argument("--sample-period-ms", type=float, default=80.0, help="default 80")
+    s.add_argument(
+        "--slew", type=float, default=300.0, metavar="DEG_S", help="servo slew rate (default 300)"
+    )
+    s.add_argument(
+        "--sonar-mount",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("X", "Y"),
+        help="sensor position in the robot frame (default 0 0)",
+    )
+    s.add_argument(
+        "--air-temp",
+        type=float,
+        default=20.0,
+        metavar="C",
+        help="true air temperature; the firmware assumes 20 C",
+    )
+    s.add_argument("--no-sonar-noise", action="store_true", help="no range/pointing noise")
+    s.add_argument(
+        "--no-specular",
+        action="store_true",
+        help="surfaces echo at any incidence (no lost echoes, no multipath)",
+    )
+    s.add_argument("--no-multipath", action="store_true", help="lost echoes never come back")
+    s.add_argument("--no-cone", action="store_true", help="only the axis ray (no Fig. 4 effect)")
+    s.add_argument(
+        "--no-unstable-window",
+        action="store_true",
+        help="same noise at every servo angle (no Fig. 5 effect)",
+    )
+    d = p.add_argument_group("device clock")
+    d.add_argument(
+        "--clock-offset",
+        type=float,
+        default=12.5,
+        metavar="S",
+        help="device clock at power-up (default 12.5 s)",
+    )
+    d.add_argument("--clock-drift-ppm", type=float, default=80.0, help="default 80")
+    d.add_argument(
+        "--no-truth",
+        action="store_true",
+        help="no Capability.SIM_TRUTH (no TRUTH_POSE), like a real robot",
+    )
+    return p
+
+
+def truth_parser() -> _Parser:
+    p = _Parser(
+        prog=f"{PROG} truth",
+        description="Write a scene's true occupancy map "
+        "(truth.pgm + truth.yaml, ROS map_server format).",
+    )
+    p.add_argument("scene", metavar="SCENE", help=_scene_help())
+    p.add_argument("--resolution", type=float, default=0.1, metavar="M", help="default 0.1")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--robot-radius", type=float, default=DEFAULT_ROBOT_RADIUS_M, metavar="M")
+    return p
+
+
+def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
+    """The firmware configuration for parsed serve arguments, or an error line."""
+    checks = [
+        (
+            args.rtf > 0 and math.isfinite(args.rtf) and args.rtf <= 1000,
+            "--rtf must be in (0, 1000]",
+        ),
+        (args.robot_radius > 0, "--robot-radius must be positive"),
+        (args.wheel_radius > 0 and args.half_wheelbase > 0, "geometry must be positive"),
+        (0 < args.ticks_per_rev <= 65535, "--ticks-per-rev must be in 1..65535"),
+        (
+            0.5 < args.turn_ratio < 1.5 and 0.5 < args.wheel_ratio < 1.5,
+            "--turn-ratio and --wheel-ratio must be near 1",
+        ),
+        (args.slip >= 0, "--slip must not be negative"),
+        (args.physics_hz >= 200, "--physics-hz must be at least 200"),
+        (0 < args.beam_width < 90, "--beam-width must be in (0, 90)"),
+        (0.05 < args.max_range <= 10, "--max-range must be in (0.05, 10]"),
+        (
+            -90 <= args.sweep_min <= args.sweep_max <= 90,
+            "need -90 <= --sweep-min <= --sweep-max <= 90",
+        ),
+        (args.sweep_step > 0, "--sweep-step must be positive"),
+        (20 <= args.sample_period_ms <= 10000, "--sample-period-ms must be in 20..10000"),
+        (args.slew > 0, "--slew must be positive"),
+        (abs(args.clock_drift_ppm) < 10000, "--clock-drift-ppm must be below 10000"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            return message
+    nominal = Geometry(
+        args.wheel_radius, args.wheel_radius, args.half_wheelbase, args.ticks_per_rev
+    )
+    robot = RobotParams(
+        nominal=nominal,
+        odometry_errors=not args.no_odometry_errors,
+        turn_ratio=args.turn_ratio,
+        wheel_diameter_ratio=args.wheel_ratio,
+        slip_sigma_m_per_sqrt_m=args.slip,
+        robot_radius_m=args.robot_radius,
+        physics_hz=args.physics_hz,
+    )
+    sonar = SonarParams(
+        max_range_m=args.max_range,
+        beam_width_deg=args.beam_width,
+        mount_x_m=args.sonar_mount[0],
+        mount_y_m=args.sonar_mount[1],
+        air_temp_c=args.air_temp,
+        noise=not args.no_sonar_noise,
+        specular=not args.no_specular,
+        multipath=not args.no_multipath,
+        cone=not args.no_cone,
+        unstable_window=not args.no_unstable_window,
+    )
+    sweep = SweepSettings(
+        args.sweep_min, args.sweep_max, args.sweep_step, args.sample_period_ms / 1000.0
+    )
+    return FirmwareConfig(
+        robot=robot,
+        sonar=sonar,
+        servo=ServoParams(slew_deg_s=args.slew),
+        sweep=sweep,
+        rtf=args.rtf,
+        clock_offset_s=args.clock_offset,
+        clock_drift_ppm=args.clock_drift_ppm,
+        sim_truth=not args.no_truth,
+        seed=args.seed,
+    )
+
+
+def truth_main(argv: Sequence[str]) -> int:
+    from mock_device.truth import write_truth
+
+    args = truth_parser().parse_args(argv)
+    if not 0.001 <= args.resolution <= 10:
+        return _fail("--resolution must be in 0.001..10 m")
+    try:
+        scene = load_scene(args.scene, args.robot_radius)
+        yaml = write_truth(scene, args.resolution, args.out)
+    except SceneError as exc:
+        return _fail(str(exc))
+    except OSError as exc:
+        return _fail(f"cannot write to {args.out}: {exc.strerror or exc}")
+    print(yaml)
+    return 0
+
+
+def serve_main(argv: Sequence[str]) -> int:
+    from mock_device.firmware import Firmware
+    from mock_device.server import PtyServer
+
+    args = serve_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format=f"{PROG}: %(message)s",
+        stream=sys.stderr,
+    )
+    config = build_config(args)
+    if isinstance(config, str):
+        return _fail(config)
+    faults = FaultConfig(
+        ber=args.ber,
+        drop=args.drop,
+        garbage_rate_hz=args.garbage,
+        latency_s=args.latency / 1000.0,
+        disconnect_after_s=args.disconnect_after,
+        reconnect_delay_s=args.reconnect_delay,
+    )
+    problem = faults.validate()
+    if problem is not None:
+        return _fail(problem)
+    if args.link is not None and args.link.exists() and not args.link.is_symlink():
+        return _fail(f"--link {args.link} exists and is not a symlink")
+    try:
+        scene = load_scene(args.scene, args.robot_radius)
+    except SceneError as exc:
+        return _fail(str(exc))
+    server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
+    try:
+        return server.run()
+    except OSError as exc:
+        return _fail(f"pty server failed: {exc}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "truth":
+        return truth_main(args[1:])
+    return serve_main(args)

@@ -1,0 +1,238 @@
+"""The pty server: the firmware behind a real pseudo-terminal, on a select() loop.
+
+Simulated time is ``(monotonic() - start) * rtf``. The loop sleeps in ``select()`` on the pty
+master until the firmware's next event (or the next delayed byte, noise burst, disconnect), and
+answers a command as soon as its bytes arrive, so a command -> ACK round trip costs a few tens
+of microseconds plus the host's own overhead.
+
+The master is non-blocking and the server keeps its own slave fd open for its whole life, so
+the host can close and reopen the path without the master seeing EIO. What the host does not
+read piles up to TX_BUFFER_LIMIT bytes; older frames are then dropped (a UART sends on whether
+anyone listens).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import logging
+import math
+import os
+import select
+import signal
+import sys
+import time
+import tty
+from collections import deque
+from pathlib import Path
+from typing import TextIO
+
+from dani_hil.protocol import Decoder
+from mock_device.faults import DelayLine, LinkFaults
+from mock_device.firmware import Firmware
+
+log = logging.getLogger("mock_device.server")
+
+TX_BUFFER_LIMIT = 4096
+READ_CHUNK = 65536
+WATCHDOG_LAG_S = 0.1  # simulated seconds the loop may lag before the WATCHDOG flag is raised
+
+
+class PtyServer:
+    def __init__(
+        self,
+        firmware: Firmware,
+        rtf: float,
+        faults: LinkFaults,
+        link: Path | None = None,
+        stdout: TextIO = sys.stdout,
+    ) -> None:
+        self.firmware = firmware
+        self.rtf = rtf
+        self.faults = faults
+        self.link = link
+        self.stdout = stdout
+        self.master: int | None = None
+        self.slave: int | None = None
+        self.slave_path = ""
+        self.decoder = Decoder()
+        self._tx: deque[bytes] = deque()
+        self._tx_bytes = 0
+        self._tx_offset = 0
+        self._rx_delay = DelayLine(faults.config.latency_s)
+        self._tx_delay = DelayLine(faults.config.latency_s)
+        self._stop = False
+        self._real0 = 0.0
+        self._disconnect_at = math.inf
+        self._reconnect_at = math.inf
+
+    # -- clocks ------------------------------------------------------------------------------
+    def sim_time(self, now_real: float) -> float:
+        return (now_real - self._real0) * self.rtf
+
+    # -- pty lifecycle -----------------------------------------------------------------------
+    def _open_pty(self, now: float) -> None:
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self.master, self.slave = master, slave
+        self.slave_path = os.ttyname(slave)
+        self.decoder = Decoder()
+        self.faults.reset_link()
+        if self.link is not None:
+            tmp = self.link.with_name(f".{self.link.name}.{os.getpid()}.tmp")
+            tmp.unlink(missing_ok=True)
+            os.symlink(self.slave_path, tmp)
+            os.replace(tmp, self.link)
+        self.stdout.write(f"PORT {self.slave_path}\n")
+        self.stdout.flush()
+        after = self.faults.config.disconnect_after_s
+        self._disconnect_at = now + after if after is not None else math.inf
+        self._reconnect_at = math.inf
+
+    def _close_pty(self) -> None:
+        for fd in (self.master, self.slave):
+            if fd is not None:
+                os.close(fd)
+        self.master = self.slave = None
+        link = self.link
+        if link is not None and link.is_symlink() and os.readlink(link) == self.slave_path:
+            link.unlink()
+        self._tx.clear()
+        self._tx_bytes = self._tx_offset = 0
+        self._rx_delay.clear()
+        self._tx_delay.clear()
+
+    def _disconnect(self, now: float) -> None:
+        log.info(
+            "disconnecting %s for %.3f s", self.slave_path, self.faults.config.reconnect_delay_s
+        )
+        self._close_pty()
+        self._disconnect_at = math.inf
+        self._reconnect_at = now + self.faults.config.reconnect_delay_s
+
+    # -- data paths --------------------------------------------------------------------------
+    def _queue(self, frames: list[bytes], now: float) -> None:
+        if not frames or self.master is None:
+            return
+        data = self.faults.outgoing(frames, now)
+        if not data:
+            return
+        if self._tx_delay.delay_s > 0:
+            self._tx_delay.push(data, now)
+        else:
+            self._append_tx(data)
+
+    def _append_tx(self, data: bytes) -> None:
+        self._tx.append(data)
+        self._tx_bytes += len(data)
+        while self._tx_bytes - self._tx_offset > TX_BUFFER_LIMIT and len(self._tx) > 1:
+            dropped = self._tx.popleft()  # nobody is reading: the oldest bytes are gone
+            self._tx_bytes -= len(dropped)
+            self._tx_offset = 0
+
+    def _write(self) -> None:
+        while self._tx and self.master is not None:
+            head = self._tx[0]
+            try:
+                n = os.write(self.master, head[self._tx_offset :] if self._tx_offset else head)
+            except BlockingIOError:
+                return
+            except OSError as exc:  # EIO: the pty is going away
+                log.debug("write failed: %s", exc)
+                return
+            self._tx_offset += n
+            if self._tx_offset >= len(head):
+                self._tx.popleft()
+                self._tx_bytes -= len(head)
+                self._tx_offset = 0
+
+    def _feed(self, data: bytes, now: float) -> None:
+        sim = self.sim_time(now)
+        for item in self.decoder.feed(data):
+            self._queue(self.firmware.receive(item, sim), now)
+        self._write()
+
+    def _read(self, now: float) -> None:
+        assert self.master is not None
+        try:
+            data = os.read(self.master, READ_CHUNK)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                return
+            raise
+        data = self.faults.incoming(data)
+        if not data:
+            return
+        if self._rx_delay.delay_s > 0:
+            self._rx_delay.push(data, now)
+        else:
+            self._feed(data, now)
+
+    # -- main loop ---------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        self._stop = True
+
+    def run(self) -> int:
+        wake_r, wake_w = os.pipe()
+        os.set_blocking(wake_r, False)
+        os.set_blocking(wake_w, False)
+        previous = {
+            sig: signal.signal(sig, lambda *_: self.request_stop())
+            for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+        old_wakeup = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
+        self._real0 = time.monotonic()
+        self._open_pty(self._real0)
+        self.faults.start(self._real0)
+        try:
+            while not self._stop:
+                self._iterate(wake_r)
+        finally:
+            signal.set_wakeup_fd(old_wakeup)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            self._close_pty()
+            os.close(wake_r)
+            os.close(wake_w)
+        return 0
+
+    def _iterate(self, wake_r: int) -> None:
+        now = time.monotonic()
+        if now >= self._disconnect_at:
+            self._disconnect(now)
+        if now >= self._reconnect_at:
+            self._open_pty(now)
+        for data in self._rx_delay.release(now):
+            self._feed(data, now)
+        for data in self._tx_delay.release(now):
+            self._append_tx(data)
+        sim = self.sim_time(now)
+        if sim - self.firmware.now_s > WATCHDOG_LAG_S:
+            self.firmware.note_watchdog()
+        self._queue(self.firmware.advance(sim), now)
+        self._write()
+        wake_at = min(
+            self._real0 + self.firmware.next_event_s() / self.rtf,
+            self._rx_delay.next_release(),
+            self._tx_delay.next_release(),
+            self.faults.next_event(),
+            self._disconnect_at,
+            self._reconnect_at,
+        )
+        timeout = max(0.0, wake_at - time.monotonic())
+        readers = [wake_r]
+        writers: list[int] = []
+        if self.master is not None:
+            readers.append(self.master)
+            if self._tx:
+                writers.append(self.master)
+        readable, _writable, _ = select.select(readers, writers, [], timeout)
+        if wake_r in readable:
+            with contextlib.suppress(BlockingIOError):
+                os.read(wake_r, 512)
+        if self.master is not None and self.master in readable:
+            self._read(time.monotonic())
