@@ -51,3 +51,7 @@ class DeviceNack(RemoteError):
         self.name = name
         text = f"device refused the command: {name} (code {code})"
         super().__init__(f"{text}: {detail}" if detail else text)
+
+
+class PoseUnavailable(LocalError, LookupError):
+    """A pose was asked for a time the pose history does not cover."""
