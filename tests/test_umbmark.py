@@ -25,7 +25,7 @@ from dani_hil.robot.umbmark import (
     umbmark,
 )
 
-NOMINAL = RobotConfig()  # the paper's geometry: r = 0.116 m, l = 0.1778 m, 400 ticks
+NOMINAL = RobotConfig()  # the paper's geometry: r = 0.116 m, l = 0.1778 m, 1440 ticks
 DT_S = 0.02  # one encoder sample, 50 Hz
 
 

@@ -13,7 +13,7 @@ File format: one table per section, keys named exactly as the dataclass fields::
     wheel_radius_left_m = 0.0497
     wheel_radius_right_m = 0.0503
     half_wheelbase_m = 0.186
-    ticks_per_rev = 400
+    ticks_per_rev = 1440
 
 Unknown sections or keys, wrong types and out-of-range values raise ``ConfigError`` with one line
 naming the file, the key and the value. ``save_robot_config`` rewrites the robot sections and
@@ -82,9 +82,9 @@ class Geometry(_Section):
     the reference point P (centre of the wheel axis) to each wheel, encoder resolution.
 
     Defaults: the paper's figures as printed (r = 1.16 dm, l = 1.778 dm; check them against your
-    robot). The paper gives no encoder resolution: 400 ticks per wheel revolution (a 100-line
-    quadrature encoder counted on both edges) is our documented default. A device's HELLO_ACK
-    replaces all four.
+    robot). The paper gives no encoder resolution: 1440 ticks per wheel revolution (the DaNI kit's
+    TETRIX motor encoders, 360 cycles per revolution in quadrature) is our documented default.
+    A device's HELLO_ACK replaces all four.
     """
 
     SECTION: ClassVar[str] = "geometry"
@@ -92,7 +92,7 @@ class Geometry(_Section):
     wheel_radius_left_m: float = _checked(0.116, _positive)
     wheel_radius_right_m: float = _checked(0.116, _positive)
     half_wheelbase_m: float = _checked(0.1778, _positive)
-    ticks_per_rev: int = _checked(400, _positive)
+    ticks_per_rev: int = _checked(1440, _positive)
 
     @property
     def wheel_radius_mean_m(self) -> float:
@@ -116,8 +116,8 @@ class OdometryNoise(_Section):
 
     SECTION: ClassVar[str] = "odometry_noise"
 
-    random_var_m2_per_m: float = _checked(1.0e-4, _non_negative)
-    systematic_m_per_m: float = _checked(0.01, _non_negative)
+    random_var_m2_per_m: float = _checked(1.0e-5, _non_negative)
+    systematic_m_per_m: float = _checked(0.005, _non_negative)
 
 
 @dataclass(frozen=True)
@@ -149,19 +149,18 @@ class SonarModel(_Section):
 
     Range noise ``sigma_d(r) = max(sigma_d_min_m, sigma_d_m + sigma_d_growth_m_per_m * (r - 1 m))``
     (``sigma_d_at``); ``sigma_theta_rad`` is the angular spread of Eq. 5 (0.7 deg measured at
-    10 dm in the paper), separate from the cone's full width ``beam_width_rad`` (about 40 deg for
-    a PING))), replaced by HELLO_ACK). Readings are trusted inside ``stable_window_deg`` of servo
+    10 dm in the paper), separate from the cone's full width ``beam_width_rad`` (replaced by HELLO_ACK). Readings are trusted inside ``stable_window_deg`` of servo
     angle (-20..40 deg in the paper's Fig. 5); ``sample_period_s`` is the period between pings
     (80 ms chosen by the paper).
     """
 
     SECTION: ClassVar[str] = "sonar_model"
 
-    sigma_d_m: float = _checked(0.01, _positive)
-    sigma_d_growth_m_per_m: float = _checked(0.01, _non_negative)
+    sigma_d_m: float = _checked(0.011, _positive)
+    sigma_d_growth_m_per_m: float = _checked(0.008, _non_negative)
     sigma_d_min_m: float = _checked(0.003, _positive)
     sigma_theta_rad: float = _checked(math.radians(0.7), _positive)
-    beam_width_rad: float = _checked(math.radians(40.0), _positive)
+    beam_width_rad: float = _checked(math.radians(15.0), _positive)
     stable_window_deg: tuple[float, float] = _checked((-20.0, 40.0), _window)
     sample_period_s: float = _checked(0.08, _positive)
     min_range_m: float = _checked(0.02, _non_negative)
