@@ -1,0 +1,189 @@
+"""Host <-> device clock estimation from NTP-style four-timestamp exchanges (sans-I/O).
+
+One exchange: the host sends at t1 (host clock), the device stamps t2 on arrival and t3 when its
+reply leaves (device clock), the host stamps t4 on arrival. Assuming equal delays both ways, the
+host midpoint (t1 + t4) / 2 and the device midpoint (t2 + t3) / 2 are the same instant; the
+round-trip time is what the exchange spent on the wire, and the error of that assumption is at
+most half of it. So, like NTP, we trust the exchanges with the smallest round trip (queueing and
+scheduling only ever add delay) and fit a straight line ``device = offset + rate * host`` through
+the best ones of a sliding window. The slope absorbs clock drift and the mock's faster-than-real
+time factor alike (rate ~ 50e6 device-us per host second at rtf 50), so neither is assumed.
+
+Device timestamps are u32 microseconds that wrap every 71.6 min of device time; ``Unwrapper``
+turns them into a monotone 64-bit count, tolerating readings that arrive slightly out of order.
+Host times are seconds of whatever monotonic clock the caller uses (the driver: time.monotonic).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+WRAP_US = 1 << 32
+HALF_WRAP_US = 1 << 31
+
+
+class Unwrapper:
+    """u32 wrapping counter -> monotone int (the first value seen is taken as is)."""
+
+    def __init__(self) -> None:
+        self._last: int | None = None  # unwrapped value of the newest raw timestamp seen
+
+    def reset(self) -> None:
+        self._last = None
+
+    def unwrap(self, raw_us: int) -> int:
+        """Unwrapped value of ``raw_us``; a value up to half a wrap older than the newest is
+        returned as the past (not as the next wrap) and does not move the newest forward."""
+        raw_us &= WRAP_US - 1
+        if self._last is None:
+            self._last = raw_us
+            return raw_us
+        delta = (raw_us - self._last) % WRAP_US
+        if delta >= HALF_WRAP_US:
+            return self._last + delta - WRAP_US
+        self._last += delta
+        return self._last
+
+
+@dataclass(frozen=True, slots=True)
+class SyncSample:
+    """One exchange, device times already unwrapped."""
+
+    t1_host_s: float
+    t2_device_us: int
+    t3_device_us: int
+    t4_host_s: float
+    rtt_s: float  # host-time round trip minus the device's own turnaround
+
+    @property
+    def host_mid_s(self) -> float:
+        return (self.t1_host_s + self.t4_host_s) / 2
+
+    @property
+    def device_mid_us(self) -> float:
+        return (self.t2_device_us + self.t3_device_us) / 2
+
+
+@dataclass(frozen=True, slots=True)
+class ClockFit:
+    """device_us = device_ref_us + rate_us_per_s * (host_s - host_ref_s)."""
+
+    host_ref_s: float
+    device_ref_us: float
+    rate_us_per_s: float
+    samples_used: int
+    best_rtt_s: float
+
+    def device_to_host_s(self, device_us: float) -> float:
+        return self.host_ref_s + (device_us - self.device_ref_us) / self.rate_us_per_s
+
+    def host_to_device_us(self, host_s: float) -> float:
+        return self.device_ref_us + (host_s - self.host_ref_s) * self.rate_us_per_s
+
+
+class TimeSync:
+    """Sliding-window min-RTT estimator of the device clock as seen from the host.
+
+    ``nominal_rate`` is the expected device-us per host-second (1e6 x rtf); it is used for the
+    turnaround correction and until the window spans ``min_span_s`` of host time, after which
+    the rate is fitted. ``best_fraction`` of the window (at least ``min_best``) with the lowest
+    RTT take part in the fit.
+    """
+
+    def __init__(
+        self,
+        nominal_rate_us_per_s: float = 1e6,
+        *,
+        window: int = 64,
+        best_fraction: float = 0.25,
+        min_best: int = 4,
+        min_span_s: float = 1.0,
+    ) -> None:
+        if nominal_rate_us_per_s <= 0:
+            raise ValueError("nominal_rate_us_per_s must be positive")
+        if window < 2 or not 0 < best_fraction <= 1 or min_best < 2:
+            raise ValueError("window >= 2, 0 < best_fraction <= 1 and min_best >= 2 are needed")
+        self.nominal_rate_us_per_s = nominal_rate_us_per_s
+        self.window = window
+        self.best_fraction = best_fraction
+        self.min_best = min_best
+        self.min_span_s = min_span_s
+        self.unwrapper = Unwrapper()
+        self._samples: deque[SyncSample] = deque(maxlen=window)
+        self._fit: ClockFit | None = None
+        self.samples_total = 0
+        self.samples_rejected = 0
+
+    def reset(self, nominal_rate_us_per_s: float | None = None) -> None:
+        """Forget everything (a new session: the device clock may have restarted)."""
+        if nominal_rate_us_per_s is not None:
+            self.nominal_rate_us_per_s = nominal_rate_us_per_s
+        self.unwrapper.reset()
+        self._samples.clear()
+        self._fit = None
+
+    @property
+    def fit(self) -> ClockFit | None:
+        return self._fit
+
+    @property
+    def synced(self) -> bool:
+        return self._fit is not None
+
+    @property
+    def rate_us_per_s(self) -> float:
+        return self._fit.rate_us_per_s if self._fit else self.nominal_rate_us_per_s
+
+    def add_exchange(
+        self, t1_host_s: float, t2_device_raw: int, t3_device_raw: int, t4_host_s: float
+    ) -> SyncSample | None:
+        """Add one exchange (device stamps as u32 wire values). Returns the sample, or None if
+        it is impossible (reply before request, device clock running backwards)."""
+        self.samples_total += 1
+        t2 = self.unwrapper.unwrap(t2_device_raw)
+        t3 = self.unwrapper.unwrap(t3_device_raw)
+        turnaround_s = (t3 - t2) / self.rate_us_per_s
+        rtt_s = (t4_host_s - t1_host_s) - turnaround_s
+        if t4_host_s < t1_host_s or t3 < t2 or rtt_s < -1e-6:
+            self.samples_rejected += 1
+            return None
+        sample = SyncSample(t1_host_s, t2, t3, t4_host_s, max(rtt_s, 0.0))
+        self._samples.append(sample)
+        self._refit()
+        return sample
+
+    def _refit(self) -> None:
+        samples = list(self._samples)
+        count = max(self.min_best, round(len(samples) * self.best_fraction))
+        best = sorted(samples, key=lambda s: s.rtt_s)[:count]
+        best_rtt = best[0].rtt_s
+        hosts = [s.host_mid_s for s in best]
+        span = max(hosts) - min(hosts)
+        if len(best) < 2 or span < self.min_span_s:
+            # Too little spread for a slope: the best exchange with the nominal (or last) rate.
+            rate = self._fit.rate_us_per_s if self._fit else self.nominal_rate_us_per_s
+            ref = best[0]
+            self._fit = ClockFit(ref.host_mid_s, ref.device_mid_us, rate, 1, best_rtt)
+            return
+        # Least squares about the means keeps the numbers small (host ~1e5 s, device ~1e12 us).
+        host_ref = sum(hosts) / len(hosts)
+        devs = [s.device_mid_us for s in best]
+        dev_ref = sum(devs) / len(devs)
+        sxx = sum((h - host_ref) ** 2 for h in hosts)
+        sxy = sum((h - host_ref) * (d - dev_ref) for h, d in zip(hosts, devs, strict=True))
+        self._fit = ClockFit(host_ref, dev_ref, sxy / sxx, len(best), best_rtt)
+
+    def device_to_host(self, t_device_raw_us: int) -> float | None:
+        """Host time (s) of a device u32 timestamp, or None before the first exchange."""
+        unwrapped = self.unwrapper.unwrap(t_device_raw_us)
+        return self._fit.device_to_host_s(unwrapped) if self._fit else None
+
+    def device_unwrapped_to_host(self, t_device_us: int) -> float | None:
+        return self._fit.device_to_host_s(t_device_us) if self._fit else None
+
+    def offset_s(self, host_now_s: float) -> float | None:
+        """Device time minus host time at ``host_now_s``, in device seconds (NTP's "offset")."""
+        if self._fit is None:
+            return None
+        return self._fit.host_to_device_us(host_now_s) / 1e6 - host_now_s
