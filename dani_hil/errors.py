@@ -59,3 +59,12 @@ class MessageFieldError(LocalError, ValueError):
 
 class EncodeError(LocalError, ValueError):
     """encode() was called with something that cannot be framed (bad seq, not a message)."""
+
+
+class HandshakeTimeout(LinkTimeout):
+    """No valid HELLO_ACK in time; the message says what *was* received (nothing, noise,
+    frames of another protocol version) so a baud or version mismatch is not a bare timeout."""
+
+
+class LinkLost(ConnectionError_):
+    """An established link went away (port vanished, I/O error, device silent)."""

@@ -1,0 +1,618 @@
+"""The host side of one link session as a sans-I/O state machine (h11 style).
+
+The caller owns the port and the clock: it feeds received bytes with ``receive(data, now)``,
+calls ``poll(now)`` by ``next_deadline()``, writes ``data_to_send()``, and gets events back.
+``now`` is host seconds of a monotonic clock. Every state change goes through ``_TRANSITIONS``.
+
+Timers that follow the robot's behaviour (heartbeat 10 Hz, ACK timeouts) run in DEVICE time,
+converted with the real-time factor the device reports in HELLO_ACK (period_real =
+period_device / rtf); ACK timeouts also have a floor in real time, since a faster-than-real
+mock still needs real time to answer. Handshake and time-sync timers are about the wire and
+run in real time.
+
+Handshake: HELLO is repeated every ``hello_interval_s`` (a board that resets on open loses the
+first bytes: wait for the answer, never sleep). A HELLO_ACK with another protocol version or
+schema hash fails with HandshakeError naming the field and both values. Frames that never
+decode (another protocol version byte, a CRC that does not match because the schema differs or
+the baud rate is wrong) end in HandshakeTimeout whose message says what was received. After a
+good HELLO_ACK the link waits for the first time-sync answer, so every reading delivered while
+LINKED carries a host time.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import deque
+from dataclasses import dataclass, field
+from statistics import median
+
+from dani_hil.errors import (
+    DaniHilError,
+    DeviceNack,
+    HandshakeError,
+    HandshakeTimeout,
+    LinkTimeout,
+    LocalError,
+)
+from dani_hil.protocol.base import Message
+from dani_hil.protocol.framing import BadFrame, Decoder, encode
+from dani_hil.protocol.messages import (
+    BY_ID,
+    PROTOCOL_VERSION,
+    SCHEMA_HASH,
+    Ack,
+    Arm,
+    Capability,
+    ErrorCode,
+    Estop,
+    Heartbeat,
+    Hello,
+    HelloAck,
+    Nack,
+    ParamGet,
+    ParamSet,
+    ParamValue,
+    ServoSet,
+    Stop,
+    SweepConfig,
+    TimeSyncRequest,
+    TimeSyncResponse,
+)
+from dani_hil.protocol.timesync import TimeSync
+
+ACKED_COMMANDS: tuple[type[Message], ...] = (Stop, Estop, Arm, SweepConfig, ServoSet)
+PARAM_COMMANDS: tuple[type[Message], ...] = (ParamGet, ParamSet)
+U32 = 0xFFFFFFFF
+
+
+class LinkState(enum.Enum):
+    IDLE = "idle"  # not started, or closed
+    HANDSHAKE = "handshake"  # HELLO sent, waiting for HELLO_ACK and the first time sync
+    LINKED = "linked"
+    FAILED = "failed"  # handshake refused or timed out; start() again to retry
+
+
+# (state, trigger) -> next state. Anything else is a caller bug (LocalError).
+_TRANSITIONS: dict[tuple[LinkState, str], LinkState] = {
+    (LinkState.IDLE, "start"): LinkState.HANDSHAKE,
+    (LinkState.FAILED, "start"): LinkState.HANDSHAKE,
+    (LinkState.LINKED, "start"): LinkState.HANDSHAKE,  # a new session on a reopened port
+    (LinkState.HANDSHAKE, "start"): LinkState.HANDSHAKE,
+    (LinkState.HANDSHAKE, "synced"): LinkState.LINKED,
+    (LinkState.HANDSHAKE, "refused"): LinkState.FAILED,
+    (LinkState.HANDSHAKE, "timeout"): LinkState.FAILED,
+    (LinkState.HANDSHAKE, "close"): LinkState.IDLE,
+    (LinkState.LINKED, "close"): LinkState.IDLE,
+    (LinkState.FAILED, "close"): LinkState.IDLE,
+    (LinkState.IDLE, "close"): LinkState.IDLE,
+}
+
+
+# ---- events -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Linked:
+    """Handshake done and clock synced: the session is usable."""
+
+    hello_ack: HelloAck
+    rtf: float
+
+
+@dataclass(frozen=True, slots=True)
+class HandshakeFailed:
+    error: DaniHilError
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A decoded frame (other than link plumbing) while linked. For a message with a
+    ``device_time_us`` field, ``device_time_us`` is unwrapped and ``t_host_s`` is its host
+    time through the time sync; otherwise both are None."""
+
+    message: Message
+    seq: int
+    t_rx_s: float
+    device_time_us: int | None
+    t_host_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class CommandDone:
+    token: int
+    reply: Message  # Ack or ParamValue
+    rtt_s: float  # from the last (re)send to the reply
+
+
+@dataclass(frozen=True, slots=True)
+class CommandFailed:
+    token: int
+    error: DeviceNack | LinkTimeout
+
+
+@dataclass(frozen=True, slots=True)
+class UnsolicitedNack:
+    """A NACK that answers no pending command (MOTOR_CMD refusals, late NACKs)."""
+
+    nack: Nack
+    error: DeviceNack
+
+
+@dataclass(frozen=True, slots=True)
+class BadFrameReceived:
+    reason: str
+
+
+LinkEvent = (
+    Linked
+    | HandshakeFailed
+    | Received
+    | CommandDone
+    | CommandFailed
+    | UnsolicitedNack
+    | BadFrameReceived
+)
+
+
+def nack_error(nack: Nack, command: str) -> DeviceNack:
+    try:
+        name = ErrorCode(nack.error_code).name
+    except ValueError:
+        name = "UNKNOWN_ERROR"
+    return DeviceNack(nack.error_code, name, f"{command} (seq {nack.ref_seq})")
+
+
+# ---- health -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class LinkHealth:
+    """A snapshot of the link counters (cumulative over reconnects) and rates over ~1 s."""
+
+    state: LinkState
+    rx_frames: int
+    rx_bytes: int
+    tx_frames: int
+    tx_bytes: int
+    rx_frames_per_s: float
+    rx_bytes_per_s: float
+    tx_frames_per_s: float
+    tx_bytes_per_s: float
+    bad_frames: dict[str, int]
+    seq_gaps: int
+    frames_lost: int  # frames missing by the device's sequence numbers
+    command_rtt_last_s: float | None
+    command_rtt_median_s: float | None
+    sync_rtt_best_s: float | None
+    timesync_offset_s: float | None  # device minus host time, device seconds
+    clock_rate: float | None  # device seconds per host second (rtf x drift)
+    last_heard_age_s: float | None
+    retries: int
+    timeouts: int
+    nacks: int
+    device_heartbeat: Heartbeat | None  # the device's own counters and state
+
+
+@dataclass
+class _Pending:
+    token: int
+    message: Message
+    seqs: list[int]
+    sent_at: float
+    deadline: float
+    tries: int
+
+
+@dataclass
+class _Counters:
+    tx_frames: int = 0
+    tx_bytes: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    nacks: int = 0
+    late_replies: int = 0
+    rtts: deque[float] = field(default_factory=lambda: deque(maxlen=256))
+
+
+class Link:
+    """One host-side link (survives reconnects: ``start`` begins a new session)."""
+
+    def __init__(
+        self,
+        *,
+        ack_timeout_s: float = 0.25,
+        min_ack_timeout_s: float = 0.05,
+        retries: int = 2,
+        hello_interval_s: float = 0.2,
+        handshake_timeout_s: float = 3.0,
+        heartbeat_period_s: float = 0.1,
+        sync_burst: int = 8,
+        sync_burst_interval_s: float = 0.01,
+        sync_period_s: float = 0.2,
+    ) -> None:
+        self.ack_timeout_s = ack_timeout_s  # device seconds
+        self.min_ack_timeout_s = min_ack_timeout_s  # real seconds
+        self.retries = retries
+        self.hello_interval_s = hello_interval_s
+        self.handshake_timeout_s = handshake_timeout_s
+        self.heartbeat_period_s = heartbeat_period_s  # device seconds
+        self.sync_burst = sync_burst
+        self.sync_burst_interval_s = sync_burst_interval_s
+        self.sync_period_s = sync_period_s
+        self.decoder = Decoder()
+        self.timesync = TimeSync()
+        self.state = LinkState.IDLE
+        self.hello_ack: HelloAck | None = None
+        self.rtf = 1.0
+        self.heartbeat_enabled = False
+        self.device_heartbeat: Heartbeat | None = None
+        self.last_heard_s: float | None = None
+        self._out = bytearray()
+        self._seq = 0
+        self._tokens = 0
+        self._pending: dict[int, _Pending] = {}
+        self._sync_pending: dict[int, float] = {}  # t1 low 32 bits -> full host time
+        self._syncs_sent = 0
+        self._next_sync_s = 0.0
+        self._next_hello_s = 0.0
+        self._next_heartbeat_s = 0.0
+        self._handshake_deadline_s = 0.0
+        self._hellos_sent = 0
+        self._session_rx_bytes_at_start = 0
+        self._session_bad_at_start: dict[str, int] = {}
+        self._c = _Counters()
+        self._rate_samples: deque[tuple[float, int, int, int, int]] = deque(maxlen=16)
+
+    # ---- state ----------------------------------------------------------------------------
+
+    def _transition(self, trigger: str) -> None:
+        try:
+            self.state = _TRANSITIONS[(self.state, trigger)]
+        except KeyError:
+            raise LocalError(
+                f"link: {trigger!r} is not valid in state {self.state.value}"
+            ) from None
+
+    def start(self, now: float) -> list[LinkEvent]:
+        """Begin a session (first open or after a reconnect): forget the old one, send HELLO.
+        Commands still pending from the old session fail (returned as events)."""
+        self._transition("start")
+        self.decoder.reset()
+        self.timesync.reset()
+        self.hello_ack = None
+        self.device_heartbeat = None
+        self._out.clear()
+        events = self._fail_all_pending(LinkTimeout("link restarted before the device answered"))
+        self._sync_pending.clear()
+        self._syncs_sent = 0
+        self._hellos_sent = 0
+        self._handshake_deadline_s = now + self.handshake_timeout_s
+        self._session_rx_bytes_at_start = self.decoder.stats.bytes
+        self._session_bad_at_start = dict(self.decoder.stats.bad)
+        self._send_hello(now)
+        return events
+
+    def close(self) -> list[LinkEvent]:
+        """End the session (port closed or lost): pending commands fail with LinkTimeout."""
+        events = self._fail_all_pending(LinkTimeout("link closed before the device answered"))
+        self._transition("close")
+        self._out.clear()
+        return events
+
+    # ---- output ---------------------------------------------------------------------------
+
+    def _send(self, message: Message) -> int:
+        seq = self._seq
+        self._seq = (seq + 1) & 0xFF
+        frame = encode(message, seq)
+        self._out += frame
+        self._c.tx_frames += 1
+        self._c.tx_bytes += len(frame)
+        return seq
+
+    def data_to_send(self) -> bytes:
+        data = bytes(self._out)
+        self._out.clear()
+        return data
+
+    def send(self, message: Message, now: float) -> int | None:
+        """Queue ``message``. For a command answered by ACK or PARAM_VALUE, returns a token
+        that a later CommandDone / CommandFailed carries; otherwise None."""
+        if self.state is not LinkState.LINKED:
+            raise LocalError(f"link is {self.state.value}, not linked: cannot send {message.NAME}")
+        seq = self._send(message)
+        if not isinstance(message, ACKED_COMMANDS + PARAM_COMMANDS):
+            return None
+        self._tokens += 1
+        token = self._tokens
+        self._pending[token] = _Pending(
+            token, message, [seq], now, now + self._ack_timeout_real(), 1
+        )
+        return token
+
+    def _ack_timeout_real(self) -> float:
+        return max(self.ack_timeout_s / self.rtf, self.min_ack_timeout_s)
+
+    def _send_hello(self, now: float) -> None:
+        self._send(Hello(protocol_version=PROTOCOL_VERSION, schema_hash=SCHEMA_HASH))
+        self._hellos_sent += 1
+        self._next_hello_s = now + self.hello_interval_s
+
+    def _send_sync(self, now: float) -> None:
+        t1_us = round(now * 1e6) & U32
+        self._sync_pending[t1_us] = now
+        if len(self._sync_pending) > 32:  # answers that never came: forget the oldest
+            del self._sync_pending[next(iter(self._sync_pending))]
+        self._send(TimeSyncRequest(t1_host_us=t1_us))
+        self._syncs_sent += 1
+        burst = self._syncs_sent < self.sync_burst
+        self._next_sync_s = now + (self.sync_burst_interval_s if burst else self.sync_period_s)
+
+    def _send_heartbeat(self, now: float) -> None:
+        stats = self.decoder.stats
+        self._send(
+            Heartbeat(
+                rx_frames=stats.frames & U32,
+                rx_bad_frames=stats.bad_total & U32,
+                tx_frames=(self._c.tx_frames + 1) & U32,
+                state_flags=0,
+            )
+        )
+        # Absolute schedule (no drift from poll granularity); after a stall, restart from now.
+        period = self.heartbeat_period_s / self.rtf
+        self._next_heartbeat_s = max(self._next_heartbeat_s + period, now)
+
+    def set_heartbeat(self, enabled: bool, now: float) -> None:
+        """Send HEARTBEAT at 10 Hz device time while enabled (a controller is active)."""
+        if enabled and not self.heartbeat_enabled:
+            self._next_heartbeat_s = now
+        self.heartbeat_enabled = enabled
+
+    @property
+    def syncs_supported(self) -> bool:
+        ack = self.hello_ack
+        return ack is not None and bool(ack.capabilities & Capability.TIME_SYNC)
+
+    # ---- timers ---------------------------------------------------------------------------
+
+    def next_deadline(self) -> float | None:
+        """The host time at which ``poll`` has work to do (None: only input matters)."""
+        times: list[float] = [p.deadline for p in self._pending.values()]
+        if self.state is LinkState.HANDSHAKE:
+            times += [self._next_hello_s, self._handshake_deadline_s]
+            if self.hello_ack is not None:
+                times.append(self._next_sync_s)
+        elif self.state is LinkState.LINKED:
+            if self.syncs_supported:
+                times.append(self._next_sync_s)
+            if self.heartbeat_enabled:
+                times.append(self._next_heartbeat_s)
+        return min(times) if times else None
+
+    def poll(self, now: float) -> list[LinkEvent]:
+        events: list[LinkEvent] = []
+        if self.state is LinkState.HANDSHAKE:
+            if now >= self._handshake_deadline_s:
+                self._transition("timeout")
+                events.append(HandshakeFailed(self._handshake_timeout_error()))
+                return events
+            if self.hello_ack is None and now >= self._next_hello_s:
+                self._send_hello(now)
+            if self.hello_ack is not None and now >= self._next_sync_s:
+                self._send_sync(now)
+        elif self.state is LinkState.LINKED:
+            if self.syncs_supported and now >= self._next_sync_s:
+                self._send_sync(now)
+            if self.heartbeat_enabled and now >= self._next_heartbeat_s:
+                self._send_heartbeat(now)
+        for p in list(self._pending.values()):
+            if now < p.deadline:
+                continue
+            if p.tries > self.retries:
+                del self._pending[p.token]
+                self._c.timeouts += 1
+                waited = now - p.sent_at
+                events.append(
+                    CommandFailed(
+                        p.token,
+                        LinkTimeout(
+                            f"no answer to {p.message.NAME} after {p.tries} tries "
+                            f"({waited * 1e3:.0f} ms)"
+                        ),
+                    )
+                )
+            elif self.state is LinkState.LINKED:
+                p.seqs.append(self._send(p.message))  # commands are idempotent: resend
+                p.tries += 1
+                p.sent_at = now
+                p.deadline = now + self._ack_timeout_real()
+                self._c.retries += 1
+        self._sample_rates(now)
+        return events
+
+    def _handshake_timeout_error(self) -> HandshakeTimeout:
+        stats = self.decoder.stats
+        got = stats.bytes - self._session_rx_bytes_at_start
+        bad = {
+            reason: n - self._session_bad_at_start.get(reason, 0)
+            for reason, n in stats.bad.items()
+            if n - self._session_bad_at_start.get(reason, 0)
+        }
+        waited = f"no HELLO_ACK within {self.handshake_timeout_s:g} s ({self._hellos_sent} HELLOs)"
+        if self.hello_ack is not None:
+            hint = "HELLO_ACK arrived but TIME_SYNC_RESPONSE did not"
+        elif got == 0:
+            hint = "received nothing: is the device powered, on this port, at this baud rate?"
+        elif bad.get("version"):
+            hint = (
+                f"received {bad['version']} frames of another protocol version "
+                f"(host speaks {PROTOCOL_VERSION})"
+            )
+        elif bad:
+            detail = ", ".join(f"{k} {v}" for k, v in sorted(bad.items()))
+            hint = (
+                f"received {got} bytes, no valid frame (bad frames: {detail}): wrong baud rate, "
+                f"or a device built from another schema (host schema_hash 0x{SCHEMA_HASH:08X})"
+            )
+        else:
+            hint = f"received {got} bytes but no HELLO_ACK"
+        return HandshakeTimeout(f"{waited}: {hint}")
+
+    def _sample_rates(self, now: float) -> None:
+        samples = self._rate_samples
+        if samples and now - samples[-1][0] < 0.1:
+            return
+        stats = self.decoder.stats
+        samples.append((now, stats.frames, stats.bytes, self._c.tx_frames, self._c.tx_bytes))
+
+    def _fail_all_pending(self, error: LinkTimeout) -> list[LinkEvent]:
+        events: list[LinkEvent] = [CommandFailed(t, error) for t in self._pending]
+        self._pending.clear()
+        return events
+
+    # ---- input ----------------------------------------------------------------------------
+
+    def receive(self, data: bytes, now: float) -> list[LinkEvent]:
+        events: list[LinkEvent] = []
+        if self.state in (LinkState.IDLE, LinkState.FAILED):
+            self.decoder.feed(data)  # counted, but there is no session to deliver to
+            return events
+        for item in self.decoder.feed(data):
+            if isinstance(item, BadFrame):
+                events.append(BadFrameReceived(item.reason))
+                continue
+            self.last_heard_s = now
+            message = item.message
+            if isinstance(message, HelloAck):
+                self._on_hello_ack(message, now, events)
+            elif isinstance(message, TimeSyncResponse):
+                self._on_sync(message, now, events)
+            elif self.state is not LinkState.LINKED:
+                continue  # telemetry before the session is up has no host time yet
+            elif isinstance(message, Ack | Nack | ParamValue):
+                self._on_reply(message, now, events)
+            else:
+                if isinstance(message, Heartbeat):
+                    self.device_heartbeat = message
+                raw_t = getattr(message, "device_time_us", None)
+                if isinstance(raw_t, int):
+                    t_dev = self.timesync.unwrapper.unwrap(raw_t)
+                    t_host = self.timesync.device_unwrapped_to_host(t_dev)
+                    if t_host is None:  # a device without time sync: arrival time
+                        t_host = now
+                    events.append(Received(message, item.seq, now, t_dev, t_host))
+                else:
+                    events.append(Received(message, item.seq, now, None, None))
+        return events
+
+    def _on_hello_ack(self, ack: HelloAck, now: float, events: list[LinkEvent]) -> None:
+        if self.state is not LinkState.HANDSHAKE or self.hello_ack is not None:
+            return  # an answer to a repeated HELLO
+        error: HandshakeError | None = None
+        if ack.protocol_version != PROTOCOL_VERSION:
+            error = HandshakeError("protocol_version", PROTOCOL_VERSION, ack.protocol_version)
+        elif ack.schema_hash != SCHEMA_HASH:
+            error = HandshakeError(
+                "schema_hash", f"0x{SCHEMA_HASH:08X}", f"0x{ack.schema_hash:08X}"
+            )
+        if error is not None:
+            self._transition("refused")
+            events.append(HandshakeFailed(error))
+            return
+        self.hello_ack = ack
+        # rtf_milli 0: a device that predates the field (missing trailing bytes read as 0).
+        self.rtf = ack.rtf_milli / 1000 if ack.rtf_milli else 1.0
+        self.timesync.reset(nominal_rate_us_per_s=1e6 * self.rtf)
+        if self.syncs_supported:
+            self._send_sync(now)
+        else:
+            self._linked(events)
+
+    def _linked(self, events: list[LinkEvent]) -> None:
+        assert self.hello_ack is not None
+        self._transition("synced")
+        events.append(Linked(self.hello_ack, self.rtf))
+
+    def _on_sync(self, msg: TimeSyncResponse, now: float, events: list[LinkEvent]) -> None:
+        t1 = self._sync_pending.pop(msg.t1_host_us, None)
+        if t1 is None or self.hello_ack is None:
+            return  # an answer to an older session or a forgotten request
+        self.timesync.add_exchange(t1, msg.t2_device_us, msg.t3_device_us, now)
+        if self.state is LinkState.HANDSHAKE and self.timesync.synced:
+            self._linked(events)
+
+    def _on_reply(
+        self, reply: Ack | Nack | ParamValue, now: float, events: list[LinkEvent]
+    ) -> None:
+        pending = self._match(reply)
+        if pending is None:
+            if isinstance(reply, Nack):
+                self._c.nacks += 1
+                name = _msg_name(reply.ref_msg_id)
+                events.append(UnsolicitedNack(reply, nack_error(reply, name)))
+            else:
+                self._c.late_replies += 1
+            return
+        del self._pending[pending.token]
+        if isinstance(reply, Nack):
+            self._c.nacks += 1
+            events.append(CommandFailed(pending.token, nack_error(reply, pending.message.NAME)))
+            return
+        rtt = now - pending.sent_at
+        self._c.rtts.append(rtt)
+        events.append(CommandDone(pending.token, reply, rtt))
+
+    def _match(self, reply: Ack | Nack | ParamValue) -> _Pending | None:
+        for p in self._pending.values():  # oldest first (dicts keep insertion order)
+            if isinstance(reply, ParamValue):
+                if isinstance(p.message, ParamGet | ParamSet) and (
+                    p.message.param_id == reply.param_id
+                ):
+                    return p
+            elif reply.ref_msg_id == p.message.MSG_ID and reply.ref_seq in p.seqs:
+                return p
+        return None
+
+    # ---- health ---------------------------------------------------------------------------
+
+    def health(self, now: float) -> LinkHealth:
+        stats = self.decoder.stats
+        rates = (0.0, 0.0, 0.0, 0.0)
+        samples = self._rate_samples
+        if len(samples) >= 2:
+            newest = samples[-1]
+            oldest = next((s for s in samples if newest[0] - s[0] <= 1.5), samples[0])
+            span = newest[0] - oldest[0]
+            if span > 0:
+                rates = tuple((newest[i] - oldest[i]) / span for i in (1, 2, 3, 4))  # type: ignore[assignment]
+        fit = self.timesync.fit
+        rtts = self._c.rtts
+        return LinkHealth(
+            state=self.state,
+            rx_frames=stats.frames,
+            rx_bytes=stats.bytes,
+            tx_frames=self._c.tx_frames,
+            tx_bytes=self._c.tx_bytes,
+            rx_frames_per_s=rates[0],
+            rx_bytes_per_s=rates[1],
+            tx_frames_per_s=rates[2],
+            tx_bytes_per_s=rates[3],
+            bad_frames={k: v for k, v in stats.bad.items() if v},
+            seq_gaps=stats.seq_gaps,
+            frames_lost=stats.seq_lost,
+            command_rtt_last_s=rtts[-1] if rtts else None,
+            command_rtt_median_s=median(rtts) if rtts else None,
+            sync_rtt_best_s=fit.best_rtt_s if fit else None,
+            timesync_offset_s=self.timesync.offset_s(now),
+            clock_rate=fit.rate_us_per_s / 1e6 if fit else None,
+            last_heard_age_s=None if self.last_heard_s is None else now - self.last_heard_s,
+            retries=self._c.retries,
+            timeouts=self._c.timeouts,
+            nacks=self._c.nacks,
+            device_heartbeat=self.device_heartbeat,
+        )
+
+
+def _msg_name(msg_id: int) -> str:
+    cls = BY_ID.get(msg_id)
+    return cls.NAME if cls else f"message id {msg_id}"
