@@ -329,7 +329,7 @@ def test_restart_fails_pending_commands_and_starts_over() -> None:
     assert link.state is LinkState.HANDSHAKE
     assert [type(f.message) for f in peer.take()][-1] is Hello
     assert link.close() == []  # nothing left pending
-    assert link.state is LinkState.IDLE
+    assert link.state.value == "idle"
 
 
 def test_whole_byte_by_byte_and_garbage_wrapped_input_give_the_same_events() -> None:

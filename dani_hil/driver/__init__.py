@@ -1,0 +1,54 @@
+"""The robot driver: ``open_robot(url) -> Robot``, its events and the device info.
+
+See ``robot.py`` for the threading model and ``events.py`` for what listeners receive.
+"""
+
+from dani_hil.driver.events import (
+    BadFrameSeen,
+    CommandRefused,
+    Connected,
+    ConnectionState,
+    ConnectionStateChanged,
+    DeviceHeartbeat,
+    DeviceLog,
+    Disconnected,
+    EncoderReading,
+    Event,
+    FrameReceived,
+    ListenerError,
+    RawBytes,
+    ReaderError,
+    SonarReading,
+    StatusReport,
+    TruthPoseReport,
+)
+from dani_hil.driver.info import DeviceInfo, DriveGeometry, Geometry, wheel_speeds
+from dani_hil.driver.robot import Robot, RobotHealth, RobotState, open_robot
+
+__all__ = [
+    "BadFrameSeen",
+    "CommandRefused",
+    "Connected",
+    "ConnectionState",
+    "ConnectionStateChanged",
+    "DeviceHeartbeat",
+    "DeviceInfo",
+    "DeviceLog",
+    "Disconnected",
+    "DriveGeometry",
+    "EncoderReading",
+    "Event",
+    "FrameReceived",
+    "Geometry",
+    "ListenerError",
+    "RawBytes",
+    "ReaderError",
+    "Robot",
+    "RobotHealth",
+    "RobotState",
+    "SonarReading",
+    "StatusReport",
+    "TruthPoseReport",
+    "open_robot",
+    "wheel_speeds",
+]

@@ -1,0 +1,178 @@
+"""Events the Robot fans out to listeners (small frozen dataclasses, SI units).
+
+Times: ``t_s`` is host time in seconds of ``time.monotonic()``. For readings stamped on the
+device (SONAR, ENCODERS, STATUS, TRUTH_POSE) it is the device timestamp mapped through the time
+sync, i.e. when the reading was taken, not when it arrived; ``device_time_us`` is the device
+timestamp unwrapped to a monotone count. For everything else ``t_s`` is the arrival time.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+from dani_hil.driver.info import DeviceInfo
+from dani_hil.errors import DeviceNack
+from dani_hil.protocol.base import Message
+from dani_hil.protocol.messages import LogSeverity, SonarStatus, StatusFlag
+
+
+class ConnectionState(enum.Enum):
+    DISCONNECTED = "disconnected"
+    OPENING = "opening"
+    HANDSHAKE = "handshake"
+    LINKED = "linked"
+    CLOSED = "closed"  # Robot.close() was called
+
+
+@dataclass(frozen=True, slots=True)
+class ConnectionStateChanged:
+    state: ConnectionState
+    previous: ConnectionState
+    t_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Connected:
+    """Linked (handshake and first time sync done). ``reconnect`` is False the first time."""
+
+    info: DeviceInfo
+    reconnect: bool
+    t_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Disconnected:
+    """The link was lost; the driver is reconnecting (unless the Robot is closing)."""
+
+    reason: str
+    error: BaseException | None
+    t_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class SonarReading:
+    t_s: float
+    device_time_us: int
+    angle_rad: float  # servo angle, robot frame, counter-clockwise positive
+    range_m: float
+    status: SonarStatus
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderReading:
+    t_s: float
+    device_time_us: int
+    left_ticks: int  # cumulative i32 counts as sent (they wrap)
+    right_ticks: int
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class StatusReport:
+    t_s: float
+    device_time_us: int
+    battery_v: float
+    flags: StatusFlag
+
+
+@dataclass(frozen=True, slots=True)
+class TruthPoseReport:
+    """Simulator only (Capability.SIM_TRUTH): the true pose of P in the scene frame."""
+
+    t_s: float
+    device_time_us: int
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceHeartbeat:
+    """The device's own counters and state (arrival time)."""
+
+    t_s: float
+    rx_frames: int
+    rx_bad_frames: int
+    tx_frames: int
+    state_flags: StatusFlag
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceLog:
+    t_s: float
+    severity: LogSeverity
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class CommandRefused:
+    """A NACK that answers no waiting command, e.g. MOTOR_CMD while not armed."""
+
+    t_s: float
+    command: str
+    error: DeviceNack
+
+
+@dataclass(frozen=True, slots=True)
+class BadFrameSeen:
+    t_s: float
+    reason: str  # one of dani_hil.protocol.BAD_REASONS
+
+
+@dataclass(frozen=True, slots=True)
+class ReaderError:
+    """An unexpected exception in the driver's I/O threads (the driver reconnects)."""
+
+    t_s: float
+    error: BaseException
+
+
+@dataclass(frozen=True, slots=True)
+class ListenerError:
+    """A listener raised; the other listeners still got the event."""
+
+    t_s: float
+    listener: str
+    event: Any
+    error: BaseException
+
+
+# Opt-in events (subscribe with their types explicitly): one per frame / per chunk of bytes.
+@dataclass(frozen=True, slots=True)
+class FrameReceived:
+    t_s: float  # arrival
+    message: Message
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class RawBytes:
+    """Bytes as read from / written to the port (a recorder's input for replay)."""
+
+    t_s: float
+    direction: str  # "rx" or "tx"
+    data: bytes
+
+
+Event = (
+    ConnectionStateChanged
+    | Connected
+    | Disconnected
+    | SonarReading
+    | EncoderReading
+    | StatusReport
+    | TruthPoseReport
+    | DeviceHeartbeat
+    | DeviceLog
+    | CommandRefused
+    | BadFrameSeen
+    | ReaderError
+    | ListenerError
+    | FrameReceived
+    | RawBytes
+)
+
+OPT_IN_EVENTS: tuple[type, ...] = (FrameReceived, RawBytes)
