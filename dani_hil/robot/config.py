@@ -149,9 +149,9 @@ class SonarModel(_Section):
 
     Range noise ``sigma_d(r) = max(sigma_d_min_m, sigma_d_m + sigma_d_growth_m_per_m * (r - 1 m))``
     (``sigma_d_at``); ``sigma_theta_rad`` is the angular spread of Eq. 5 (0.7 deg measured at
-    10 dm in the paper), separate from the cone's full width ``beam_width_rad`` (replaced by HELLO_ACK). Readings are trusted inside ``stable_window_deg`` of servo
-    angle (-20..40 deg in the paper's Fig. 5); ``sample_period_s`` is the period between pings
-    (80 ms chosen by the paper).
+    10 dm in the paper), separate from the cone's full width ``beam_width_rad`` (replaced by
+    HELLO_ACK). Readings are trusted inside ``stable_window_deg`` of servo angle (-20..40 deg in
+    the paper's Fig. 5); ``sample_period_s`` is the period between pings (80 ms in the paper).
     """
 
     SECTION: ClassVar[str] = "sonar_model"
