@@ -310,14 +310,20 @@ def test_ack_timeout_follows_rtf_with_a_real_time_floor() -> None:
 
 def test_sequence_gaps_are_counted_as_lost_frames() -> None:
     link, peer = linked_pair()
+    events: list[LinkEvent] = []
     for i in range(10):
         data = peer.frame(Encoders(peer.device_us(1 + i / 100), i, i))
         if i in (3, 4, 7):
             continue  # lost on the wire
-        link.receive(data, 1 + i / 100)
+        events += link.receive(data, 1 + i / 100)
     health = link.health(1.2)
     assert health.frames_lost == 3
     assert health.seq_gaps == 2
+    # Per-frame snapshots: after frame 5 two were missing, at the end three (all 7 received
+    # plus HELLO_ACK and the sync answer of the handshake are counted).
+    counts = [(e.rx_frames, e.frames_lost) for e in events if isinstance(e, Received)]
+    assert counts[3] == (2 + 4, 2)
+    assert counts[-1] == (2 + 7, 3)
 
 
 def test_restart_fails_pending_commands_and_starts_over() -> None:

@@ -91,13 +91,17 @@ class TruthPoseReport:
 
 @dataclass(frozen=True, slots=True)
 class DeviceHeartbeat:
-    """The device's own counters and state (arrival time)."""
+    """The device's own counters and state (arrival time), with the host's counts of this
+    session at the same frame: ``tx_frames`` (frames the device sent before this one) minus
+    ``host_rx_frames + host_frames_lost`` is constant unless the link loses frames unseen."""
 
     t_s: float
     rx_frames: int
     rx_bad_frames: int
     tx_frames: int
     state_flags: StatusFlag
+    host_rx_frames: int  # good frames this session, this one included
+    host_frames_lost: int  # frames missing by seq this session, up to this one
 
 
 @dataclass(frozen=True, slots=True)

@@ -681,6 +681,8 @@ class Robot:
                 message.rx_bad_frames,
                 message.tx_frames,
                 StatusFlag(message.state_flags),
+                event.rx_frames,
+                event.frames_lost,
             )
             self._device_heartbeat = out
         elif isinstance(message, Log):

@@ -115,6 +115,8 @@ class Received:
     t_rx_s: float
     device_time_us: int | None
     t_host_s: float | None
+    rx_frames: int = 0  # good frames this session up to and including this one
+    frames_lost: int = 0  # frames missing by seq this session up to this one
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,6 +260,9 @@ class Link:
         self._next_heartbeat_s = 0.0
         self._handshake_deadline_s = 0.0
         self._hellos_sent = 0
+        self.session_rx_frames = 0  # counted per frame, so a snapshot is exact at any frame
+        self.session_frames_lost = 0
+        self._expected_seq: int | None = None
         self._session_rx_bytes_at_start = 0
         self._session_bad_at_start: dict[str, int] = {}
         self._c = _Counters()
@@ -288,6 +293,9 @@ class Link:
         self._hellos_sent = 0
         self._handshake_deadline_s = now + self.handshake_timeout_s
         self._session_rx_bytes_at_start = self.decoder.stats.bytes
+        self.session_rx_frames = 0
+        self.session_frames_lost = 0
+        self._expected_seq = None
         self._session_bad_at_start = dict(self.decoder.stats.bad)
         self._send_hello(now)
         return events
@@ -482,6 +490,7 @@ class Link:
                 events.append(BadFrameReceived(item.reason))
                 continue
             self.last_heard_s = now
+            self._count(item.seq)
             message = item.message
             if isinstance(message, HelloAck):
                 self._on_hello_ack(message, now, events)
@@ -495,15 +504,37 @@ class Link:
                 if isinstance(message, Heartbeat):
                     self.device_heartbeat = message
                 raw_t = getattr(message, "device_time_us", None)
+                t_dev: int | None
+                t_host: float | None
                 if isinstance(raw_t, int):
                     t_dev = self.timesync.unwrapper.unwrap(raw_t)
                     t_host = self.timesync.device_unwrapped_to_host(t_dev)
                     if t_host is None:  # a device without time sync: arrival time
                         t_host = now
-                    events.append(Received(message, item.seq, now, t_dev, t_host))
                 else:
-                    events.append(Received(message, item.seq, now, None, None))
+                    t_dev = t_host = None
+                events.append(
+                    Received(
+                        message,
+                        item.seq,
+                        now,
+                        t_dev,
+                        t_host,
+                        self.session_rx_frames,
+                        self.session_frames_lost,
+                    )
+                )
         return events
+
+    def _count(self, seq: int) -> None:
+        # The decoder counts the same, but per chunk; this count is exact at every frame.
+        expected = self._expected_seq
+        if expected is not None and seq != expected:
+            lost = (seq - expected) & 0xFF
+            if lost < 128:
+                self.session_frames_lost += lost
+        self._expected_seq = (seq + 1) & 0xFF
+        self.session_rx_frames += 1
 
     def _on_hello_ack(self, ack: HelloAck, now: float, events: list[LinkEvent]) -> None:
         if self.state is not LinkState.HANDSHAKE or self.hello_ack is not None:
