@@ -11,7 +11,6 @@ from typing import ClassVar
 
 from textual import events
 from textual.binding import Binding, BindingType
-from textual.geometry import Size
 from textual.message import Message
 from textual.strip import Strip
 from textual.widget import Widget
@@ -71,8 +70,8 @@ class GridView(Widget, can_focus=True):
         self.centre_xy_m: tuple[float, float] = (0.0, 0.0)
         self.follow = False
         self._placed = False  # centred and zoomed on the first map yet?
-        self._classes: ClassArray | None = None
-        self._classes_key: tuple[int, int, ColourMode] | None = None
+        self._cell_classes_cache: ClassArray | None = None
+        self._cell_classes_key: tuple[int, int, ColourMode] | None = None
         self._strips: list[Strip] = []
         self._strips_key: tuple[object, ...] | None = None
         self.frames_rendered = 0
@@ -178,10 +177,10 @@ class GridView(Widget, can_focus=True):
         if self.map is None:
             return None
         key = (id(self.map.probability), self.map.version, self.mode)
-        if key != self._classes_key:
-            self._classes = classify(self.map.probability, self.mode)
-            self._classes_key = key
-        return self._classes
+        if key != self._cell_classes_key:
+            self._cell_classes_cache = classify(self.map.probability, self.mode)
+            self._cell_classes_key = key
+        return self._cell_classes_cache
 
     def rendered_strips(self) -> list[Strip]:
         """All rows for the current state, rebuilt only if the state changed."""
@@ -204,9 +203,6 @@ class GridView(Widget, can_focus=True):
         if 0 <= y < len(strips):
             return strips[y]
         return Strip.blank(self.size.width)
-
-    def get_content_height(self, container: Size, viewport: Size, width: int) -> int:
-        return max(container.height, 1)
 
     @property
     def zoom_label(self) -> str:

@@ -116,7 +116,6 @@ class MissionView:
     mode: str = "monitor"  # "monitor" (teleop, no autonomy) or "mission"
     state: str = "idle"
     exit_reason: str = ""
-    speed_step: int = 1
     note: str = ""  # e.g. "mapper not available: telemetry only"
 
 

@@ -20,11 +20,10 @@ def room_probability_grid(rows: int, cols: int, seed: int = 0) -> npt.NDArray[np
     occupied[margin, margin:-margin] = occupied[-margin - 1, margin:-margin] = True
     occupied[margin:-margin, margin] = occupied[margin:-margin, -margin - 1] = True
     for _ in range(8):  # boxes
-        h, w = rng.integers(3, max(4, rows // 6)), rng.integers(3, max(4, cols // 8))
-        r, c = (
-            rng.integers(margin + 2, max(margin + 3, rows - h - margin - 2)),
-            rng.integers(margin + 2, max(margin + 3, cols - w - margin - 2)),
-        )
+        h = int(rng.integers(3, max(4, rows // 6)))
+        w = int(rng.integers(3, max(4, cols // 8)))
+        r = int(rng.integers(margin + 2, max(margin + 3, rows - h - margin - 2)))
+        c = int(rng.integers(margin + 2, max(margin + 3, cols - w - margin - 2)))
         occupied[r : r + h, c] = occupied[r : r + h, c + w - 1] = True
         occupied[r, c : c + w] = occupied[r + h - 1, c : c + w] = True
     # Seen region: an irregular blob, as if swept from a path across the room.
