@@ -73,7 +73,8 @@ class GridView(Widget, can_focus=True):
         self._cell_classes_cache: ClassArray | None = None
         self._cell_classes_key: tuple[int, int, ColourMode] | None = None
         self._strips: list[Strip] = []
-        self._strips_key: tuple[object, ...] | None = None
+        self._shown_key: tuple[object, ...] | None = None
+        self._dirty = True
         self.frames_rendered = 0
 
     # -- inputs -------------------------------------------------------------------------------
@@ -85,8 +86,10 @@ class GridView(Widget, can_focus=True):
             self.fit_map()
         if self.follow and pose.known:
             self.centre_xy_m = (pose.x_m, pose.y_m)
-        if self._key() != self._strips_key:
-            self.refresh()
+        key = self._key()
+        if key != self._shown_key:
+            self._shown_key = key
+            self.invalidate()
 
     @property
     def scale(self) -> float:
@@ -109,18 +112,18 @@ class GridView(Widget, can_focus=True):
         ]
         self.zoom_index = fits[-1] if fits else 0
         self._placed = True
-        self.refresh()
+        self.invalidate()
 
     def centre_on_robot(self) -> None:
         if self.pose.known:
             self.centre_xy_m = (self.pose.x_m, self.pose.y_m)
-            self.refresh()
+            self.invalidate()
 
     # -- actions ------------------------------------------------------------------------------
 
     def action_zoom(self, step: int) -> None:
         self.zoom_index = min(max(self.zoom_index + step, 0), len(ZOOM_LEVELS) - 1)
-        self.refresh()
+        self.invalidate()
 
     def action_pan(self, dx: int, dy: int) -> None:
         """Move the view by a quarter of its size; panning ends follow mode."""
@@ -131,7 +134,7 @@ class GridView(Widget, can_focus=True):
         x, y = self.centre_xy_m
         self.centre_xy_m = (x + dx * step_x, y + dy * step_y)
         self.follow = False
-        self.refresh()
+        self.invalidate()
 
     def action_toggle_follow(self) -> None:
         self.follow = not self.follow
@@ -141,7 +144,7 @@ class GridView(Widget, can_focus=True):
 
     def action_toggle_mode(self) -> None:
         self.mode = ColourMode.SHADE if self.mode is ColourMode.CLASSES else ColourMode.CLASSES
-        self.refresh()
+        self.invalidate()
 
     # -- mouse --------------------------------------------------------------------------------
 
@@ -167,6 +170,7 @@ class GridView(Widget, can_focus=True):
     def on_resize(self, event: events.Resize) -> None:
         if self.map is not None and not self._placed:
             self.fit_map()
+        self.invalidate()
 
     def _key(self) -> tuple[object, ...]:
         m = self.map
@@ -182,10 +186,14 @@ class GridView(Widget, can_focus=True):
             self._cell_classes_key = key
         return self._cell_classes_cache
 
+    def invalidate(self) -> None:
+        """Something visible changed: rebuild the rows at the next paint."""
+        self._dirty = True
+        self.refresh()
+
     def rendered_strips(self) -> list[Strip]:
-        """All rows for the current state, rebuilt only if the state changed."""
-        key = self._key()
-        if key != self._strips_key:
+        """All rows for the current state, rebuilt only if the state or the size changed."""
+        if self._dirty:  # (reading self.size per line would cost more than the rendering)
             self._strips = render_grid(
                 self.renderer,
                 self._cell_classes(),
@@ -194,7 +202,7 @@ class GridView(Widget, can_focus=True):
                 self.pose,
                 self.overlays,
             )
-            self._strips_key = key
+            self._dirty = False
             self.frames_rendered += 1
         return self._strips
 
