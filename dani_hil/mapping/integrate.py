@@ -1,0 +1,436 @@
+"""Batched, vectorised fusion of sonar readings into an OccupancyGrid.
+
+``integrate(grid, readings, params)`` fuses any number of readings (one sweep from a standing
+robot, §4.1, or readings taken while moving, §4.2: the same path) in one call, with numpy only.
+
+How it stays fast: for a sensor position the cells within range are precomputed once as a
+*polar table* (range, bearing, cell offset), sorted by (range ring, bearing), and cached per
+(resolution, max range, sub-cell bucket of the sensor position). A beam's cone within one range
+ring is then a contiguous slice found with ``np.searchsorted``; all (reading, cell) pairs of a
+batch are built at once with ``np.repeat``/``cumsum`` index arithmetic, the profile is evaluated
+on them vectorised, and the increments are summed per cell with ``np.bincount``.
+
+- Free part: read from the table, whose geometry is that of the centre of the sensor's
+  sub-cell bucket (``SUBCELL_BINS`` per cell and axis): error below ``res / (2 bins)``.
+- Occupied bump: cells are chosen from the table with a margin, then range and bearing are
+  recomputed exactly from the true sensor position before the profile is evaluated.
+
+Clamping order: the increments of the whole batch are summed per cell, added, and the result is
+clamped once (per batch). This equals reading-by-reading clamping whenever no cell reaches a
+clamp bound inside the batch; otherwise the batch result can only be closer to the unclamped sum.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dani_hil.errors import ConfigError
+from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.sensor_model import (
+    SensorModelParams,
+    apply_increments,
+    bump_increments,
+    lateral_variance_m2,
+    sigma_d_m,
+)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+TWO_PI = 2.0 * math.pi
+#: Key stride between range rings (bearings, shifted to [0, 4π), stay below it).
+RING_STRIDE = 16.0
+#: Extra radius of the polar tables beyond max range, room for the bump behind a far echo.
+TABLE_MARGIN_M = 0.3
+
+
+def subcell_bins(resolution_m: float) -> int:
+    """Sub-cell buckets per axis: fine enough for ~1 cm, at most 8 (64 tables at 0.1 m)."""
+    return max(1, min(8, round(resolution_m / 0.0125)))
+
+
+@dataclass(frozen=True)
+class SonarReadings:
+    """A batch of readings in the world frame (all arrays of one length N).
+
+    ``x_m, y_m, yaw_rad``: sensor position and beam direction; ``range_m``: measured range;
+    ``no_echo``: True where the sonar reported no echo / out of range (also implied by
+    ``range_m >= max_range_m``); ``sigma_pose_m``: pose uncertainty (scalar or per reading);
+    ``weight``: per-reading weight (servo window), 1 when omitted."""
+
+    x_m: FloatArray
+    y_m: FloatArray
+    yaw_rad: FloatArray
+    range_m: FloatArray
+    no_echo: BoolArray
+    sigma_pose_m: FloatArray
+    weight: FloatArray
+
+    @classmethod
+    def from_arrays(
+        cls,
+        x_m: ArrayLike,
+        y_m: ArrayLike,
+        yaw_rad: ArrayLike,
+        range_m: ArrayLike,
+        no_echo: ArrayLike | None = None,
+        sigma_pose_m: ArrayLike = 0.0,
+        weight: ArrayLike = 1.0,
+    ) -> SonarReadings:
+        inputs = [x_m, y_m, yaw_rad, range_m, sigma_pose_m, weight]
+        if no_echo is not None:
+            inputs.append(no_echo)
+        try:
+            shape = np.broadcast_shapes(*(np.shape(a) for a in inputs))
+        except ValueError as exc:
+            raise ConfigError(f"SonarReadings: array lengths differ ({exc})") from None
+        if len(shape) > 1:
+            raise ConfigError(f"SonarReadings: arrays must be 1-D, got shape {shape}")
+        n = shape[0] if shape else 1
+
+        def vec(value: ArrayLike) -> FloatArray:
+            arr = np.broadcast_to(np.asarray(value, np.float64), (n,))
+            return np.ascontiguousarray(arr, np.float64)
+
+        flags = np.broadcast_to(np.asarray(False if no_echo is None else no_echo, np.bool_), (n,))
+        return cls(
+            x_m=vec(x_m),
+            y_m=vec(y_m),
+            yaw_rad=vec(yaw_rad),
+            range_m=vec(range_m),
+            no_echo=np.ascontiguousarray(flags, np.bool_),
+            sigma_pose_m=vec(sigma_pose_m),
+            weight=vec(weight),
+        )
+
+    def __len__(self) -> int:
+        return int(self.x_m.shape[0])
+
+    def select(self, mask: BoolArray | IntArray) -> SonarReadings:
+        return SonarReadings(
+            self.x_m[mask],
+            self.y_m[mask],
+            self.yaw_rad[mask],
+            self.range_m[mask],
+            self.no_echo[mask],
+            self.sigma_pose_m[mask],
+            self.weight[mask],
+        )
+
+
+#: Bearing step of the slice look-up table: cone edges are rounded to it.
+LUT_STEP_RAD = math.radians(0.2)
+
+
+@dataclass(frozen=True)
+class PolarTable:
+    """Cells around a sensor at sub-cell position ``(fx, fy)`` (fractions of a cell) of cell
+    (0, 0), sorted by ``key = ring * RING_STRIDE + bearing + 2π``; each cell appears twice, once
+    with its bearing in [-π, π) and once shifted by ±2π, so a cone never wraps.
+
+    ``lut[ring, j]`` is the first entry of ``ring`` whose shifted bearing is ``>= j * step``, so
+    the cells of a ring within a bearing interval are one contiguous slice found by two
+    look-ups (cheaper than ``np.searchsorted`` on thousands of queries)."""
+
+    key: FloatArray
+    range_m: FloatArray
+    drow: IntArray
+    dcol: IntArray
+    #: Cell centre minus bucket centre, metres (per entry).
+    dx_m: FloatArray
+    dy_m: FloatArray
+    ring_width_m: float
+    #: ``lut`` flattened: ``lut_flat[ring * lut_cols + j]``.
+    lut: IntArray
+    lut_cols: int
+    #: Per cell (not per entry): its two positions in the sorted entries and its offsets.
+    cell_pos: IntArray
+    twin_pos: IntArray
+    cell_drow: IntArray
+    cell_dcol: IntArray
+
+    @functools.cached_property
+    def _flat_cache(self) -> dict[int, tuple[IntArray, IntArray]]:
+        return {}
+
+    def flat_offsets(self, ncols: int) -> tuple[IntArray, IntArray]:
+        """Row-major offsets ``drow * ncols + dcol`` for a grid ``ncols`` wide: of the entries,
+        and of the cells."""
+        cache = self._flat_cache
+        got = cache.get(ncols)
+        if got is None:
+            cache.clear()
+            got = (self.drow * ncols + self.dcol, self.cell_drow * ncols + self.cell_dcol)
+            cache[ncols] = got
+        return got
+
+
+@functools.lru_cache(maxsize=96)
+def polar_table(
+    resolution_m: float, radius_m: float, bins: int, bucket_x: int, bucket_y: int
+) -> PolarTable:
+    """The polar table of one sub-cell bucket (cached; at 0.1 m and 3.3 m about 1 ms)."""
+    n = math.ceil(radius_m / resolution_m) + 1
+    offs = np.arange(-n, n + 1, dtype=np.int64)
+    dcol, drow = np.meshgrid(offs, offs)
+    fx = (bucket_x + 0.5) / bins
+    fy = (bucket_y + 0.5) / bins
+    dx = (dcol + 0.5 - fx) * resolution_m
+    dy = (drow + 0.5 - fy) * resolution_m
+    rng = np.hypot(dx, dy)
+    keep = rng <= radius_m
+    dcol, drow, rng = dcol[keep], drow[keep], rng[keep]
+    bearing = np.arctan2(dy[keep], dx[keep])
+    bearing = np.where(bearing >= math.pi, bearing - TWO_PI, bearing)
+    twin = np.where(bearing >= 0.0, bearing - TWO_PI, bearing + TWO_PI)
+    ring_width = max(resolution_m, radius_m / 32.0)
+    ring = np.floor(rng / ring_width)
+    key = np.concatenate([ring * RING_STRIDE + bearing, ring * RING_STRIDE + twin]) + TWO_PI
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    n_cells = rng.shape[0]
+    position = np.empty(2 * n_cells, np.int64)
+    position[order] = np.arange(2 * n_cells)
+    n_rings = int(ring.max()) + 1
+    steps = np.arange(math.ceil(2 * TWO_PI / LUT_STEP_RAD) + 2) * LUT_STEP_RAD
+    queries = np.arange(n_rings)[:, None] * RING_STRIDE + steps[None, :]
+    lut = np.searchsorted(key, queries.ravel()).reshape(queries.shape)
+    dx_k, dy_k = dx[keep], dy[keep]
+    return PolarTable(
+        key=key,
+        range_m=np.concatenate([rng, rng])[order],
+        drow=np.concatenate([drow, drow])[order],
+        dcol=np.concatenate([dcol, dcol])[order],
+        dx_m=np.concatenate([dx_k, dx_k])[order],
+        dy_m=np.concatenate([dy_k, dy_k])[order],
+        ring_width_m=ring_width,
+        lut=lut.astype(np.int64).ravel(),
+        lut_cols=int(lut.shape[1]),
+        cell_pos=position[:n_cells],
+        twin_pos=position[n_cells:],
+        cell_drow=drow,
+        cell_dcol=dcol,
+    )
+
+
+def _bearing_steps(
+    table: PolarTable, lo_rad: FloatArray, hi_rad: FloatArray
+) -> tuple[IntArray, IntArray]:
+    """LUT columns of bearing intervals (``[-2π, 2π)`` angles, rounded to the LUT step)."""
+    last = table.lut_cols - 1
+    j_lo = np.clip(np.rint((lo_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
+    j_hi = np.clip(np.rint((hi_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
+    return j_lo, j_hi
+
+
+def _expand(start: IntArray, length: IntArray) -> IntArray:
+    """Concatenation of ``arange(start[i], start[i] + length[i])`` over i, without a loop."""
+    total = int(length.sum())
+    first = np.cumsum(length) - length
+    out: IntArray = np.arange(total) + np.repeat(start - first, length)
+    return out
+
+
+def _slice_pairs(
+    table: PolarTable,
+    ring_first: IntArray,
+    ring_count: IntArray,
+    j_lo: IntArray,
+    j_hi: IntArray,
+    need_reading: bool = True,
+) -> tuple[IntArray, IntArray]:
+    """All (reading, table entry) pairs of the slices ``ring in [first, first+count)`` x
+    ``bearing step in [j_lo, j_hi)`` of each reading; returns ``(reading_index, entry_index)``
+    (``reading_index`` empty when not ``need_reading``)."""
+    n = ring_count.shape[0]
+    n_rings = table.lut.shape[0] // table.lut_cols
+    ring_count = np.minimum(ring_count, np.maximum(n_rings - ring_first, 0))
+    total_slices = int(ring_count.sum())
+    empty = np.zeros(0, np.int64)
+    if total_slices == 0:
+        return empty, empty
+    slice_reading = np.repeat(np.arange(n), ring_count)
+    row0 = _expand(ring_first, ring_count) * table.lut_cols
+    start = table.lut[row0 + j_lo[slice_reading]]
+    length = table.lut[row0 + j_hi[slice_reading]] - start
+    entry = _expand(start, length)
+    reading = np.repeat(slice_reading, length) if need_reading else empty
+    return reading, entry
+
+
+def _wrap(angle: FloatArray) -> FloatArray:
+    """Angles to [-π, π)."""
+    out: FloatArray = (angle + math.pi) % TWO_PI - math.pi
+    return out
+
+
+def integrate(
+    grid: OccupancyGrid, readings: SonarReadings, params: SensorModelParams | None = None
+) -> int:
+    """Fuse ``readings`` into ``grid`` (growing it as needed); returns the number of cells
+    changed. See the module docstring for the method and the clamping order."""
+    p = SensorModelParams() if params is None else params
+    ok = (
+        np.isfinite(readings.x_m)
+        & np.isfinite(readings.y_m)
+        & np.isfinite(readings.yaw_rad)
+        & np.isfinite(readings.range_m)
+        & (readings.weight > 0.0)
+        & (readings.range_m >= 0.0)
+    )
+    if not ok.all():
+        readings = readings.select(ok)
+    if len(readings) == 0:
+        return 0
+    res = grid.resolution_m
+    radius = p.max_range_m + TABLE_MARGIN_M
+    grid.ensure_covers(
+        float(readings.x_m.min()) - radius - res,
+        float(readings.y_m.min()) - radius - res,
+        float(readings.x_m.max()) + radius + res,
+        float(readings.y_m.max()) + radius + res,
+    )
+    ncols = grid.shape[1]
+    ox, oy = grid.origin_xy_m
+    u = (readings.x_m - ox) / res
+    v = (readings.y_m - oy) / res
+    col = np.floor(u).astype(np.int64)
+    row = np.floor(v).astype(np.int64)
+    bins = subcell_bins(res)
+    bx = np.minimum(((u - col) * bins).astype(np.int64), bins - 1)
+    by = np.minimum(((v - row) * bins).astype(np.int64), bins - 1)
+    bucket = by * bins + bx
+
+    no_echo = readings.no_echo | (readings.range_m >= p.max_range_m)
+    z = readings.range_m
+    sd = sigma_d_m(z, p, res, readings.sigma_pose_m)
+    k = p.bump_half_width_sigmas
+    free_to = np.where(no_echo, p.no_echo_free_range_m, np.minimum(z - k * sd, radius))
+    yaw = _wrap(readings.yaw_rad)
+    cone = p.cone_half_width_rad
+    lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
+    if p.angular_model == "gaussian_2d":
+        r_near = np.maximum(z - k * sd, 0.5 * res)
+        cut = k * np.sqrt(p.sigma_theta_rad**2 + lat_var / (r_near * r_near))
+        # Margin for the table's sub-cell quantisation of the bearing.
+        cut = np.minimum(cone, cut + 0.5 * res / (bins * r_near))
+    else:
+        cut = np.full(len(readings), cone)
+    # Sensor position relative to its bucket centre (the table's origin), metres.
+    off_x = (col + (bx + 0.5) / bins - u) * res
+    off_y = (row + (by + 0.5) / bins - v) * res
+    base = row * ncols + col
+
+    acc = _Accumulator()
+    one_bucket = bool(bucket.min() == bucket.max())
+    for b in (int(bucket[0]),) if one_bucket else np.unique(bucket).tolist():
+        sel = slice(None) if one_bucket else np.flatnonzero(bucket == b)
+        table = polar_table(res, radius, bins, b % bins, b // bins)
+        entry_off, cell_off = table.flat_offsets(ncols)
+        ring_w = table.ring_width_m
+        g_base, w, g_yaw = base[sel], readings.weight[sel], yaw[sel]
+        j_lo, j_hi = _bearing_steps(table, g_yaw - cone, g_yaw + cone)
+        # Free part. Rings that end below free_to are wholly free (summed with a difference
+        # array over the table: no per-pair work); the ring free_to falls in is masked.
+        f_to = free_to[sel]
+        n_full = np.floor(np.maximum(f_to, 0.0) / ring_w).astype(np.int64)
+        _free_full_rings(acc, table, cell_off, entry_off, g_base, w * p.l_miss, n_full, j_lo, j_hi)
+        ri, ei = _slice_pairs(table, n_full, (f_to > 0.0).astype(np.int64), j_lo, j_hi)
+        keep = table.range_m[ei] < f_to[ri]
+        ri, ei = ri[keep], ei[keep]
+        acc.add(entry_off[ei] + g_base[ri], p.l_miss * w[ri])
+        # Occupied bump: rings around z, a narrow bearing window, exact geometry.
+        zs, sds = z[sel], sd[sel]
+        lo_ring = np.floor(np.maximum(zs - k * sds - res, 0.0) / ring_w).astype(np.int64)
+        hi_ring = np.floor((zs + k * sds + res) / ring_w).astype(np.int64)
+        b_count = np.where(no_echo[sel], 0, hi_ring - lo_ring + 1)
+        g_cut = cut[sel]
+        bj_lo, bj_hi = _bearing_steps(table, g_yaw - g_cut, g_yaw + g_cut)
+        ri, ei = _slice_pairs(table, lo_ring, b_count, bj_lo, bj_hi + 1)
+        if ri.size == 0:
+            continue
+        dx = table.dx_m[ei] + off_x[sel][ri]
+        dy = table.dy_m[ei] + off_y[sel][ri]
+        th = _wrap(np.arctan2(dy, dx) - g_yaw[ri])
+        inside, inc = bump_increments(np.hypot(dx, dy), th, zs[ri], sds[ri], lat_var[sel][ri], p)
+        acc.add(entry_off[ei[inside]] + g_base[ri[inside]], inc * w[ri[inside]])
+
+    flat, inc_all = acc.summed()
+    if flat.size == 0:
+        return 0
+    apply_increments(grid.log_odds.reshape(-1), flat, inc_all, p)
+    grid.revision += 1
+    return int(flat.size)
+
+
+class _Accumulator:
+    """Collects (flat cell index, increment) parts; sums them per cell at the end."""
+
+    def __init__(self) -> None:
+        self.flat: list[IntArray] = []
+        self.inc: list[FloatArray] = []
+
+    def add(self, flat: IntArray, inc: FloatArray) -> None:
+        if flat.size:
+            self.flat.append(flat)
+            self.inc.append(inc)
+
+    def summed(self) -> tuple[IntArray, FloatArray]:
+        if not self.flat:
+            return np.zeros(0, np.int64), np.zeros(0, np.float64)
+        flat = np.concatenate(self.flat)
+        inc = np.concatenate(self.inc)
+        lo = int(flat.min())
+        total = np.bincount(flat - lo, weights=inc)
+        touched: IntArray = np.flatnonzero(total).astype(np.int64)
+        values: FloatArray = np.asarray(total[touched], np.float64)
+        return touched + lo, values
+
+
+def _free_full_rings(
+    acc: _Accumulator,
+    table: PolarTable,
+    cell_off: IntArray,
+    entry_off: IntArray,
+    base: IntArray,
+    increment: FloatArray,
+    n_full: IntArray,
+    j_lo: IntArray,
+    j_hi: IntArray,
+) -> None:
+    """Free increments over rings ``0 .. n_full-1`` of each reading's cone.
+
+    All readings from one sensor cell (a sweep from a standing robot): a difference array over
+    the table entries (each slice adds at its start, subtracts at its stop; a cumsum gives the
+    coverage), O(slices + table) instead of O(reading-cell pairs). Otherwise the pairs."""
+    n_slices = int(n_full.sum())
+    if n_slices == 0:
+        return
+    slice_reading = np.repeat(np.arange(n_full.shape[0]), n_full)
+    row0 = _expand(np.zeros_like(n_full), n_full) * table.lut_cols
+    start = table.lut[row0 + j_lo[slice_reading]]
+    stop = table.lut[row0 + j_hi[slice_reading]]
+    n_entries = table.key.shape[0]
+    if base.min() == base.max() and n_entries <= 2 * int((stop - start).sum()):
+        size = n_entries + 1
+        if increment.min() == increment.max():
+            diff = np.bincount(start, minlength=size) - np.bincount(stop, minlength=size)
+            cover = np.cumsum(diff) * float(increment[0])
+        else:
+            inc = increment[slice_reading]
+            diff = np.bincount(start, weights=inc, minlength=size)
+            cover = np.cumsum(diff - np.bincount(stop, weights=inc, minlength=size))
+        per_cell = cover[table.cell_pos] + cover[table.twin_pos]
+        nz = np.flatnonzero(per_cell)
+        acc.add(cell_off[nz] + base[0], per_cell[nz])
+        return
+    length = stop - start
+    entry = _expand(start, length)
+    reading = np.repeat(slice_reading, length)
+    acc.add(entry_off[entry] + base[reading], increment[reading])

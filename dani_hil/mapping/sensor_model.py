@@ -1,0 +1,251 @@
+"""Inverse sensor model of the sweeping sonar (paper §3.3, Fig. 6b, Eq. 5) and the log-odds update.
+
+Exact profile. For one reading with measured range ``z`` taken from the sensor pose
+``(x, y, yaw)``, a cell whose centre lies at range ``r`` and bearing ``θ`` off the beam axis
+gets the log-odds increment ``l_sensor(r, θ)`` (``l0 = 0``, the prior being p = 0.5):
+
+- Widths (all in metres, ``res`` the cell size, ``σp`` the pose uncertainty handed in)::
+
+      σd     = sqrt((sigma_d0_m + sigma_d_per_m * z)² + σp² + (res/2)²)
+      σθ(r)  = sqrt(sigma_theta_rad² + (σp² + (res/2)²) / r²)
+
+  The ``res/2`` terms stand for the cell's footprint, so a cell that the echo point falls in
+  always gets a sizeable share even when σd or r·σθ is much smaller than a cell.
+- Outside the cone (``|θ| > cone_half_width_rad``): 0 (untouched).
+- Free before the echo (``r < z - k σd``, ``k = bump_half_width_sigmas``):
+  ``l_miss = logit(p_miss)`` (p = 0.4 by default).
+- The occupied bump (``|r - z| <= k σd``, and for the 2-D model also ``|θ| <= k σθ(r)``):
+  ``p = 0.5 + (p_hit - 0.5) * confidence * G`` with
+  ``G = exp(-(r - z)² / (2 σd²) - θ² / (2 σθ(r)²))`` (Eq. 5, its θ term read with the factor 2;
+  the 1-D model of Eq. 6 drops the θ term, so the whole arc of the cone at range z is raised).
+  On the axis at ``r = z`` this is ``0.5 + 0.2 * 0.8 = 0.66`` by default (l ≈ 0.66).
+- Behind the bump (``r > z + k σd``): 0 (unknown stays unknown).
+- No echo / out of range: free (``l_miss``) over the cone up to ``no_echo_free_range_m``,
+  never occupied.
+- A reading's weight ``w`` (1, or ``outside_window_weight`` for servo angles outside the stable
+  window when ``outside_window == "downweight"``) multiplies its increments.
+
+Update (Algorithm 1): ``l += Σ w * l_sensor - l0`` for the cells in the field of view, then
+``l`` is clamped to ``[logit(p_clamp_min), logit(p_clamp_max)]`` (OctoMap's 0.12..0.97), so a
+cell that was occupied for a long time clears after ``misses_to_clear(params)`` free readings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dani_hil.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorModelParams:
+    """Parameters of the inverse sensor model and of the log-odds update (SI units)."""
+
+    max_range_m: float = 3.0
+    #: Half-width of the sonar cone (the PING))) cone is about ±20° wide in practice).
+    cone_half_width_rad: float = math.radians(15.0)
+    #: Angular σ of the echo direction (Eq. 5); the paper measured 0.7° at 1 m, which a 0.1 m
+    #: cell cannot resolve; the cell-footprint term in σθ(r) takes over there.
+    sigma_theta_rad: float = math.radians(1.0)
+    #: "gaussian_2d" = Eq. 5 (default); "range_1d" = the paper's 1-D model (Eq. 6).
+    angular_model: Literal["gaussian_2d", "range_1d"] = "gaussian_2d"
+    sigma_d0_m: float = 0.01
+    sigma_d_per_m: float = 0.01
+    confidence: float = 0.8
+    bump_half_width_sigmas: float = 2.0
+    p_hit: float = 0.7
+    p_miss: float = 0.4
+    p_clamp_min: float = 0.12
+    p_clamp_max: float = 0.97
+    no_echo_free_range_m: float = 2.5
+    #: Stable servo window (Fig. 5 of the paper: -20°..40°), servo angle relative to the mount.
+    servo_window_rad: tuple[float, float] = (math.radians(-20.0), math.radians(40.0))
+    outside_window: Literal["drop", "downweight"] = "drop"
+    outside_window_weight: float = 0.3
+
+    def __post_init__(self) -> None:
+        def bad(msg: str) -> ConfigError:
+            return ConfigError(f"SensorModelParams: {msg}")
+
+        if not self.max_range_m > 0:
+            raise bad(f"max_range_m must be > 0, got {self.max_range_m}")
+        if not 0 < self.cone_half_width_rad < math.pi / 2:
+            raise bad("cone_half_width_rad must be in (0, pi/2)")
+        if not self.sigma_theta_rad > 0:
+            raise bad("sigma_theta_rad must be > 0")
+        if self.angular_model not in ("gaussian_2d", "range_1d"):
+            raise bad(f"angular_model must be gaussian_2d or range_1d, got {self.angular_model!r}")
+        if self.sigma_d0_m < 0 or self.sigma_d_per_m < 0:
+            raise bad("sigma_d0_m and sigma_d_per_m must be >= 0")
+        if not 0 < self.confidence <= 1:
+            raise bad("confidence must be in (0, 1]")
+        if not self.bump_half_width_sigmas > 0:
+            raise bad("bump_half_width_sigmas must be > 0")
+        if not 0.5 < self.p_hit < 1:
+            raise bad("p_hit must be in (0.5, 1)")
+        if not 0 < self.p_miss < 0.5:
+            raise bad("p_miss must be in (0, 0.5)")
+        if not 0 < self.p_clamp_min < 0.5 < self.p_clamp_max < 1:
+            raise bad("need 0 < p_clamp_min < 0.5 < p_clamp_max < 1")
+        if not 0 <= self.no_echo_free_range_m <= self.max_range_m:
+            raise bad("no_echo_free_range_m must be in [0, max_range_m]")
+        lo, hi = self.servo_window_rad
+        if not lo < hi:
+            raise bad("servo_window_rad must be (low, high) with low < high")
+        if self.outside_window not in ("drop", "downweight"):
+            raise bad(f"outside_window must be drop or downweight, got {self.outside_window!r}")
+        if not 0 <= self.outside_window_weight <= 1:
+            raise bad("outside_window_weight must be in [0, 1]")
+
+    # -- derived constants --------------------------------------------------------------------
+    @property
+    def l_miss(self) -> float:
+        return math.log(self.p_miss / (1.0 - self.p_miss))
+
+    @property
+    def bump_amplitude(self) -> float:
+        """``(p_hit - 0.5) * confidence``: the bump's peak probability above 0.5."""
+        return (self.p_hit - 0.5) * self.confidence
+
+    @property
+    def clamp_log_odds(self) -> tuple[float, float]:
+        lo, hi = self.p_clamp_min, self.p_clamp_max
+        return (math.log(lo / (1.0 - lo)), math.log(hi / (1.0 - hi)))
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["servo_window_rad"] = list(self.servo_window_rad)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SensorModelParams:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"SensorModelParams: unknown field(s) {sorted(unknown)}")
+        values = dict(data)
+        if "servo_window_rad" in values:
+            lo, hi = values["servo_window_rad"]
+            values["servo_window_rad"] = (float(lo), float(hi))
+        return cls(**values)
+
+
+def sigma_d_m(
+    range_m: ArrayLike,
+    params: SensorModelParams,
+    resolution_m: float,
+    sigma_pose_m: ArrayLike = 0.0,
+) -> FloatArray:
+    """Effective σd of readings (growing with range and pose uncertainty, floored by the cell)."""
+    z = np.asarray(range_m, np.float64)
+    sp = np.asarray(sigma_pose_m, np.float64)
+    base = params.sigma_d0_m + params.sigma_d_per_m * z
+    out: FloatArray = np.sqrt(base * base + sp * sp + 0.25 * resolution_m * resolution_m)
+    return out
+
+
+def lateral_variance_m2(
+    params: SensorModelParams, resolution_m: float, sigma_pose_m: ArrayLike
+) -> FloatArray:
+    """The range-independent part of ``(r σθ(r))²``: pose uncertainty plus the cell footprint."""
+    sp = np.asarray(sigma_pose_m, np.float64)
+    out: FloatArray = sp * sp + 0.25 * resolution_m * resolution_m
+    return out
+
+
+def bump_increments(
+    r_m: FloatArray,
+    dtheta_rad: FloatArray,
+    z_m: FloatArray,
+    sigma_d: FloatArray,
+    lateral_var_m2: FloatArray,
+    params: SensorModelParams,
+) -> tuple[NDArray[np.bool_], FloatArray]:
+    """The occupied bump at cells ``(r, θ)`` of readings ``(z, σd, lateral variance)``.
+
+    Returns ``(inside, l)``: which cells get the bump (in the cone, ``|r - z| <= kσd`` and, for
+    the 2-D model, ``|θ| <= kσθ(r)``) and their ``l_sensor = logit(0.5 + a G)``."""
+    k = params.bump_half_width_sigmas
+    dr = r_m - z_m
+    expo_d = dr * dr / (2.0 * sigma_d * sigma_d)
+    inside = (np.abs(dtheta_rad) <= params.cone_half_width_rad) & (expo_d <= 0.5 * k * k)
+    if params.angular_model == "gaussian_2d":
+        st2 = params.sigma_theta_rad**2 + lateral_var_m2 / np.maximum(r_m * r_m, 1e-12)
+        expo_t = dtheta_rad * dtheta_rad / (2.0 * st2)
+        inside &= expo_t <= 0.5 * k * k
+        expo = expo_d[inside] + expo_t[inside]
+    else:
+        expo = expo_d[inside]
+    p = 0.5 + params.bump_amplitude * np.exp(-expo)
+    return inside, np.log(p / (1.0 - p))
+
+
+def inverse_sensor_log_odds(
+    r_m: ArrayLike,
+    dtheta_rad: ArrayLike,
+    range_m: float,
+    no_echo: bool,
+    params: SensorModelParams,
+    resolution_m: float,
+    sigma_pose_m: float = 0.0,
+) -> FloatArray:
+    """The exact profile of the module docstring for one reading, at cells ``(r, θ)``.
+
+    This is the definition; ``integrate`` evaluates the same formulas for many readings at
+    once (its free part on a polar table quantised to ``< res/16``)."""
+    r = np.asarray(r_m, np.float64)
+    th = np.asarray(dtheta_rad, np.float64)
+    r, th = np.broadcast_arrays(r, th)
+    in_cone = np.abs(th) <= params.cone_half_width_rad
+    out = np.zeros(r.shape, np.float64)
+    if no_echo or range_m >= params.max_range_m:
+        out[in_cone & (r < params.no_echo_free_range_m)] = params.l_miss
+        return out
+    sd = sigma_d_m(range_m, params, resolution_m, sigma_pose_m)
+    z = np.full(r.shape, float(range_m))
+    sdv = np.full(r.shape, float(sd))
+    lat = np.full(r.shape, float(lateral_variance_m2(params, resolution_m, sigma_pose_m)))
+    free = in_cone & (r < range_m - params.bump_half_width_sigmas * float(sd))
+    out[free] = params.l_miss
+    bump, values = bump_increments(r, th, z, sdv, lat, params)
+    out[bump] = values
+    return out
+
+
+def servo_window_weights(servo_rad: ArrayLike, params: SensorModelParams) -> FloatArray:
+    """Weight of each reading by its servo angle: 1 inside the stable window, else 0 ("drop")
+    or ``outside_window_weight`` ("downweight")."""
+    s = np.asarray(servo_rad, np.float64)
+    lo, hi = params.servo_window_rad
+    inside = (s >= lo) & (s <= hi)
+    outside = 0.0 if params.outside_window == "drop" else params.outside_window_weight
+    out: FloatArray = np.where(inside, 1.0, outside)
+    return out
+
+
+def misses_to_clear(params: SensorModelParams, to_probability: float = 0.5) -> int:
+    """How many full-weight free readings take a cell from the upper clamp to below
+    ``to_probability`` (0.5 = no longer occupied by Eq. 7)."""
+    hi = params.clamp_log_odds[1]
+    target = math.log(to_probability / (1.0 - to_probability))
+    return math.floor((hi - target) / -params.l_miss) + 1
+
+
+def apply_increments(
+    log_odds_flat: NDArray[np.float32],
+    index: NDArray[np.int64],
+    increment: FloatArray,
+    params: SensorModelParams,
+) -> None:
+    """Algorithm 1 for distinct cells: ``l[index] += increment``, then clamp those cells."""
+    lo, hi = params.clamp_log_odds
+    vals = log_odds_flat[index].astype(np.float64) + increment
+    np.clip(vals, lo, hi, out=vals)
+    log_odds_flat[index] = vals.astype(np.float32)
