@@ -333,4 +333,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "truth":
         return truth_main(args[1:])
+    if args and args[0] == "info":
+        from mock_device.info import main as info_main
+
+        return info_main(args[1:])
     return serve_main(args)

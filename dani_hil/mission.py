@@ -1,0 +1,837 @@
+"""The mission: connect, sweep-map standing still, then map, plan and drive until the goal.
+
+One loop for every URL (mock, serial port, ...)::
+
+    open_robot -> HELLO_ACK defaults (+ --config TOML) -> ARM, sweep config
+    -> static sweep (§4.1: one full servo pass with the robot stopped, fused in one batch)
+    -> every control period of DEVICE time:
+         telemetry (encoders -> PoseFilter; sonar readings buffered)
+         -> pose at each reading's own timestamp (pose history), mount + servo angle (Eq. 8)
+         -> map update (one batch per period)
+         -> plan (Navigator.step) -> safety checks -> wheel command (within the limits)
+    until REACHED, UNREACHABLE, STUCK, --max-time (device seconds), an error or Ctrl-C.
+
+Time. Everything is scheduled on the device's clock (``device_time_us`` of the readings), not on
+the host's: on the mock that is simulated time, so a run behaves the same at any rtf (the host
+only has to keep up). The control step runs when the newest encoder sample has passed the next
+deadline; if the host fell behind, missed periods are skipped, never run in a burst.
+
+Safety, in this order every period: the planner only offers steps that keep the robot's centre
+``radius + margin`` away from occupied cells; the commanded motion (one period of travel plus a
+stopping distance) is checked again with ``planning.motion_is_safe``; forward speed is zeroed
+while a recent sonar echo lies in front of the robot closer than ``stop_distance_m``; wheel
+speeds are clipped to the configured and the device's limit. On every way out (goal, error,
+KeyboardInterrupt, timeout) the wheels are zeroed and STOP is sent *before* anything else
+(``try/finally``); then the heartbeat stops, so the device's failsafe holds the robot too.
+
+Observers: ``Mission(..., on_progress=callback)`` calls ``callback(MissionProgress)`` (an
+immutable snapshot: state, exit reason, latest decision, pose and covariance, trajectory, map)
+from the mission's thread after the sweep and after every control step; ``Mission.progress()``
+returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
+are thread-safe. No printing here: the CLI prints, this module logs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from dani_hil.driver import (
+    CommandRefused,
+    Connected,
+    Disconnected,
+    EncoderReading,
+    Robot,
+    SonarReading,
+    StatusReport,
+    TruthPoseReport,
+    open_robot,
+)
+from dani_hil.errors import ConnectionError_, DaniHilError, LocalError, PoseUnavailable
+from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.integrate import SonarReadings, integrate
+from dani_hil.mapping.poses import sensor_pose
+from dani_hil.mapping.sensor_model import SensorModelParams, servo_window_weights
+from dani_hil.planning import (
+    Decision,
+    Navigator,
+    NavStatus,
+    PlannerParams,
+    TwistLimits,
+    heading_to_twist,
+    motion_is_safe,
+)
+from dani_hil.protocol.messages import Capability, ParamId, SonarStatus, StatusFlag
+from dani_hil.robot.config import RobotConfig, load_robot_config
+from dani_hil.robot.odometry import Pose2D
+from dani_hil.robot.pose_filter import PoseFilter
+
+log = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class MissionState(Enum):
+    CONNECTING = "connecting"
+    SWEEPING = "sweeping"  # the static sweep (§4.1)
+    NAVIGATING = "navigating"
+    PAUSED = "paused"
+    STOPPING = "stopping"
+    DONE = "done"
+
+
+class ExitReason(str, Enum):
+    """Why the mission ended (``summary.json``'s ``exit_reason`` is the value)."""
+
+    REACHED = "reached"
+    UNREACHABLE = "unreachable"
+    STUCK = "stuck"
+    MAX_TIME = "max_time"
+    INTERRUPTED = "interrupted"
+    ESTOP = "estop"
+    LINK_LOST = "link_lost"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """What the mission is asked to do and its knobs (SI units, device seconds)."""
+
+    goal_xy_m: tuple[float, float]
+    start_pose: Pose2D = Pose2D(0.0, 0.0, 0.0)
+    max_time_s: float | None = None
+    control_period_s: float = 0.1
+    max_speed_m_s: float = 0.2
+    # Safety: no forward motion while an echo within this range lies in the front sector.
+    stop_distance_m: float = 0.3
+    front_half_angle_rad: float = math.radians(20.0)
+    front_memory_s: float = 3.0  # echoes older than this (device time) no longer block
+    lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
+    resolution_m: float = 0.1
+    map_margin_m: float = 1.5  # initial grid covers start and goal with this margin
+    sweep_min_rad: float = math.radians(-90.0)
+    sweep_max_rad: float = math.radians(90.0)
+    sweep_step_rad: float = math.radians(3.0)
+    sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
+    # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
+    outside_window: str = "downweight"
+    outside_window_weight: float = 0.3
+    telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
+    wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
+    planner: PlannerParams = field(default_factory=PlannerParams)
+
+    def __post_init__(self) -> None:
+        for name in ("control_period_s", "max_speed_m_s", "resolution_m", "sweep_step_rad"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
+
+
+@dataclass(frozen=True)
+class TrajectoryRow:
+    t_s: float  # device seconds since the mission's first encoder sample
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class MissionProgress:
+    """An immutable snapshot for observers (TUI, logs)."""
+
+    state: MissionState
+    exit_reason: str  # "" while running
+    detail: str  # one line: the latest decision's reason, or the error
+    t_s: float  # device seconds since the start
+    pose: Pose2D | None
+    pose_cov: FloatArray | None  # 3x3, order x, y, yaw
+    truth: Pose2D | None
+    goal_xy_m: tuple[float, float]
+    decision: Decision | None
+    trajectory_xy_m: FloatArray  # (N, 2), estimated
+    map_probability: FloatArray | None
+    map_resolution_m: float
+    map_origin_xy_m: tuple[float, float]
+    map_revision: int
+    readings: int
+    collisions: int
+    wheel_cmd_rad_s: tuple[float, float]
+    status_flags: int
+    battery_v: float
+    last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None  # start, end, echo
+
+
+@dataclass
+class MissionResult:
+    """Everything the CLI needs to report and write once the motors are stopped."""
+
+    reached_goal: bool
+    exit_reason: str
+    detail: str
+    collisions: int
+    sim_time_s: float
+    wall_time_s: float
+    path_length_m: float
+    readings: int
+    grid: OccupancyGrid | None
+    trajectory: list[TrajectoryRow]
+    truth: list[TrajectoryRow]  # true poses (simulator only), same time base
+    final_pose: Pose2D | None
+    goal_xy_m: tuple[float, float]
+    config: RobotConfig | None
+    motors_stopped: bool
+    sim_truth: bool  # the device reported true poses (a simulator)
+    error: BaseException | None = None
+
+
+def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> SensorModelParams:
+    """The mapper's sensor model from the robot configuration (its [sonar_model] table).
+
+    The config's range noise is ``sigma_d_m + growth * (r - 1 m)``; the mapper's is
+    ``sigma_d0 + per_m * r``: the same line written from r = 0."""
+    model = config.sonar_model
+    lo_deg, hi_deg = model.stable_window_deg
+    return SensorModelParams(
+        max_range_m=model.max_range_m,
+        cone_half_width_rad=min(0.5 * model.beam_width_rad, math.radians(80.0)),
+        sigma_theta_rad=model.sigma_theta_rad,
+        sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
+        sigma_d_per_m=model.sigma_d_growth_m_per_m,
+        no_echo_free_range_m=min(2.5, model.max_range_m),
+        servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
+        outside_window="downweight" if settings.outside_window == "downweight" else "drop",
+        outside_window_weight=settings.outside_window_weight,
+    )
+
+
+def robot_config_for(robot: Robot, config_path: str | Path | None) -> RobotConfig:
+    """HELLO_ACK's values over the built-in defaults, then the TOML file (if any) over them."""
+    info = robot.info
+    base = RobotConfig()
+    if info is not None:
+        base = RobotConfig.from_device(
+            ticks_per_rev=info.ticks_per_rev,
+            wheel_radius_left_m=info.wheel_radius_left_m,
+            wheel_radius_right_m=info.wheel_radius_right_m,
+            half_wheelbase_m=info.half_wheelbase_m,
+            sonar_min_range_m=info.sonar_min_range_m,
+            sonar_max_range_m=info.sonar_max_range_m,
+            sonar_beam_width_rad=info.sonar_beam_width_rad,
+            base=base,
+        )
+    if config_path is None:
+        return base
+    return load_robot_config(config_path, base=base)
+
+
+_EVENT_TYPES = (
+    EncoderReading,
+    SonarReading,
+    StatusReport,
+    TruthPoseReport,
+    Connected,
+    Disconnected,
+    CommandRefused,
+)
+
+
+class _Stop(Exception):
+    """Internal: leave the loop with this reason."""
+
+    def __init__(self, reason: ExitReason, detail: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
+        self.detail = detail
+
+
+class Mission:
+    """One run to one goal. Build, then call :meth:`run` (blocking) in the thread that owns it.
+
+    ``url`` is opened with :func:`open_robot` unless ``robot`` is given (then the caller owns
+    and closes it). ``config_path`` is a robot TOML over the device's HELLO_ACK values."""
+
+    def __init__(
+        self,
+        url: str,
+        settings: MissionSettings,
+        *,
+        config_path: str | Path | None = None,
+        on_progress: Callable[[MissionProgress], None] | None = None,
+        robot: Robot | None = None,
+        connect_timeout_s: float = 20.0,
+    ) -> None:
+        self.url = url
+        self.settings = settings
+        self.config_path = config_path
+        self.on_progress = on_progress
+        self.connect_timeout_s = connect_timeout_s
+        self._given_robot = robot
+        self._lock = threading.Lock()
+        self._stop_request: tuple[ExitReason, str] | None = None
+        self._goal = settings.goal_xy_m
+        self._paused = False
+        self._progress: MissionProgress | None = None
+        # run state
+        self.robot: Robot | None = None
+        self.config: RobotConfig | None = None
+        self.grid: OccupancyGrid | None = None
+        self._filter: PoseFilter | None = None
+        self._model: SensorModelParams | None = None
+        self._navigator = Navigator(settings.planner)
+        self._state = MissionState.CONNECTING
+        self._decision: Decision | None = None
+        self._detail = ""
+        self._t0_us: int | None = None
+        self._t_now_s = 0.0
+        self._pending_sonar: list[SonarReading] = []
+        self._front_echoes: list[tuple[float, float, float]] = []  # (t_s, x_m, y_m) world
+        self._trajectory: list[TrajectoryRow] = []
+        self._truth: list[TrajectoryRow] = []
+        self._readings = 0
+        self._collisions = 0
+        self._flags = StatusFlag(0)
+        self._battery_v = math.nan
+        self._wheel_cmd = (0.0, 0.0)
+        self._last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None = None
+        self._last_encoder_wall = time.monotonic()
+        self._linked = True
+        self._last_rearm_s = -math.inf
+        self._rearms = 0
+        self._sweep_after_us = 0
+
+    # -- thread-safe controls ----------------------------------------------------------------
+    def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
+        """Ask the loop to stop the motors and end (from any thread)."""
+        with self._lock:
+            if self._stop_request is None:
+                self._stop_request = (reason, detail or "stop requested")
+
+    def set_goal(self, x_m: float, y_m: float) -> None:
+        with self._lock:
+            self._goal = (float(x_m), float(y_m))
+
+    def set_paused(self, paused: bool) -> None:
+        with self._lock:
+            self._paused = paused
+
+    @property
+    def paused(self) -> bool:
+        with self._lock:
+            return self._paused
+
+    def progress(self) -> MissionProgress | None:
+        with self._lock:
+            return self._progress
+
+    @property
+    def goal_xy_m(self) -> tuple[float, float]:
+        with self._lock:
+            return self._goal
+
+    # -- the run -----------------------------------------------------------------------------
+    def run(self) -> MissionResult:
+        """Run to the end; never raises for robot/link trouble (see ``MissionResult.error``),
+        but re-raises KeyboardInterrupt after the motors are stopped and the result is kept in
+        ``self.result``."""
+        wall_start = time.monotonic()
+        reason, detail, error = ExitReason.ERROR, "", None
+        motors_stopped = False
+        interrupted: BaseException | None = None
+        events: queue.Queue[object] | None = None
+        robot = self._given_robot
+        try:
+            try:
+                if robot is None:
+                    robot = open_robot(self.url, connect_timeout_s=self.connect_timeout_s)
+                self.robot = robot
+                self._prepare(robot)  # slow imports (filterpy) before telemetry queues up
+                events = robot.events(_EVENT_TYPES, maxsize=200_000)
+                robot.set_heartbeat(True)
+                self._setup(robot)
+                self._static_sweep(robot, events)
+                self._navigate(robot, events)
+            except _Stop as stop:
+                reason, detail = stop.reason, stop.detail
+            except KeyboardInterrupt as exc:
+                reason, detail, interrupted = ExitReason.INTERRUPTED, "interrupted (Ctrl-C)", exc
+            except ConnectionError_ as exc:
+                reason, detail, error = ExitReason.LINK_LOST, str(exc), exc
+            except DaniHilError as exc:
+                reason, detail, error = ExitReason.ERROR, str(exc), exc
+            except Exception as exc:  # a bug: still stop the robot, then report it
+                log.exception("mission failed")
+                reason, detail, error = ExitReason.ERROR, f"{type(exc).__name__}: {exc}", exc
+            finally:
+                self._state = MissionState.STOPPING
+                if robot is not None:
+                    motors_stopped = self._stop_motors(robot)
+        except KeyboardInterrupt as exc:  # a second Ctrl-C while stopping: stop again
+            if robot is not None:
+                motors_stopped = self._stop_motors(robot)
+            reason, detail, interrupted = ExitReason.INTERRUPTED, "interrupted (Ctrl-C)", exc
+        finally:
+            if robot is not None and self._given_robot is None:
+                robot.close()
+        self._state = MissionState.DONE
+        self._detail = detail
+        log.info("mission ended: %s (%s)", reason.value, detail)
+        result = self._result(reason, detail, error, motors_stopped, wall_start)
+        self.result = result
+        self._publish(reason.value)
+        if interrupted is not None:
+            raise interrupted
+        return result
+
+    def _stop_motors(self, robot: Robot) -> bool:
+        """Zero the wheels and STOP (acknowledged); heartbeat off. True when STOP was ACKed."""
+        ok = False
+        try:
+            robot.set_wheel_speeds(0.0, 0.0)
+        except DaniHilError as exc:
+            log.warning("zero wheel speeds failed: %s", exc)
+        try:
+            robot.stop()
+            ok = True
+        except DaniHilError as exc:
+            log.warning("STOP failed: %s (the device failsafe stops the motors)", exc)
+        self._wheel_cmd = (0.0, 0.0)
+        robot.set_heartbeat(False)
+        return ok
+
+    def _prepare(self, robot: Robot) -> None:
+        s = self.settings
+        self.config = robot_config_for(robot, self.config_path)
+        self._model = sensor_model_params(self.config, s)
+        self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
+        info = robot.info
+        if info is not None and info.rtf > 1.0 and info.capabilities & Capability.PARAMS:
+            # A simulator faster than real time: the failsafe's 250 ms of device time are only
+            # 250/rtf ms of host time, less than a host hiccup (GIL, GC). Keep it at >= 50 ms
+            # of host time; a real robot (rtf 1) keeps its own setting.
+            timeout_ms = max(250, math.ceil(50.0 * info.rtf))
+            set_to = robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, timeout_ms)
+            log.info("rtf %.3g: failsafe timeout set to %d ms of device time", info.rtf, set_to)
+
+    def _setup(self, robot: Robot) -> None:
+        s = self.settings
+        assert self.config is not None
+        goal = self.goal_xy_m
+        sx, sy = s.start_pose.x_m, s.start_pose.y_m
+        grid = OccupancyGrid.centered((sx, sy), 1.0, s.resolution_m)
+        m = s.map_margin_m
+        grid.ensure_covers(min(sx, goal[0]) - m, min(sy, goal[1]) - m,
+                           max(sx, goal[0]) + m, max(sy, goal[1]) + m)  # fmt: skip
+        self.grid = grid
+        robot.arm()
+        robot.set_wheel_speeds(0.0, 0.0)
+        robot.configure_sweep(
+            s.sweep_min_rad, s.sweep_max_rad, s.sweep_step_rad, self.config.sonar_model.sample_period_s
+        )
+        latest = robot.state.encoders
+        self._sweep_after_us = 0 if latest is None else latest.device_time_us
+        log.info("config: %s; goal %s; start %s", self.config.geometry, goal, s.start_pose)
+
+    # -- telemetry ---------------------------------------------------------------------------
+    def _device_s(self, device_time_us: int) -> float:
+        if self._t0_us is None:
+            self._t0_us = device_time_us
+        return (device_time_us - self._t0_us) * 1e-6
+
+    def _drain(self, robot: Robot, events: queue.Queue[object], wait_s: float) -> None:
+        """Handle every queued event (waiting up to ``wait_s`` real seconds for the first)."""
+        try:
+            event = events.get(timeout=wait_s)
+        except queue.Empty:
+            self._check_alive()
+            return
+        while True:
+            self._handle(robot, event)
+            try:
+                event = events.get_nowait()
+            except queue.Empty:
+                break
+        self._check_alive()
+
+    def _check_alive(self) -> None:
+        with self._lock:
+            request = self._stop_request
+        if request is not None:
+            raise _Stop(*request)
+        silent = time.monotonic() - self._last_encoder_wall
+        if silent > self.settings.telemetry_timeout_s:
+            what = "link lost" if not self._linked else "no encoder telemetry"
+            raise _Stop(ExitReason.LINK_LOST, f"{what} for {silent:.1f} s")
+
+    def _handle(self, robot: Robot, event: object) -> None:
+        if isinstance(event, EncoderReading):
+            self._last_encoder_wall = time.monotonic()
+            t = self._device_s(event.device_time_us)
+            assert self._filter is not None
+            pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
+            self._t_now_s = max(self._t_now_s, t)
+            self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
+        elif isinstance(event, SonarReading):
+            if self._t0_us is None:
+                return  # no time base yet: readings before the first encoder sample
+            self._readings += 1
+            self._pending_sonar.append(event)
+        elif isinstance(event, TruthPoseReport):
+            if self._t0_us is None:
+                return
+            t = self._device_s(event.device_time_us)
+            self._truth.append(TrajectoryRow(t, event.x_m, event.y_m, event.yaw_rad))
+        elif isinstance(event, StatusReport):
+            self._on_status(robot, event)
+        elif isinstance(event, Disconnected):
+            self._linked = False
+            log.warning("link lost: %s (driver reconnecting)", event.reason)
+        elif isinstance(event, Connected):
+            self._linked = True
+            if event.reconnect:
+                log.info("link back: re-arming")
+                self._rearm(robot, force=True)
+        elif isinstance(event, CommandRefused):
+            log.warning("device refused %s: %s", event.command, event.error)
+
+    def _on_status(self, robot: Robot, status: StatusReport) -> None:
+        flags = StatusFlag(status.flags)
+        if flags & StatusFlag.COLLISION and not self._flags & StatusFlag.COLLISION:
+            self._collisions += 1
+            log.warning("collision reported by the device (%d so far)", self._collisions)
+        self._flags = flags
+        self._battery_v = status.battery_v
+        if flags & StatusFlag.ESTOP:
+            if not self.settings.wait_on_estop:
+                raise _Stop(ExitReason.ESTOP, "the device's emergency stop is latched")
+            return
+        if flags & StatusFlag.FAILSAFE and self._state is MissionState.NAVIGATING:
+            # the host was late with a command/heartbeat (GIL, slow disk): re-arm and go on
+            self._rearm(robot)
+
+    def _rearm(self, robot: Robot, *, force: bool = False) -> None:
+        if not force and self._t_now_s - self._last_rearm_s < 0.5:
+            return
+        self._last_rearm_s = self._t_now_s
+        self._rearms += 1
+        log.warning("device failsafe latched: re-arming (%d)", self._rearms)
+        try:
+            robot.arm()
+        except DaniHilError as exc:
+            log.warning("re-arm failed: %s", exc)
+
+    # -- static sweep ------------------------------------------------------------------------
+    def _static_sweep(self, robot: Robot, events: queue.Queue[object]) -> None:
+        """One full servo pass with the robot stopped (§4.1), fused in one batch at the start
+        pose: the readings from one end of the sweep to the other, taken after SWEEP_CONFIG
+        (which restarts the sweep) was acknowledged."""
+        s = self.settings
+        self._state = MissionState.SWEEPING
+        self._publish("")
+        half_step = 0.5 * s.sweep_step_rad + 1e-3
+        collected: list[SonarReading] = []
+        first_end: str | None = None
+        while True:
+            self._drain(robot, events, 0.2)
+            for reading in self._pending_sonar:
+                if reading.device_time_us < self._sweep_after_us:
+                    continue
+                end = None
+                if reading.angle_rad <= s.sweep_min_rad + half_step:
+                    end = "min"
+                elif reading.angle_rad >= s.sweep_max_rad - half_step:
+                    end = "max"
+                if first_end is None:
+                    if end is None:
+                        continue
+                    first_end = end
+                collected.append(reading)
+                if end is not None and end != first_end:
+                    break
+            else:
+                self._pending_sonar.clear()
+                since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
+                if self._t0_us is not None and since_s > s.sweep_timeout_s:
+                    raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
+                continue
+            self._pending_sonar.clear()
+            break
+        log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
+        self._integrate(collected, static_pose=True)
+        log.info(
+            "static sweep: %d readings over %.2f .. %.2f s fused",
+            len(collected),
+            self._device_s(collected[0].device_time_us),
+            self._device_s(collected[-1].device_time_us),
+        )
+
+    # -- mapping -----------------------------------------------------------------------------
+    def _integrate(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
+        """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
+        assert self._filter is not None and self.grid is not None and self._model is not None
+        assert self.config is not None
+        if not readings:
+            return
+        t = np.array([self._device_s(r.device_time_us) for r in readings])
+        history = self._filter.history
+        if static_pose:
+            pose = np.array(self._filter.pose, dtype=np.float64)
+            means = np.broadcast_to(pose, (len(readings), 3))
+            covs = np.broadcast_to(self._filter.cov, (len(readings), 3, 3))
+        else:
+            means, covs = history.at(t)
+        servo = np.array([r.angle_rad for r in readings])
+        rng = np.array([r.range_m for r in readings])
+        no_echo = np.array([r.status != SonarStatus.OK for r in readings])
+        mount = self.config.sonar_mount
+        sx, sy, syaw = sensor_pose(
+            means[:, 0], means[:, 1], means[:, 2], servo,
+            mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
+        )  # fmt: skip
+        sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
+        weight = servo_window_weights(servo + mount.sonar_yaw_offset_rad, self._model)
+        batch = SonarReadings.from_arrays(sx, sy, syaw, rng, no_echo, sigma_pose, weight)
+        integrate(self.grid, batch, self._model)
+        # echoes for the front-stop check, in the world frame
+        front = (np.abs(servo) <= self.settings.front_half_angle_rad) & ~no_echo
+        for i in np.flatnonzero(front):
+            ex = sx[i] + rng[i] * math.cos(syaw[i])
+            ey = sy[i] + rng[i] * math.sin(syaw[i])
+            self._front_echoes.append((float(t[i]), float(ex), float(ey)))
+        last = len(readings) - 1
+        end_r = rng[last] if not no_echo[last] else self._model.max_range_m
+        self._last_beam = (
+            (float(sx[last]), float(sy[last])),
+            (float(sx[last] + end_r * math.cos(syaw[last])),
+             float(sy[last] + end_r * math.sin(syaw[last]))),
+            not bool(no_echo[last]),
+        )  # fmt: skip
+
+    def _take_covered_readings(self) -> list[SonarReading]:
+        """Pending readings the pose history already covers (the rest wait for encoders)."""
+        assert self._filter is not None
+        try:
+            oldest, newest = self._filter.history.span_s()
+        except PoseUnavailable:
+            return []
+        ready, waiting = [], []
+        for reading in self._pending_sonar:
+            t = self._device_s(reading.device_time_us)
+            if t <= newest:
+                if t >= oldest:
+                    ready.append(reading)
+            else:
+                waiting.append(reading)
+        self._pending_sonar = waiting
+        return ready
+
+    # -- navigation --------------------------------------------------------------------------
+    def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
+        s = self.settings
+        self._state = MissionState.NAVIGATING
+        next_control_s = self._t_now_s
+        while True:
+            self._drain(robot, events, 0.05)
+            if s.max_time_s is not None and self._t_now_s >= s.max_time_s:
+                raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.max_time_s:g} s reached")
+            if self._t_now_s < next_control_s:
+                continue
+            # skip missed periods rather than running them in a burst
+            periods = math.floor((self._t_now_s - next_control_s) / s.control_period_s) + 1
+            next_control_s += periods * s.control_period_s
+            self._control_step(robot)
+
+    def _control_step(self, robot: Robot) -> None:
+        assert self._filter is not None and self.grid is not None
+        self._integrate(self._take_covered_readings())
+        if self.paused or not self._linked or self._flags & StatusFlag.ESTOP:
+            self._state = MissionState.PAUSED
+            self._command(robot, 0.0, 0.0)
+            self._publish("")
+            return
+        self._state = MissionState.NAVIGATING
+        pose = self._filter.pose
+        goal = self.goal_xy_m
+        prob = self.grid.probability()
+        decision = self._navigator.step(
+            prob, self.grid.resolution_m, self.grid.origin_xy_m, tuple(pose), goal
+        )
+        self._decision = decision
+        self._detail = decision.reason
+        if decision.status is NavStatus.REACHED:
+            self._command(robot, 0.0, 0.0)
+            raise _Stop(ExitReason.REACHED, decision.reason)
+        if decision.status is NavStatus.UNREACHABLE:
+            raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
+        if decision.status is NavStatus.STUCK:
+            raise _Stop(ExitReason.STUCK, f"stuck: {decision.reason}")
+        assert decision.heading_rad is not None
+        v, omega = heading_to_twist(
+            pose.yaw_rad, decision.heading_rad, decision.distance_to_goal_m, self._twist_limits()
+        )
+        v = self._safe_speed(prob, pose, v)
+        left, right = self._wheels(v, omega)
+        self._command(robot, left, right)
+        self._publish("")
+
+    def _twist_limits(self) -> TwistLimits:
+        assert self.config is not None
+        limits = self.config.limits
+        return TwistLimits(
+            max_speed_m_s=min(self.settings.max_speed_m_s, limits.max_v_m_s),
+            max_turn_rate_rad_s=limits.max_omega_rad_s,
+            half_wheelbase_m=self.config.geometry.half_wheelbase_m,
+            wheel_radius_m=min(
+                self.config.geometry.wheel_radius_left_m, self.config.geometry.wheel_radius_right_m
+            ),
+            max_wheel_speed_rad_s=self._wheel_limit(),
+        )
+
+    def _wheel_limit(self) -> float:
+        assert self.config is not None and self.robot is not None
+        return min(self.config.limits.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s)
+
+    def _safe_speed(self, prob: FloatArray, pose: Pose2D, v: float) -> float:
+        """Forward speed after the two safety checks (map look-ahead, sonar front stop)."""
+        if v <= 0.0:
+            return v
+        assert self.grid is not None
+        s = self.settings
+        ahead = v * s.control_period_s + s.lookahead_stop_m
+        if not motion_is_safe(prob, self.grid.resolution_m, self.grid.origin_xy_m,
+                              (pose.x_m, pose.y_m), pose.yaw_rad, ahead, s.planner):  # fmt: skip
+            self._detail = "forward motion blocked by the map: turning only"
+            return 0.0
+        if self._front_blocked(pose):
+            self._detail = f"sonar echo closer than {s.stop_distance_m:g} m ahead: turning only"
+            return 0.0
+        return v
+
+    def _front_blocked(self, pose: Pose2D) -> bool:
+        s = self.settings
+        keep_after = self._t_now_s - s.front_memory_s
+        self._front_echoes = [e for e in self._front_echoes if e[0] >= keep_after]
+        if not self._front_echoes:
+            return False
+        assert self.config is not None
+        mount = self.config.sonar_mount
+        c, si = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        ox = pose.x_m + c * mount.sonar_offset_x_m - si * mount.sonar_offset_y_m
+        oy = pose.y_m + si * mount.sonar_offset_x_m + c * mount.sonar_offset_y_m
+        pts = np.array([(e[1], e[2]) for e in self._front_echoes])
+        dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
+        dist = np.hypot(dx, dy)
+        bearing = np.arctan2(dy, dx) - pose.yaw_rad
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        near = (dist < s.stop_distance_m) & (np.abs(bearing) <= s.front_half_angle_rad)
+        return bool(near.any())
+
+    def _wheels(self, v: float, omega: float) -> tuple[float, float]:
+        """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""
+        assert self.config is not None
+        g = self.config.geometry
+        left = (v - omega * g.half_wheelbase_m) / g.wheel_radius_left_m
+        right = (v + omega * g.half_wheelbase_m) / g.wheel_radius_right_m
+        limit = self._wheel_limit()
+        fastest = max(abs(left), abs(right))
+        if fastest > limit:
+            left, right = left * limit / fastest, right * limit / fastest
+        return left, right
+
+    def _command(self, robot: Robot, left: float, right: float) -> None:
+        try:
+            robot.set_wheel_speeds(left, right)
+        except ConnectionError_ as exc:
+            log.warning("wheel command not sent: %s", exc)
+            left = right = 0.0
+        self._wheel_cmd = (left, right)
+
+    # -- reporting ---------------------------------------------------------------------------
+    def _publish(self, exit_reason: str) -> None:
+        grid = self.grid
+        pose_cov = None
+        pose = None
+        if self._filter is not None and self._filter.t_s is not None:
+            pose, pose_cov = self._filter.pose, self._filter.cov
+        truth = self._truth[-1] if self._truth else None
+        traj = np.array([(r.x_m, r.y_m) for r in self._trajectory[::5]], dtype=np.float64)
+        progress = MissionProgress(
+            state=self._state,
+            exit_reason=exit_reason,
+            detail=self._detail,
+            t_s=self._t_now_s,
+            pose=pose,
+            pose_cov=pose_cov,
+            truth=None if truth is None else Pose2D(truth.x_m, truth.y_m, truth.yaw_rad),
+            goal_xy_m=self.goal_xy_m,
+            decision=self._decision,
+            trajectory_xy_m=traj.reshape(-1, 2),
+            map_probability=None if grid is None else grid.probability(),
+            map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
+            map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
+            map_revision=0 if grid is None else grid.revision,
+            readings=self._readings,
+            collisions=self._collisions,
+            wheel_cmd_rad_s=self._wheel_cmd,
+            status_flags=int(self._flags),
+            battery_v=self._battery_v,
+            last_beam=self._last_beam,
+        )
+        with self._lock:
+            self._progress = progress
+        if self.on_progress is not None:
+            try:
+                self.on_progress(progress)
+            except Exception:  # an observer must never stop the robot loop
+                log.exception("progress observer raised")
+
+    def _result(
+        self,
+        reason: ExitReason,
+        detail: str,
+        error: BaseException | None,
+        motors_stopped: bool,
+        wall_start: float,
+    ) -> MissionResult:
+        xy = np.array([(r.x_m, r.y_m) for r in self._trajectory]).reshape(-1, 2)
+        path = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+        final = None
+        if self._filter is not None and self._filter.t_s is not None:
+            final = self._filter.pose
+        sim_truth = bool(self._truth)
+        return MissionResult(
+            reached_goal=reason is ExitReason.REACHED,
+            exit_reason=reason.value,
+            detail=detail,
+            collisions=self._collisions,
+            sim_time_s=self._t_now_s,
+            wall_time_s=time.monotonic() - wall_start,
+            path_length_m=path,
+            readings=self._readings,
+            grid=self.grid,
+            trajectory=list(self._trajectory),
+            truth=list(self._truth),
+            final_pose=final,
+            goal_xy_m=self.goal_xy_m,
+            config=self.config,
+            motors_stopped=motors_stopped,
+            sim_truth=sim_truth,
+            error=error,
+        )
+
+
+def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:
+    """A copy of ``settings`` with some fields replaced (validated again)."""
+    return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
