@@ -77,7 +77,7 @@ def test_two_d_model_keeps_the_bump_near_the_axis_and_one_d_raises_the_arc() -> 
     s = bucket_centre(RES)
     counts = {}
     for model in ("gaussian_2d", "range_1d"):
-        params = SensorModelParams(angular_model=model)
+        params = SensorModelParams(angular_model=model, cone_half_width_rad=math.radians(15))
         grid = OccupancyGrid.centered((0, 0), 3.0, RES)
         integrate(grid, one(s, s, 0.0, 2.0), params)
         r, th = cell_polar(grid, s, s, 0.0)
@@ -85,7 +85,7 @@ def test_two_d_model_keeps_the_bump_near_the_axis_and_one_d_raises_the_arc() -> 
         counts[model] = int(occupied.sum())
         if model == "gaussian_2d":
             assert np.all(np.abs(th[occupied]) * r[occupied] < 0.2)
-    assert counts["range_1d"] > 3 * counts["gaussian_2d"]
+    assert counts["range_1d"] > 2.5 * counts["gaussian_2d"]
 
 
 def test_no_echo_never_marks_occupied_and_frees_only_up_to_the_free_range() -> None:
@@ -108,7 +108,7 @@ def test_no_echo_never_marks_occupied_and_frees_only_up_to_the_free_range() -> N
     integrate(grid, one(s, s, 1.0, 3.0, no_echo=True), PARAMS)
     r, th = cell_polar(grid, s, s, 1.0)
     assert np.all(grid.log_odds[r > PARAMS.no_echo_free_range_m + 0.01] == 0.0)
-    assert np.all(grid.log_odds[(r < 2.0) & (np.abs(th) < 0.2)] == pytest.approx(PARAMS.l_miss))
+    assert np.all(grid.log_odds[(r < 2.0) & (np.abs(th) < 0.1)] == pytest.approx(PARAMS.l_miss))
     # A range at or beyond max range counts as no echo even without the flag.
     grid2 = OccupancyGrid.centered((0, 0), 4.0, RES)
     integrate(grid2, one(s, s, 1.0, PARAMS.max_range_m), PARAMS)

@@ -49,8 +49,8 @@ class SensorModelParams:
     """Parameters of the inverse sensor model and of the log-odds update (SI units)."""
 
     max_range_m: float = 3.0
-    #: Half-width of the sonar cone (the PING))) cone is about ±20° wide in practice).
-    cone_half_width_rad: float = math.radians(15.0)
+    #: Half-width of the cone the sonar reports echoes from (the mock models a 15° full width).
+    cone_half_width_rad: float = math.radians(7.5)
     #: Angular σ of the echo direction (Eq. 5); the paper measured 0.7° at 1 m, which a 0.1 m
     #: cell cannot resolve; the cell-footprint term in σθ(r) takes over there.
     sigma_theta_rad: float = math.radians(1.0)
