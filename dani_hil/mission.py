@@ -41,7 +41,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -72,9 +72,9 @@ from dani_hil.planning import (
     heading_to_twist,
     motion_is_safe,
 )
-from dani_hil.protocol.messages import Capability, ParamId, SonarStatus, StatusFlag
+from dani_hil.protocol.messages import SonarStatus, StatusFlag
 from dani_hil.robot.config import RobotConfig, load_robot_config
-from dani_hil.robot.odometry import Pose2D
+from dani_hil.robot.odometry import ORIGIN, Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
 
 log = logging.getLogger(__name__)
@@ -91,7 +91,7 @@ class MissionState(Enum):
     DONE = "done"
 
 
-class ExitReason(str, Enum):
+class ExitReason(StrEnum):
     """Why the mission ended (``summary.json``'s ``exit_reason`` is the value)."""
 
     REACHED = "reached"
@@ -109,7 +109,7 @@ class MissionSettings:
     """What the mission is asked to do and its knobs (SI units, device seconds)."""
 
     goal_xy_m: tuple[float, float]
-    start_pose: Pose2D = Pose2D(0.0, 0.0, 0.0)
+    start_pose: Pose2D = ORIGIN
     max_time_s: float | None = None
     control_period_s: float = 0.1
     max_speed_m_s: float = 0.2
@@ -311,6 +311,7 @@ class Mission:
         self._last_rearm_s = -math.inf
         self._rearms = 0
         self._sweep_after_us = 0
+        self._failsafe_seen = False
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -347,7 +348,8 @@ class Mission:
         but re-raises KeyboardInterrupt after the motors are stopped and the result is kept in
         ``self.result``."""
         wall_start = time.monotonic()
-        reason, detail, error = ExitReason.ERROR, "", None
+        reason, detail = ExitReason.ERROR, ""
+        error: BaseException | None = None
         motors_stopped = False
         interrupted: BaseException | None = None
         events: queue.Queue[object] | None = None
@@ -362,6 +364,10 @@ class Mission:
                 robot.set_heartbeat(True)
                 self._setup(robot)
                 self._static_sweep(robot, events)
+                # From here on every control period's MOTOR_CMD is the only keep-alive: a host
+                # that falls behind (by the device's failsafe timeout) gets the robot braked.
+                robot.set_heartbeat(False)
+                self._rearm(robot, force=True)
                 self._navigate(robot, events)
             except _Stop as stop:
                 reason, detail = stop.reason, stop.detail
@@ -416,14 +422,6 @@ class Mission:
         self.config = robot_config_for(robot, self.config_path)
         self._model = sensor_model_params(self.config, s)
         self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
-        info = robot.info
-        if info is not None and info.rtf > 1.0 and info.capabilities & Capability.PARAMS:
-            # A simulator faster than real time: the failsafe's 250 ms of device time are only
-            # 250/rtf ms of host time, less than a host hiccup (GIL, GC). Keep it at >= 50 ms
-            # of host time; a real robot (rtf 1) keeps its own setting.
-            timeout_ms = max(250, math.ceil(50.0 * info.rtf))
-            set_to = robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, timeout_ms)
-            log.info("rtf %.3g: failsafe timeout set to %d ms of device time", info.rtf, set_to)
 
     def _setup(self, robot: Robot) -> None:
         s = self.settings
@@ -438,7 +436,10 @@ class Mission:
         robot.arm()
         robot.set_wheel_speeds(0.0, 0.0)
         robot.configure_sweep(
-            s.sweep_min_rad, s.sweep_max_rad, s.sweep_step_rad, self.config.sonar_model.sample_period_s
+            s.sweep_min_rad,
+            s.sweep_max_rad,
+            s.sweep_step_rad,
+            self.config.sonar_model.sample_period_s,
         )
         latest = robot.state.encoders
         self._sweep_after_us = 0 if latest is None else latest.device_time_us
@@ -504,7 +505,8 @@ class Mission:
                 log.info("link back: re-arming")
                 self._rearm(robot, force=True)
         elif isinstance(event, CommandRefused):
-            log.warning("device refused %s: %s", event.command, event.error)
+            log.debug("device refused %s: %s", event.command, event.error)
+            self._failsafe_seen = True  # NOT_ARMED / FAILSAFE_LATCHED: re-arm at the next step
 
     def _on_status(self, robot: Robot, status: StatusReport) -> None:
         flags = StatusFlag(status.flags)
@@ -517,16 +519,18 @@ class Mission:
             if not self.settings.wait_on_estop:
                 raise _Stop(ExitReason.ESTOP, "the device's emergency stop is latched")
             return
-        if flags & StatusFlag.FAILSAFE and self._state is MissionState.NAVIGATING:
-            # the host was late with a command/heartbeat (GIL, slow disk): re-arm and go on
-            self._rearm(robot)
+        if flags & StatusFlag.FAILSAFE:
+            self._failsafe_seen = True
 
     def _rearm(self, robot: Robot, *, force: bool = False) -> None:
-        if not force and self._t_now_s - self._last_rearm_s < 0.5:
+        """ARM again after the failsafe stopped the robot (the host was late with a command:
+        the robot braked, as it must; the next fresh command may move it again)."""
+        if not force and self._t_now_s - self._last_rearm_s < 0.3:
             return
         self._last_rearm_s = self._t_now_s
+        self._failsafe_seen = False
         self._rearms += 1
-        log.warning("device failsafe latched: re-arming (%d)", self._rearms)
+        log.info("device failsafe latched (host late): re-arming (%d)", self._rearms)
         try:
             robot.arm()
         except DaniHilError as exc:
@@ -562,7 +566,9 @@ class Mission:
                     break
             else:
                 self._pending_sonar.clear()
-                since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
+                since_s = self._t_now_s - self._device_s(
+                    max(self._sweep_after_us, self._t0_us or 0)
+                )
                 if self._t0_us is not None and since_s > s.sweep_timeout_s:
                     raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
                 continue
@@ -651,11 +657,15 @@ class Mission:
             # skip missed periods rather than running them in a burst
             periods = math.floor((self._t_now_s - next_control_s) / s.control_period_s) + 1
             next_control_s += periods * s.control_period_s
+            began = time.monotonic()
             self._control_step(robot)
+            log.debug("control step took %.1f ms", 1000 * (time.monotonic() - began))
 
     def _control_step(self, robot: Robot) -> None:
         assert self._filter is not None and self.grid is not None
         self._integrate(self._take_covered_readings())
+        if self._failsafe_seen and not self._flags & StatusFlag.ESTOP:
+            self._rearm(robot)
         if self.paused or not self._linked or self._flags & StatusFlag.ESTOP:
             self._state = MissionState.PAUSED
             self._command(robot, 0.0, 0.0)
@@ -666,7 +676,11 @@ class Mission:
         goal = self.goal_xy_m
         prob = self.grid.probability()
         decision = self._navigator.step(
-            prob, self.grid.resolution_m, self.grid.origin_xy_m, tuple(pose), goal
+            prob,
+            self.grid.resolution_m,
+            self.grid.origin_xy_m,
+            (pose.x_m, pose.y_m, pose.yaw_rad),
+            goal,
         )
         self._decision = decision
         self._detail = decision.reason
@@ -683,6 +697,11 @@ class Mission:
         )
         v = self._safe_speed(prob, pose, v)
         left, right = self._wheels(v, omega)
+        log.debug(
+            "t %.2f pose (%.2f, %.2f, %.0f deg) %s heading %.0f deg v %.2f w %.2f: %s",
+            self._t_now_s, pose.x_m, pose.y_m, math.degrees(pose.yaw_rad), decision.mode,
+            math.degrees(decision.heading_rad), v, omega, self._detail,
+        )  # fmt: skip
         self._command(robot, left, right)
         self._publish("")
 
@@ -701,7 +720,9 @@ class Mission:
 
     def _wheel_limit(self) -> float:
         assert self.config is not None and self.robot is not None
-        return min(self.config.limits.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s)
+        return min(
+            self.config.limits.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s
+        )
 
     def _safe_speed(self, prob: FloatArray, pose: Pose2D, v: float) -> float:
         """Forward speed after the two safety checks (map look-ahead, sonar front stop)."""
