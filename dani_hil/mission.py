@@ -69,6 +69,7 @@ from dani_hil.planning import (
     NavStatus,
     PlannerParams,
     TwistLimits,
+    UnknownPolicy,
     heading_to_twist,
     motion_is_safe,
 )
@@ -127,9 +128,18 @@ class MissionSettings:
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
     outside_window: str = "downweight"
     outside_window_weight: float = 0.3
+    # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
+    # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
+    # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
+    out_of_range_free_m: float = 2.5
+    no_echo_free_range_m: float = 1.0
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
-    planner: PlannerParams = field(default_factory=PlannerParams)
+    # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
+    known_space_only: bool = True
+    # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
+    # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
+    planner: PlannerParams = field(default_factory=lambda: PlannerParams(safety_margin_m=0.12))
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "max_speed_m_s", "resolution_m", "sweep_step_rad"):
@@ -210,11 +220,51 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
         sigma_theta_rad=model.sigma_theta_rad,
         sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
         sigma_d_per_m=model.sigma_d_growth_m_per_m,
-        no_echo_free_range_m=min(2.5, model.max_range_m),
+        no_echo_free_range_m=min(settings.out_of_range_free_m, model.max_range_m),
         servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
         outside_window="downweight" if settings.outside_window == "downweight" else "drop",
         outside_window_weight=settings.outside_window_weight,
     )
+
+
+def fuse_sonar(
+    grid: OccupancyGrid,
+    poses: FloatArray,
+    sigma_pose_m: FloatArray,
+    servo_rad: FloatArray,
+    range_m: FloatArray,
+    status: npt.NDArray[np.int_],
+    config: RobotConfig,
+    echo_model: SensorModelParams,
+    no_echo_model: SensorModelParams | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fuse sonar readings taken at robot ``poses`` (N, 3) into ``grid``; returns the sensor
+    poses (x, y, yaw arrays, Eq. 8 with the config's mount).
+
+    OK and OUT_OF_RANGE readings are one batch under ``echo_model`` (OUT_OF_RANGE as a free
+    cone to its ``no_echo_free_range_m``); NO_ECHO readings a second batch under
+    ``no_echo_model`` (skipped when None or its free range is 0)."""
+    mount = config.sonar_mount
+    sx, sy, syaw = sensor_pose(
+        poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
+        mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
+    )  # fmt: skip
+    weight = servo_window_weights(servo_rad + mount.sonar_yaw_offset_rad, echo_model)
+    silent = status == SonarStatus.NO_ECHO
+    echo = ~silent
+    if echo.any():
+        far = status[echo] != SonarStatus.OK
+        batch = SonarReadings.from_arrays(
+            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo]
+        )
+        integrate(grid, batch, echo_model)
+    if silent.any() and no_echo_model is not None and no_echo_model.no_echo_free_range_m > 0:
+        batch = SonarReadings.from_arrays(
+            sx[silent], sy[silent], syaw[silent], range_m[silent], True,
+            sigma_pose_m[silent], weight[silent],
+        )  # fmt: skip
+        integrate(grid, batch, no_echo_model)
+    return sx, sy, syaw
 
 
 def robot_config_for(robot: Robot, config_path: str | Path | None) -> RobotConfig:
@@ -290,7 +340,11 @@ class Mission:
         self.grid: OccupancyGrid | None = None
         self._filter: PoseFilter | None = None
         self._model: SensorModelParams | None = None
+        self._no_echo_model: SensorModelParams | None = None
         self._navigator = Navigator(settings.planner)
+        self._known_only = dataclasses.replace(
+            settings.planner, unknown_policy=UnknownPolicy.OBSTACLE
+        )
         self._state = MissionState.CONNECTING
         self._decision: Decision | None = None
         self._detail = ""
@@ -312,6 +366,7 @@ class Mission:
         self._rearms = 0
         self._sweep_after_us = 0
         self._failsafe_seen = False
+        self._footprint: set[tuple[int, int]] = set()  # lattice cells (x // res, y // res)
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -421,6 +476,9 @@ class Mission:
         s = self.settings
         self.config = robot_config_for(robot, self.config_path)
         self._model = sensor_model_params(self.config, s)
+        self._no_echo_model = dataclasses.replace(
+            self._model, no_echo_free_range_m=min(s.no_echo_free_range_m, self._model.max_range_m)
+        )
         self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
 
     def _setup(self, robot: Robot) -> None:
@@ -600,16 +658,13 @@ class Mission:
             means, covs = history.at(t)
         servo = np.array([r.angle_rad for r in readings])
         rng = np.array([r.range_m for r in readings])
-        no_echo = np.array([r.status != SonarStatus.OK for r in readings])
-        mount = self.config.sonar_mount
-        sx, sy, syaw = sensor_pose(
-            means[:, 0], means[:, 1], means[:, 2], servo,
-            mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
-        )  # fmt: skip
+        status = np.array([int(r.status) for r in readings])
+        no_echo = status != SonarStatus.OK
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
-        weight = servo_window_weights(servo + mount.sonar_yaw_offset_rad, self._model)
-        batch = SonarReadings.from_arrays(sx, sy, syaw, rng, no_echo, sigma_pose, weight)
-        integrate(self.grid, batch, self._model)
+        sx, sy, syaw = fuse_sonar(
+            self.grid, means, sigma_pose, servo, rng, status, self.config, self._model,
+            self._no_echo_model,
+        )  # fmt: skip
         # echoes for the front-stop check, in the world frame
         front = (np.abs(servo) <= self.settings.front_half_angle_rad) & ~no_echo
         for i in np.flatnonzero(front):
@@ -731,14 +786,49 @@ class Mission:
         assert self.grid is not None
         s = self.settings
         ahead = v * s.control_period_s + s.lookahead_stop_m
-        if not motion_is_safe(prob, self.grid.resolution_m, self.grid.origin_xy_m,
-                              (pose.x_m, pose.y_m), pose.yaw_rad, ahead, s.planner):  # fmt: skip
+        xy = (pose.x_m, pose.y_m)
+        res, origin = self.grid.resolution_m, self.grid.origin_xy_m
+        if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, s.planner):
             self._detail = "forward motion blocked by the map: turning only"
+            return 0.0
+        if s.known_space_only and not motion_is_safe(
+            self._with_footprint(prob, pose), res, origin, xy, pose.yaw_rad, ahead, self._known_only
+        ):
+            # The planner treats unknown cells as free (it must, to leave the first sweep's
+            # fan); the wheels only drive where the sonar has seen free space: a wall that was
+            # never echoed (specular, or not yet swept) is never driven into.
+            self._detail = "space ahead not yet seen free: turning/waiting for the sweep"
             return 0.0
         if self._front_blocked(pose):
             self._detail = f"sonar echo closer than {s.stop_distance_m:g} m ahead: turning only"
             return 0.0
         return v
+
+    def _with_footprint(self, prob: FloatArray, pose: Pose2D) -> FloatArray:
+        """``prob`` with the unknown cells the robot's body has covered marked free (it stood
+        there): the known-space check's view of the map, never fused into the map itself."""
+        assert self.grid is not None
+        res = self.grid.resolution_m
+        radius = self.settings.planner.robot_radius_m
+        n = math.ceil(radius / res) + 1
+        ci, cj = math.floor(pose.x_m / res), math.floor(pose.y_m / res)
+        for di in range(-n, n + 1):
+            for dj in range(-n, n + 1):
+                cx, cy = (ci + di + 0.5) * res, (cj + dj + 0.5) * res
+                if math.hypot(cx - pose.x_m, cy - pose.y_m) <= radius:
+                    self._footprint.add((ci + di, cj + dj))
+        cells = np.array(sorted(self._footprint), dtype=np.int64).reshape(-1, 2)
+        ox, oy = self.grid.origin_xy_m
+        col = cells[:, 0] - round(ox / res)
+        row = cells[:, 1] - round(oy / res)
+        rows, cols = prob.shape
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        row, col = row[inside], col[inside]
+        out = prob.copy()
+        band = self.settings.planner.unknown_band
+        unknown = np.abs(out[row, col] - 0.5) <= band
+        out[row[unknown], col[unknown]] = 0.5 - 2 * band - 0.05
+        return out
 
     def _front_blocked(self, pose: Pose2D) -> bool:
         s = self.settings
