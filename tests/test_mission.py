@@ -1,0 +1,235 @@
+"""The mission end to end: ``dani-hil run`` and ``Mission`` against the mock on a real pty.
+
+Every test spawns the real mock device (``python -m mock_device``) at a high real-time factor;
+the CLI tests run ``dani-hil run`` as a subprocess like a user would.
+"""
+
+from __future__ import annotations
+
+import _thread
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
+from dani_hil.mission import ExitReason, Mission, MissionSettings, MissionState
+from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
+from dani_hil.protocol.messages import StatusFlag
+from dani_hil.robot.odometry import Pose2D
+
+HERE = Path(__file__).parent
+SCENES = HERE / "scenes"
+CALIBRATED = SCENES / "mock-true-geometry.toml"
+DIVIDED = SCENES / "divided.toml"
+RTF = 10
+PAPER_1_START = Pose2D(0.5, 2.0, 0.0)
+PAPER_1_GOAL = (5.5, 2.0)
+
+
+def run_cli(*args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "dani_hil.cli.main", "run", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        stdin=subprocess.DEVNULL,
+        check=False,
+    )
+
+
+def last_json(text: str) -> dict[str, object]:
+    result: dict[str, object] = json.loads(text.strip().splitlines()[-1])
+    return result
+
+
+# -- a whole mission ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def paper1(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[subprocess.CompletedProcess[str], Path]:
+    out = tmp_path_factory.mktemp("paper1")
+    url = f"mock:paper-1?seed=1&rtf={RTF}"
+    done = run_cli("--port", url, "--headless", "--out", str(out), "--config", str(CALIBRATED),
+                   "--max-time", "200")  # fmt: skip
+    return done, out
+
+
+def test_paper1_reaches_the_goal_without_collision(
+    paper1: tuple[subprocess.CompletedProcess[str], Path],
+) -> None:
+    done, _out = paper1
+    assert done.returncode == 0, done.stderr
+    summary = last_json(done.stdout)
+    assert summary["reached_goal"] is True
+    assert summary["exit_reason"] == "reached"
+    assert summary["collisions"] == 0
+    assert isinstance(summary["readings"], int) and summary["readings"] > 61  # sweep + motion
+    assert 4.5 < float(str(summary["path_length_m"])) < 7.0  # start to goal is 5 m
+
+
+def test_paper1_writes_every_file_with_the_exact_summary_keys(
+    paper1: tuple[subprocess.CompletedProcess[str], Path],
+) -> None:
+    done, out = paper1
+    for name in ("map.pgm", "map.yaml", "map.npz", "map.png", "trajectory.csv", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary == last_json(done.stdout)
+    assert set(summary) == {*SUMMARY_KEYS, "map"}
+    assert set(summary["map"]) == set(MAP_KEYS)
+    assert isinstance(summary["collisions"], int) and isinstance(summary["readings"], int)
+    assert summary["sim_time_s"] > 0 and summary["wall_time_s"] > 0
+    # the map is scored against the scene's truth, with the same code as `dani-hil map eval`
+    truth = subprocess.run(
+        [sys.executable, "-m", "mock_device", "truth", "paper-1", "--resolution", "0.1",
+         "--out", str(out / "truth")], capture_output=True, text=True, check=True, timeout=60,
+    )  # fmt: skip
+    assert truth.returncode == 0
+    evaluated = subprocess.run(
+        [sys.executable, "-m", "dani_hil.cli.main", "map", "eval", str(out / "map.npz"),
+         "--truth", str(out / "truth" / "truth.yaml")], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    scores = json.loads(evaluated.stdout)
+    for key in MAP_KEYS:
+        assert summary["map"][key] == scores[key], key
+    assert summary["map"]["occupied_f1"] >= 0.8
+    # trajectory: estimated and true pose (simulator), device time from 0
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == "t_s,x_m,y_m,yaw_rad,true_x_m,true_y_m,true_yaw_rad"
+    first, last = lines[1].split(","), lines[-1].split(",")
+    assert float(first[0]) == 0.0 and float(first[1]) == pytest.approx(0.5)
+    assert math.dist(map(float, last[1:3]), map(float, last[4:6])) < 0.3
+    assert math.dist(map(float, last[1:3]), PAPER_1_GOAL) <= 0.1 + 1e-6
+
+
+# -- every exit path stops the motors ----------------------------------------------------------
+
+
+def assert_stays_still(robot: Robot) -> None:
+    """Encoder counts do not change and STATUS says not MOVING (1 s of device time)."""
+    queue = robot.events([EncoderReading, StatusReport])
+    time.sleep(0.5 / RTF + 0.1)  # braking, and telemetry already on its way
+    while not queue.empty():
+        queue.get_nowait()
+    time.sleep(1.0 / RTF + 0.2)
+    ticks, moving = set(), []
+    while not queue.empty():
+        event = queue.get_nowait()
+        if isinstance(event, EncoderReading):
+            ticks.add((event.left_ticks, event.right_ticks))
+        else:
+            moving.append(bool(event.flags & StatusFlag.MOVING))
+    assert len(ticks) == 1, f"wheels still turning: {sorted(ticks)[:3]}..."
+    assert moving and not any(moving)
+
+
+def paper1_settings(**changes: object) -> MissionSettings:
+    return MissionSettings(goal_xy_m=PAPER_1_GOAL, start_pose=PAPER_1_START, **changes)  # type: ignore[arg-type]
+
+
+def test_max_time_stops_the_motors() -> None:
+    with open_robot(f"mock:paper-1?rtf={RTF}") as robot:
+        mission = Mission(robot.endpoint.description, paper1_settings(max_time_s=9.0), robot=robot)
+        result = mission.run()
+        assert result.exit_reason == ExitReason.MAX_TIME
+        assert result.motors_stopped and not result.reached_goal
+        assert 9.0 <= result.sim_time_s < 12.0
+        assert result.path_length_m > 0.1  # it was driving when the time ran out
+        assert_stays_still(robot)
+
+
+def test_ctrl_c_stops_the_motors() -> None:
+    with open_robot(f"mock:paper-1?rtf={RTF}") as robot:
+        mission = Mission(robot.endpoint.description, paper1_settings(max_time_s=60.0), robot=robot)
+
+        def interrupt_when_driving() -> None:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                progress = mission.progress()
+                moving = progress is not None and any(progress.wheel_cmd_rad_s)
+                if moving and progress is not None and progress.state is MissionState.NAVIGATING:
+                    _thread.interrupt_main()
+                    return
+                time.sleep(0.01)
+
+        threading.Thread(target=interrupt_when_driving, daemon=True).start()
+        with pytest.raises(KeyboardInterrupt):
+            mission.run()
+        assert mission.result.exit_reason == ExitReason.INTERRUPTED
+        assert mission.result.motors_stopped
+        assert_stays_still(robot)
+
+
+def test_sigint_on_the_cli_writes_the_summary_and_exits_130(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dani_hil.cli.main", "run", "--port", f"mock:paper-1?rtf={RTF}",
+         "--headless", "--out", str(tmp_path), "-v"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 60
+        for line in proc.stderr:
+            if "static sweep" in line or time.monotonic() > deadline:
+                break
+        time.sleep(0.3)  # driving now
+        os.kill(proc.pid, signal.SIGINT)
+        out, _err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    summary = last_json(out)
+    assert summary["exit_reason"] == "interrupted" and summary["reached_goal"] is False
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+# -- unreachable goal, bad arguments, no device --------------------------------------------------
+
+
+def test_unreachable_goal_exits_non_zero_and_says_so(tmp_path: Path) -> None:
+    # The goal lies in the face of the wall the static sweep sees head-on.
+    url = f"mock:{DIVIDED}?rtf={RTF}"
+    done = run_cli("--port", url, "--goal", "1.95,1.2", "--headless", "--config", str(CALIBRATED),
+                   "--max-time", "60", "--out", str(tmp_path))  # fmt: skip
+    assert done.returncode == 1, done.stderr
+    summary = last_json(done.stdout)
+    assert summary["exit_reason"] == "unreachable"
+    assert summary["reached_goal"] is False and summary["collisions"] == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        ((), "--port"),
+        (("--port", "mock:paper-1", "--goal", "1"), "--goal"),
+        (("--port", "mock:paper-1", "--start-pose", "1,2"), "--start-pose"),
+        (("--port", "mock:paper-1", "--max-time", "-3"), "--max-time"),
+        (("--port", "mock:no-such-scene"), "no-such-scene"),
+        (("--port", "/dev/ttyUSB9"), "--goal"),
+        (("--port", "mock:paper-1", "--config", "/nonexistent/robot.toml"), "robot.toml"),
+    ],
+)
+def test_bad_arguments_are_one_line_and_exit_2(args: tuple[str, ...], needle: str) -> None:
+    done = run_cli(*args, timeout_s=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], done.stderr
+    assert done.stdout == ""
+
+
+def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
+    done = run_cli("--port", str(tmp_path / "no-such-tty"), "--goal", "1,1", timeout_s=60)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "dani-hil run: error:" in lines[0], done.stderr
