@@ -69,7 +69,6 @@ from dani_hil.planning import (
     NavStatus,
     PlannerParams,
     TwistLimits,
-    UnknownPolicy,
     heading_to_twist,
     motion_is_safe,
 )
@@ -342,9 +341,6 @@ class Mission:
         self._model: SensorModelParams | None = None
         self._no_echo_model: SensorModelParams | None = None
         self._navigator = Navigator(settings.planner)
-        self._known_only = dataclasses.replace(
-            settings.planner, unknown_policy=UnknownPolicy.OBSTACLE
-        )
         self._state = MissionState.CONNECTING
         self._decision: Decision | None = None
         self._detail = ""
@@ -366,7 +362,6 @@ class Mission:
         self._rearms = 0
         self._sweep_after_us = 0
         self._failsafe_seen = False
-        self._footprint: set[tuple[int, int]] = set()  # lattice cells (x // res, y // res)
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -791,9 +786,7 @@ class Mission:
         if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, s.planner):
             self._detail = "forward motion blocked by the map: turning only"
             return 0.0
-        if s.known_space_only and not motion_is_safe(
-            self._with_footprint(prob, pose), res, origin, xy, pose.yaw_rad, ahead, self._known_only
-        ):
+        if s.known_space_only and self._unknown_ahead(prob, pose, ahead):
             # The planner treats unknown cells as free (it must, to leave the first sweep's
             # fan); the wheels only drive where the sonar has seen free space: a wall that was
             # never echoed (specular, or not yet swept) is never driven into.
@@ -804,31 +797,32 @@ class Mission:
             return 0.0
         return v
 
-    def _with_footprint(self, prob: FloatArray, pose: Pose2D) -> FloatArray:
-        """``prob`` with the unknown cells the robot's body has covered marked free (it stood
-        there): the known-space check's view of the map, never fused into the map itself."""
+    def _unknown_ahead(self, prob: FloatArray, pose: Pose2D, ahead_m: float) -> bool:
+        """True when a cell the body would drive into is still unknown: cells within radius +
+        margin of the look-ahead point and ahead of the body's centre line (forward offset >=
+        half the radius; what is beside or behind the robot it has already passed or stands on).
+        """
         assert self.grid is not None
+        planner = self.settings.planner
         res = self.grid.resolution_m
-        radius = self.settings.planner.robot_radius_m
-        n = math.ceil(radius / res) + 1
-        ci, cj = math.floor(pose.x_m / res), math.floor(pose.y_m / res)
-        for di in range(-n, n + 1):
-            for dj in range(-n, n + 1):
-                cx, cy = (ci + di + 0.5) * res, (cj + dj + 0.5) * res
-                if math.hypot(cx - pose.x_m, cy - pose.y_m) <= radius:
-                    self._footprint.add((ci + di, cj + dj))
-        cells = np.array(sorted(self._footprint), dtype=np.int64).reshape(-1, 2)
+        keep_out = planner.keep_out_m
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        ex, ey = pose.x_m + ahead_m * c, pose.y_m + ahead_m * s
         ox, oy = self.grid.origin_xy_m
-        col = cells[:, 0] - round(ox / res)
-        row = cells[:, 1] - round(oy / res)
         rows, cols = prob.shape
-        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-        row, col = row[inside], col[inside]
-        out = prob.copy()
-        band = self.settings.planner.unknown_band
-        unknown = np.abs(out[row, col] - 0.5) <= band
-        out[row[unknown], col[unknown]] = 0.5 - 2 * band - 0.05
-        return out
+        n = math.ceil(keep_out / res) + 1
+        r0, c0 = math.floor((ey - oy) / res), math.floor((ex - ox) / res)
+        r_lo, r_hi = max(r0 - n, 0), min(r0 + n + 1, rows)
+        c_lo, c_hi = max(c0 - n, 0), min(c0 + n + 1, cols)
+        if r_lo >= r_hi or c_lo >= c_hi:
+            return True  # off the map: unknown
+        rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
+        x = ox + (cc + 0.5) * res
+        y = oy + (rr + 0.5) * res
+        near = np.hypot(x - ex, y - ey) <= keep_out
+        forward = (x - pose.x_m) * c + (y - pose.y_m) * s >= 0.5 * planner.robot_radius_m
+        unknown = np.abs(prob[r_lo:r_hi, c_lo:c_hi] - 0.5) <= planner.unknown_band
+        return bool((near & forward & unknown).any())
 
     def _front_blocked(self, pose: Pose2D) -> bool:
         s = self.settings
