@@ -1,7 +1,59 @@
-# Portable C codec of the dani-hil protocol. `make test` builds and runs the C tests.
-.PHONY: all test clean
-all:
-test:
-	@echo "firmware_proto: no C codec yet"
+# Portable C codec of the dani-hil protocol.
+#   make              build/dani_proto_cli (decode/encode like `python -m dani_hil.protocol`)
+#                     and build/libdani_proto.so (for the Python ctypes tests)
+#   make test         C tests under -fsanitize=address,undefined, then a short fuzz run
+#                     when clang with libFuzzer is available (FUZZ_SECONDS, default 10)
+#   make fuzz         the fuzzer for FUZZ_SECONDS (scripts/fuzz_proto wraps this)
+CC ?= cc
+CLANG ?= clang
+STRICT = -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes
+SAN = -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+BUILD = build
+FUZZ_SECONDS ?= 10
+
+CODEC = c/dani_proto.c
+HOST = c/dani_json.c c/dani_msgs_table.c
+HEADERS = c/dani_proto.h c/dani_msgs.h c/dani_msgs_table.h c/dani_json.h
+
+.PHONY: all test fuzz fuzz-build clean
+all: $(BUILD)/dani_proto_cli $(BUILD)/libdani_proto.so
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/dani_proto_cli: c/dani_proto_cli.c $(CODEC) $(HOST) $(HEADERS) | $(BUILD)
+	$(CC) $(STRICT) -O2 -o $@ c/dani_proto_cli.c $(CODEC) $(HOST)
+
+$(BUILD)/libdani_proto.so: $(CODEC) $(HEADERS) | $(BUILD)
+	$(CC) $(STRICT) -O2 -fPIC -shared -o $@ $(CODEC)
+
+$(BUILD)/test_dani_proto: c/test_dani_proto.c $(CODEC) $(HOST) $(HEADERS) | $(BUILD)
+	$(CC) $(STRICT) -O1 -g $(SAN) -o $@ c/test_dani_proto.c $(CODEC) $(HOST)
+
+# The codec alone, as firmware would build it: no stdio, no malloc.
+$(BUILD)/dani_proto.o: $(CODEC) $(HEADERS) | $(BUILD)
+	$(CC) $(STRICT) -Os -ffreestanding -c -o $@ $(CODEC)
+
+test: all $(BUILD)/test_dani_proto $(BUILD)/dani_proto.o
+	$(BUILD)/test_dani_proto vectors
+	@if nm $(BUILD)/dani_proto.o | grep -E ' U (malloc|free|printf|fprintf|puts|fwrite|calloc)' ; then \
+		echo "codec must not use malloc or stdio"; exit 1; fi
+	@if $(BUILD)/fuzz_decoder -help=1 >/dev/null 2>&1 || $(MAKE) -s fuzz-build >/dev/null 2>&1; then \
+		$(MAKE) -s fuzz FUZZ_SECONDS=$(FUZZ_SECONDS); \
+	else echo "firmware_proto: clang/libFuzzer not available, fuzz run skipped"; fi
+
+fuzz-build: $(BUILD)/fuzz_decoder
+
+$(BUILD)/fuzz_decoder: c/fuzz_decoder.c $(CODEC) $(HOST) $(HEADERS) | $(BUILD)
+	$(CLANG) -std=c99 -Wall -Wextra -Werror -g -O1 -fsanitize=fuzzer,address,undefined \
+		-o $@ c/fuzz_decoder.c $(CODEC) $(HOST)
+
+fuzz: $(BUILD)/fuzz_decoder
+	mkdir -p $(BUILD)/corpus
+	$(BUILD)/fuzz_decoder -max_total_time=$(FUZZ_SECONDS) -max_len=512 -print_final_stats=0 \
+		-close_fd_mask=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus vectors/seeds 2>$(BUILD)/fuzz.log \
+		|| { tail -40 $(BUILD)/fuzz.log; exit 1; }
+	@grep -E '^#[0-9]+.*DONE' $(BUILD)/fuzz.log | tail -1 || true
+
 clean:
-	rm -rf build
+	rm -rf $(BUILD)

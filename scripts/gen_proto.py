@@ -31,6 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "firmware_proto" / "messages.toml"
 PY_OUT = ROOT / "dani_hil" / "protocol" / "messages.py"
 C_OUT = ROOT / "firmware_proto" / "c" / "dani_msgs.h"
+C_TABLE_H = ROOT / "firmware_proto" / "c" / "dani_msgs_table.h"
+C_TABLE_C = ROOT / "firmware_proto" / "c" / "dani_msgs_table.c"
 
 INT_TYPES: dict[str, tuple[str, int, int, int]] = {
     # type: (struct code, size, min, max)
@@ -468,6 +470,113 @@ def render_c(schema: Schema) -> str:
     return "\n".join(out)
 
 
+C_FIELD_TYPES = {
+    "u8": "DANI_T_U8",
+    "u16": "DANI_T_U16",
+    "u32": "DANI_T_U32",
+    "i8": "DANI_T_I8",
+    "i16": "DANI_T_I16",
+    "i32": "DANI_T_I32",
+}
+
+
+def render_c_table_h(schema: Schema) -> str:
+    return "\n".join(
+        [
+            "/* Field descriptors of every message, for host tools (CLI, tests) that handle",
+            " * messages generically; firmware does not need them.",
+            f" * {HEADER} */",
+            "#ifndef DANI_MSGS_TABLE_H",
+            "#define DANI_MSGS_TABLE_H",
+            "",
+            "#include <stdint.h>",
+            "",
+            "typedef enum dani_field_type {",
+            "    DANI_T_U8,",
+            "    DANI_T_U16,",
+            "    DANI_T_U32,",
+            "    DANI_T_I8,",
+            "    DANI_T_I16,",
+            "    DANI_T_I32,",
+            "    DANI_T_BYTES",
+            "} dani_field_type_t;",
+            "",
+            "typedef struct dani_field_desc {",
+            "    const char *name;",
+            "    dani_field_type_t type;",
+            "    uint8_t offset; /* in the payload */",
+            "    uint8_t size; /* bytes on the wire */",
+            "} dani_field_desc_t;",
+            "",
+            "typedef struct dani_msg_desc {",
+            "    uint8_t id;",
+            "    const char *name;",
+            "    uint8_t len; /* payload length */",
+            "    uint8_t n_fields;",
+            "    const dani_field_desc_t *fields; /* NULL when n_fields is 0 */",
+            "} dani_msg_desc_t;",
+            "",
+            f"#define DANI_MSG_COUNT {len(schema.messages)}u",
+            "extern const dani_msg_desc_t dani_msg_table[DANI_MSG_COUNT];",
+            "",
+            "/* The descriptor of a message id or name; NULL if unknown. */",
+            "const dani_msg_desc_t *dani_msg_by_id(uint8_t id);",
+            "const dani_msg_desc_t *dani_msg_by_name(const char *name);",
+            "",
+            "#endif /* DANI_MSGS_TABLE_H */",
+            "",
+        ]
+    )
+
+
+def render_c_table_c(schema: Schema) -> str:
+    out = [f"/* {HEADER} */", '#include "dani_msgs_table.h"', "", "#include <stddef.h>", ""]
+    out.append("#include <string.h>")
+    out.append("")
+    for m in schema.messages:
+        if not m.fields:
+            continue
+        out.append(f"static const dani_field_desc_t fields_{m.name.lower()}[] = {{")
+        offset = 0
+        for f in m.fields:
+            ctype = "DANI_T_BYTES" if f.is_bytes else C_FIELD_TYPES[f.type]
+            out.append(f'    {{"{f.name}", {ctype}, {offset}u, {f.size}u}},')
+            offset += f.size
+        out.append("};")
+    out.append("")
+    out.append("const dani_msg_desc_t dani_msg_table[DANI_MSG_COUNT] = {")
+    for m in schema.messages:
+        fields = f"fields_{m.name.lower()}" if m.fields else "NULL"
+        out.append(f'    {{{m.id}u, "{m.name}", {m.size}u, {len(m.fields)}u, {fields}}},')
+    out += [
+        "};",
+        "",
+        "const dani_msg_desc_t *dani_msg_by_id(uint8_t id)",
+        "{",
+        "    size_t i;",
+        "    for (i = 0; i < DANI_MSG_COUNT; i++) {",
+        "        if (dani_msg_table[i].id == id) {",
+        "            return &dani_msg_table[i];",
+        "        }",
+        "    }",
+        "    return NULL;",
+        "}",
+        "",
+        "const dani_msg_desc_t *dani_msg_by_name(const char *name)",
+        "{",
+        "    size_t i;",
+        "    for (i = 0; i < DANI_MSG_COUNT; i++) {",
+        "        if (strcmp(dani_msg_table[i].name, name) == 0) {",
+        "            return &dani_msg_table[i];",
+        "        }",
+        "    }",
+        "    return NULL;",
+        "}",
+        "",
+    ]
+    return "\n".join(out)
+
+
 def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
@@ -501,7 +610,12 @@ def format_python(text: str) -> str:
 
 
 def outputs(schema: Schema) -> dict[Path, str]:
-    return {PY_OUT: format_python(render_python(schema)), C_OUT: render_c(schema)}
+    return {
+        PY_OUT: format_python(render_python(schema)),
+        C_OUT: render_c(schema),
+        C_TABLE_H: render_c_table_h(schema),
+        C_TABLE_C: render_c_table_c(schema),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
