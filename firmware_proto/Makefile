@@ -4,6 +4,7 @@
 #   make test         C tests under -fsanitize=address,undefined, then a short fuzz run
 #                     when clang with libFuzzer is available (FUZZ_SECONDS, default 10)
 #   make fuzz         the fuzzer for FUZZ_SECONDS (scripts/fuzz_proto wraps this)
+#   make bench        build/bench_decoder (scripts/bench_protocol.py runs it)
 CC ?= cc
 CLANG ?= clang
 STRICT = -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes
@@ -15,7 +16,7 @@ CODEC = c/dani_proto.c
 HOST = c/dani_json.c c/dani_msgs_table.c
 HEADERS = c/dani_proto.h c/dani_msgs.h c/dani_msgs_table.h c/dani_json.h
 
-.PHONY: all test fuzz fuzz-build clean
+.PHONY: all bench test fuzz fuzz-build clean
 all: $(BUILD)/dani_proto_cli $(BUILD)/libdani_proto.so
 
 $(BUILD):
@@ -30,6 +31,9 @@ $(BUILD)/libdani_proto.so: $(CODEC) $(HEADERS) | $(BUILD)
 $(BUILD)/test_dani_proto: c/test_dani_proto.c $(CODEC) $(HOST) $(HEADERS) | $(BUILD)
 	$(CC) $(STRICT) -O1 -g $(SAN) -o $@ c/test_dani_proto.c $(CODEC) $(HOST)
 
+$(BUILD)/bench_decoder: c/bench_decoder.c $(CODEC) $(HEADERS) | $(BUILD)
+	$(CC) $(STRICT) -O2 -o $@ c/bench_decoder.c $(CODEC)
+
 # The codec alone, as firmware would build it: no stdio, no malloc.
 $(BUILD)/dani_proto.o: $(CODEC) $(HEADERS) | $(BUILD)
 	$(CC) $(STRICT) -Os -ffreestanding -c -o $@ $(CODEC)
@@ -41,6 +45,8 @@ test: all $(BUILD)/test_dani_proto $(BUILD)/dani_proto.o
 	@if $(BUILD)/fuzz_decoder -help=1 >/dev/null 2>&1 || $(MAKE) -s fuzz-build >/dev/null 2>&1; then \
 		$(MAKE) -s fuzz FUZZ_SECONDS=$(FUZZ_SECONDS); \
 	else echo "firmware_proto: clang/libFuzzer not available, fuzz run skipped"; fi
+
+bench: $(BUILD)/bench_decoder
 
 fuzz-build: $(BUILD)/fuzz_decoder
 

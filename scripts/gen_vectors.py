@@ -243,27 +243,38 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="write firmware_proto/vectors/*.vec")
     parser.add_argument("--check", action="store_true", help="exit 1 if the files are stale")
     args = parser.parse_args(argv)
-    files = {
-        VECTORS / "messages.vec": render("one frame per message", message_vectors()),
-        VECTORS / "hostile.vec": render("hostile streams", hostile_vectors()),
+    files: dict[Path, bytes] = {
+        VECTORS / "messages.vec": render("one frame per message", message_vectors()).encode(),
+        VECTORS / "hostile.vec": render("hostile streams", hostile_vectors()).encode(),
     }
+    # Seed corpus of the C fuzzer: every vector's stream, and two encoder JSON lines.
+    for vector in message_vectors() + hostile_vectors():
+        files[VECTORS / "seeds" / vector.name] = vector.stream
+    files[VECTORS / "seeds" / "json_frame"] = b"J" + message_vectors()[0].expect[0].encode()
+    files[VECTORS / "seeds" / "json_raw"] = b'J{"kind": "raw", "hex": "00ff"}'
+    extra = (
+        set((VECTORS / "seeds").glob("*")) - set(files) if (VECTORS / "seeds").exists() else set()
+    )
     for vector in message_vectors() + hostile_vectors():
         got = decode_all(vector.stream)
         if got != vector.expect:
             sys.stderr.write(f"gen_vectors: {vector.name}: decoder gives {got}\n")
             return 1
     assert set(BY_NAME)  # every message has vectors (checked by the tests)
-    stale = [p for p, text in files.items() if not p.exists() or p.read_text() != text]
+    stale = [p for p, data in files.items() if not p.exists() or p.read_bytes() != data]
     if args.check:
-        for p in stale:
+        for p in stale + sorted(extra):
             sys.stderr.write(f"gen_vectors: {p.relative_to(ROOT)} is stale\n")
-        return 1 if stale else 0
-    VECTORS.mkdir(parents=True, exist_ok=True)
+        return 1 if stale or extra else 0
+    (VECTORS / "seeds").mkdir(parents=True, exist_ok=True)
     for p in stale:
-        tmp = p.with_suffix(".tmp")
-        tmp.write_text(files[p])
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_bytes(files[p])
         tmp.replace(p)
         print(f"gen_vectors: wrote {p.relative_to(ROOT)}")
+    for p in sorted(extra):
+        p.unlink()
+        print(f"gen_vectors: removed {p.relative_to(ROOT)}")
     return 0
 
 
