@@ -77,3 +77,15 @@ def test_oversize_dropped_before_buffering() -> None:
     assert out == [BadFrame("oversize")]
     assert len(d._buf) <= MAX_ENCODED
     assert d.feed(b"\x00" + encode(m.Stop(), 1)) == [Frame(m.Stop(), 1)]
+
+
+def test_protocol_md_worked_example_is_true() -> None:
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "firmware_proto" / "PROTOCOL.md").read_text()
+    wire = encode(
+        m.Sonar(device_time_us=123456, servo_angle_cdeg=-4500, range_mm=1234, status=0), 7
+    )
+    assert f"on the wire:        {wire.hex(' ')}" in doc
+    assert f"CRC_EXTRA byte 0x{m.Sonar.CRC_EXTRA:02X}" in doc
+    assert "check value 0x29B1" in doc
