@@ -5,6 +5,7 @@
 the schema constants come from the generated ``messages`` module.
 """
 
+from dani_hil.protocol import messages
 from dani_hil.protocol.base import FieldSpec, Message, ParamSpec
 from dani_hil.protocol.framing import (
     BAD_REASONS,
@@ -17,27 +18,11 @@ from dani_hil.protocol.framing import (
     encode,
 )
 from dani_hil.protocol.messages import *  # noqa: F403 -- the generated message set
-from dani_hil.protocol.messages import (
-    BY_ID,
-    BY_NAME,
-    MAX_PAYLOAD,
-    MESSAGES,
-    PARAMS,
-    PROTOCOL_VERSION,
-    SCHEMA_HASH,
-)
 
 __all__ = [
     "BAD_REASONS",
-    "BY_ID",
-    "BY_NAME",
     "MAX_ENCODED",
     "MAX_FRAME",
-    "MAX_PAYLOAD",
-    "MESSAGES",
-    "PARAMS",
-    "PROTOCOL_VERSION",
-    "SCHEMA_HASH",
     "BadFrame",
     "Decoder",
     "DecoderStats",
@@ -46,4 +31,6 @@ __all__ = [
     "Message",
     "ParamSpec",
     "encode",
+    "messages",
 ]
+__all__ += messages.__all__
