@@ -91,8 +91,7 @@ def cobs_encode(data: bytes) -> bytes:
 def cobs_decode(data: bytes) -> bytes | None:
     """Decode one COBS block sequence (no zero bytes in it); None if it is malformed."""
     n = len(data)
-    code = data[0]
-    if code == n:  # the common no-zero case: one block
+    if data[0] == n:  # no zero in the frame: one block
         return data[1:]
     parts = []
     i = 0
@@ -172,11 +171,6 @@ def encode(message: Message, seq: int) -> bytes:
     return cobs_encode(body + crc.to_bytes(2, "little")) + DELIMITER
 
 
-def frame_crc(body: bytes, crc_extra: int) -> int:
-    """The CRC of a frame body (version..payload) for a message with ``crc_extra``."""
-    return crc_hqx(bytes([crc_extra]), crc_hqx(body, 0xFFFF))
-
-
 class Decoder:
     """Stream decoder: ``feed`` bytes, get Frame / BadFrame records in stream order."""
 
@@ -246,28 +240,11 @@ class Decoder:
                 bad["oversize"] += 1
                 append(BadFrame("oversize"))
                 continue
-            # COBS decode inline (hot path): one slice per zero byte in the frame.
-            if part[0] == n:
-                raw = part[1:]
-            else:
-                chunks = []
-                i = 0
-                ok = True
-                while i < n:
-                    code = part[i]
-                    j = i + code
-                    if j > n:
-                        ok = False
-                        break
-                    chunks.append(part[i + 1 : j])
-                    if code != 0xFF and j < n:
-                        chunks.append(b"\x00")
-                    i = j
-                if not ok:
-                    bad["cobs"] += 1
-                    append(BadFrame("cobs"))
-                    continue
-                raw = b"".join(chunks)
+            raw = part[1:] if part[0] == n else cobs_decode(part)  # no call for 1 block
+            if raw is None:
+                bad["cobs"] += 1
+                append(BadFrame("cobs"))
+                continue
             m = len(raw)
             if m < MIN_FRAME:
                 bad["too_short"] += 1
