@@ -42,6 +42,8 @@ test: all $(BUILD)/test_dani_proto $(BUILD)/dani_proto.o
 	$(BUILD)/test_dani_proto vectors
 	@if nm $(BUILD)/dani_proto.o | grep -E ' U (malloc|free|printf|fprintf|puts|fwrite|calloc)' ; then \
 		echo "codec must not use malloc or stdio"; exit 1; fi
+	@if nm $(BUILD)/dani_proto.o | grep -E ' [BbDdCG] ' ; then \
+		echo "codec must not have mutable globals"; exit 1; fi
 	@if $(BUILD)/fuzz_decoder -help=1 >/dev/null 2>&1 || $(MAKE) -s fuzz-build >/dev/null 2>&1; then \
 		$(MAKE) -s fuzz FUZZ_SECONDS=$(FUZZ_SECONDS); \
 	else echo "firmware_proto: clang/libFuzzer not available, fuzz run skipped"; fi

@@ -144,3 +144,18 @@ def test_c_cli_rejects_what_python_rejects(clib: CLib, line: str) -> None:
 def test_c_cli_bad_usage_exits_2(clib: CLib) -> None:
     result = subprocess.run([str(CLI)], capture_output=True, timeout=30, check=False)
     assert result.returncode == 2
+
+
+@given(framed, st.lists(st.integers(0, 10_000), min_size=1, max_size=3, unique=True))
+@settings(max_examples=150, derandomize=True)
+def test_c_library_never_accepts_flipped_frames_as_other_messages(
+    clib: CLib, frame: tuple[Message, int], positions: list[int]
+) -> None:
+    msg, seq = frame
+    wire = bytearray(encode(msg, seq))
+    for p in positions:
+        wire[(p // 8) % len(wire)] ^= 1 << (p % 8)
+    d = CDecoder(clib)
+    for event in d.feed(bytes(wire) + b"\x00") + d.finish():
+        if isinstance(event, Frame):
+            assert event == Frame(msg, seq)
