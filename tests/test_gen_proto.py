@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 import tomllib
@@ -36,11 +37,11 @@ def test_generated_module_matches_schema() -> None:
 
 
 def test_schema_hash_changes_with_a_field_type(tmp_path: Path) -> None:
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import gen_proto
-    finally:
-        sys.path.pop(0)
+    spec = importlib.util.spec_from_file_location("gen_proto", ROOT / "scripts" / "gen_proto.py")
+    assert spec is not None and spec.loader is not None
+    gen_proto = importlib.util.module_from_spec(spec)
+    sys.modules["gen_proto"] = gen_proto  # dataclasses look their module up while being built
+    spec.loader.exec_module(gen_proto)
     text = (ROOT / "firmware_proto" / "messages.toml").read_text()
     changed = text.replace('{ name = "range_mm", type = "u16"', '{ name = "range_mm", type = "u32"')
     assert changed != text
