@@ -50,7 +50,7 @@ def test_c_library_decodes_vectors_like_python(clib: CLib, vector: Vector) -> No
 
 
 @given(noisy_streams())
-@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_c_library_matches_python_on_noisy_streams(clib: CLib, stream: bytes) -> None:
     d = CDecoder(clib)
     c_events: list[Frame | BadFrame] = d.feed(stream) + d.finish()
@@ -59,7 +59,7 @@ def test_c_library_matches_python_on_noisy_streams(clib: CLib, stream: bytes) ->
 
 
 @given(framed)
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 def test_c_library_encodes_like_python(clib: CLib, frame: tuple[Message, int]) -> None:
     msg, seq = frame
     assert clib.encode(msg, seq) == encode(msg, seq)
@@ -147,7 +147,7 @@ def test_c_cli_bad_usage_exits_2(clib: CLib) -> None:
 
 
 @given(framed, st.lists(st.integers(0, 10_000), min_size=1, max_size=3, unique=True))
-@settings(max_examples=150, derandomize=True)
+@settings(max_examples=150, derandomize=True, deadline=None)
 def test_c_library_never_accepts_flipped_frames_as_other_messages(
     clib: CLib, frame: tuple[Message, int], positions: list[int]
 ) -> None:

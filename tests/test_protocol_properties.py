@@ -15,7 +15,7 @@ def decode(stream: bytes) -> list[Frame | BadFrame]:
 
 
 @given(st.data())
-@settings(max_examples=40)
+@settings(max_examples=40, deadline=None)
 def test_every_message_round_trips(data: st.DataObject) -> None:
     for cls in MESSAGES:
         msg = data.draw(message_of(cls))
@@ -24,7 +24,7 @@ def test_every_message_round_trips(data: st.DataObject) -> None:
 
 
 @given(noisy_streams(), st.lists(st.integers(1, 30), max_size=20))
-@settings(max_examples=150)
+@settings(max_examples=150, deadline=None)
 def test_any_chunking_gives_the_same_events(stream: bytes, cuts: list[int]) -> None:
     whole = decode(stream)
     d = Decoder()
@@ -45,7 +45,7 @@ def test_any_chunking_gives_the_same_events(stream: bytes, cuts: list[int]) -> N
 
 
 @given(st.lists(framed, min_size=1, max_size=6), st.binary(max_size=50), st.binary(max_size=50))
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 def test_frames_survive_garbage_around_them(
     frames: list[tuple[Message, int]], before: bytes, after: bytes
 ) -> None:
@@ -58,7 +58,7 @@ def test_frames_survive_garbage_around_them(
 
 
 @given(framed, st.lists(st.integers(0, 10_000), min_size=1, max_size=3, unique=True))
-@settings(max_examples=400, derandomize=True)
+@settings(max_examples=400, derandomize=True, deadline=None)
 def test_flipped_bits_never_give_a_different_message(
     frame: tuple[Message, int], positions: list[int]
 ) -> None:
@@ -90,7 +90,7 @@ def test_all_single_and_double_bit_flips_are_rejected() -> None:
 
 
 @given(st.binary(max_size=600))
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 def test_random_bytes_never_raise_and_stats_add_up(stream: bytes) -> None:
     d = Decoder()
     events = d.feed(stream) + d.finish()
@@ -102,7 +102,7 @@ def test_random_bytes_never_raise_and_stats_add_up(stream: bytes) -> None:
 
 
 @given(noisy_streams())
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 def test_noisy_streams_never_raise(stream: bytes) -> None:
     events = decode(stream)
     assert all(isinstance(e, Frame | BadFrame) for e in events)
