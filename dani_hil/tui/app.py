@@ -127,6 +127,12 @@ class DaniHilApp(App[int]):
         if self.stale_after_s is not None:
             self.set_interval(1.0, self._check_stale)
 
+    def on_unmount(self) -> None:
+        """However the app ends (q, ctrl+c, an error), the controller must stop the robot."""
+        if not self.quitting:
+            self.quitting = True
+            self.submit(Quit())
+
     def _run_controller(self) -> None:
         self.controller.run(self.sink)
 
