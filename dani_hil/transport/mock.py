@@ -19,7 +19,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import IO, Any
 from urllib.parse import parse_qsl, unquote
 
@@ -30,14 +30,18 @@ START_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 3.0
 
 
-def mock_command(url: str, link_path: str) -> list[str]:
-    """The argv that serves ``url`` (``mock:SCENE?key=value&flag``)."""
+DEFAULT_LAUNCHER = (sys.executable, "-m", "mock_device")
+
+
+def mock_command(url: str, link_path: str, launcher: Sequence[str] = DEFAULT_LAUNCHER) -> list[str]:
+    """The argv that serves ``url`` (``mock:SCENE?key=value&flag``); ``launcher`` is the
+    program that takes the mock's command line (tests wrap the mock to observe it)."""
     body = url.removeprefix("mock:").removeprefix("//")
     scene, _, query = body.partition("?")
     scene = unquote(scene)
     if not scene:
         raise ConfigError(f"{url}: no scene (expected mock:paper-1?seed=1&rtf=10)")
-    argv = [sys.executable, "-m", "mock_device", scene]
+    argv = [*launcher, scene]
     for key, value in parse_qsl(query, keep_blank_values=True):
         if not key.replace("_", "").replace("-", "").isalnum():
             raise ConfigError(f"{url}: bad option name {key!r}")
@@ -51,11 +55,19 @@ def mock_command(url: str, link_path: str) -> list[str]:
 class MockEndpoint:
     """A running mock device; connect() opens its --link path like any serial device."""
 
-    def __init__(self, url: str, *, start_timeout_s: float = START_TIMEOUT_S, **serial: Any):
+    def __init__(
+        self,
+        url: str,
+        *,
+        start_timeout_s: float = START_TIMEOUT_S,
+        launcher: Sequence[str] = DEFAULT_LAUNCHER,
+        **serial: Any,
+    ):
         self.url = url
+        self.argv = mock_command(url, "LINK", launcher)  # validates before anything starts
         self._dir = tempfile.mkdtemp(prefix="dani-hil-mock-")
         self.link_path = os.path.join(self._dir, "link")
-        self.argv = mock_command(url, self.link_path)
+        self.argv[-1] = self.link_path
         self._stderr_path = os.path.join(self._dir, "stderr.txt")
         self._stderr: IO[bytes] = open(self._stderr_path, "wb")  # noqa: SIM115 -- closed in close()
         self._lock = threading.Lock()

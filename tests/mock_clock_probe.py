@@ -1,0 +1,35 @@
+"""Runs the mock device and reports the real-time origin of its simulated clock on stderr.
+
+The mock's simulated time is ``(monotonic() - origin) * rtf`` and its device clock is
+``clock_offset + (1 + drift) * simulated time``; the origin is the one figure the mock does not
+print. This wrapper observes it through the public ``PtyServer.sim_time`` and writes
+``CLOCK_ORIGIN <monotonic seconds>`` once, so a test can compute the true device time of any
+host instant (CLOCK_MONOTONIC is shared by all processes on Linux).
+
+Usage: python tests/mock_clock_probe.py SCENE [mock options]  (same as python -m mock_device)
+"""
+
+from __future__ import annotations
+
+import sys
+
+from mock_device import cli, server
+
+_original = server.PtyServer.sim_time
+_reported = False
+
+
+def sim_time(self: server.PtyServer, now_real: float) -> float:
+    global _reported
+    sim = _original(self, now_real)
+    if not _reported:
+        _reported = True
+        sys.stderr.write(f"CLOCK_ORIGIN {now_real - sim / self.rtf!r}\n")
+        sys.stderr.flush()
+    return sim
+
+
+server.PtyServer.sim_time = sim_time  # type: ignore[method-assign]
+
+if __name__ == "__main__":
+    raise SystemExit(cli.main(sys.argv[1:]))

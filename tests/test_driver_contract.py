@@ -1,0 +1,275 @@
+"""The Robot API against the real mock device: over a pty, and over the same pty behind socat
+(pty <-> TCP) through socket://. Same tests, both transports."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from dani_hil.driver import (
+    CommandRefused,
+    Connected,
+    ConnectionState,
+    DeviceHeartbeat,
+    EncoderReading,
+    ListenerError,
+    Robot,
+    SonarReading,
+    StatusReport,
+    TruthPoseReport,
+    open_robot,
+)
+from dani_hil.errors import DeviceNack, LocalError
+from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
+from dani_hil.transport.mock import MockEndpoint
+
+# rtf 5: quick, yet the 250 ms device failsafe is still 50 ms of real time.
+MOCK_URL = "mock:paper-1?seed=1&rtf=5"
+
+
+def wait_for(predicate: Callable[[], Any], timeout_s: float = 5.0, what: str = "") -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.005)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what or predicate}")
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextlib.contextmanager
+def socat_bridge(pty_path: str) -> Iterator[str]:
+    """TCP server (socat) in front of the mock's pty; yields the socket:// URL."""
+    socat = shutil.which("socat")
+    if socat is None:
+        pytest.fail("socat is missing: scripts/ensure_tools installs it")
+    port = free_tcp_port()
+    proc = subprocess.Popen(
+        [socat, f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr", f"FILE:{pty_path},raw,echo=0"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+
+        def listening() -> bool:
+            with socket.socket() as s:
+                return s.connect_ex(("127.0.0.1", port)) == 0 or proc.poll() is not None
+
+        # A probe connection would be the one socat serves: wait for the listening socket via
+        # /proc instead of connecting.
+        def bound() -> bool:
+            with open("/proc/net/tcp") as f:
+                return any(f":{port:04X} " in line and " 0A " in line for line in f)
+
+        wait_for(lambda: bound() or proc.poll() is not None, 5.0, "socat to listen")
+        assert proc.poll() is None, "socat exited"
+        del listening
+        yield f"socket://127.0.0.1:{port}"
+    finally:
+        proc.terminate()
+        proc.wait(5)
+
+
+@pytest.fixture(scope="module", params=["pty", "socat"])
+def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
+    if request.param == "pty":
+        with open_robot(MOCK_URL) as r:
+            yield r
+        return
+    mock = MockEndpoint(MOCK_URL)
+    try:
+        with socat_bridge(mock.link_path) as url, open_robot(url) as r:
+            yield r
+    finally:
+        mock.close()
+
+
+class Collector:
+    """A listener that keeps every event (thread-safe enough: list.append)."""
+
+    def __init__(self) -> None:
+        self.events: list[Any] = []
+
+    def __call__(self, event: Any) -> None:
+        self.events.append(event)
+
+    def of(self, kind: type) -> list[Any]:
+        return [e for e in self.events if isinstance(e, kind)]
+
+
+@pytest.fixture
+def events(robot: Robot) -> Iterator[Collector]:
+    collector = Collector()
+    unsubscribe = robot.subscribe(collector)
+    yield collector
+    unsubscribe()
+
+
+def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
+    info = robot.info
+    assert info is not None
+    assert info.device_name.startswith("DaNI")
+    assert info.rtf == pytest.approx(5.0)
+    assert info.wheel_radius_left_m == pytest.approx(0.116)
+    assert info.half_wheelbase_m == pytest.approx(0.1778)
+    assert robot.geometry.wheel_radius_right_m == pytest.approx(0.116)
+    # The default speed limit is the device's MAX_WHEEL_SPEED_MRAD_S parameter.
+    assert robot.geometry.max_wheel_speed_rad_s == pytest.approx(
+        robot.get_param(ParamId.MAX_WHEEL_SPEED_MRAD_S) / 1000
+    )
+    assert robot.connection is ConnectionState.LINKED
+
+
+def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collector) -> None:
+    wait_for(lambda: events.of(SonarReading) and events.of(StatusReport), 5, "sonar and status")
+    for kind in (EncoderReading, SonarReading, StatusReport, TruthPoseReport):
+        event = events.of(kind)[-1]
+        # Stamped through the time sync: in the recent past, never in the future.
+        assert -0.005 < time.monotonic() - event.t_s < 1.0, kind
+    encoders = events.of(EncoderReading)
+    times = [e.t_s for e in encoders]
+    assert times == sorted(times)
+    # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms.
+    spacing = (times[-1] - times[0]) / (len(times) - 1)
+    assert spacing == pytest.approx(0.004, rel=0.05)
+    state = robot.state
+    assert state.encoders is not None and state.sonar is not None and state.status is not None
+    assert 0 <= state.sonar.range_m <= 3.0
+    assert math.radians(-91) <= state.sonar.angle_rad <= math.radians(91)
+
+
+def test_arm_drive_stop_and_encoders_move(robot: Robot, events: Collector) -> None:
+    robot.arm()
+    start = wait_for(lambda: robot.state.encoders, what="encoders")
+    with robot.controlling():
+        robot.drive(0.2, 0.0)
+        # 0.2 m/s for 0.3 s of real time (1.5 s device): ~0.3 m, ~600 ticks.
+        time.sleep(0.3)
+        moving = robot.state.encoders
+        assert moving is not None
+        assert moving.left_ticks - start.left_ticks > 100
+        assert moving.right_ticks - start.right_ticks > 100
+        status = wait_for(lambda: robot.state.status, what="status")
+        assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
+    time.sleep(0.1)
+    stopped = robot.state.encoders
+    time.sleep(0.1)
+    assert robot.state.encoders is not None and stopped is not None
+    assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+
+
+def test_estop_latches_and_motion_is_refused(robot: Robot, events: Collector) -> None:
+    robot.estop()
+    robot.set_wheel_speeds(1.0, 1.0)
+    refused = wait_for(lambda: events.of(CommandRefused), what="a NACK for MOTOR_CMD")[0]
+    assert refused.command == "MOTOR_CMD"
+    assert refused.error.code == ErrorCode.ESTOP_LATCHED
+    robot.arm()  # clears the latch
+    wait_for(
+        lambda: (s := robot.state.status) and s.flags & StatusFlag.ARMED, what="ARMED in STATUS"
+    )
+    robot.stop()
+
+
+def test_params_get_set_and_unknown(robot: Robot) -> None:
+    assert robot.set_param(ParamId.STATUS_RATE_HZ, 20) == 20
+    assert robot.get_param(ParamId.STATUS_RATE_HZ) == 20
+    assert robot.set_param(ParamId.STATUS_RATE_HZ, 10) == 10
+    with pytest.raises(DeviceNack) as info:
+        robot.get_param(999)
+    assert info.value.code == ErrorCode.UNKNOWN_PARAM
+
+
+def test_servo_hold_then_sweep_again(robot: Robot, events: Collector) -> None:
+    robot.hold_servo(math.radians(30))
+    time.sleep(0.3)
+    events.events.clear()
+    wait_for(lambda: len(events.of(SonarReading)) >= 3, what="sonar while holding")
+    assert all(
+        e.angle_rad == pytest.approx(math.radians(30), abs=1e-3) for e in events.of(SonarReading)
+    )
+    robot.configure_sweep(math.radians(-45), math.radians(45), math.radians(5), 0.08)
+    time.sleep(0.3)
+    events.events.clear()
+    wait_for(lambda: len(events.of(SonarReading)) >= 4, what="sonar while sweeping")
+    angles = {round(math.degrees(e.angle_rad)) for e in events.of(SonarReading)}
+    assert len(angles) >= 3
+    assert all(-46 <= a <= 46 for a in angles)
+
+
+def test_speeds_beyond_the_limit_are_refused_locally(robot: Robot, events: Collector) -> None:
+    limit = robot.geometry.max_wheel_speed_rad_s
+    sent_before = robot.health().link.tx_frames
+    with pytest.raises(LocalError, match="beyond the limit"):
+        robot.set_wheel_speeds(limit * 1.01, 0.0)
+    with pytest.raises(LocalError, match="beyond the limit"):
+        robot.drive(0.0, 1000.0)
+    with pytest.raises(LocalError):
+        robot.set_wheel_speeds(math.nan, 0.0)
+    assert robot.health().link.tx_frames - sent_before < 5  # only timers (sync) ran
+
+
+def test_listener_exceptions_become_events(robot: Robot, events: Collector) -> None:
+    def broken(event: Any) -> None:
+        raise RuntimeError("listener bug")
+
+    unsubscribe = robot.subscribe(broken, [EncoderReading])
+    try:
+        error = wait_for(lambda: events.of(ListenerError), what="ListenerError")[0]
+    finally:
+        unsubscribe()
+    assert isinstance(error.error, RuntimeError)
+    assert isinstance(error.event, EncoderReading)
+    assert "broken" in error.listener
+    assert robot.health().listener_errors >= 1
+
+
+def test_health_counts_traffic_and_device_counters(robot: Robot, events: Collector) -> None:
+    wait_for(lambda: events.of(DeviceHeartbeat), 3, "a device heartbeat")
+    time.sleep(0.3)
+    health = robot.health()
+    link = health.link
+    assert link.rx_frames > 100 and link.tx_frames > 0
+    assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf 5
+    assert link.bad_frames == {} and link.frames_lost == 0
+    assert link.command_rtt_median_s is not None and link.command_rtt_median_s < 0.05
+    assert link.timesync_offset_s is not None
+    assert link.last_heard_age_s is not None and link.last_heard_age_s < 0.1
+    assert link.device_heartbeat is not None and link.device_heartbeat.tx_frames > 0
+    assert health.connection is ConnectionState.LINKED
+
+
+def test_events_queue_for_another_thread(robot: Robot) -> None:
+    q = robot.events([SonarReading])
+    got = q.get(timeout=3)
+    assert isinstance(got, SonarReading)
+
+
+def test_close_stops_the_mock() -> None:
+    robot = open_robot(MOCK_URL)
+    endpoint = robot.endpoint
+    assert isinstance(endpoint, MockEndpoint)
+    process = endpoint.process
+    seen: list[Any] = []
+    robot.subscribe(seen.append)
+    robot.close()
+    assert process.poll() is not None
+    assert robot.connection is ConnectionState.CLOSED
+    assert any(getattr(e, "state", None) is ConnectionState.CLOSED for e in seen)
+    assert not any(isinstance(e, Connected) for e in seen)  # subscribed after linking
+    assert not any(t.is_alive() for t in robot._threads)
