@@ -137,3 +137,15 @@ def test_toml_writer_output_reads_back_identically() -> None:
         "key with space": {"v": 1e300},
     }
     assert tomllib.loads(tomlfile.dumps(data)) == data
+
+
+def test_flat_views_satisfy_the_drivers_drive_geometry() -> None:
+    from dani_hil.driver.info import wheel_speeds
+
+    config = device_config()
+    assert config.wheel_radius_left_m == 0.049 and config.half_wheelbase_m == 0.18
+    assert config.ticks_per_rev == 512
+    assert config.max_wheel_speed_rad_s == config.limits.max_wheel_speed_rad_s
+    assert config.sonar_offset_x_m == 0.0
+    left, right = wheel_speeds(config, 0.5, 0.0)
+    assert left == pytest.approx(0.5 / 0.049) and right == pytest.approx(0.5 / 0.051)

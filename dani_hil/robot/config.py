@@ -191,6 +191,40 @@ class RobotConfig:
     limits: Limits = field(default_factory=Limits)
     sonar_model: SonarModel = field(default_factory=SonarModel)
 
+    # Flat read-only views of the most used fields: RobotConfig then satisfies the driver's
+    # DriveGeometry protocol (open_robot(url, geometry=config)) and reads like the brief.
+    @property
+    def wheel_radius_left_m(self) -> float:
+        return self.geometry.wheel_radius_left_m
+
+    @property
+    def wheel_radius_right_m(self) -> float:
+        return self.geometry.wheel_radius_right_m
+
+    @property
+    def half_wheelbase_m(self) -> float:
+        return self.geometry.half_wheelbase_m
+
+    @property
+    def ticks_per_rev(self) -> int:
+        return self.geometry.ticks_per_rev
+
+    @property
+    def max_wheel_speed_rad_s(self) -> float:
+        return self.limits.max_wheel_speed_rad_s
+
+    @property
+    def sonar_offset_x_m(self) -> float:
+        return self.sonar_mount.sonar_offset_x_m
+
+    @property
+    def sonar_offset_y_m(self) -> float:
+        return self.sonar_mount.sonar_offset_y_m
+
+    @property
+    def sonar_yaw_offset_rad(self) -> float:
+        return self.sonar_mount.sonar_yaw_offset_rad
+
     @classmethod
     def from_device(
         cls,
