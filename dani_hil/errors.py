@@ -68,3 +68,7 @@ class HandshakeTimeout(LinkTimeout):
 
 class LinkLost(ConnectionError_):
     """An established link went away (port vanished, I/O error, device silent)."""
+
+
+class PoseUnavailable(LocalError, LookupError):
+    """A pose was asked for a time the pose history does not cover."""
