@@ -15,8 +15,11 @@ paper's Euclidean field plus detection and escape.
 ``plan_ms`` is the median wall time of one ``Navigator.step`` call over the whole run (occupancy
 thresholding, the EDT window, candidate evaluation, and the navigation function whenever it is
 built or reused); ``plan_ms_max`` its maximum; ``navfn_build_ms`` the time to build the navigation
-function of the whole grid once. ``grid_shortest_m`` is the 8-connected shortest path on the same
-free space (inflated by radius + margin); ``path_ratio`` = path_length_m / grid_shortest_m.
+function of the whole grid once; ``plan_ms_map_changing`` (full planner) the median when the map
+changes before every plan, as it does during a mission, so the navigation function is rebuilt
+each time. ``grid_shortest_m`` is the 16-connected shortest path on the same free space (inflated
+by radius + margin; 16 neighbours: within 2.7 % of the Euclidean length, tighter than
+8-connected); ``path_ratio`` = path_length_m / grid_shortest_m.
 ``min_clearance_m`` is the smallest distance from the path (sampled every 1 cm) to an obstacle
 point, minus the robot's radius. The last line printed is the JSON result.
 """
@@ -77,7 +80,12 @@ def scenario_params(sc: Scenario) -> PlannerParams:
     )
 
 
-def run(sc: Scenario, params: PlannerParams, max_steps: int) -> dict[str, Any]:
+def run(
+    sc: Scenario, params: PlannerParams, max_steps: int, changing_map: bool = False
+) -> dict[str, Any]:
+    """Drive the scenario with one navigator. ``changing_map`` flips the far corner cell of the
+    map before every plan, as a live map changes each control period: nothing the robot can
+    feel, but every plan must then rebuild the navigation function (no cache hit)."""
     grid, res, origin = build_grid(sc, margin_of(sc, params))
     goal = (float(sc["gx"]), float(sc["gy"]))
     x, y = float(sc["sx"]), float(sc["sy"])
@@ -86,7 +94,9 @@ def run(sc: Scenario, params: PlannerParams, max_steps: int) -> dict[str, Any]:
     path = [(x, y)]
     times_ms: list[float] = []
     decision = None
-    for _ in range(max_steps):
+    for i in range(max_steps):
+        if changing_map:
+            grid[0, 0] = float(i % 2)
         t0 = time.perf_counter()
         decision = nav.step(grid, res, origin, (x, y, yaw), goal)
         times_ms.append((time.perf_counter() - t0) * 1e3)
@@ -155,6 +165,9 @@ def bench_scenario(sc: Scenario, max_steps: int) -> dict[str, Any]:
         ratio = result["path_length_m"] / shortest if math.isfinite(shortest) else None
         result["path_ratio"] = round(ratio, 3) if ratio is not None else None
         out[name] = result
+    changing = run(sc, base, max_steps, changing_map=True)
+    out["escape"]["plan_ms_map_changing"] = changing["plan_ms"]
+    out["escape"]["plan_ms_max_map_changing"] = changing["plan_ms_max"]
     out["grid_shortest_m"] = round(shortest, 3) if math.isfinite(shortest) else None
     out["navfn_build_ms"] = round(build_ms, 3)
     return out

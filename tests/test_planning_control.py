@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dani_hil.errors import ConfigError
-from dani_hil.planning import TwistLimits, heading_to_twist
+from dani_hil.planning import Navigator, NavStatus, TwistLimits, command_for, heading_to_twist
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,3 +79,14 @@ def test_bench_script_bad_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_command_for_stops_on_terminal_decisions_and_drives_otherwise() -> None:
+    grid = np.full((30, 30), 0.1)
+    nav = Navigator()
+    limits = TwistLimits(max_speed_m_s=0.2)
+    moving = nav.step(grid, 0.1, (0.0, 0.0), (0.5, 0.5, 0.0), (2.5, 0.5))
+    assert command_for(moving, 0.0, limits)[0] == pytest.approx(0.2)
+    reached = nav.step(grid, 0.1, (0.0, 0.0), (2.45, 0.5, 0.0), (2.5, 0.5))
+    assert reached.status is NavStatus.REACHED
+    assert command_for(reached, 0.0, limits) == (0.0, 0.0)

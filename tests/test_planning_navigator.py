@@ -22,6 +22,7 @@ from dani_hil.planning import (
     motion_is_safe,
     obstacle_mask,
     paper_potential,
+    sonar_blocks_motion,
 )
 
 RES = 0.1
@@ -186,3 +187,22 @@ def test_motion_safety_refuses_steps_into_the_inflated_obstacle() -> None:
     # already too close (map update): only steps that do not get closer
     assert motion_is_safe(*args, (2.85, 2.0), math.pi, 0.1, p)
     assert not motion_is_safe(*args, (2.85, 2.0), 0.0, 0.05, p)
+
+
+def test_robot_inside_the_keep_out_zone_is_led_out_not_declared_cut_off() -> None:
+    grid = room()
+    grid[5:35, 20] = 0.95  # wall at x = 2.05, the robot 0.12 m from it (keep-out 0.25 m)
+    for params in (PlannerParams(), PlannerParams(attraction=Attraction.EUCLIDEAN)):
+        nav = Navigator(params)
+        d = nav.step(grid, RES, (0.0, 0.0), (1.93, 2.0, 0.0), (1.0, 2.0))
+        assert d.status in (NavStatus.MOVING, NavStatus.ESCAPING), d.reason
+        assert d.target_xy_m is not None and d.target_xy_m[0] < 1.93  # away from the wall
+
+
+def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> None:
+    stop = 0.3
+    assert sonar_blocks_motion(0.2, math.radians(10), 0.0, stop)
+    assert not sonar_blocks_motion(0.4, 0.0, 0.0, stop)
+    assert not sonar_blocks_motion(0.2, math.radians(80), 0.0, stop)
+    assert sonar_blocks_motion(0.2, math.radians(80), math.radians(70), stop)
+    assert not sonar_blocks_motion(math.inf, 0.0, 0.0, stop)

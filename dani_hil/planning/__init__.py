@@ -5,7 +5,7 @@ see ``navigator`` for the behaviour and ``README.md`` ("Navigation") for the use
 """
 
 from dani_hil.planning.choice import Choice, candidate_headings, choose_heading
-from dani_hil.planning.control import TwistLimits, heading_to_twist
+from dani_hil.planning.control import TwistLimits, command_for, heading_to_twist, wrap_angle
 from dani_hil.planning.fields import (
     NearestObstacles,
     attractive_force,
@@ -19,7 +19,12 @@ from dani_hil.planning.grid import GridFrame, obstacle_mask
 from dani_hil.planning.navfn import NavigationFunction, free_space
 from dani_hil.planning.navigator import Decision, Navigator, NavStatus
 from dani_hil.planning.params import Attraction, PlannerParams, UnknownPolicy
-from dani_hil.planning.safety import motion_is_safe, safe_steps, segment_clearance_m
+from dani_hil.planning.safety import (
+    motion_is_safe,
+    safe_steps,
+    segment_clearance_m,
+    sonar_blocks_motion,
+)
 
 __all__ = [
     "Attraction",
@@ -37,6 +42,7 @@ __all__ = [
     "attractive_potential",
     "candidate_headings",
     "choose_heading",
+    "command_for",
     "free_space",
     "heading_to_twist",
     "motion_is_safe",
@@ -47,4 +53,6 @@ __all__ = [
     "resultant_force",
     "safe_steps",
     "segment_clearance_m",
+    "sonar_blocks_motion",
+    "wrap_angle",
 ]

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from dani_hil.errors import ConfigError
+from dani_hil.planning.navigator import Decision
 
 
 @dataclass(frozen=True)
@@ -66,3 +67,12 @@ def heading_to_twist(
             scale = limits.max_wheel_speed_rad_s / fastest
             v, omega = v * scale, omega * scale
     return v, omega
+
+
+def command_for(decision: Decision, yaw_rad: float, limits: TwistLimits) -> tuple[float, float]:
+    """The (v, omega) for one decision: (0, 0) for every terminal state (reached, stuck,
+    unreachable), else :func:`heading_to_twist` toward the decision's heading, slowing down over
+    the last metres to the goal."""
+    if decision.terminal or decision.heading_rad is None:
+        return 0.0, 0.0
+    return heading_to_twist(yaw_rad, decision.heading_rad, decision.distance_to_goal_m, limits)

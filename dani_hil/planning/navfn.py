@@ -1,10 +1,10 @@
 """Navigation function: geodesic distance to the goal through the free space of the known map.
 
 Free space is every cell whose centre lies farther than the robot's keep-out distance (radius +
-safety margin) from every obstacle cell, i.e. the map inflated by the robot. The distance is an
-8-connected Dijkstra (scipy.sparse.csgraph) from the goal; diagonal moves may not cut a blocked
-corner. Unlike the Euclidean attraction it has no local minimum: from every free cell some
-neighbour is closer to the goal. Cells it cannot reach hold +inf, which is how an unreachable goal
+safety margin) from every obstacle cell, i.e. the map inflated by the robot. The distance is a
+16-connected Dijkstra (scipy.sparse.csgraph) from the goal; no move may cut a blocked corner.
+Unlike the Euclidean attraction it has no local minimum: from every free cell some neighbour is
+closer to the goal. Cells it cannot reach hold +inf, which is how an unreachable goal
 is detected.
 """
 
@@ -20,9 +20,20 @@ from scipy.sparse.csgraph import dijkstra
 
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray
 
-_SQRT2 = math.sqrt(2.0)
-# (d_row, d_col, length in cells) of the four forward edges; the graph is undirected.
-_EDGES = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, _SQRT2), (1, -1, _SQRT2))
+# Forward edges (d_row, d_col) of the 16-neighbourhood and the cells each one passes through,
+# which must be free too (no corner cutting). Knight moves bring the metric's worst-case excess
+# over the Euclidean distance from 8 % (8-connected) down to 2.7 %, and with it the bias of the
+# descent direction toward multiples of 45 degrees.
+_EDGES: tuple[tuple[int, int, tuple[tuple[int, int], ...]], ...] = (
+    (0, 1, ()),
+    (1, 0, ()),
+    (1, 1, ((0, 1), (1, 0))),
+    (1, -1, ((0, -1), (1, 0))),
+    (1, 2, ((0, 1), (1, 1))),
+    (2, 1, ((1, 0), (1, 1))),
+    (1, -2, ((0, -1), (1, -1))),
+    (2, -1, ((1, 0), (1, -1))),
+)
 
 
 def free_space(mask: BoolArray, frame: GridFrame, keep_out_m: float) -> BoolArray:
@@ -34,24 +45,24 @@ def free_space(mask: BoolArray, frame: GridFrame, keep_out_m: float) -> BoolArra
 
 
 def _grid_graph(free: BoolArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
-    """Edges between free neighbours (lengths in cells), plus a virtual source node ``h * w``
+    """Edges between free cells (lengths in cells), plus a virtual source node ``h * w``
     joined to the ``seeds`` (flat cell indices) by edges of length ``seed_cells``."""
     h, w = free.shape
     n = h * w
     index = np.arange(n, dtype=np.intp).reshape(h, w)
     src, dst, length = [np.full(seeds.size, n, dtype=np.intp)], [seeds], [seed_cells]
-    for dr, dc, cells in _EDGES:
+    for dr, dc, via in _EDGES:
         c0, c1 = max(0, -dc), w - max(0, dc)
-        a = (slice(0, h - dr), slice(c0, c1))
-        b = (slice(dr, h), slice(c0 + dc, c1 + dc))
-        ok = free[a] & free[b]
-        if dr and dc:  # no diagonal through a blocked corner
-            ok &= (
-                free[slice(0, h - dr), slice(c0 + dc, c1 + dc)] & free[slice(dr, h), slice(c0, c1)]
-            )
-        src.append(index[a][ok])
-        dst.append(index[b][ok])
-        length.append(np.full(int(ok.sum()), cells))
+
+        def shifted(vr: int, vc: int) -> tuple[slice, slice]:
+            return slice(vr, h - dr + vr), slice(c0 + vc, c1 + vc)  # noqa: B023
+
+        ok = free[shifted(0, 0)] & free[shifted(dr, dc)]
+        for vr, vc in via:
+            ok &= free[shifted(vr, vc)]
+        src.append(index[shifted(0, 0)][ok])
+        dst.append(index[shifted(dr, dc)][ok])
+        length.append(np.full(int(ok.sum()), math.hypot(dr, dc)))
     return csr_matrix(
         (np.concatenate(length), (np.concatenate(src), np.concatenate(dst))), shape=(n + 1, n + 1)
     )
@@ -98,9 +109,35 @@ class NavigationFunction:
         return cls(frame, free, distance)
 
     def value(self, xy_m: FloatArray, reach_cells: int = 1) -> FloatArray:
-        """Geodesic distance (m) from points (..., 2) to the goal: the best of
-        D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell."""
+        """Geodesic distance (m) from points (..., 2) to the goal.
+
+        Bilinear between the four surrounding cell centres where all four are free, so the
+        descent direction varies smoothly; elsewhere (next to the inflated obstacles) the best
+        D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell.
+        """
         xy = np.asarray(xy_m, dtype=np.float64)
+        return np.where(np.isfinite(b := self._bilinear(xy)), b, self._hop(xy, reach_cells))  # type: ignore[no-any-return]
+
+    def _bilinear(self, xy: FloatArray) -> FloatArray:
+        f = self.frame
+        fx = (xy[..., 0] - f.origin_x_m) / f.resolution_m - 0.5
+        fy = (xy[..., 1] - f.origin_y_m) / f.resolution_m - 0.5
+        c0 = np.floor(fx).astype(np.intp)
+        r0 = np.floor(fy).astype(np.intp)
+        tx, ty = fx - c0, fy - r0
+        inside = (c0 >= 0) & (r0 >= 0) & (c0 + 1 < f.cols) & (r0 + 1 < f.rows)
+        c0 = np.clip(c0, 0, max(f.cols - 2, 0))
+        r0 = np.clip(r0, 0, max(f.rows - 2, 0))
+        c1 = np.minimum(c0 + 1, f.cols - 1)
+        r1 = np.minimum(r0 + 1, f.rows - 1)
+        d = self.distance_m
+        with np.errstate(invalid="ignore"):
+            value = (d[r0, c0] * (1 - tx) + d[r0, c1] * tx) * (1 - ty) + (
+                d[r1, c0] * (1 - tx) + d[r1, c1] * tx
+            ) * ty
+        return np.where(inside, value, np.inf)  # type: ignore[no-any-return]
+
+    def _hop(self, xy: FloatArray, reach_cells: int) -> FloatArray:
         row, col = self.frame.cells_of(xy)
         span = np.arange(-reach_cells, reach_cells + 1)
         dr, dc = (a.ravel() for a in np.meshgrid(span, span, indexing="ij"))

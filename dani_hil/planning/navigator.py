@@ -200,12 +200,13 @@ class Navigator:
         p = self.params
         if p.attraction is Attraction.GEODESIC:
             navfn = self.navigation_function(s.mask, s.frame, s.goal)
-            d_here = float(navfn.value(s.here, reach_cells=2))
+            reach = self._reach_cells(s)
+            d_here = float(navfn.value(s.here, reach_cells=reach))
             if not math.isfinite(d_here):
                 return None
 
             def attraction(points: FloatArray) -> FloatArray:
-                d = navfn.value(points)
+                d = navfn.value(points, reach_cells=reach)
                 return 0.5 * p.k_att * d * d  # type: ignore[no-any-return]
         else:
             d_here = s.to_goal_m
@@ -219,6 +220,15 @@ class Navigator:
             return attraction(points) + rep  # type: ignore[no-any-return]
 
         return potential, d_here
+
+    def _reach_cells(self, s: _Scene) -> int:
+        """How far (cells) to look for the navigation function's free space around a point:
+        one cell normally, the whole keep-out distance when the robot stands inside it (after a
+        map update or drift), so it is led out instead of being declared cut off."""
+        p = self.params
+        if s.clearance_m + p.robot_radius_m > p.keep_out_m:
+            return 1
+        return math.ceil(p.keep_out_m / s.frame.resolution_m) + 1
 
     def _field_step(self, s: _Scene, moved: float) -> Decision:
         p = self.params
@@ -244,13 +254,18 @@ class Navigator:
     def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
         p = self.params
         navfn = self.navigation_function(s.mask, s.frame, s.goal)
-        d_here = float(navfn.value(s.here, reach_cells=2))
+        reach = self._reach_cells(s)
+        d_here = float(navfn.value(s.here, reach_cells=reach))
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         if self._progress.update(d_here, moved, p):
             return self._stop(s, NavStatus.STUCK, "escape made no progress", d_here)
         headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
-        choice = choose_heading(navfn.value, s.obstacles, s.here, headings, s.step_m, p)
+
+        def distance(points: FloatArray) -> FloatArray:
+            return navfn.value(points, reach_cells=reach)
+
+        choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, p)
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)

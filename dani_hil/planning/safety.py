@@ -4,8 +4,8 @@ Used by the choice rule on every candidate and available to the mission for any 
 about to command. A step is sampled every half cell along its segment; it is safe when the centre
 distance to the nearest obstacle cell stays above ``keep_out_m`` all along. A robot that already
 stands inside the keep-out zone (map update, drift) may only take steps that never bring it
-closer than it is, so it can back out instead of freezing; no step may ever reach contact
-(centre distance <= radius).
+closer than it is, so it can back out instead of freezing (even from an apparent contact, such
+as a spurious occupied cell under the robot).
 """
 
 from __future__ import annotations
@@ -48,7 +48,23 @@ def safe_steps(
     ok = along > keep_out
     if recovering:
         ok = ok | (along >= float(here))
-    return ok & (along > params.robot_radius_m)  # type: ignore[no-any-return]
+    return ok  # type: ignore[no-any-return]
+
+
+def sonar_blocks_motion(
+    range_m: float,
+    beam_rad: float,
+    motion_rad: float,
+    stop_distance_m: float,
+    half_cone_rad: float = math.radians(30.0),
+) -> bool:
+    """True when a valid sonar echo says stop: closer than ``stop_distance_m`` and within
+    ``half_cone_rad`` of the direction of motion (both angles in the robot's body frame, 0 =
+    straight ahead). Pass only readings with an echo; no-echo readings never block."""
+    if not math.isfinite(range_m) or range_m < 0:
+        return False
+    off_axis = (beam_rad - motion_rad + math.pi) % (2 * math.pi) - math.pi
+    return range_m < stop_distance_m and abs(off_axis) <= half_cone_rad
 
 
 def motion_is_safe(
