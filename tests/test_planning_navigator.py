@@ -125,6 +125,12 @@ def test_euclidean_field_with_escape_leaves_the_u_trap_and_reaches_the_goal() ->
 
 
 def test_default_planner_goes_round_the_u_trap_without_entering_it() -> None:
+    nav = Navigator()
+    assert nav.planned_path().shape == (0, 2)
+    first = nav.step(u_trap(), RES, (0.0, 0.0), (0.8, 2.0, 0.0), (5.2, 2.0))
+    assert first.status is NavStatus.MOVING
+    planned = nav.planned_path()  # goes round an arm of the U, ends at the goal
+    assert np.abs(planned[:, 1] - 2.0).max() > 0.8 and math.dist(planned[-1], (5.2, 2.0)) < 0.15
     decisions, path = drive(Navigator(), u_trap(), (0.8, 2.0), (5.2, 2.0))
     assert decisions[-1].status is NavStatus.REACHED
     assert not any(2.6 < x < 3.6 and 1.3 < y < 2.7 for x, y in path)
@@ -201,6 +207,8 @@ def test_robot_inside_the_keep_out_zone_is_led_out_not_declared_cut_off() -> Non
 
 def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> None:
     stop = 0.3
+    p = PlannerParams()
+    assert sonar_blocks_motion(0.2, 0.0, 0.0, p.sonar_stop_distance_m, p.sonar_stop_half_angle_rad)
     assert sonar_blocks_motion(0.2, math.radians(10), 0.0, stop)
     assert not sonar_blocks_motion(0.4, 0.0, 0.0, stop)
     assert not sonar_blocks_motion(0.2, math.radians(80), 0.0, stop)

@@ -148,6 +148,14 @@ class Navigator:
             self._navfn_key = key
         return self._navfn
 
+    def planned_path(self) -> FloatArray:
+        """The navigation function's cell path from the last pose to the goal, (N, 2) metres, for
+        display; empty until a plan has built the navigation function (geodesic attraction or an
+        escape)."""
+        if self._navfn is None or self._last_xy is None:
+            return np.zeros((0, 2))
+        return self._navfn.path_from(np.asarray(self._last_xy, dtype=np.float64))
+
     def step(
         self,
         prob_grid: npt.NDArray[np.floating],

@@ -51,7 +51,9 @@ class PlannerParams:
     fov_rad: float = math.pi  # total width; pi = the sonar's -90..+90 deg sweep
     # Robot and safety.
     robot_radius_m: float = 0.2
-    safety_margin_m: float = 0.05
+    safety_margin_m: float = 0.05  # also covers the cell quantisation of obstacle positions
+    sonar_stop_distance_m: float = 0.25  # a valid echo this close in the motion's cone: stop
+    sonar_stop_half_angle_rad: float = math.radians(30.0)
     # Occupancy interpretation.
     occupied_threshold: float = 0.65
     unknown_band: float = 0.02
@@ -73,6 +75,8 @@ class PlannerParams:
             "step_m": self.step_m,
             "fov_rad": self.fov_rad,
             "goal_tolerance_m": self.goal_tolerance_m,
+            "sonar_stop_distance_m": self.sonar_stop_distance_m,
+            "sonar_stop_half_angle_rad": self.sonar_stop_half_angle_rad,
             "stuck_travel_m": self.stuck_travel_m,
         }
         for name, value in positive.items():
