@@ -10,7 +10,9 @@ fully known). The robot starts facing the goal and moves exactly to each decisio
 or ``--max-steps``. Variants: "paper" = Fig. 9's rule with the Euclidean attraction (Eq. 16) and
 no escape (stops when stuck); "escape" = the full planner with its defaults (the same rule on the
 geodesic attraction, plus detection and navigation-function escape); "euclidean_escape" = the
-paper's Euclidean field plus detection and escape.
+paper's Euclidean field plus detection and escape; "escape_closed_loop" = the full planner driving
+a unicycle at 10 Hz through ``command_for`` (the mission's situation: small moves, plans from
+wherever the robot got to).
 
 ``plan_ms`` is the median wall time of one ``Navigator.step`` call over the whole run (occupancy
 thresholding, the EDT window, candidate evaluation, and the navigation function whenever it is
@@ -46,6 +48,8 @@ from dani_hil.planning import (
     NavigationFunction,
     Navigator,
     PlannerParams,
+    TwistLimits,
+    command_for,
     obstacle_mask,
 )
 
@@ -134,6 +138,40 @@ def run(
     }
 
 
+def run_closed_loop(sc: Scenario, params: PlannerParams, max_plans: int) -> dict[str, Any]:
+    """The mission's situation: a unicycle integrated at 10 Hz (dt = 0.1 s) under
+    ``command_for`` (0.2 m/s, 1.5 rad/s), planning every period from wherever it got to."""
+    grid, res, origin = build_grid(sc, margin_of(sc, params))
+    goal = (float(sc["gx"]), float(sc["gy"]))
+    x, y = float(sc["sx"]), float(sc["sy"])
+    yaw = math.atan2(goal[1] - y, goal[0] - x)
+    nav = Navigator(params)
+    limits = TwistLimits(max_speed_m_s=0.2, max_turn_rate_rad_s=1.5)
+    dt_s, length, times_ms = 0.1, 0.0, []
+    decision = None
+    for _ in range(max_plans):
+        t0 = time.perf_counter()
+        decision = nav.step(grid, res, origin, (x, y, yaw), goal)
+        times_ms.append((time.perf_counter() - t0) * 1e3)
+        if decision.terminal:
+            break
+        v, omega = command_for(decision, yaw, limits)
+        x += v * dt_s * math.cos(yaw)
+        y += v * dt_s * math.sin(yaw)
+        yaw += omega * dt_s
+        length += v * dt_s
+    status = decision.status.value if decision is not None and decision.terminal else "max_steps"
+    return {
+        "reached_goal": status == "reached",
+        "status": status,
+        "plans": len(times_ms),
+        "sim_time_s": round(len(times_ms) * dt_s, 1),
+        "escapes": decision.escapes if decision is not None else 0,
+        "plan_ms": round(statistics.median(times_ms), 3),
+        "path_length_m": round(length, 3),
+    }
+
+
 def margin_of(sc: Scenario, params: PlannerParams) -> float:
     """Free border around the scene: the robot may pass outside the outermost obstacles."""
     return max(params.rho0_m + params.robot_radius_m, params.keep_out_m) + float(sc["reso"])
@@ -168,6 +206,7 @@ def bench_scenario(sc: Scenario, max_steps: int) -> dict[str, Any]:
     changing = run(sc, base, max_steps, changing_map=True)
     out["escape"]["plan_ms_map_changing"] = changing["plan_ms"]
     out["escape"]["plan_ms_max_map_changing"] = changing["plan_ms_max"]
+    out["escape_closed_loop"] = run_closed_loop(sc, base, 20 * max_steps)
     out["grid_shortest_m"] = round(shortest, 3) if math.isfinite(shortest) else None
     out["navfn_build_ms"] = round(build_ms, 3)
     return out

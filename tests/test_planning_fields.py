@@ -55,6 +55,8 @@ def test_repulsion_vanishes_beyond_rho0_and_is_infinite_at_contact() -> None:
     pot = repulsive_potential(rho, 1.0, 0.5)
     assert pot[0] == 0 and pot[1] == 0 and np.isinf(pot[2]) and np.isinf(pot[3])
     assert np.all(repulsive_force(rho[:2], np.array([[1.0, 0.0]] * 2), 1.0, 0.5) == 0)
+    contact = repulsive_force(np.array([0.0]), np.array([[0.0, -1.0]]), 1.0, 0.5)[0]
+    assert contact[0] == 0 and contact[1] == -np.inf
 
 
 def test_repulsion_on_the_grid_points_away_from_the_obstacle_with_eq17_magnitude() -> None:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from dani_hil.errors import ConfigError
 from dani_hil.planning import (
     Attraction,
     Decision,
@@ -16,9 +17,11 @@ from dani_hil.planning import (
     NavStatus,
     NearestObstacles,
     PlannerParams,
+    TwistLimits,
     UnknownPolicy,
     candidate_headings,
     choose_heading,
+    command_for,
     motion_is_safe,
     obstacle_mask,
     paper_potential,
@@ -214,3 +217,24 @@ def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> Non
     assert not sonar_blocks_motion(0.2, math.radians(80), 0.0, stop)
     assert sonar_blocks_motion(0.2, math.radians(80), math.radians(70), stop)
     assert not sonar_blocks_motion(math.inf, 0.0, 0.0, stop)
+
+
+def test_non_finite_pose_is_a_caller_error() -> None:
+    with pytest.raises(ConfigError):
+        Navigator().step(room(), RES, (0.0, 0.0), (math.nan, 1.0, 0.0), (4.0, 3.0))
+
+
+def test_closed_loop_unicycle_at_10_hz_reaches_the_goal_past_the_u_trap() -> None:
+    """The mission's situation: small moves per plan, planning from wherever the robot got."""
+    nav = Navigator(PlannerParams(goal_tolerance_m=0.15))
+    limits = TwistLimits(max_speed_m_s=0.2, max_turn_rate_rad_s=1.5)
+    grid = u_trap()
+    x, y, yaw = 0.8, 2.0, 0.0
+    for _ in range(600):
+        d = nav.step(grid, RES, (0.0, 0.0), (x, y, yaw), (5.2, 2.0))
+        if d.terminal:
+            break
+        v, omega = command_for(d, yaw, limits)
+        assert motion_is_safe(grid, RES, (0.0, 0.0), (x, y), yaw, v * 0.1, nav.params)
+        x, y, yaw = x + 0.1 * v * math.cos(yaw), y + 0.1 * v * math.sin(yaw), yaw + 0.1 * omega
+    assert d.status is NavStatus.REACHED

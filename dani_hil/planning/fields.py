@@ -43,14 +43,17 @@ def repulsive_force(
     """Eq. 17 (Khatib): F_rep = k_rep (1/ρ − 1/ρ0) (1/ρ²) (q − q_obs)/|q − q_obs| for ρ ≤ ρ0.
 
     ``away_unit`` is the unit vector from the nearest obstacle to the robot (shape (..., 2)).
+    At contact (ρ <= 0) the force is infinite along ``away_unit``.
     """
     rho = np.asarray(rho_m, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         magnitude = k_rep * (1.0 / rho - 1.0 / rho0_m) / rho**2
     magnitude = np.where(rho <= 0, np.inf, np.where(rho <= rho0_m, magnitude, 0.0))
+    away = np.asarray(away_unit, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        force = magnitude[..., None] * away_unit
-    return np.where(magnitude[..., None] == 0.0, 0.0, force)  # type: ignore[no-any-return]
+        force = magnitude[..., None] * away
+    # 0 * inf is nan: a zero component or a zero magnitude stays exactly zero
+    return np.where((away == 0.0) | (magnitude[..., None] == 0.0), 0.0, force)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
+from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
@@ -169,6 +170,8 @@ class Navigator:
         frame = GridFrame.of(prob_grid, resolution_m, origin_xy_m)
         x, y, yaw = (float(v) for v in pose)
         goal_t = (float(goal[0]), float(goal[1]))
+        if not all(math.isfinite(v) for v in (x, y, yaw, *goal_t)):
+            raise ConfigError(f"pose {pose!r} and goal {goal!r} must be finite")
         if self._goal != goal_t:
             self.reset()
             self._goal = goal_t
