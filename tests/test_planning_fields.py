@@ -16,6 +16,7 @@ from dani_hil.planning import (
     UnknownPolicy,
     attractive_force,
     attractive_potential,
+    cover_points,
     obstacle_mask,
     repulsive_force,
     repulsive_potential,
@@ -152,3 +153,16 @@ def test_bad_params_raise_config_error(kwargs: dict[str, float]) -> None:
 def test_paper_rule_params_are_the_published_planner() -> None:
     p = PlannerParams.paper_rule(step_m=0.2)
     assert p.escape is False and p.attraction.value == "euclidean" and p.step_m == 0.2
+
+
+def test_cover_points_pads_with_unknown_and_keeps_cells_in_place() -> None:
+    grid = np.full((10, 10), 0.1)
+    grid[3, 4] = 0.9
+    frame = GridFrame.of(grid, RES, (1.0, 2.0))
+    same, same_frame = cover_points(grid, frame, np.array([[1.5, 2.5]]), 0.2)
+    assert same_frame == frame and same.shape == (10, 10)
+    padded, moved = cover_points(grid, frame, np.array([[0.0, 2.5], [2.5, 3.55]]), 0.2)
+    assert moved.origin_x_m <= -0.2 + 1e-9 and moved.origin_x_m + moved.cols * RES >= 2.7 - 1e-9
+    assert moved.origin_y_m + moved.rows * RES >= 3.75 - 1e-9
+    r, c = moved.cells_of(np.array([1.45, 2.35]))  # the occupied cell's centre
+    assert padded[r, c] == 0.9 and padded[0, 0] == 0.5

@@ -152,11 +152,18 @@ def test_enclosed_goal_is_reported_unreachable() -> None:
     assert decisions[-1].status is NavStatus.UNREACHABLE  # found when the field gets stuck
 
 
-def test_goal_in_an_obstacle_or_off_the_map_is_unreachable() -> None:
-    grid = room()
-    nav = Navigator()
-    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (0.05, 2.0)).status is NavStatus.UNREACHABLE
-    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (9.0, 2.0)).reason == "goal outside the map"
+def test_goal_in_an_obstacle_is_unreachable() -> None:
+    d = Navigator().step(room(), RES, (0, 0), (1, 1, 0), (0.05, 2.0))
+    assert d.status is NavStatus.UNREACHABLE and d.reason == "goal cell is an obstacle"
+
+
+def test_goal_beyond_the_map_is_unknown_space() -> None:
+    grid = np.full((20, 20), 0.1)  # a small map around the start, no walls
+    decisions, path = drive(Navigator(), grid, (0.5, 1.0), (3.5, 1.0))
+    assert decisions[-1].status is NavStatus.REACHED and path[-1][0] > 3.3
+    conservative = Navigator(PlannerParams(unknown_policy=UnknownPolicy.OBSTACLE))
+    d = conservative.step(grid, RES, (0, 0), (0.5, 1.0, 0), (3.5, 1.0))
+    assert d.status is NavStatus.UNREACHABLE
 
 
 def test_unknown_space_is_crossed_when_free_and_refused_when_an_obstacle() -> None:

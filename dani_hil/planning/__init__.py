@@ -15,7 +15,7 @@ from dani_hil.planning.fields import (
     repulsive_potential,
     resultant_force,
 )
-from dani_hil.planning.grid import GridFrame, obstacle_mask
+from dani_hil.planning.grid import GridFrame, cover_points, obstacle_mask
 from dani_hil.planning.navfn import NavigationFunction, free_space
 from dani_hil.planning.navigator import Decision, Navigator, NavStatus
 from dani_hil.planning.params import Attraction, PlannerParams, UnknownPolicy
@@ -43,6 +43,7 @@ __all__ = [
     "candidate_headings",
     "choose_heading",
     "command_for",
+    "cover_points",
     "free_space",
     "heading_to_twist",
     "motion_is_safe",

@@ -71,3 +71,37 @@ def obstacle_mask(prob: npt.NDArray[np.floating], params: PlannerParams) -> Bool
         unknown = ~(np.abs(p - 0.5) > params.unknown_band)  # catches NaN too
         occupied |= unknown
     return occupied  # type: ignore[no-any-return]
+
+
+def cover_points(
+    prob: npt.NDArray[np.floating],
+    frame: GridFrame,
+    points_xy_m: FloatArray,
+    margin_m: float,
+) -> tuple[npt.NDArray[np.float64], GridFrame]:
+    """The grid padded with unknown cells (0.5) until it holds every point plus ``margin_m``.
+
+    A growing map may not reach the goal yet; what lies outside it is simply unknown, and the
+    unknown-cell policy decides what that means. Returns the input unchanged when nothing is
+    missing; the origin moves by whole cells, so the cells keep their world positions.
+    """
+    pts = np.atleast_2d(np.asarray(points_xy_m, dtype=np.float64))
+    res = frame.resolution_m
+    lo = pts.min(axis=0) - margin_m
+    hi = pts.max(axis=0) + margin_m
+    left = max(0, math.ceil((frame.origin_x_m - lo[0]) / res))
+    below = max(0, math.ceil((frame.origin_y_m - lo[1]) / res))
+    right = max(0, math.ceil((hi[0] - (frame.origin_x_m + frame.cols * res)) / res))
+    above = max(0, math.ceil((hi[1] - (frame.origin_y_m + frame.rows * res)) / res))
+    grid = np.asarray(prob, dtype=np.float64)
+    if not (left or below or right or above):
+        return grid, frame
+    padded = np.pad(grid, ((below, above), (left, right)), constant_values=0.5)
+    moved = GridFrame(
+        res,
+        frame.origin_x_m - left * res,
+        frame.origin_y_m - below * res,
+        int(padded.shape[0]),
+        int(padded.shape[1]),
+    )
+    return padded, moved

@@ -33,7 +33,7 @@ import numpy.typing as npt
 from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
-from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_points, obstacle_mask
 from dani_hil.planning.navfn import NavigationFunction
 from dani_hil.planning.params import Attraction, PlannerParams
 
@@ -178,9 +178,11 @@ class Navigator:
         moved = 0.0 if self._last_xy is None else math.dist(self._last_xy, (x, y))
         self._last_xy = (x, y)
 
-        mask = obstacle_mask(prob_grid, p)
         here = np.array([x, y])
         goal_xy = np.array(goal_t)
+        margin = 2 * p.keep_out_m + p.rho0_m + p.step_m + 2 * frame.resolution_m
+        grid, frame = cover_points(prob_grid, frame, np.stack([here, goal_xy]), margin)
+        mask = obstacle_mask(grid, p)
         to_goal = math.dist((x, y), goal_t)
         step_m = min(p.step_m, to_goal)
         reach = step_m + max(p.rho0_m + p.robot_radius_m, p.keep_out_m) + frame.resolution_m
@@ -192,8 +194,6 @@ class Navigator:
         if to_goal <= p.goal_tolerance_m:
             return self._stop(scene, NavStatus.REACHED, f"goal within {p.goal_tolerance_m:.2f} m")
         goal_row, goal_col = frame.cells_of(goal_xy)
-        if not frame.inside(goal_row, goal_col):
-            return self._stop(scene, NavStatus.UNREACHABLE, "goal outside the map")
         if mask[goal_row, goal_col]:
             return self._stop(scene, NavStatus.UNREACHABLE, "goal cell is an obstacle")
         if self._mode == "escape":
