@@ -245,3 +245,17 @@ def test_closed_loop_unicycle_at_10_hz_reaches_the_goal_past_the_u_trap() -> Non
         assert motion_is_safe(grid, RES, (0.0, 0.0), (x, y), yaw, v * 0.1, nav.params)
         x, y, yaw = x + 0.1 * v * math.cos(yaw), y + 0.1 * v * math.sin(yaw), yaw + 0.1 * omega
     assert d.status is NavStatus.REACHED
+
+
+def test_a_wall_discovered_ahead_is_not_mistaken_for_a_lack_of_progress() -> None:
+    """The geodesic distance jumps when the map grows a wall; progress is measured on the map
+    of the moment, so the navigator stays in field mode while the robot keeps advancing."""
+    params = PlannerParams(stuck_window_plans=3, stuck_travel_m=10.0)
+    nav = Navigator(params)
+    grid = room(rows=60)
+    modes = []
+    for k in range(8):
+        grid[1 : 25 + 2 * k, 30] = 0.95  # a wall at x = 3.05 whose top rises 0.2 m per plan
+        d = nav.step(grid, RES, (0.0, 0.0), (1.0 + 0.1 * k, 2.0, 0.0), (5.0, 2.0))
+        modes.append((d.status, d.mode))
+    assert modes == [(NavStatus.MOVING, "field")] * 8

@@ -98,6 +98,12 @@ class _Progress:
         self.reset(self.best)
         return stalled
 
+    def shift(self, delta: float) -> None:
+        """Re-express the window in a new map's distances (the map changed under the robot)."""
+        if math.isfinite(delta):
+            self.at_window_start += delta
+            self.best += delta
+
 
 @dataclass(frozen=True)
 class _Scene:
@@ -130,6 +136,7 @@ class Navigator:
         self._escapes = 0
         self._last_xy: tuple[float, float] | None = None
         self._progress = _Progress()
+        self._progress_navfn: NavigationFunction | None = None
         self._navfn_key: tuple[object, ...] | None = None
         self._navfn: NavigationFunction | None = None
 
@@ -148,6 +155,22 @@ class Navigator:
             )
             self._navfn_key = key
         return self._navfn
+
+    def _restart_progress(self) -> None:
+        self._progress = _Progress()
+        self._progress_navfn = None
+
+    def _follow(self, navfn: NavigationFunction, here: FloatArray, reach: int) -> float:
+        """The geodesic distance at the robot, with the progress window moved onto this
+        navigation function when the map changed: a wall just discovered lengthens the way to
+        the goal, which is not the robot failing to progress."""
+        d_here = float(navfn.value(here, reach_cells=reach))
+        old = self._progress_navfn
+        if old is not navfn:
+            if old is not None:
+                self._progress.shift(d_here - float(old.value(here, reach_cells=reach)))
+            self._progress_navfn = navfn
+        return d_here
 
     def planned_path(self) -> FloatArray:
         """The navigation function's cell path from the last pose to the goal, (N, 2) metres, for
@@ -200,7 +223,7 @@ class Navigator:
             field = self._field_potential(scene)
             if field is not None and float(field[0](here[None, :])[0]) < self._escape_exit_u:
                 self._mode = "field"
-                self._progress = _Progress()
+                self._restart_progress()
             else:
                 return self._escape_step(scene, moved, "escaping")
         return self._field_step(scene, moved)
@@ -212,7 +235,7 @@ class Navigator:
         if p.attraction is Attraction.GEODESIC:
             navfn = self.navigation_function(s.mask, s.frame, s.goal)
             reach = self._reach_cells(s)
-            d_here = float(navfn.value(s.here, reach_cells=reach))
+            d_here = self._follow(navfn, s.here, reach)
             if not math.isfinite(d_here):
                 return None
 
@@ -259,14 +282,14 @@ class Navigator:
         self._mode = "escape"
         self._escapes += 1
         self._escape_exit_u = self._best_field_u - p.escape_exit_margin
-        self._progress = _Progress()
+        self._restart_progress()
         return self._escape_step(s, 0.0, f"{why}: escaping along the navigation function")
 
     def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
         p = self.params
         navfn = self.navigation_function(s.mask, s.frame, s.goal)
         reach = self._reach_cells(s)
-        d_here = float(navfn.value(s.here, reach_cells=reach))
+        d_here = self._follow(navfn, s.here, reach)
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         if self._progress.update(d_here, moved, p):
