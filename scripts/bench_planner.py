@@ -73,6 +73,23 @@ def build_grid(sc: Scenario, margin_m: float) -> tuple[np.ndarray, float, tuple[
     return grid, res, (x0, y0)
 
 
+REQUIRED = ("sx", "sy", "gx", "gy", "ox", "oy", "reso", "rho0")
+
+
+def scenario_problem(sc: object) -> str | None:
+    """Why a JSON value is not a planner scenario, or None."""
+    if not isinstance(sc, dict):
+        return "not a JSON object"
+    missing = [k for k in REQUIRED if k not in sc]
+    if missing:
+        return f"not a planner scenario (missing {', '.join(missing)})"
+    if not (isinstance(sc["reso"], int | float) and sc["reso"] > 0):
+        return f"reso must be a positive number, got {sc['reso']!r}"
+    if not (isinstance(sc["ox"], list) and len(sc["ox"]) == len(sc["oy"]) and sc["ox"]):
+        return "ox and oy must be non-empty lists of the same length"
+    return None
+
+
 def scenario_params(sc: Scenario) -> PlannerParams:
     res = float(sc["reso"])
     width = sc.get("area_width")
@@ -301,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
             sc = json.loads(args.scenario.read_text())
         except (OSError, ValueError) as exc:
             print(f"bench_planner: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
+            return 2
+        problem = scenario_problem(sc)
+        if problem:
+            print(f"bench_planner: error: {args.scenario}: {problem}", file=sys.stderr)
             return 2
         result = bench_scenario(sc, args.max_steps)
     else:

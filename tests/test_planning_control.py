@@ -90,3 +90,14 @@ def test_command_for_stops_on_terminal_decisions_and_drives_otherwise() -> None:
     reached = nav.step(grid, 0.1, (0.0, 0.0), (2.45, 0.5, 0.0), (2.5, 0.5))
     assert reached.status is NavStatus.REACHED
     assert command_for(reached, 0.0, limits) == (0.0, 0.0)
+
+
+def test_bench_script_refuses_a_mapping_scenario_in_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "sweep.json"
+    path.write_text(json.dumps({"sensor_xy": [0, 0], "ranges_m": [1.0]}))
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--scenario", str(path)],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "not a planner scenario" in result.stderr
