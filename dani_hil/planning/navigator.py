@@ -121,7 +121,18 @@ class _Scene:
 
 
 class Navigator:
-    """Call :meth:`step` each control period with the latest map, pose and goal."""
+    """Call :meth:`step` each control period with the latest map, pose and goal.
+
+    The mission's loop, in short::
+
+        nav = Navigator(PlannerParams(robot_radius_m=..., goal_tolerance_m=...))
+        decision = nav.step(grid.probability(), grid.resolution_m, grid.origin_xy_m,
+                            (x_m, y_m, yaw_rad), goal_xy_m)
+        v, omega = command_for(decision, yaw_rad, limits)   # (0, 0) when terminal
+        if decision.terminal: stop the motors; report decision.status and decision.reason
+
+    One navigator per goal and run; a new goal resets it.
+    """
 
     def __init__(self, params: PlannerParams | None = None) -> None:
         self.params = PlannerParams() if params is None else params
