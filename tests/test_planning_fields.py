@@ -16,6 +16,7 @@ from dani_hil.planning import (
     UnknownPolicy,
     attractive_force,
     attractive_potential,
+    cover_points,
     obstacle_mask,
     repulsive_force,
     repulsive_potential,
@@ -55,6 +56,8 @@ def test_repulsion_vanishes_beyond_rho0_and_is_infinite_at_contact() -> None:
     pot = repulsive_potential(rho, 1.0, 0.5)
     assert pot[0] == 0 and pot[1] == 0 and np.isinf(pot[2]) and np.isinf(pot[3])
     assert np.all(repulsive_force(rho[:2], np.array([[1.0, 0.0]] * 2), 1.0, 0.5) == 0)
+    contact = repulsive_force(np.array([0.0]), np.array([[0.0, -1.0]]), 1.0, 0.5)[0]
+    assert contact[0] == 0 and contact[1] == -np.inf
 
 
 def test_repulsion_on_the_grid_points_away_from_the_obstacle_with_eq17_magnitude() -> None:
@@ -150,3 +153,16 @@ def test_bad_params_raise_config_error(kwargs: dict[str, float]) -> None:
 def test_paper_rule_params_are_the_published_planner() -> None:
     p = PlannerParams.paper_rule(step_m=0.2)
     assert p.escape is False and p.attraction.value == "euclidean" and p.step_m == 0.2
+
+
+def test_cover_points_pads_with_unknown_and_keeps_cells_in_place() -> None:
+    grid = np.full((10, 10), 0.1)
+    grid[3, 4] = 0.9
+    frame = GridFrame.of(grid, RES, (1.0, 2.0))
+    same, same_frame = cover_points(grid, frame, np.array([[1.5, 2.5]]), 0.2)
+    assert same_frame == frame and same.shape == (10, 10)
+    padded, moved = cover_points(grid, frame, np.array([[0.0, 2.5], [2.5, 3.55]]), 0.2)
+    assert moved.origin_x_m <= -0.2 + 1e-9 and moved.origin_x_m + moved.cols * RES >= 2.7 - 1e-9
+    assert moved.origin_y_m + moved.rows * RES >= 3.75 - 1e-9
+    r, c = moved.cells_of(np.array([1.45, 2.35]))  # the occupied cell's centre
+    assert padded[r, c] == 0.9 and padded[0, 0] == 0.5

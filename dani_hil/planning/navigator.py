@@ -30,9 +30,10 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
+from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
-from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_points, obstacle_mask
 from dani_hil.planning.navfn import NavigationFunction
 from dani_hil.planning.params import Attraction, PlannerParams
 
@@ -97,6 +98,12 @@ class _Progress:
         self.reset(self.best)
         return stalled
 
+    def shift(self, delta: float) -> None:
+        """Re-express the window in a new map's distances (the map changed under the robot)."""
+        if math.isfinite(delta):
+            self.at_window_start += delta
+            self.best += delta
+
 
 @dataclass(frozen=True)
 class _Scene:
@@ -114,7 +121,18 @@ class _Scene:
 
 
 class Navigator:
-    """Call :meth:`step` each control period with the latest map, pose and goal."""
+    """Call :meth:`step` each control period with the latest map, pose and goal.
+
+    The mission's loop, in short::
+
+        nav = Navigator(PlannerParams(robot_radius_m=..., goal_tolerance_m=...))
+        decision = nav.step(grid.probability(), grid.resolution_m, grid.origin_xy_m,
+                            (x_m, y_m, yaw_rad), goal_xy_m)
+        v, omega = command_for(decision, yaw_rad, limits)   # (0, 0) when terminal
+        if decision.terminal: stop the motors; report decision.status and decision.reason
+
+    One navigator per goal and run; a new goal resets it.
+    """
 
     def __init__(self, params: PlannerParams | None = None) -> None:
         self.params = PlannerParams() if params is None else params
@@ -129,6 +147,7 @@ class Navigator:
         self._escapes = 0
         self._last_xy: tuple[float, float] | None = None
         self._progress = _Progress()
+        self._progress_navfn: NavigationFunction | None = None
         self._navfn_key: tuple[object, ...] | None = None
         self._navfn: NavigationFunction | None = None
 
@@ -148,6 +167,30 @@ class Navigator:
             self._navfn_key = key
         return self._navfn
 
+    def _restart_progress(self) -> None:
+        self._progress = _Progress()
+        self._progress_navfn = None
+
+    def _follow(self, navfn: NavigationFunction, here: FloatArray, reach: int) -> float:
+        """The geodesic distance at the robot, with the progress window moved onto this
+        navigation function when the map changed: a wall just discovered lengthens the way to
+        the goal, which is not the robot failing to progress."""
+        d_here = float(navfn.value(here, reach_cells=reach))
+        old = self._progress_navfn
+        if old is not navfn:
+            if old is not None:
+                self._progress.shift(d_here - float(old.value(here, reach_cells=reach)))
+            self._progress_navfn = navfn
+        return d_here
+
+    def planned_path(self) -> FloatArray:
+        """The navigation function's cell path from the last pose to the goal, (N, 2) metres, for
+        display; empty until a plan has built the navigation function (geodesic attraction or an
+        escape)."""
+        if self._navfn is None or self._last_xy is None:
+            return np.zeros((0, 2))
+        return self._navfn.path_from(np.asarray(self._last_xy, dtype=np.float64))
+
     def step(
         self,
         prob_grid: npt.NDArray[np.floating],
@@ -161,15 +204,19 @@ class Navigator:
         frame = GridFrame.of(prob_grid, resolution_m, origin_xy_m)
         x, y, yaw = (float(v) for v in pose)
         goal_t = (float(goal[0]), float(goal[1]))
+        if not all(math.isfinite(v) for v in (x, y, yaw, *goal_t)):
+            raise ConfigError(f"pose {pose!r} and goal {goal!r} must be finite")
         if self._goal != goal_t:
             self.reset()
             self._goal = goal_t
         moved = 0.0 if self._last_xy is None else math.dist(self._last_xy, (x, y))
         self._last_xy = (x, y)
 
-        mask = obstacle_mask(prob_grid, p)
         here = np.array([x, y])
         goal_xy = np.array(goal_t)
+        margin = 2 * p.keep_out_m + p.rho0_m + p.step_m + 2 * frame.resolution_m
+        grid, frame = cover_points(prob_grid, frame, np.stack([here, goal_xy]), margin)
+        mask = obstacle_mask(grid, p)
         to_goal = math.dist((x, y), goal_t)
         step_m = min(p.step_m, to_goal)
         reach = step_m + max(p.rho0_m + p.robot_radius_m, p.keep_out_m) + frame.resolution_m
@@ -181,15 +228,13 @@ class Navigator:
         if to_goal <= p.goal_tolerance_m:
             return self._stop(scene, NavStatus.REACHED, f"goal within {p.goal_tolerance_m:.2f} m")
         goal_row, goal_col = frame.cells_of(goal_xy)
-        if not frame.inside(goal_row, goal_col):
-            return self._stop(scene, NavStatus.UNREACHABLE, "goal outside the map")
         if mask[goal_row, goal_col]:
             return self._stop(scene, NavStatus.UNREACHABLE, "goal cell is an obstacle")
         if self._mode == "escape":
             field = self._field_potential(scene)
             if field is not None and float(field[0](here[None, :])[0]) < self._escape_exit_u:
                 self._mode = "field"
-                self._progress = _Progress()
+                self._restart_progress()
             else:
                 return self._escape_step(scene, moved, "escaping")
         return self._field_step(scene, moved)
@@ -200,12 +245,13 @@ class Navigator:
         p = self.params
         if p.attraction is Attraction.GEODESIC:
             navfn = self.navigation_function(s.mask, s.frame, s.goal)
-            d_here = float(navfn.value(s.here, reach_cells=2))
+            reach = self._reach_cells(s)
+            d_here = self._follow(navfn, s.here, reach)
             if not math.isfinite(d_here):
                 return None
 
             def attraction(points: FloatArray) -> FloatArray:
-                d = navfn.value(points)
+                d = navfn.value(points, reach_cells=reach)
                 return 0.5 * p.k_att * d * d  # type: ignore[no-any-return]
         else:
             d_here = s.to_goal_m
@@ -219,6 +265,15 @@ class Navigator:
             return attraction(points) + rep  # type: ignore[no-any-return]
 
         return potential, d_here
+
+    def _reach_cells(self, s: _Scene) -> int:
+        """How far (cells) to look for the navigation function's free space around a point:
+        one cell normally, the whole keep-out distance when the robot stands inside it (after a
+        map update or drift), so it is led out instead of being declared cut off."""
+        p = self.params
+        if s.clearance_m + p.robot_radius_m > p.keep_out_m:
+            return 1
+        return math.ceil(p.keep_out_m / s.frame.resolution_m) + 1
 
     def _field_step(self, s: _Scene, moved: float) -> Decision:
         p = self.params
@@ -238,19 +293,24 @@ class Navigator:
         self._mode = "escape"
         self._escapes += 1
         self._escape_exit_u = self._best_field_u - p.escape_exit_margin
-        self._progress = _Progress()
+        self._restart_progress()
         return self._escape_step(s, 0.0, f"{why}: escaping along the navigation function")
 
     def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
         p = self.params
         navfn = self.navigation_function(s.mask, s.frame, s.goal)
-        d_here = float(navfn.value(s.here, reach_cells=2))
+        reach = self._reach_cells(s)
+        d_here = self._follow(navfn, s.here, reach)
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         if self._progress.update(d_here, moved, p):
             return self._stop(s, NavStatus.STUCK, "escape made no progress", d_here)
         headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
-        choice = choose_heading(navfn.value, s.obstacles, s.here, headings, s.step_m, p)
+
+        def distance(points: FloatArray) -> FloatArray:
+            return navfn.value(points, reach_cells=reach)
+
+        choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, p)
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)
