@@ -10,7 +10,10 @@ clamping), at 0.1 m and 0.01 m cells, and scores the result as the reference was
   the map files' occupied threshold 0.65;
 - noecho_marked_occupied: no-echo readings whose end cell (at the reported range) is marked
   occupied. A reading is "no echo" when it is within 3 noise σ of max range (the sweep's
-  no-echo readings carry range noise too: 86 of 181, the reference's count).
+  no-echo readings carry range noise too: 86 of 181, the reference's count). Two more figures
+  say who raised such a cell: ``noecho_end_cells_off_wall`` counts those end cells farther than
+  0.18 m from a true wall, ``occupied_from_noecho_alone`` the cells above 0.5 when only the
+  no-echo readings are fused (the model never lets a no-echo reading mark occupied).
 
 The sweep has world bearings and no robot frame, so the servo window does not apply here.
 The last line printed is the JSON result.
@@ -78,9 +81,15 @@ def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str
         sx + ranges[no_echo] * np.cos(angles[no_echo]),
         sy + ranges[no_echo] * np.sin(angles[no_echo]),
     )
+    end_occupied = prob[end_r, end_c] > 0.5
+    end_x, end_y = grid.grid_to_world(end_r[end_occupied], end_c[end_occupied])
+    off_wall = distance_to_segments(end_x, end_y, scenario["segments"]) > 0.18
+    alone = fresh()
+    integrate(alone, readings.select(no_echo), params)
     return {
         "readings": len(readings),
         "ms_per_sweep": round(t_s * 1e3, 4),
+        "ms_per_sweep_min": round(min(times) * 1e3, 4),
         "readings_s": round(len(readings) / t_s),
         "us_per_reading": round(t_s * 1e6 / len(readings), 3),
         "occupied_cells": int(rows.size),
@@ -88,7 +97,9 @@ def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str
         "occupied_cells_p065": int(rows65.size),
         "occupied_precision_p065": round(float(near65.mean()) if near65.size else 1.0, 4),
         "noecho_readings": int(no_echo.sum()),
-        "noecho_marked_occupied": int((prob[end_r, end_c] > 0.5).sum()),
+        "noecho_marked_occupied": int(end_occupied.sum()),
+        "noecho_end_cells_off_wall": int(off_wall.sum()),
+        "occupied_from_noecho_alone": int((alone.probability() > 0.5).sum()),
         "free_cells": int((prob < 0.5).sum()),
         "repeats": repeats,
     }
@@ -97,7 +108,7 @@ def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--scenario", required=True, type=Path)
-    parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--repeats", type=int, default=101)
     args = parser.parse_args(argv)
     try:
         scenario = json.loads(args.scenario.read_text())

@@ -246,14 +246,16 @@ def test_interpolated_poses_unwrap_yaw_and_readings_use_them() -> None:
     with pytest.raises(ConfigError):
         interpolate_poses([0.0, 0.0], poses[:2], [0.0])
     readings = readings_from_samples(
-        t_s=[0.5, 0.5],
-        servo_rad=[0.0, math.radians(80)],
-        range_m=[1.0, 1.0],
-        no_echo=[False, False],
+        t_s=[0.5, 0.5, 0.5, 0.5, 0.5],
+        servo_rad=[0.0, math.radians(80), 0.0, 0.0, 0.0],
+        range_m=[1.0, 1.0, 3.0, 3.0, 0.02],
+        status=[0, 0, 1, 2, 2],
         pose_times_s=times,
         poses=poses,
         params=PARAMS,
         mount_x_m=0.1,
     )
-    assert readings.weight.tolist() == [1.0, 0.0]  # 80° is outside the stable window
+    # 80° is outside the stable window; out of range at 0.02 m (too close) is not usable.
+    assert readings.weight.tolist() == [1.0, 0.0, 1.0, 1.0, 0.0]
+    assert readings.no_echo.tolist() == [False, False, True, True, False]
     assert readings.x_m[0] == pytest.approx(0.5 - 0.1)  # facing -x, the mount is behind

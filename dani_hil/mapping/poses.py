@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.integrate import SonarReadings
-from dani_hil.mapping.sensor_model import SensorModelParams, servo_window_weights
+from dani_hil.mapping.sensor_model import SensorModelParams, echo_flags, servo_window_weights
 
 FloatArray = NDArray[np.float64]
 
@@ -91,7 +91,7 @@ def readings_from_samples(
     t_s: ArrayLike,
     servo_rad: ArrayLike,
     range_m: ArrayLike,
-    no_echo: ArrayLike,
+    status: ArrayLike,
     pose_times_s: ArrayLike,
     poses: ArrayLike,
     params: SensorModelParams,
@@ -101,13 +101,16 @@ def readings_from_samples(
     sigma_pose_m: ArrayLike = 0.0,
 ) -> SonarReadings:
     """World-frame readings from timestamped sonar samples and a pose history: interpolate the
-    robot pose at each sample time, apply mount and servo (Eq. 8), weight by the servo window
-    (readings outside it dropped or down-weighted, per ``params``)."""
+    robot pose at each sample time, apply mount and servo (Eq. 8), read the SONAR status codes
+    (``echo_flags``: 0 ok, 1 no echo, 2 out of range), weight by the servo window (readings
+    outside it dropped or down-weighted, per ``params``; unusable readings get weight 0).
+    ``sigma_pose_m`` is the pose filter's position σ (scalar or per sample)."""
     pose = interpolate_poses(pose_times_s, poses, t_s)
     sx, sy, syaw = sensor_pose(
         pose[:, 0], pose[:, 1], pose[:, 2], servo_rad, mount_x_m, mount_y_m, mount_yaw_rad
     )
-    weight = servo_window_weights(
-        np.broadcast_to(np.asarray(servo_rad, np.float64), sx.shape), params
-    )
-    return SonarReadings.from_arrays(sx, sy, syaw, range_m, no_echo, sigma_pose_m, weight)
+    servo = np.broadcast_to(np.asarray(servo_rad, np.float64), sx.shape)
+    rng = np.broadcast_to(np.asarray(range_m, np.float64), sx.shape)
+    no_echo, usable = echo_flags(np.broadcast_to(np.asarray(status), sx.shape), rng, params)
+    weight = np.where(usable, servo_window_weights(servo, params), 0.0)
+    return SonarReadings.from_arrays(sx, sy, syaw, rng, no_echo, sigma_pose_m, weight)

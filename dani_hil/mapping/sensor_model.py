@@ -64,7 +64,7 @@ class SensorModelParams:
     p_miss: float = 0.4
     p_clamp_min: float = 0.12
     p_clamp_max: float = 0.97
-    no_echo_free_range_m: float = 2.5
+    no_echo_free_range_m: float = 2.0
     #: Stable servo window (Fig. 5 of the paper: -20°..40°), servo angle relative to the mount.
     servo_window_rad: tuple[float, float] = (math.radians(-20.0), math.radians(40.0))
     outside_window: Literal["drop", "downweight"] = "drop"
@@ -228,6 +228,29 @@ def servo_window_weights(servo_rad: ArrayLike, params: SensorModelParams) -> Flo
     outside = 0.0 if params.outside_window == "drop" else params.outside_window_weight
     out: FloatArray = np.where(inside, 1.0, outside)
     return out
+
+
+#: SONAR message status codes (``dani_hil.protocol.SonarStatus``; plain ints keep this module
+#: free of the protocol package).
+STATUS_OK, STATUS_NO_ECHO, STATUS_OUT_OF_RANGE = 0, 1, 2
+
+
+def echo_flags(
+    status: ArrayLike, range_m: ArrayLike, params: SensorModelParams
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """``(no_echo, usable)`` per reading from the SONAR status codes.
+
+    OK: an echo (a range at or beyond max range counts as no echo). NO_ECHO: no echo.
+    OUT_OF_RANGE at or beyond half the max range: the echo came from beyond max range, so no
+    echo within it. OUT_OF_RANGE below that (closer than the sensor's minimum range) and unknown
+    codes: not usable (something is very close, but not where)."""
+    st = np.asarray(status, np.int64)
+    rng = np.asarray(range_m, np.float64)
+    far = rng >= 0.5 * params.max_range_m
+    no_echo = (st == STATUS_NO_ECHO) | ((st == STATUS_OUT_OF_RANGE) & far)
+    no_echo |= (st == STATUS_OK) & (rng >= params.max_range_m)
+    usable = (st == STATUS_OK) | no_echo
+    return no_echo, usable
 
 
 def misses_to_clear(params: SensorModelParams, to_probability: float = 0.5) -> int:
