@@ -147,7 +147,7 @@ class PolarTable:
     dy_m: FloatArray
     ring_width_m: float
     #: ``lut`` flattened: ``lut_flat[ring * lut_cols + j]``.
-    lut: IntArray
+    lut: NDArray[np.int32]
     lut_cols: int
     #: Per cell (not per entry): its two positions in the sorted entries and its offsets.
     cell_pos: IntArray
@@ -210,7 +210,7 @@ def polar_table(
         dx_m=np.concatenate([dx_k, dx_k])[order],
         dy_m=np.concatenate([dy_k, dy_k])[order],
         ring_width_m=ring_width,
-        lut=lut.astype(np.int64).ravel(),
+        lut=lut.astype(np.int32).ravel(),
         lut_cols=int(lut.shape[1]),
         cell_pos=position[:n_cells],
         twin_pos=position[n_cells:],
