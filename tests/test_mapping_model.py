@@ -259,3 +259,21 @@ def test_interpolated_poses_unwrap_yaw_and_readings_use_them() -> None:
     assert readings.weight.tolist() == [1.0, 0.0, 1.0, 1.0, 0.0]
     assert readings.no_echo.tolist() == [False, False, True, True, False]
     assert readings.x_m[0] == pytest.approx(0.5 - 0.1)  # facing -x, the mount is behind
+
+
+def test_merging_two_robots_maps_adds_log_odds_on_the_common_lattice() -> None:
+    from dani_hil.mapping.merge import merge_grids
+
+    a = OccupancyGrid(np.full((2, 3), 0.5, np.float32), RES, (0.0, 0.0))
+    b = OccupancyGrid(np.full((2, 2), -0.2, np.float32), RES, (0.2, 0.1))
+    merged = merge_grids([a, b])
+    assert merged.shape == (3, 4) and merged.origin_xy_m == pytest.approx((0.0, 0.0))
+    row, col = merged.world_to_grid(0.25, 0.15)  # in both
+    assert merged.log_odds[row, col] == pytest.approx(0.3)
+    row, col = merged.world_to_grid(0.35, 0.25)  # only in b
+    assert merged.log_odds[row, col] == pytest.approx(-0.2)
+    assert merged.log_odds[2, 0] == 0.0  # in neither
+    with pytest.raises(ConfigError):
+        merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), RES, (0.05, 0.0))])
+    with pytest.raises(ConfigError):
+        merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), 0.05, (0.0, 0.0))])

@@ -9,6 +9,7 @@ from dani_hil.mapping.evaluate import MapScores, evaluate_map
 from dani_hil.mapping.files import classify, load_map, save_map, save_png
 from dani_hil.mapping.grid import OccupancyGrid, logistic, logit
 from dani_hil.mapping.integrate import SonarReadings, integrate
+from dani_hil.mapping.merge import merge_grids
 from dani_hil.mapping.poses import interpolate_poses, readings_from_samples, sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, echo_flags, misses_to_clear
 
@@ -25,6 +26,7 @@ __all__ = [
     "load_map",
     "logistic",
     "logit",
+    "merge_grids",
     "misses_to_clear",
     "readings_from_samples",
     "save_map",
