@@ -409,6 +409,7 @@ def _free_full_rings(
     All readings from one sensor cell (a sweep from a standing robot): a difference array over
     the table entries (each slice adds at its start, subtracts at its stop; a cumsum gives the
     coverage), O(slices + table) instead of O(reading-cell pairs). Otherwise the pairs."""
+    n_full = np.minimum(n_full, table.lut.shape[0] // table.lut_cols)
     n_slices = int(n_full.sum())
     if n_slices == 0:
         return
