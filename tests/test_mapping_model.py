@@ -9,7 +9,7 @@ import pytest
 
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.grid import OccupancyGrid, logistic, logit
-from dani_hil.mapping.integrate import SonarReadings, integrate, subcell_bins
+from dani_hil.mapping.integrate import SonarReadings, integrate, subcell_bins, table_set
 from dani_hil.mapping.poses import (
     homogeneous,
     interpolate_poses,
@@ -180,16 +180,21 @@ def test_batch_equals_sequential_when_no_cell_reaches_a_clamp() -> None:
     assert clamped.log_odds.min() >= lo - 1e-6 and clamped.log_odds.max() <= hi + 1e-6
 
 
-def test_moving_readings_match_sequential_at_fine_resolution() -> None:
-    res = 0.02
+@pytest.mark.parametrize("res", [0.02, 0.1])
+def test_moving_readings_in_one_batch_match_sequential(res: float) -> None:
+    # 25 sensor positions: at 0.1 m they fall in more than FEW_BUCKETS sub-cell buckets, so
+    # the batch takes the stacked-table path; one reading per call takes the single-table path.
     t = np.linspace(0, 1, 25)
     readings = SonarReadings.from_arrays(0.5 * t, 0.2 * t, 0.4 - t, np.full(25, 1.1))
-    batch = OccupancyGrid.centered((0, 0), 2.0, res)
+    batch = OccupancyGrid.centered((0, 0), 4.0, res)
     integrate(batch, readings, PARAMS)
-    seq = OccupancyGrid.centered((0, 0), 2.0, res)
+    seq = OccupancyGrid.centered((0, 0), 4.0, res)
     for i in range(25):
         integrate(seq, readings.select(np.array([i])), PARAMS)
     assert np.allclose(batch.log_odds, seq.log_odds, atol=1e-4)
+    assert (batch.log_odds > 0).sum() > 5 and (batch.log_odds < 0).sum() > 20
+    if res == 0.1:
+        assert table_set.cache_info().currsize >= 1
 
 
 def test_growth_keeps_world_coordinates() -> None:

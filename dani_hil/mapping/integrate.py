@@ -1,17 +1,23 @@
 """Batched, vectorised fusion of sonar readings into an OccupancyGrid.
 
 ``integrate(grid, readings, params)`` fuses any number of readings (one sweep from a standing
-robot, §4.1, or readings taken while moving, §4.2: the same path) in one call, with numpy only.
+robot, §4.1, or readings taken while moving, §4.2: the same path) in one call, with numpy only
+and no loop over readings, cells or sensor positions.
 
 How it stays fast: for a sensor position the cells within range are precomputed once as a
 *polar table* (range, bearing, cell offset), sorted by (range ring, bearing), and cached per
-(resolution, max range, sub-cell bucket of the sensor position). A beam's cone within one range
-ring is then a contiguous slice found with ``np.searchsorted``; all (reading, cell) pairs of a
-batch are built at once with ``np.repeat``/``cumsum`` index arithmetic, the profile is evaluated
-on them vectorised, and the increments are summed per cell with ``np.bincount``.
+(resolution, max range, sub-cell bucket of the sensor position); readings from other cells use
+the same table shifted by whole cells, and the tables of all buckets stack into one
+(``TableSet``) for batches from many positions. A beam's cone within one range ring is a
+contiguous slice found by a look-up table (``np.searchsorted`` precomputed per 0.2° of bearing);
+all (reading, cell) pairs of a batch are built at once with ``np.repeat``/``cumsum`` index
+arithmetic, the profile is evaluated on them vectorised, and the increments are summed per cell
+with ``np.bincount``. A sweep from one standing position sums its free cones with a difference
+array over the table instead (no per-pair work).
 
 - Free part: read from the table, whose geometry is that of the centre of the sensor's
-  sub-cell bucket (``SUBCELL_BINS`` per cell and axis): error below ``res / (2 bins)``.
+  sub-cell bucket (``subcell_bins`` per cell and axis): error below ``res / (2 bins)``; cone
+  edges rounded to ``LUT_STEP_RAD``.
 - Occupied bump: cells are chosen from the table with a margin, then range and bearing are
   recomputed exactly from the true sensor position before the profile is evaluated.
 
@@ -134,9 +140,9 @@ class PolarTable:
     (0, 0), sorted by ``key = ring * RING_STRIDE + bearing + 2π``; each cell appears twice, once
     with its bearing in [-π, π) and once shifted by ±2π, so a cone never wraps.
 
-    ``lut[ring, j]`` is the first entry of ``ring`` whose shifted bearing is ``>= j * step``, so
-    the cells of a ring within a bearing interval are one contiguous slice found by two
-    look-ups (cheaper than ``np.searchsorted`` on thousands of queries)."""
+    ``lut[ring * lut_cols + j]`` is the first entry of ``ring`` whose shifted bearing is
+    ``>= j * LUT_STEP_RAD``, so the cells of a ring within a bearing interval are one contiguous
+    slice found by two look-ups (cheaper than ``np.searchsorted`` on thousands of queries)."""
 
     key: FloatArray
     range_m: FloatArray
@@ -146,8 +152,8 @@ class PolarTable:
     dx_m: FloatArray
     dy_m: FloatArray
     ring_width_m: float
-    #: ``lut`` flattened: ``lut_flat[ring * lut_cols + j]``.
-    lut: NDArray[np.int32]
+    n_rings: int
+    lut: IntArray
     lut_cols: int
     #: Per cell (not per entry): its two positions in the sorted entries and its offsets.
     cell_pos: IntArray
@@ -171,11 +177,16 @@ class PolarTable:
         return got
 
 
+def ring_width_m(resolution_m: float, radius_m: float) -> float:
+    """Width of the tables' range rings: a cell, but at most 33 rings."""
+    return max(resolution_m, radius_m / 32.0)
+
+
 @functools.lru_cache(maxsize=96)
 def polar_table(
     resolution_m: float, radius_m: float, bins: int, bucket_x: int, bucket_y: int
 ) -> PolarTable:
-    """The polar table of one sub-cell bucket (cached; at 0.1 m and 3.3 m about 1 ms)."""
+    """The polar table of one sub-cell bucket (cached; at 0.1 m and 3.3 m about 4 ms)."""
     n = math.ceil(radius_m / resolution_m) + 1
     offs = np.arange(-n, n + 1, dtype=np.int64)
     dcol, drow = np.meshgrid(offs, offs)
@@ -189,7 +200,7 @@ def polar_table(
     bearing = np.arctan2(dy[keep], dx[keep])
     bearing = np.where(bearing >= math.pi, bearing - TWO_PI, bearing)
     twin = np.where(bearing >= 0.0, bearing - TWO_PI, bearing + TWO_PI)
-    ring_width = max(resolution_m, radius_m / 32.0)
+    ring_width = ring_width_m(resolution_m, radius_m)
     ring = np.floor(rng / ring_width)
     key = np.concatenate([ring * RING_STRIDE + bearing, ring * RING_STRIDE + twin]) + TWO_PI
     order = np.argsort(key, kind="stable")
@@ -197,7 +208,8 @@ def polar_table(
     n_cells = rng.shape[0]
     position = np.empty(2 * n_cells, np.int64)
     position[order] = np.arange(2 * n_cells)
-    n_rings = int(ring.max()) + 1
+    # The same ring count for every bucket, so the tables of all buckets stack (TableSet).
+    n_rings = math.floor(radius_m / ring_width) + 1
     steps = np.arange(math.ceil(2 * TWO_PI / LUT_STEP_RAD) + 2) * LUT_STEP_RAD
     queries = np.arange(n_rings)[:, None] * RING_STRIDE + steps[None, :]
     lut = np.searchsorted(key, queries.ravel()).reshape(queries.shape)
@@ -210,7 +222,8 @@ def polar_table(
         dx_m=np.concatenate([dx_k, dx_k])[order],
         dy_m=np.concatenate([dy_k, dy_k])[order],
         ring_width_m=ring_width,
-        lut=lut.astype(np.int32).ravel(),
+        n_rings=n_rings,
+        lut=lut.astype(np.int64).ravel(),
         lut_cols=int(lut.shape[1]),
         cell_pos=position[:n_cells],
         twin_pos=position[n_cells:],
@@ -219,11 +232,63 @@ def polar_table(
     )
 
 
+@dataclass(frozen=True)
+class TableSet:
+    """The tables of all ``bins x bins`` buckets stacked: entry arrays concatenated, the LUT of
+    bucket b at ``lut[b * lut_stride:]`` pointing into them. Lets readings from many sensor
+    positions (a moving robot) go through one vectorised pass instead of a loop over buckets."""
+
+    range_m: FloatArray
+    drow: IntArray
+    dcol: IntArray
+    dx_m: FloatArray
+    dy_m: FloatArray
+    ring_width_m: float
+    n_rings: int
+    lut: IntArray
+    lut_cols: int
+    lut_stride: int
+
+    @functools.cached_property
+    def _flat_cache(self) -> dict[int, IntArray]:
+        return {}
+
+    def entry_offsets(self, ncols: int) -> IntArray:
+        cache = self._flat_cache
+        got = cache.get(ncols)
+        if got is None:
+            cache.clear()
+            got = cache[ncols] = self.drow * ncols + self.dcol
+        return got
+
+
+@functools.lru_cache(maxsize=8)
+def table_set(resolution_m: float, radius_m: float, bins: int) -> TableSet:
+    """All bucket tables of one (resolution, radius) stacked (cached; ~0.3 s at 0.1 m)."""
+    tables = [
+        polar_table(resolution_m, radius_m, bins, b % bins, b // bins) for b in range(bins**2)
+    ]
+    sizes = np.array([t.range_m.shape[0] for t in tables])
+    first = np.cumsum(sizes) - sizes
+    return TableSet(
+        range_m=np.concatenate([t.range_m for t in tables]),
+        drow=np.concatenate([t.drow for t in tables]),
+        dcol=np.concatenate([t.dcol for t in tables]),
+        dx_m=np.concatenate([t.dx_m for t in tables]),
+        dy_m=np.concatenate([t.dy_m for t in tables]),
+        ring_width_m=tables[0].ring_width_m,
+        n_rings=tables[0].n_rings,
+        lut=np.concatenate([t.lut + f for t, f in zip(tables, first, strict=True)]),
+        lut_cols=tables[0].lut_cols,
+        lut_stride=tables[0].lut.shape[0],
+    )
+
+
 def _bearing_steps(
-    table: PolarTable, lo_rad: FloatArray, hi_rad: FloatArray
+    lut_cols: int, lo_rad: FloatArray, hi_rad: FloatArray
 ) -> tuple[IntArray, IntArray]:
     """LUT columns of bearing intervals (``[-2π, 2π)`` angles, rounded to the LUT step)."""
-    last = table.lut_cols - 1
+    last = lut_cols - 1
     j_lo = np.clip(np.rint((lo_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
     j_hi = np.clip(np.rint((hi_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
     return j_lo, j_hi
@@ -237,31 +302,36 @@ def _expand(start: IntArray, length: IntArray) -> IntArray:
     return out
 
 
-def _slice_pairs(
-    table: PolarTable,
+@dataclass(frozen=True)
+class _Slices:
+    """Per reading: which LUT (``lut_base``), rings ``[first, first + count)``, and bearing
+    steps ``[j_lo, j_hi)``; expanded to slices ``start, stop`` of table entries."""
+
+    reading: IntArray  # reading of each slice
+    start: IntArray
+    stop: IntArray
+
+
+def _slices(
+    lut: IntArray,
+    lut_cols: int,
+    n_rings: int,
+    lut_base: IntArray,
     ring_first: IntArray,
     ring_count: IntArray,
     j_lo: IntArray,
     j_hi: IntArray,
-    need_reading: bool = True,
-) -> tuple[IntArray, IntArray]:
-    """All (reading, table entry) pairs of the slices ``ring in [first, first+count)`` x
-    ``bearing step in [j_lo, j_hi)`` of each reading; returns ``(reading_index, entry_index)``
-    (``reading_index`` empty when not ``need_reading``)."""
-    n = ring_count.shape[0]
-    n_rings = table.lut.shape[0] // table.lut_cols
-    ring_count = np.minimum(ring_count, np.maximum(n_rings - ring_first, 0))
-    total_slices = int(ring_count.sum())
-    empty = np.zeros(0, np.int64)
-    if total_slices == 0:
-        return empty, empty
-    slice_reading = np.repeat(np.arange(n), ring_count)
-    row0 = _expand(ring_first, ring_count) * table.lut_cols
-    start = table.lut[row0 + j_lo[slice_reading]]
-    length = table.lut[row0 + j_hi[slice_reading]] - start
-    entry = _expand(start, length)
-    reading = np.repeat(slice_reading, length) if need_reading else empty
-    return reading, entry
+) -> _Slices:
+    ring_count = np.clip(ring_count, 0, np.maximum(n_rings - ring_first, 0))
+    reading = np.repeat(np.arange(ring_count.shape[0]), ring_count)
+    row0 = _expand(ring_first, ring_count) * lut_cols + lut_base[reading]
+    return _Slices(reading, lut[row0 + j_lo[reading]], lut[row0 + j_hi[reading]])
+
+
+def _pairs(sl: _Slices) -> tuple[IntArray, IntArray]:
+    """All (reading, table entry) pairs of the slices."""
+    length = sl.stop - sl.start
+    return np.repeat(sl.reading, length), _expand(sl.start, length)
 
 
 def _wrap(angle: FloatArray) -> FloatArray:
@@ -286,7 +356,8 @@ def integrate(
     )
     if not ok.all():
         readings = readings.select(ok)
-    if len(readings) == 0:
+    n = len(readings)
+    if n == 0:
         return 0
     res = grid.resolution_m
     radius = p.max_range_m + TABLE_MARGIN_M
@@ -306,6 +377,10 @@ def integrate(
     bx = np.minimum(((u - col) * bins).astype(np.int64), bins - 1)
     by = np.minimum(((v - row) * bins).astype(np.int64), bins - 1)
     bucket = by * bins + bx
+    base = row * ncols + col
+    # Sensor position relative to its bucket centre (its table's origin), metres.
+    off_x = (col + (bx + 0.5) / bins - u) * res
+    off_y = (row + (by + 0.5) / bins - v) * res
 
     no_echo = readings.no_echo | (readings.range_m >= p.max_range_m)
     z = readings.range_m
@@ -313,53 +388,23 @@ def integrate(
     k = p.bump_half_width_sigmas
     free_to = np.where(no_echo, p.no_echo_free_range_m, np.minimum(z - k * sd, radius))
     yaw = _wrap(readings.yaw_rad)
-    cone = p.cone_half_width_rad
     lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
-    if p.angular_model == "gaussian_2d":
-        r_near = np.maximum(z - k * sd, 0.5 * res)
-        cut = k * np.sqrt(p.sigma_theta_rad**2 + lat_var / (r_near * r_near))
-        # Margin for the table's sub-cell quantisation of the bearing.
-        cut = np.minimum(cone, cut + 0.5 * res / (bins * r_near))
-    else:
-        cut = np.full(len(readings), cone)
-    # Sensor position relative to its bucket centre (the table's origin), metres.
-    off_x = (col + (bx + 0.5) / bins - u) * res
-    off_y = (row + (by + 0.5) / bins - v) * res
-    base = row * ncols + col
+    w = readings.weight
 
+    batch = _Batch(base, off_x, off_y, no_echo, z, sd, free_to, yaw, lat_var, w)
     acc = _Accumulator()
-    one_bucket = bool(bucket.min() == bucket.max())
-    for b in (int(bucket[0]),) if one_bucket else np.unique(bucket).tolist():
-        sel = slice(None) if one_bucket else np.flatnonzero(bucket == b)
-        table = polar_table(res, radius, bins, b % bins, b // bins)
-        entry_off, cell_off = table.flat_offsets(ncols)
-        ring_w = table.ring_width_m
-        g_base, w, g_yaw = base[sel], readings.weight[sel], yaw[sel]
-        j_lo, j_hi = _bearing_steps(table, g_yaw - cone, g_yaw + cone)
-        # Free part. Rings that end below free_to are wholly free (summed with a difference
-        # array over the table: no per-pair work); the ring free_to falls in is masked.
-        f_to = free_to[sel]
-        n_full = np.floor(np.maximum(f_to, 0.0) / ring_w).astype(np.int64)
-        _free_full_rings(acc, table, cell_off, entry_off, g_base, w * p.l_miss, n_full, j_lo, j_hi)
-        ri, ei = _slice_pairs(table, n_full, (f_to > 0.0).astype(np.int64), j_lo, j_hi)
-        keep = table.range_m[ei] < f_to[ri]
-        ri, ei = ri[keep], ei[keep]
-        acc.add(entry_off[ei] + g_base[ri], p.l_miss * w[ri])
-        # Occupied bump: rings around z, a narrow bearing window, exact geometry.
-        zs, sds = z[sel], sd[sel]
-        lo_ring = np.floor(np.maximum(zs - k * sds - res, 0.0) / ring_w).astype(np.int64)
-        hi_ring = np.floor((zs + k * sds + res) / ring_w).astype(np.int64)
-        b_count = np.where(no_echo[sel], 0, hi_ring - lo_ring + 1)
-        g_cut = cut[sel]
-        bj_lo, bj_hi = _bearing_steps(table, g_yaw - g_cut, g_yaw + g_cut)
-        ri, ei = _slice_pairs(table, lo_ring, b_count, bj_lo, bj_hi + 1)
-        if ri.size == 0:
-            continue
-        dx = table.dx_m[ei] + off_x[sel][ri]
-        dy = table.dy_m[ei] + off_y[sel][ri]
-        th = _wrap(np.arctan2(dy, dx) - g_yaw[ri])
-        inside, inc = bump_increments(np.hypot(dx, dy), th, zs[ri], sds[ri], lat_var[sel][ri], p)
-        acc.add(entry_off[ei[inside]] + g_base[ri[inside]], inc * w[ri[inside]])
+    distinct = np.unique(bucket)
+    if distinct.size <= FEW_BUCKETS:
+        # One table per bucket (built on first use, ~4 ms each at 0.1 m).
+        for b in distinct.tolist():
+            table = polar_table(res, radius, bins, b % bins, b // bins)
+            part = batch if distinct.size == 1 else batch.take(np.flatnonzero(bucket == b))
+            zeros = np.zeros(len(part.z), np.int64)
+            _fuse(acc, p, res, bins, ncols, table, table.flat_offsets(ncols)[0], zeros, table, part)
+    else:
+        stacked = table_set(res, radius, bins)
+        offsets = stacked.entry_offsets(ncols)
+        _fuse(acc, p, res, bins, ncols, stacked, offsets, bucket * stacked.lut_stride, None, batch)
 
     flat, inc_all = acc.summed()
     if flat.size == 0:
@@ -367,6 +412,88 @@ def integrate(
     apply_increments(grid.log_odds.reshape(-1), flat, inc_all, p)
     grid.revision += 1
     return int(flat.size)
+
+
+#: Batches touching at most this many sub-cell buckets use one table per bucket; more use the
+#: stacked TableSet (one pass, but built for all buckets at once: ~0.3 s at 0.1 m, once).
+FEW_BUCKETS = 4
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """Per-reading quantities of ``integrate`` (see there)."""
+
+    base: IntArray
+    off_x: FloatArray
+    off_y: FloatArray
+    no_echo: BoolArray
+    z: FloatArray
+    sd: FloatArray
+    free_to: FloatArray
+    yaw: FloatArray
+    lat_var: FloatArray
+    w: FloatArray
+
+    def take(self, idx: IntArray) -> _Batch:
+        return _Batch(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+
+def _fuse(
+    acc: _Accumulator,
+    p: SensorModelParams,
+    res: float,
+    bins: int,
+    ncols: int,
+    tab: PolarTable | TableSet,
+    entry_off: IntArray,
+    lut_base: IntArray,
+    single: PolarTable | None,
+    b: _Batch,
+) -> None:
+    """Free part and occupied bump of the readings in ``b`` into ``acc``; ``lut_base`` selects
+    each reading's bucket table in ``tab``; ``single`` is set when ``tab`` is one table."""
+    n = b.z.shape[0]
+    k = p.bump_half_width_sigmas
+    cone = p.cone_half_width_rad
+    ring_w = tab.ring_width_m
+
+    def slices(first: IntArray, count: IntArray, lo: FloatArray, hi: FloatArray) -> _Slices:
+        j_lo, j_hi = _bearing_steps(tab.lut_cols, lo, hi)
+        return _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, first, count, j_lo, j_hi)
+
+    # Free part. Rings that end below free_to are wholly free; the ring free_to falls in is
+    # masked to r < free_to.
+    n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
+    full = slices(np.zeros(n, np.int64), n_full, b.yaw - cone, b.yaw + cone)
+    if single is not None and b.base.min() == b.base.max():
+        _free_by_difference_array(acc, single, ncols, int(b.base[0]), full, b.w * p.l_miss)
+    else:
+        ri, ei = _pairs(full)
+        acc.add(entry_off[ei] + b.base[ri], p.l_miss * b.w[ri])
+    partial = slices(n_full, (b.free_to > 0.0).astype(np.int64), b.yaw - cone, b.yaw + cone)
+    ri, ei = _pairs(partial)
+    keep = tab.range_m[ei] < b.free_to[ri]
+    ri, ei = ri[keep], ei[keep]
+    acc.add(entry_off[ei] + b.base[ri], p.l_miss * b.w[ri])
+
+    # Occupied bump: rings around z, a bearing window of k σθ (plus a margin for the tables'
+    # quantisation), then exact range and bearing from the true sensor position.
+    if p.angular_model == "gaussian_2d":
+        r_near = np.maximum(b.z - k * b.sd, 0.5 * res)
+        cut = k * np.sqrt(p.sigma_theta_rad**2 + b.lat_var / (r_near * r_near))
+        cut = np.minimum(cone, cut + 0.5 * res / (bins * r_near) + LUT_STEP_RAD)
+    else:
+        cut = np.full(n, cone + LUT_STEP_RAD)
+    lo_ring = np.floor(np.maximum(b.z - k * b.sd - res, 0.0) / ring_w).astype(np.int64)
+    hi_ring = np.floor((b.z + k * b.sd + res) / ring_w).astype(np.int64)
+    b_count = np.where(b.no_echo, 0, hi_ring - lo_ring + 1)
+    ri, ei = _pairs(slices(lo_ring, b_count, b.yaw - cut, b.yaw + cut))
+    if ri.size:
+        dx = tab.dx_m[ei] + b.off_x[ri]
+        dy = tab.dy_m[ei] + b.off_y[ri]
+        th = _wrap(np.arctan2(dy, dx) - b.yaw[ri])
+        inside, inc = bump_increments(np.hypot(dx, dy), th, b.z[ri], b.sd[ri], b.lat_var[ri], p)
+        acc.add(entry_off[ei[inside]] + b.base[ri[inside]], inc * b.w[ri[inside]])
 
 
 class _Accumulator:
@@ -393,45 +520,32 @@ class _Accumulator:
         return touched + lo, values
 
 
-def _free_full_rings(
+def _free_by_difference_array(
     acc: _Accumulator,
     table: PolarTable,
-    cell_off: IntArray,
-    entry_off: IntArray,
-    base: IntArray,
+    ncols: int,
+    base: int,
+    full: _Slices,
     increment: FloatArray,
-    n_full: IntArray,
-    j_lo: IntArray,
-    j_hi: IntArray,
 ) -> None:
-    """Free increments over rings ``0 .. n_full-1`` of each reading's cone.
-
-    All readings from one sensor cell (a sweep from a standing robot): a difference array over
-    the table entries (each slice adds at its start, subtracts at its stop; a cumsum gives the
-    coverage), O(slices + table) instead of O(reading-cell pairs). Otherwise the pairs."""
-    n_full = np.minimum(n_full, table.lut.shape[0] // table.lut_cols)
-    n_slices = int(n_full.sum())
-    if n_slices == 0:
-        return
-    slice_reading = np.repeat(np.arange(n_full.shape[0]), n_full)
-    row0 = _expand(np.zeros_like(n_full), n_full) * table.lut_cols
-    start = table.lut[row0 + j_lo[slice_reading]]
-    stop = table.lut[row0 + j_hi[slice_reading]]
+    """Free increments of slices of readings that all stand in one cell (a sweep from a
+    standing robot): a difference array over the table entries (each slice adds at its start
+    and subtracts at its stop; a cumsum gives the coverage), O(slices + table) instead of
+    O(reading-cell pairs). Falls back to the pairs when those are fewer."""
+    entry_off, cell_off = table.flat_offsets(ncols)
     n_entries = table.key.shape[0]
-    if base.min() == base.max() and n_entries <= 2 * int((stop - start).sum()):
-        size = n_entries + 1
-        if increment.min() == increment.max():
-            diff = np.bincount(start, minlength=size) - np.bincount(stop, minlength=size)
-            cover = np.cumsum(diff) * float(increment[0])
-        else:
-            inc = increment[slice_reading]
-            diff = np.bincount(start, weights=inc, minlength=size)
-            cover = np.cumsum(diff - np.bincount(stop, weights=inc, minlength=size))
-        per_cell = cover[table.cell_pos] + cover[table.twin_pos]
-        nz = np.flatnonzero(per_cell)
-        acc.add(cell_off[nz] + base[0], per_cell[nz])
+    if n_entries > 2 * int((full.stop - full.start).sum()):
+        ri, ei = _pairs(full)
+        acc.add(entry_off[ei] + base, increment[ri])
         return
-    length = stop - start
-    entry = _expand(start, length)
-    reading = np.repeat(slice_reading, length)
-    acc.add(entry_off[entry] + base[reading], increment[reading])
+    size = n_entries + 1
+    if increment.min() == increment.max():
+        diff = np.bincount(full.start, minlength=size) - np.bincount(full.stop, minlength=size)
+        cover = np.cumsum(diff) * float(increment[0])
+    else:
+        inc = increment[full.reading]
+        diff = np.bincount(full.start, weights=inc, minlength=size)
+        cover = np.cumsum(diff - np.bincount(full.stop, weights=inc, minlength=size))
+    per_cell = cover[table.cell_pos] + cover[table.twin_pos]
+    nz = np.flatnonzero(per_cell)
+    acc.add(cell_off[nz] + base, per_cell[nz])
