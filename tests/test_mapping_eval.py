@@ -124,3 +124,13 @@ def test_cli_errors_are_one_line(saved: Path) -> None:
     assert bad_suffix.returncode == 1 and "unknown map format" in bad_suffix.stderr
     no_truth = dani_hil("eval", str(saved / "map.npz"))
     assert no_truth.returncode == 2 and len(no_truth.stderr.strip().splitlines()) == 1
+
+
+def test_terminal_downsampling_keeps_thin_walls() -> None:
+    from dani_hil.cli.map import downsample_classes
+
+    classes = np.full((4, 6), FREE, np.int8)
+    classes[:, 4] = OCCUPIED  # a one-cell wall
+    classes[0:2, 0:2] = UNKNOWN
+    small = downsample_classes(classes, 2)
+    assert small.tolist() == [[UNKNOWN, FREE, OCCUPIED], [FREE, FREE, OCCUPIED]]
