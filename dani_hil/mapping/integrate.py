@@ -153,7 +153,7 @@ class PolarTable:
     dy_m: FloatArray
     ring_width_m: float
     n_rings: int
-    lut: IntArray
+    lut: NDArray[np.int32]
     lut_cols: int
     #: Per cell (not per entry): its two positions in the sorted entries and its offsets.
     cell_pos: IntArray
@@ -223,7 +223,7 @@ def polar_table(
         dy_m=np.concatenate([dy_k, dy_k])[order],
         ring_width_m=ring_width,
         n_rings=n_rings,
-        lut=lut.astype(np.int64).ravel(),
+        lut=lut.astype(np.int32).ravel(),
         lut_cols=int(lut.shape[1]),
         cell_pos=position[:n_cells],
         twin_pos=position[n_cells:],
@@ -245,7 +245,7 @@ class TableSet:
     dy_m: FloatArray
     ring_width_m: float
     n_rings: int
-    lut: IntArray
+    lut: NDArray[np.int32]
     lut_cols: int
     lut_stride: int
 
@@ -265,9 +265,9 @@ class TableSet:
 @functools.lru_cache(maxsize=8)
 def table_set(resolution_m: float, radius_m: float, bins: int) -> TableSet:
     """All bucket tables of one (resolution, radius) stacked (cached; ~0.3 s at 0.1 m)."""
-    tables = [
-        polar_table(resolution_m, radius_m, bins, b % bins, b // bins) for b in range(bins**2)
-    ]
+    # Built without the per-bucket cache, so the buckets' tables are not held twice.
+    build = polar_table.__wrapped__
+    tables = [build(resolution_m, radius_m, bins, b % bins, b // bins) for b in range(bins**2)]
     sizes = np.array([t.range_m.shape[0] for t in tables])
     first = np.cumsum(sizes) - sizes
     return TableSet(
@@ -278,7 +278,7 @@ def table_set(resolution_m: float, radius_m: float, bins: int) -> TableSet:
         dy_m=np.concatenate([t.dy_m for t in tables]),
         ring_width_m=tables[0].ring_width_m,
         n_rings=tables[0].n_rings,
-        lut=np.concatenate([t.lut + f for t, f in zip(tables, first, strict=True)]),
+        lut=np.concatenate([t.lut + np.int32(f) for t, f in zip(tables, first, strict=True)]),
         lut_cols=tables[0].lut_cols,
         lut_stride=tables[0].lut.shape[0],
     )
@@ -313,7 +313,7 @@ class _Slices:
 
 
 def _slices(
-    lut: IntArray,
+    lut: NDArray[np.int32],
     lut_cols: int,
     n_rings: int,
     lut_base: IntArray,
@@ -393,7 +393,7 @@ def integrate(
 
     batch = _Batch(base, off_x, off_y, no_echo, z, sd, free_to, yaw, lat_var, w)
     acc = _Accumulator()
-    distinct = np.unique(bucket)
+    distinct = bucket[:1] if bucket.min() == bucket.max() else np.unique(bucket)
     if distinct.size <= FEW_BUCKETS:
         # One table per bucket (built on first use, ~4 ms each at 0.1 m).
         for b in distinct.tolist():
