@@ -282,3 +282,14 @@ def test_merging_two_robots_maps_adds_log_odds_on_the_common_lattice() -> None:
         merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), RES, (0.05, 0.0))])
     with pytest.raises(ConfigError):
         merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), 0.05, (0.0, 0.0))])
+
+
+def test_warm_up_builds_the_tables_integrate_uses() -> None:
+    from dani_hil.mapping.integrate import polar_table, warm_up
+
+    params = SensorModelParams(max_range_m=1.0, no_echo_free_range_m=1.0)
+    warm_up(0.2, params)
+    before = polar_table.cache_info().misses
+    grid = OccupancyGrid.centered((0, 0), 2.0, 0.2)
+    integrate(grid, SonarReadings.from_arrays([0.01, 0.13], [0.02, 0.17], [0.0, 1.0], 0.8), params)
+    assert polar_table.cache_info().misses == before

@@ -8,7 +8,7 @@ reading's time, Eq. 8, servo window) -> ``integrate`` (inverse model + Algorithm
 from dani_hil.mapping.evaluate import MapScores, evaluate_map
 from dani_hil.mapping.files import classify, load_map, save_map, save_png
 from dani_hil.mapping.grid import OccupancyGrid, logistic, logit
-from dani_hil.mapping.integrate import SonarReadings, integrate
+from dani_hil.mapping.integrate import SonarReadings, integrate, warm_up
 from dani_hil.mapping.merge import merge_grids
 from dani_hil.mapping.poses import interpolate_poses, readings_from_samples, sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, echo_flags, misses_to_clear
@@ -32,4 +32,5 @@ __all__ = [
     "save_map",
     "save_png",
     "sensor_pose",
+    "warm_up",
 ]

@@ -549,3 +549,15 @@ def _free_by_difference_array(
     per_cell = cover[table.cell_pos] + cover[table.twin_pos]
     nz = np.flatnonzero(per_cell)
     acc.add(cell_off[nz] + base, per_cell[nz])
+
+
+def warm_up(resolution_m: float, params: SensorModelParams | None = None) -> None:
+    """Build every polar table ``integrate`` can need for this cell size and model (about
+    0.5 s at 0.1 m), so that a live loop never waits for one: call it before the robot moves."""
+    p = SensorModelParams() if params is None else params
+    radius = p.max_range_m + TABLE_MARGIN_M
+    bins = subcell_bins(resolution_m)
+    for b in range(bins * bins):
+        polar_table(resolution_m, radius, bins, b % bins, b // bins)
+    if bins > 1:
+        table_set(resolution_m, radius, bins)
