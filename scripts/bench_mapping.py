@@ -2,7 +2,8 @@
 """Benchmark of the sonar mapper on a recorded sweep (see ../shared/bench/README.md).
 
 Times ``integrate`` (one call fusing the whole sweep into a fresh grid; median of several runs,
-``time.perf_counter``), full model on (2-D Gaussian, range-dependent σd, no-echo handling,
+``time.perf_counter``; also the minimum, and the median process CPU time, which a loaded
+machine disturbs less), full model on (2-D Gaussian, range-dependent σd, no-echo handling,
 clamping), at 0.1 m and 0.01 m cells, and scores the result as the reference was scored:
 
 - occupied_precision: fraction of cells marked occupied (p > 0.5, Eq. 7) whose centre lies
@@ -62,13 +63,15 @@ def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str
         return OccupancyGrid.centered((sx, sy), half, resolution_m)
 
     integrate(fresh(), readings, params)  # warm the polar-table cache (built once per bucket)
-    times = []
+    times, cpu_times = [], []
     grid = fresh()
     for _ in range(repeats):
         grid = fresh()
+        c0 = time.process_time()
         t0 = time.perf_counter()
         integrate(grid, readings, params)
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
     t_s = statistics.median(times)
     prob = grid.probability()
     rows, cols = np.nonzero(prob > 0.5)
@@ -90,6 +93,7 @@ def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str
         "readings": len(readings),
         "ms_per_sweep": round(t_s * 1e3, 4),
         "ms_per_sweep_min": round(min(times) * 1e3, 4),
+        "cpu_ms_per_sweep": round(statistics.median(cpu_times) * 1e3, 4),
         "readings_s": round(len(readings) / t_s),
         "us_per_reading": round(t_s * 1e6 / len(readings), 3),
         "occupied_cells": int(rows.size),
