@@ -178,8 +178,8 @@ class PolarTable:
 
 
 def ring_width_m(resolution_m: float, radius_m: float) -> float:
-    """Width of the tables' range rings: a cell, but at most 33 rings."""
-    return max(resolution_m, radius_m / 32.0)
+    """Width of the tables' range rings: a cell, but at most 129 rings."""
+    return max(resolution_m, radius_m / 128.0)
 
 
 @functools.lru_cache(maxsize=96)
@@ -391,7 +391,8 @@ def integrate(
     lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
     w = readings.weight
 
-    batch = _Batch(base, off_x, off_y, no_echo, z, sd, free_to, yaw, lat_var, w)
+    z_bump = np.where(no_echo, np.inf, z)
+    batch = _Batch(base, off_x, off_y, no_echo, z_bump, sd, free_to, yaw, lat_var, w)
     acc = _Accumulator()
     distinct = bucket[:1] if bucket.min() == bucket.max() else np.unique(bucket)
     if distinct.size <= FEW_BUCKETS:
@@ -399,7 +400,7 @@ def integrate(
         for b in distinct.tolist():
             table = polar_table(res, radius, bins, b % bins, b // bins)
             part = batch if distinct.size == 1 else batch.take(np.flatnonzero(bucket == b))
-            zeros = np.zeros(len(part.z), np.int64)
+            zeros = np.zeros(len(part.w), np.int64)
             _fuse(acc, p, res, bins, ncols, table, table.flat_offsets(ncols)[0], zeros, table, part)
     else:
         stacked = table_set(res, radius, bins)
@@ -427,7 +428,7 @@ class _Batch:
     off_x: FloatArray
     off_y: FloatArray
     no_echo: BoolArray
-    z: FloatArray
+    z_bump: FloatArray
     sd: FloatArray
     free_to: FloatArray
     yaw: FloatArray
@@ -451,49 +452,42 @@ def _fuse(
     b: _Batch,
 ) -> None:
     """Free part and occupied bump of the readings in ``b`` into ``acc``; ``lut_base`` selects
-    each reading's bucket table in ``tab``; ``single`` is set when ``tab`` is one table."""
-    n = b.z.shape[0]
+    each reading's bucket table in ``tab``; ``single`` is set when ``tab`` is one table.
+
+    Two zones per reading: the rings wholly before ``free_to`` (free, from the table), and the
+    near zone from the ring ``free_to`` falls in to the last ring of the bump, where range and
+    bearing are recomputed exactly from the true sensor position and the profile evaluated."""
     k = p.bump_half_width_sigmas
     cone = p.cone_half_width_rad
     ring_w = tab.ring_width_m
+    j_lo, j_hi = _bearing_steps(tab.lut_cols, b.yaw - cone, b.yaw + cone)
 
-    def slices(first: IntArray, count: IntArray, lo: FloatArray, hi: FloatArray) -> _Slices:
-        j_lo, j_hi = _bearing_steps(tab.lut_cols, lo, hi)
-        return _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, first, count, j_lo, j_hi)
-
-    # Free part. Rings that end below free_to are wholly free; the ring free_to falls in is
-    # masked to r < free_to.
+    # Rings that end below free_to: wholly free.
     n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
-    full = slices(np.zeros(n, np.int64), n_full, b.yaw - cone, b.yaw + cone)
+    full = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, 0 * n_full, n_full, j_lo, j_hi)
     if single is not None and b.base.min() == b.base.max():
         _free_by_difference_array(acc, single, ncols, int(b.base[0]), full, b.w * p.l_miss)
     else:
         ri, ei = _pairs(full)
         acc.add(entry_off[ei] + b.base[ri], p.l_miss * b.w[ri])
-    partial = slices(n_full, (b.free_to > 0.0).astype(np.int64), b.yaw - cone, b.yaw + cone)
-    ri, ei = _pairs(partial)
-    keep = tab.range_m[ei] < b.free_to[ri]
-    ri, ei = ri[keep], ei[keep]
-    acc.add(entry_off[ei] + b.base[ri], p.l_miss * b.w[ri])
 
-    # Occupied bump: rings around z, a bearing window of k σθ (plus a margin for the tables'
-    # quantisation), then exact range and bearing from the true sensor position.
-    if p.angular_model == "gaussian_2d":
-        r_near = np.maximum(b.z - k * b.sd, 0.5 * res)
-        cut = k * np.sqrt(p.sigma_theta_rad**2 + b.lat_var / (r_near * r_near))
-        cut = np.minimum(cone, cut + 0.5 * res / (bins * r_near) + LUT_STEP_RAD)
-    else:
-        cut = np.full(n, cone + LUT_STEP_RAD)
-    lo_ring = np.floor(np.maximum(b.z - k * b.sd - res, 0.0) / ring_w).astype(np.int64)
-    hi_ring = np.floor((b.z + k * b.sd + res) / ring_w).astype(np.int64)
-    b_count = np.where(b.no_echo, 0, hi_ring - lo_ring + 1)
-    ri, ei = _pairs(slices(lo_ring, b_count, b.yaw - cut, b.yaw + cut))
-    if ri.size:
-        dx = tab.dx_m[ei] + b.off_x[ri]
-        dy = tab.dy_m[ei] + b.off_y[ri]
-        th = _wrap(np.arctan2(dy, dx) - b.yaw[ri])
-        inside, inc = bump_increments(np.hypot(dx, dy), th, b.z[ri], b.sd[ri], b.lat_var[ri], p)
-        acc.add(entry_off[ei[inside]] + b.base[ri[inside]], inc * b.w[ri[inside]])
+    # Near zone: the ring where the free part ends, up to the bump's last ring (echoes only).
+    bump_end = np.where(b.no_echo, 0.0, b.z_bump + k * b.sd + res)
+    last = np.where(b.no_echo, n_full, np.floor(bump_end / ring_w).astype(np.int64))
+    count = np.where((b.free_to > 0.0) | ~b.no_echo, np.maximum(last, n_full) - n_full + 1, 0)
+    near = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, n_full, count, j_lo, j_hi)
+    ri, ei = _pairs(near)
+    if ri.size == 0:
+        return
+    dx = tab.dx_m[ei] + b.off_x[ri]
+    dy = tab.dy_m[ei] + b.off_y[ri]
+    r = np.hypot(dx, dy)
+    th = _wrap(np.arctan2(dy, dx) - b.yaw[ri])
+    free = (r < b.free_to[ri]) & (np.abs(th) <= cone)
+    acc.add(entry_off[ei[free]] + b.base[ri[free]], p.l_miss * b.w[ri[free]])
+    # b.z_bump is +inf for no-echo readings, so they never get the bump.
+    inside, inc = bump_increments(r, th, b.z_bump[ri], b.sd[ri], b.lat_var[ri], p)
+    acc.add(entry_off[ei[inside]] + b.base[ri[inside]], inc * b.w[ri[inside]])
 
 
 class _Accumulator:
