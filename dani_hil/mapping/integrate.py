@@ -15,11 +15,11 @@ arithmetic, the profile is evaluated on them vectorised, and the increments are 
 with ``np.bincount``. A sweep from one standing position sums its free cones with a difference
 array over the table instead (no per-pair work).
 
-- Free part: read from the table, whose geometry is that of the centre of the sensor's
-  sub-cell bucket (``subcell_bins`` per cell and axis): error below ``res / (2 bins)``; cone
-  edges rounded to ``LUT_STEP_RAD``.
-- Occupied bump: cells are chosen from the table with a margin, then range and bearing are
-  recomputed exactly from the true sensor position before the profile is evaluated.
+- Rings wholly before the end of the free part: free, read from the table, whose geometry is
+  that of the centre of the sensor's sub-cell bucket (``subcell_bins`` per cell and axis):
+  range error below ``res / (2 bins)`` per axis; cone edges rounded to ``LUT_STEP_RAD``.
+- Near zone (the ring where the free part ends up to the last ring of the occupied bump):
+  range and bearing recomputed exactly from the true sensor position, then the profile.
 
 Clamping order: the increments of the whole batch are summed per cell, added, and the result is
 clamped once (per batch). This equals reading-by-reading clamping whenever no cell reaches a
