@@ -401,11 +401,11 @@ def integrate(
             table = polar_table(res, radius, bins, b % bins, b // bins)
             part = batch if distinct.size == 1 else batch.take(np.flatnonzero(bucket == b))
             zeros = np.zeros(len(part.w), np.int64)
-            _fuse(acc, p, res, bins, ncols, table, table.flat_offsets(ncols)[0], zeros, table, part)
+            _fuse(acc, p, res, ncols, table, table.flat_offsets(ncols)[0], zeros, table, part)
     else:
         stacked = table_set(res, radius, bins)
         offsets = stacked.entry_offsets(ncols)
-        _fuse(acc, p, res, bins, ncols, stacked, offsets, bucket * stacked.lut_stride, None, batch)
+        _fuse(acc, p, res, ncols, stacked, offsets, bucket * stacked.lut_stride, None, batch)
 
     flat, inc_all = acc.summed()
     if flat.size == 0:
@@ -443,7 +443,6 @@ def _fuse(
     acc: _Accumulator,
     p: SensorModelParams,
     res: float,
-    bins: int,
     ncols: int,
     tab: PolarTable | TableSet,
     entry_off: IntArray,
