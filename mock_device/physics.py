@@ -111,6 +111,7 @@ class DiffDrive:
         # Broad phase: no segment is closer than _clearance_m to the point where it was measured.
         self._clearance_m = min_distance(self.state.x_m, self.state.y_m, scene.segments)
         self._travel_since_check_m = 0.0
+        self._contact_cache: tuple[tuple[float, float], bool] = ((math.nan, math.nan), False)
         self._segments: FloatArray = scene.segments
 
     # -- commands ----------------------------------------------------------------------------
@@ -145,11 +146,14 @@ class DiffDrive:
         """A step was blocked within ``hold_s``, or the body touches an obstacle now."""
         if now_s - self.last_contact_s <= hold_s:
             return True
-        near = self._clearance_m - self._travel_since_check_m
-        if near > self.params.robot_radius_m + self.params.contact_tolerance_m:
+        touch = self.params.robot_radius_m + self.params.contact_tolerance_m
+        if self._clearance_m - self._travel_since_check_m > touch:
             return False
-        d = min_distance(self.state.x_m, self.state.y_m, self._segments)
-        return d <= self.params.robot_radius_m + self.params.contact_tolerance_m
+        where = (self.state.x_m, self.state.y_m)
+        if self._contact_cache[0] != where:  # one distance query per position
+            d = min_distance(where[0], where[1], self._segments)
+            self._contact_cache = (where, d <= touch)
+        return self._contact_cache[1]
 
     # -- integration -------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
@@ -159,9 +163,11 @@ class DiffDrive:
 
     def _motor(self, omega: float, target: float, braking: bool) -> float:
         p = self.params
+        if braking:  # active brake: straight to zero at the braking deceleration
+            step = p.brake_decel_rad_s2 * self.dt_s
+            return 0.0 if abs(omega) <= step else omega - math.copysign(step, omega)
         accel = (target - omega) / p.motor_time_constant_s
-        limit = p.brake_decel_rad_s2 if braking else p.max_wheel_accel_rad_s2
-        accel = max(-limit, min(limit, accel))
+        accel = max(-p.max_wheel_accel_rad_s2, min(p.max_wheel_accel_rad_s2, accel))
         new = omega + accel * self.dt_s
         if (target - omega) * (target - new) < 0.0:  # never overshoot the target
             new = target

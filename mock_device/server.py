@@ -35,7 +35,10 @@ log = logging.getLogger("mock_device.server")
 
 TX_BUFFER_LIMIT = 4096
 READ_CHUNK = 65536
-WATCHDOG_LAG_S = 0.1  # simulated seconds the loop may lag before the WATCHDOG flag is raised
+# When the loop wakes later than planned (the machine did not schedule it), up to this much
+# DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
+# the host wrote meanwhile are not judged late by the failsafe. STATUS then raises WATCHDOG.
+MAX_LATE_DEVICE_S = 0.05
 
 
 class PtyServer:
@@ -65,6 +68,8 @@ class PtyServer:
         self._real0 = 0.0
         self._disconnect_at = math.inf
         self._reconnect_at = math.inf
+        self._wake_at = math.inf
+        self.paused_s = 0.0  # real seconds the simulated clock was held back in total
 
     # -- clocks ------------------------------------------------------------------------------
     def sim_time(self, now_real: float) -> float:
@@ -202,6 +207,11 @@ class PtyServer:
 
     def _iterate(self, wake_r: int) -> None:
         now = time.monotonic()
+        late = now - self._wake_at - MAX_LATE_DEVICE_S / self.rtf
+        if late > 0:
+            self._real0 += late
+            self.paused_s += late
+            self.firmware.note_watchdog()
         if now >= self._disconnect_at:
             self._disconnect(now)
         if now >= self._reconnect_at:
@@ -211,8 +221,6 @@ class PtyServer:
         for data in self._tx_delay.release(now):
             self._append_tx(data)
         sim = self.sim_time(now)
-        if sim - self.firmware.now_s > WATCHDOG_LAG_S:
-            self.firmware.note_watchdog()
         self._queue(self.firmware.advance(sim), now)
         self._write()
         wake_at = min(
@@ -223,6 +231,7 @@ class PtyServer:
             self._disconnect_at,
             self._reconnect_at,
         )
+        self._wake_at = wake_at
         timeout = max(0.0, wake_at - time.monotonic())
         readers = [wake_r]
         writers: list[int] = []
@@ -235,4 +244,6 @@ class PtyServer:
             with contextlib.suppress(BlockingIOError):
                 os.read(wake_r, 512)
         if self.master is not None and self.master in readable:
-            self._read(time.monotonic())
+            now = time.monotonic()
+            self._wake_at = min(self._wake_at, now)  # woken by input: not late
+            self._read(now)

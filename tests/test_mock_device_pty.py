@@ -1,0 +1,294 @@
+"""The mock device as a real subprocess over a real pty, faster than real time."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import statistics
+import time
+from pathlib import Path
+
+import pytest
+
+from dani_hil.protocol.messages import (
+    Ack,
+    Arm,
+    Capability,
+    Encoders,
+    ErrorCode,
+    Estop,
+    Heartbeat,
+    MotorCmd,
+    Nack,
+    ParamId,
+    ParamSet,
+    ParamValue,
+    ServoSet,
+    Sonar,
+    SonarStatus,
+    Status,
+    StatusFlag,
+    TimeSyncRequest,
+    TimeSyncResponse,
+)
+from tests.mock_link import MockLink, read_line, spawn
+
+pytestmark = pytest.mark.timeout(60)
+US = 1e-6
+
+
+def test_handshake_reports_nominal_geometry_and_rtf() -> None:
+    with MockLink("paper-1", "--rtf", "20") as link:
+        ack = link.hello()
+        assert ack.protocol_version == 1
+        assert ack.device_name == b"DaNI-2.0 mock"
+        assert ack.rtf_milli == 20000
+        assert ack.ticks_per_rev == 1440
+        assert ack.wheel_radius_left_um == ack.wheel_radius_right_um == 116000
+        assert ack.half_wheelbase_um == 177800
+        assert ack.sonar_max_range_mm == 3000 and ack.sonar_min_range_mm == 20
+        assert ack.sonar_beam_width_cdeg == 1500
+        caps = Capability(ack.capabilities)
+        assert Capability.SIM_TRUTH in caps and Capability.TIME_SYNC in caps
+        # Telemetry flows and timestamps move on device time (20x real time here).
+        first = link.latest(Encoders)
+        t0 = time.monotonic()
+        time.sleep(0.1)
+        last = link.latest(Encoders)
+        dt_device = ((last.device_time_us - first.device_time_us) % 2**32) * US
+        assert dt_device > 20 * (time.monotonic() - t0) * 0.5
+
+
+def test_wall_at_0_8_m_reads_within_2_cm() -> None:
+    with MockLink("calib-wall-0.8", "--rtf", "25", "--seed", "3") as link:
+        link.hello()
+        seq = link.send(ServoSet(0))
+        link.wait_for(Ack, where=lambda a: a.ref_seq == seq)
+        readings = [r for r in link.collect(Sonar, 60) if r.servo_angle_cdeg == 0]
+        assert len(readings) >= 50
+        ranges = [r.range_mm / 1000 for r in readings[:50]]
+        assert all(r.status == SonarStatus.OK for r in readings[:50])
+        assert abs(statistics.mean(ranges) - 0.8) < 0.02
+        assert statistics.stdev(ranges) > 0.001  # noise is on by default
+
+
+def test_motion_needs_arm_and_encoders_match_the_command() -> None:
+    with MockLink("calib-square", "--rtf", "10") as link:
+        link.hello()
+        link.send(MotorCmd(2000, 2000))
+        nack = link.wait_for(Nack)
+        assert nack.error_code == ErrorCode.NOT_ARMED
+        # A long failsafe timeout so a busy test machine cannot trip it here.
+        link.send(ParamSet(ParamId.FAILSAFE_TIMEOUT_MS, 5000))
+        assert link.wait_for(ParamValue).value == 5000
+        seq = link.send(Arm())
+        link.wait_for(Ack, where=lambda a: a.ref_seq == seq)
+        link.send(MotorCmd(2000, 2000))
+        time.sleep(0.1)  # 1 s of device time: the motors reach speed
+        start = link.latest(Encoders)
+        time.sleep(0.2)
+        end = link.latest(Encoders)
+        dt = ((end.device_time_us - start.device_time_us) % 2**32) * US / (1 + 80e-6)
+        expected = 2.0 * dt * 1440 / (2 * math.pi)
+        for ticks in (end.left_ticks - start.left_ticks, end.right_ticks - start.right_ticks):
+            assert ticks == pytest.approx(expected, rel=0.01, abs=2)
+        status = link.wait_for(Status)
+        assert StatusFlag.MOVING in StatusFlag(status.flags)
+        assert StatusFlag.ARMED in StatusFlag(status.flags)
+
+
+def _send_time_of(link: MockLink, *messages: object) -> float:
+    """Send ``messages`` followed by a TIME_SYNC_REQUEST; the response's t2 is the device
+    time (s) at which they were handled."""
+    link.send(*messages, TimeSyncRequest(0))  # type: ignore[arg-type]
+    return link.wait_for(TimeSyncResponse).t2_device_us * US
+
+
+def test_failsafe_stops_within_250_ms_of_silence_and_latches_until_arm() -> None:
+    with MockLink("calib-square", "--rtf", "5") as link:
+        link.hello()
+        link.send(Arm())
+        link.wait_for(Ack)
+        t_cmd = _send_time_of(link, MotorCmd(3000, 3000))
+        log_deadline = time.monotonic() + 5
+        tripped: Status | None = None
+        while tripped is None and time.monotonic() < log_deadline:
+            for frame in link.poll(0.05):
+                m = frame.message
+                if isinstance(m, Status) and StatusFlag.FAILSAFE in StatusFlag(m.flags):
+                    tripped = m
+        assert tripped is not None
+        assert StatusFlag.ARMED not in StatusFlag(tripped.flags)
+        # STATUS comes every 100 ms: the flag is set within 250 ms (+ one STATUS period).
+        assert tripped.device_time_us * US - t_cmd <= 0.25 + 0.1 + 0.005
+        # The wheels stand still from timeout + braking time (3 rad/s at 80 rad/s^2).
+        encoders = [m for m in (f.message for f in link.frames) if isinstance(m, Encoders)]
+        stop_by = t_cmd + 0.25 + 3.0 / 80.0 + 0.02
+        after = [e for e in encoders if e.device_time_us * US >= stop_by]
+        time.sleep(0.1)
+        after += link.collect(Encoders, 5)
+        assert len({(e.left_ticks, e.right_ticks) for e in after}) == 1
+        moving = [e for e in encoders if e.device_time_us * US < t_cmd + 0.2]
+        assert moving and moving[-1].left_ticks > 0  # it did move before the timeout
+        # Latched: motion is refused until ARM, then allowed again.
+        link.send(MotorCmd(1000, 1000))
+        assert link.wait_for(Nack).error_code == ErrorCode.FAILSAFE_LATCHED
+        link.send(Arm(), MotorCmd(1000, 1000))
+        link.wait_for(Ack)
+        status = link.wait_for(Status)
+        assert StatusFlag.FAILSAFE not in StatusFlag(status.flags)
+        assert StatusFlag.MOVING in StatusFlag(status.flags)
+
+
+def test_estop_latches_until_arm() -> None:
+    with MockLink("calib-square", "--rtf", "10") as link:
+        link.hello()
+        link.send(Arm(), Estop())
+        link.wait_for(Ack, where=lambda a: a.ref_msg_id == Estop.MSG_ID)
+        link.send(MotorCmd(1000, 1000))
+        assert link.wait_for(Nack).error_code == ErrorCode.ESTOP_LATCHED
+        status = link.wait_for(Status)
+        assert StatusFlag.ESTOP in StatusFlag(status.flags)
+
+
+def _heartbeat_run(rtf: float, device_s: float) -> tuple[bool, float]:
+    """Arm, one MOTOR_CMD, HEARTBEATs at 10 Hz of device time for ``device_s``. Returns whether
+    the failsafe tripped meanwhile and the longest real gap between two host frames."""
+    with MockLink("calib-square", "--rtf", str(rtf)) as link:
+        link.hello()
+        link.send(Arm(), MotorCmd(1500, 1500))
+        link.wait_for(Ack)
+        period_real = 0.1 / rtf
+        start = last = time.monotonic()
+        worst = 0.0
+        next_at = start + period_real
+        while time.monotonic() - start < device_s / rtf:
+            time.sleep(max(0.0, next_at - time.monotonic()))
+            now = time.monotonic()
+            worst = max(worst, now - last)
+            last = now
+            link.send(Heartbeat(0, 0, 0, 0))
+            next_at += period_real
+            link.poll(0.0)
+        link.poll(0.01)
+        tripped = any(
+            isinstance(f.message, Status) and StatusFlag.FAILSAFE in StatusFlag(f.message.flags)
+            for f in link.frames
+        )
+        # Then silence: the failsafe must trip.
+        silent = link.wait_for(
+            Status, timeout_s=5, where=lambda s: StatusFlag.FAILSAFE in StatusFlag(s.flags)
+        )
+        assert silent is not None
+        return tripped, worst
+
+
+def test_rtf_50_heartbeats_keep_the_failsafe_quiet_and_silence_trips_it() -> None:
+    window_real = 0.25 / 50
+    for _attempt in range(3):
+        tripped, worst_gap = _heartbeat_run(50.0, 3.0)
+        if worst_gap < window_real * 0.8:  # the host really was alive all along
+            assert not tripped
+            return
+    pytest.skip(f"this machine stalled the test host for {worst_gap * 1e3:.1f} ms each try")
+
+
+def test_ber_corrupts_frames_at_about_the_expected_rate() -> None:
+    ber = 2e-3
+    with MockLink("paper-2", "--rtf", "20", "--ber", str(ber), "--seed", "7") as link:
+        deadline = time.monotonic() + 1.0
+        nbytes = 0
+        while time.monotonic() < deadline:
+            link.poll(0.05)
+        nbytes = link.decoder.stats.bytes
+        good = link.decoder.stats.frames
+        bad = link.decoder.stats.bad_total
+        assert good > 500
+        mean_len = nbytes / (good + bad)
+        expected = 1 - (1 - ber) ** (8 * mean_len)
+        ratio = bad / (good + bad)
+        assert 0.5 * expected < ratio < 1.6 * expected, (ratio, expected)
+
+
+def test_no_faults_means_no_bad_frames() -> None:
+    with MockLink("paper-2", "--rtf", "20") as link:
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            link.poll(0.05)
+        assert link.decoder.stats.frames > 200
+        assert link.decoder.stats.bad_total == 0
+
+
+def test_disconnect_makes_the_path_vanish_and_come_back(tmp_path: Path) -> None:
+    link_path = tmp_path / "dani"
+    with MockLink(
+        "paper-1",
+        "--rtf",
+        "10",
+        "--link",
+        str(link_path),
+        "--disconnect-after",
+        "0.4",
+        "--reconnect-delay",
+        "0.4",
+    ) as link:
+        first_path = link.port_path
+        assert os.path.realpath(link_path) == first_path
+        before = link.wait_for(Encoders).device_time_us
+        deadline = time.monotonic() + 3
+        while os.path.exists(first_path) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert not os.path.exists(first_path)
+        assert not os.path.exists(link_path)
+        assert link.serial is not None
+        link.serial.close()
+        line = read_line(link.proc, 5.0)
+        assert line.startswith("PORT ")
+        second_path = line.split()[1]
+        assert os.path.exists(second_path)
+        assert os.path.realpath(link_path) == second_path
+        link.open(str(link_path))
+        ack = link.hello()
+        assert ack.rtf_milli == 10000
+        after = link.wait_for(Encoders).device_time_us
+        # The simulation kept running through the gap (0.4 s real = 4 s device at least).
+        assert (after - before) % 2**32 > 3_000_000
+
+
+def test_sigterm_exits_cleanly_and_removes_the_link(tmp_path: Path) -> None:
+    link_path = tmp_path / "dani"
+    proc = spawn("paper-1", "--link", str(link_path))
+    try:
+        assert read_line(proc, 20).startswith("PORT ")
+        assert link_path.is_symlink()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+        assert not link_path.exists() and not link_path.is_symlink()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=5)
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ('[room]\nwidth = 4\nheight = 4\ncolour = "red"\n[start]\nx = 1\ny = 1\n', "colour"),
+        ("[room]\nwidth = 4\nheight = 4\n[start]\nx = 5\ny = 1\n", "outside the room"),
+        (
+            "[room]\nwidth = 4\nheight = 4\n[[box]]\nx = 1\ny = 1\nw = 0.5\nh = 0.5\n"
+            "[start]\nx = 1.1\ny = 1\n",
+            "overlaps",
+        ),
+    ],
+)
+def test_scene_errors_exit_2_with_one_line(tmp_path: Path, text: str, fragment: str) -> None:
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    proc = spawn(str(scene))
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and lines[0].startswith("mock_device: error:")
