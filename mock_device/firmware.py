@@ -98,7 +98,7 @@ class Firmware:
         self.scene = scene
         physics_seq, sonar_seq = np.random.SeedSequence(config.seed).spawn(2)
         self.physics = DiffDrive(config.robot, scene, np.random.default_rng(physics_seq))
-        self.sonar = SonarModel(config.sonar, scene.segments)
+        self.sonar = SonarModel(config.sonar, scene.segments, scene.convex_corners())
         self.servo = Servo(config.servo, config.sweep)
         self._sonar_rng = np.random.default_rng(sonar_seq)
         self._clock_rate = 1.0 + config.clock_drift_ppm * 1e-6

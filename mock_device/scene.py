@@ -62,6 +62,18 @@ class Scene:
         parts = [walls, *(polygon_edges(p) for p in self.obstacles)]
         object.__setattr__(self, "segments", np.vstack(parts))
 
+    def convex_corners(self) -> FloatArray:
+        """Obstacle vertices that point out into the room (they scatter sonar echoes)."""
+        out = []
+        for poly in self.obstacles:
+            prev, nxt = np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0)
+            x, y = poly[:, 0], poly[:, 1]
+            area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+            a, b = poly - prev, nxt - poly
+            turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+            out.append(poly[turn * area2 > 0])  # turning with the winding: convex
+        return np.vstack(out) if out else np.empty((0, 2))
+
     def is_solid(self, points_xy: FloatArray) -> np.ndarray[Any, np.dtype[np.bool_]]:
         """True where a point is outside the room or inside an obstacle."""
         x, y = points_xy[:, 0], points_xy[:, 1]

@@ -10,6 +10,8 @@ Failure modes (paper §3.2-3.3), each switchable and drawn from the reading's se
   is lost: NO_ECHO at max range, or with ``multipath`` a mirror bounce comes back longer (Fig. 3).
 - ``cone``: the nearest echo anywhere in the cone is reported as if on the axis (Fig. 4); off,
   only the axis ray counts.
+- ``corner_echoes``: convex obstacle corners echo at any incidence (weaker than a head-on
+  wall), which is how a real sonar sees a box whose faces it meets at a shallow angle.
 - ``unstable_window``: outside the servo window -20..40° the range noise and the pointing error
   grow (Fig. 5).
 """
@@ -50,6 +52,7 @@ class SonarParams:
     unstable_noise_factor: float = 3.0
     unstable_pointing_sigma_deg: float = 2.0
     multipath_probability: float = 0.2
+    corner_gain: float = 0.6  # convex obstacle corners scatter in every direction (diffraction)
     air_temp_c: float = 20.0  # true air temperature
     assumed_temp_c: float = 20.0  # what the firmware's time-of-flight conversion assumes
     mount_x_m: float = 0.0  # sensor position in the robot frame (the servo axis)
@@ -59,6 +62,7 @@ class SonarParams:
     multipath: bool = True
     cone: bool = True
     unstable_window: bool = True
+    corner_echoes: bool = True
 
     @property
     def beam_sigma_rad(self) -> float:
@@ -76,9 +80,12 @@ class Reading:
 class SonarModel:
     """Computes one reading from the sensor pose; ``segments`` from the scene."""
 
-    def __init__(self, params: SonarParams, segments: FloatArray) -> None:
+    def __init__(
+        self, params: SonarParams, segments: FloatArray, corners: FloatArray | None = None
+    ) -> None:
         self.params = params
         self.segments = segments
+        self.corners = corners if corners is not None else np.empty((0, 2))
         half = math.radians(params.beam_width_deg) / 2.0
         count = max(1, params.cone_rays) if params.cone else 1
         self._offsets = np.linspace(-half, half, count) if count > 1 else np.zeros(1)
@@ -128,6 +135,11 @@ class SonarModel:
         true_range: float | None = None
         if detected.any():
             true_range = float(dist[detected].min())
+        if p.corner_echoes and self.corners.shape[0]:
+            fluct = math.exp(p.fluctuation_sigma * float(draws[1])) if noise else 1.0
+            corner = self._corner_range(origin, axis, fluct)
+            if corner is not None and (true_range is None or corner < true_range):
+                true_range = corner
         elif p.specular and p.multipath and chance < p.multipath_probability:
             centre = len(self._offsets) // 2
             true_range = self._multipath_range(origin, float(angles[centre]), dist, index, centre)
@@ -147,6 +159,26 @@ class SonarModel:
                 return Reading(p.max_range_m, SonarStatus.OUT_OF_RANGE)
             return Reading(p.max_range_m, SonarStatus.NO_ECHO)
         return Reading(measured, SonarStatus.OK)
+
+    def _corner_range(
+        self, origin: tuple[float, float], axis: float, fluctuation: float
+    ) -> float | None:
+        """Nearest visible convex corner inside the cone whose echo is strong enough."""
+        p = self.params
+        dx = self.corners[:, 0] - origin[0]
+        dy = self.corners[:, 1] - origin[1]
+        dist = np.hypot(dx, dy)
+        off = np.abs(np.remainder(np.arctan2(dy, dx) - axis + np.pi, 2 * np.pi) - np.pi)
+        half = math.radians(p.beam_width_deg) / 2.0 if p.cone else 1e-3
+        gain = p.corner_gain * fluctuation * np.exp(-(off**2) / (2.0 * p.beam_sigma_rad**2))
+        gain = gain / (1.0 + (dist / p.attenuation_range_m) ** 2)
+        candidates = np.nonzero((off <= half) & (gain >= p.detect_threshold))[0]
+        for i in candidates[np.argsort(dist[candidates])]:
+            angle = math.atan2(float(dy[i]), float(dx[i]))
+            blocked, _ = ray_cast(origin, np.array([angle]), self.segments)
+            if blocked[0] >= float(dist[i]) - 1e-3:  # nothing in front of the corner
+                return float(dist[i])
+        return None
 
     def _multipath_range(
         self,
