@@ -11,6 +11,7 @@ cell-boundary ambiguity). Usage: scripts/bench_mock_sonar_map.py [--seed N] [--w
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import time
@@ -36,7 +37,7 @@ PATHS = {
 
 def poses(path: list[tuple[float, float]], step_m: float) -> list[tuple[float, float, float]]:
     out = []
-    for (x0, y0), (x1, y1) in zip(path, path[1:], strict=False):
+    for (x0, y0), (x1, y1) in itertools.pairwise(path):
         yaw = math.atan2(y1 - y0, x1 - x0)
         n = max(1, int(math.hypot(x1 - x0, y1 - y0) / step_m))
         out += [(x0 + (x1 - x0) * k / n, y0 + (y1 - y0) * k / n, yaw) for k in range(n)]
@@ -48,7 +49,8 @@ def run(
 ) -> dict[str, float]:
     scene = load_scene(name)
     occ_truth, origin = truth_grid(scene, RES)
-    grid = np.zeros(occ_truth.shape, dtype=np.float32)
+    ny, nx = int(occ_truth.shape[0]), int(occ_truth.shape[-1])
+    grid = np.zeros((ny, nx), dtype=np.float32)
     seen = np.zeros(occ_truth.shape, dtype=bool)
     params = SonarParams()
     if ideal:
@@ -82,14 +84,14 @@ def run(
         fx, fy = x + ts * math.cos(a), y + ts * math.sin(a)
         fi = np.floor((fy - origin[1]) / RES).astype(int)
         fj = np.floor((fx - origin[0]) / RES).astype(int)
-        ok = (fi >= 0) & (fi < grid.shape[0]) & (fj >= 0) & (fj < grid.shape[1])
+        ok = (fi >= 0) & (fi < ny) & (fj >= 0) & (fj < nx)
         cells = np.unique(np.stack([fi[ok], fj[ok]], axis=1), axis=0)
         grid[cells[:, 0], cells[:, 1]] += L_FREE
         seen[cells[:, 0], cells[:, 1]] = True
         if hit:
             hi = int((y + reach * math.sin(a) - origin[1]) // RES)
             hj = int((x + reach * math.cos(a) - origin[0]) // RES)
-            if 0 <= hi < grid.shape[0] and 0 <= hj < grid.shape[1]:
+            if 0 <= hi < ny and 0 <= hj < nx:
                 grid[hi, hj] += L_OCC
                 seen[hi, hj] = True
         np.clip(grid, L_MIN, L_MAX, out=grid)
