@@ -51,7 +51,7 @@ class SonarParams:
     stable_window_deg: tuple[float, float] = (-20.0, 40.0)
     unstable_noise_factor: float = 3.0
     unstable_pointing_sigma_deg: float = 2.0
-    multipath_probability: float = 0.2
+    multipath_probability: float = 0.15
     corner_gain: float = 0.6  # convex obstacle corners scatter in every direction (diffraction)
     air_temp_c: float = 20.0  # true air temperature
     assumed_temp_c: float = 20.0  # what the firmware's time-of-flight conversion assumes
@@ -140,7 +140,7 @@ class SonarModel:
             corner = self._corner_range(origin, axis, fluct)
             if corner is not None and (true_range is None or corner < true_range):
                 true_range = corner
-        elif p.specular and p.multipath and chance < p.multipath_probability:
+        if true_range is None and p.specular and p.multipath and chance < p.multipath_probability:
             centre = len(self._offsets) // 2
             true_range = self._multipath_range(origin, float(angles[centre]), dist, index, centre)
         if true_range is None:
