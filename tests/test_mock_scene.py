@@ -96,7 +96,9 @@ def test_builtins() -> None:
     sx, gx = papers[1].start.x_m, papers[1].goal_xy_m[0]  # type: ignore[index]
     for poly in papers[1].obstacles:
         assert sx < poly[:, 0].min() and poly[:, 0].max() < gx
-    moved = [not np.allclose(a, b) for a, b in zip(papers[1].obstacles, papers[2].obstacles)]
+    moved = [
+        not np.allclose(a, b) for a, b in zip(papers[1].obstacles, papers[2].obstacles, strict=True)
+    ]
     assert all(moved)
     for scene in papers:
         assert path_exists(scene, 0.25)
