@@ -17,6 +17,7 @@ from dani_hil.cli.common import OneLineParser
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
+    "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
 }
 
 
