@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from dani_hil.errors import ConfigError
 from mock_device.geometry import (
@@ -328,6 +327,8 @@ def path_exists(scene: Scene, inflation_m: float, cell_m: float = _SOLVABILITY_C
     points = np.column_stack([gx.ravel(), gy.ravel()])
     free = point_segment_distance(points, scene.segments).min(axis=1) > inflation_m
     free &= ~scene.is_solid(points)
+    from scipy import ndimage  # only random scenes need it; keeps start-up quick
+
     labels, _count = ndimage.label(free.reshape(ny, nx))
 
     def cell(x: float, y: float) -> int:

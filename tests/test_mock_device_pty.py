@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from dani_hil.protocol import SCHEMA_HASH
 from dani_hil.protocol.messages import (
     Ack,
     Arm,
@@ -19,6 +20,8 @@ from dani_hil.protocol.messages import (
     ErrorCode,
     Estop,
     Heartbeat,
+    Hello,
+    HelloAck,
     MotorCmd,
     Nack,
     ParamId,
@@ -29,6 +32,7 @@ from dani_hil.protocol.messages import (
     SonarStatus,
     Status,
     StatusFlag,
+    Stop,
     TimeSyncRequest,
     TimeSyncResponse,
 )
@@ -292,3 +296,73 @@ def test_scene_errors_exit_2_with_one_line(tmp_path: Path, text: str, fragment: 
     assert out == ""
     lines = err.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0] and lines[0].startswith("mock_device: error:")
+
+
+def test_latency_delays_both_directions() -> None:
+    with MockLink("paper-1", "--rtf", "5", "--latency", "20") as link:
+        link.hello()
+        times = []
+        for _ in range(5):
+            t0 = time.monotonic()
+            seq = link.send(Stop())
+            link.wait_for(Ack, where=lambda a, s=seq: a.ref_seq == s)
+            times.append(time.monotonic() - t0)
+        assert 0.039 < statistics.median(times) < 0.2
+
+
+def test_garbage_and_drop_spoil_frames_but_the_link_works() -> None:
+    with MockLink("paper-1", "--rtf", "20", "--garbage", "50", "--drop", "0.05") as link:
+        ack = None
+        for _ in range(20):  # HELLO itself may be dropped: retry like a host does
+            link.send(Hello(1, SCHEMA_HASH))
+            try:
+                ack = link.wait_for(HelloAck, timeout_s=0.2)
+                break
+            except TimeoutError:
+                continue
+        assert ack is not None
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            link.poll(0.05)
+        stats = link.decoder.stats
+        assert stats.bad_total > 10  # noise bursts (with fake delimiters) were seen
+        assert stats.seq_lost > 0.02 * stats.frames  # dropped frames show as seq gaps
+
+
+def test_same_seed_same_readings_over_the_pty() -> None:
+    def readings(seed: str) -> dict[int, tuple[int, int, int]]:
+        with MockLink("paper-2", "--rtf", "20", "--seed", seed) as link:
+            sonar = link.collect(Sonar, 40)
+            return {s.device_time_us: (s.servo_angle_cdeg, s.range_mm, s.status) for s in sonar}
+
+    a, b, c = readings("5"), readings("5"), readings("6")
+    common = set(a) & set(b)
+    assert len(common) > 20
+    assert all(a[t] == b[t] for t in common)
+    common_c = set(a) & set(c)
+    assert any(a[t] != c[t] for t in common_c)
+
+
+def test_dani_hil_mock_serves_and_stops_on_sigterm() -> None:
+    import subprocess
+    import sys
+
+    from tests.mock_link import ROOT
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dani_hil.cli.main", "mock", "paper-1", "--rtf", "5"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = read_line(proc, 20)
+        assert line.startswith("PORT /dev/")
+        assert os.path.exists(line.split()[1])
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=5)
