@@ -38,7 +38,11 @@ READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
 # the host wrote meanwhile are not judged late by the failsafe. STATUS then raises WATCHDOG.
-MAX_LATE_DEVICE_S = 0.05
+MAX_LATE_DEVICE_S = 0.1
+# Timer wake-ups are batched to at most one per millisecond of real time: events keep their exact
+# simulated times, only their frames leave up to 1 ms later (a 115200 baud UART needs 2 ms per
+# frame anyway). Incoming bytes still wake the loop at once.
+MIN_TIMER_WAKE_S = 0.001
 
 
 class PtyServer:
@@ -223,8 +227,9 @@ class PtyServer:
         sim = self.sim_time(now)
         self._queue(self.firmware.advance(sim), now)
         self._write()
+        timer_at = self._real0 + self.firmware.next_event_s() / self.rtf
         wake_at = min(
-            self._real0 + self.firmware.next_event_s() / self.rtf,
+            max(timer_at, now + MIN_TIMER_WAKE_S),
             self._rx_delay.next_release(),
             self._tx_delay.next_release(),
             self.faults.next_event(),

@@ -305,7 +305,8 @@ def test_latency_delays_both_directions() -> None:
         for _ in range(5):
             t0 = time.monotonic()
             seq = link.send(Stop())
-            link.wait_for(Ack, where=lambda a, s=seq: a.ref_seq == s)
+            ack = link.wait_for(Ack)
+            assert ack.ref_seq == seq
             times.append(time.monotonic() - t0)
         assert 0.039 < statistics.median(times) < 0.2
 
