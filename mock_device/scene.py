@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from dani_hil.errors import ConfigError
 from mock_device.geometry import (
@@ -61,6 +60,18 @@ class Scene:
         walls = np.array([[0, 0, w, 0], [w, 0, w, h], [w, h, 0, h], [0, h, 0, 0]], dtype=float)
         parts = [walls, *(polygon_edges(p) for p in self.obstacles)]
         object.__setattr__(self, "segments", np.vstack(parts))
+
+    def convex_corners(self) -> FloatArray:
+        """Obstacle vertices that point out into the room (they scatter sonar echoes)."""
+        out = []
+        for poly in self.obstacles:
+            prev, nxt = np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0)
+            x, y = poly[:, 0], poly[:, 1]
+            area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+            a, b = poly - prev, nxt - poly
+            turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+            out.append(poly[turn * area2 > 0])  # turning with the winding: convex
+        return np.vstack(out) if out else np.empty((0, 2))
 
     def is_solid(self, points_xy: FloatArray) -> np.ndarray[Any, np.dtype[np.bool_]]:
         """True where a point is outside the room or inside an obstacle."""
@@ -316,6 +327,8 @@ def path_exists(scene: Scene, inflation_m: float, cell_m: float = _SOLVABILITY_C
     points = np.column_stack([gx.ravel(), gy.ravel()])
     free = point_segment_distance(points, scene.segments).min(axis=1) > inflation_m
     free &= ~scene.is_solid(points)
+    from scipy import ndimage  # only random scenes need it; keeps start-up quick
+
     labels, _count = ndimage.label(free.reshape(ny, nx))
 
     def cell(x: float, y: float) -> int:
