@@ -38,6 +38,7 @@ from dani_hil.protocol.messages import (
     Nack,
     ParamGet,
     ParamId,
+    ParamSet,
     ParamValue,
     Stop,
     TimeSyncRequest,
@@ -358,3 +359,53 @@ def test_whole_byte_by_byte_and_garbage_wrapped_input_give_the_same_events() -> 
         + b"\x05\x06"
     )
     assert ticks(link.receive(wrapped, 1.4)) == [0, 1, 2, 3, 4]
+
+
+def test_a_loss_burst_longer_than_the_seq_space_is_found_by_the_device_counter() -> None:
+    link, peer = linked_pair()
+    sent = 0
+
+    def heartbeat(now: float) -> list[LinkEvent]:
+        nonlocal sent
+        events = peer.send(
+            Heartbeat(rx_frames=0, rx_bad_frames=0, tx_frames=sent, state_flags=0), now
+        )
+        sent += 1
+        return events
+
+    def encoders(now: float, deliver: bool) -> None:
+        nonlocal sent
+        data = peer.frame(Encoders(peer.device_us(now), 0, 0))
+        sent += 1
+        if deliver:
+            link.receive(data, now)
+
+    sent = 2  # HELLO_ACK and the sync answer of the handshake
+    first = heartbeat(1.0)
+    for i in range(300):  # 256 lost in one burst: the u8 seq wraps and sees no gap
+        encoders(1.0 + i * 1e-3, deliver=i < 5 or i >= 261)
+    (last,) = heartbeat(1.5)
+    assert isinstance(first[0], Received) and isinstance(last, Received)
+    assert last.frames_lost - first[0].frames_lost == 256
+    health = link.health(1.5)
+    assert health.frames_lost == 256 and health.frames_lost_unseen == 256
+
+
+def test_late_param_value_of_a_retried_set_does_not_answer_the_next_set() -> None:
+    link, peer = linked_pair()
+    first = link.send(ParamSet(ParamId.STATUS_RATE_HZ, 20), 1.0)
+    link.poll(1.0 + link.ack_timeout_s)  # no answer yet: re-sent
+    (done,) = peer.send(ParamValue(ParamId.STATUS_RATE_HZ, 20), 1.3)  # answers the first send
+    assert isinstance(done, CommandDone) and done.token == first
+    second = link.send(ParamSet(ParamId.STATUS_RATE_HZ, 10), 1.31)
+    assert peer.send(ParamValue(ParamId.STATUS_RATE_HZ, 20), 1.32) == []  # the re-send's answer
+    (done,) = peer.send(ParamValue(ParamId.STATUS_RATE_HZ, 10), 1.33)
+    assert isinstance(done, CommandDone) and done.token == second
+
+
+def test_param_set_answer_may_be_the_clamped_or_coerced_value() -> None:
+    link, peer = linked_pair()
+    token = link.send(ParamSet(ParamId.ENCODER_RATE_HZ, 333), 1.0)
+    (done,) = peer.send(ParamValue(ParamId.ENCODER_RATE_HZ, 250), 1.001)  # device's own rounding
+    assert isinstance(done, CommandDone) and done.token == token
+    assert isinstance(done.reply, ParamValue) and done.reply.value == 250

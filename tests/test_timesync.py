@@ -105,7 +105,7 @@ def test_min_rtt_filter_rejects_jitter() -> None:
     clock = Clock(offset_us=0.0, rate_us_per_s=1e6)
     filtered = TimeSync()
     end = run_exchanges(filtered, clock, seconds=10, jitter_s=2e-3, back_jitter=False, seed=7)
-    plain = TimeSync(best_fraction=1.0)
+    plain = TimeSync(min_rtt_filter=False)
     run_exchanges(plain, clock, seconds=10, jitter_s=2e-3, back_jitter=False, seed=7)
     assert abs(host_error_s(plain, clock, end)) > 500e-6
     assert abs(host_error_s(filtered, clock, end)) < 200e-6

@@ -38,6 +38,7 @@ from dani_hil.protocol.base import Message
 from dani_hil.protocol.framing import BadFrame, Decoder, encode
 from dani_hil.protocol.messages import (
     BY_ID,
+    PARAMS,
     PROTOCOL_VERSION,
     SCHEMA_HASH,
     Ack,
@@ -182,7 +183,8 @@ class LinkHealth:
     tx_bytes_per_s: float
     bad_frames: dict[str, int]
     seq_gaps: int
-    frames_lost: int  # frames missing by the device's sequence numbers
+    frames_lost: int  # frames missing by seq, plus those found by the device's tx counter
+    frames_lost_unseen: int  # the part only the device's HEARTBEAT.tx_frames revealed
     command_rtt_last_s: float | None
     command_rtt_median_s: float | None
     sync_rtt_best_s: float | None
@@ -203,6 +205,7 @@ class _Pending:
     sent_at: float
     deadline: float
     tries: int
+    first_sent_at: float = 0.0
 
 
 @dataclass
@@ -223,7 +226,7 @@ class Link:
         self,
         *,
         ack_timeout_s: float = 0.25,
-        min_ack_timeout_s: float = 0.05,
+        min_ack_timeout_s: float = 0.2,
         retries: int = 2,
         hello_interval_s: float = 0.2,
         handshake_timeout_s: float = 3.0,
@@ -254,6 +257,7 @@ class Link:
         self._tokens = 0
         self._pending: dict[int, _Pending] = {}
         self._sync_pending: dict[int, float] = {}  # t1 low 32 bits -> full host time
+        self._stale_param_replies: dict[int, int] = {}  # param_id -> late answers that may come
         self._syncs_sent = 0
         self._next_sync_s = 0.0
         self._next_hello_s = 0.0
@@ -262,6 +266,8 @@ class Link:
         self._hellos_sent = 0
         self.session_rx_frames = 0  # counted per frame, so a snapshot is exact at any frame
         self.session_frames_lost = 0
+        self.frames_lost_unseen = 0  # cumulative, found by _reconcile
+        self._last_device_heartbeat: tuple[int, int, int] | None = None
         self._expected_seq: int | None = None
         self._session_rx_bytes_at_start = 0
         self._session_bad_at_start: dict[str, int] = {}
@@ -289,12 +295,14 @@ class Link:
         self._out.clear()
         events = self._fail_all_pending(LinkTimeout("link restarted before the device answered"))
         self._sync_pending.clear()
+        self._stale_param_replies.clear()
         self._syncs_sent = 0
         self._hellos_sent = 0
         self._handshake_deadline_s = now + self.handshake_timeout_s
         self._session_rx_bytes_at_start = self.decoder.stats.bytes
         self.session_rx_frames = 0
         self.session_frames_lost = 0
+        self._last_device_heartbeat = None
         self._expected_seq = None
         self._session_bad_at_start = dict(self.decoder.stats.bad)
         self._send_hello(now)
@@ -334,7 +342,7 @@ class Link:
         self._tokens += 1
         token = self._tokens
         self._pending[token] = _Pending(
-            token, message, [seq], now, now + self._ack_timeout_real(), 1
+            token, message, [seq], now, now + self._ack_timeout_real(), 1, now
         )
         return token
 
@@ -419,13 +427,13 @@ class Link:
             if p.tries > self.retries:
                 del self._pending[p.token]
                 self._c.timeouts += 1
-                waited = now - p.sent_at
+                waited = now - p.first_sent_at
                 events.append(
                     CommandFailed(
                         p.token,
                         LinkTimeout(
                             f"no answer to {p.message.NAME} after {p.tries} tries "
-                            f"({waited * 1e3:.0f} ms)"
+                            f"in {waited * 1e3:.0f} ms"
                         ),
                     )
                 )
@@ -502,7 +510,7 @@ class Link:
                 self._on_reply(message, now, events)
             else:
                 if isinstance(message, Heartbeat):
-                    self.device_heartbeat = message
+                    self._reconcile(message)
                 raw_t = getattr(message, "device_time_us", None)
                 t_dev: int | None
                 t_host: float | None
@@ -525,6 +533,26 @@ class Link:
                     )
                 )
         return events
+
+    def _reconcile(self, heartbeat: Heartbeat) -> None:
+        """Losses the u8 seq cannot see (a burst of 256 or more, e.g. the device's buffer
+        overflowing while the host stalled) show up against the device's own tx counter:
+        between two of its heartbeats it sent tx delta frames; the host received or counted
+        as lost fewer. The difference is added to the losses."""
+        previous = self._last_device_heartbeat
+        snapshot = (heartbeat.tx_frames, self.session_rx_frames, self.session_frames_lost)
+        if previous is not None:
+            sent = (heartbeat.tx_frames - previous[0]) & U32
+            counted = (self.session_rx_frames - previous[1]) + (
+                self.session_frames_lost - previous[2]
+            )
+            if sent > counted:
+                unseen = sent - counted
+                self.frames_lost_unseen += unseen
+                self.session_frames_lost += unseen
+                snapshot = (heartbeat.tx_frames, self.session_rx_frames, self.session_frames_lost)
+        self._last_device_heartbeat = snapshot
+        self.device_heartbeat = heartbeat
 
     def _count(self, seq: int) -> None:
         # The decoder counts the same, but per chunk; this count is exact at every frame.
@@ -585,6 +613,10 @@ class Link:
                 self._c.late_replies += 1
             return
         del self._pending[pending.token]
+        message = pending.message
+        if pending.tries > 1 and isinstance(message, ParamGet | ParamSet):
+            stale = self._stale_param_replies
+            stale[message.param_id] = stale.get(message.param_id, 0) + pending.tries - 1
         if isinstance(reply, Nack):
             self._c.nacks += 1
             events.append(CommandFailed(pending.token, nack_error(reply, pending.message.NAME)))
@@ -594,15 +626,37 @@ class Link:
         events.append(CommandDone(pending.token, reply, rtt))
 
     def _match(self, reply: Ack | Nack | ParamValue) -> _Pending | None:
+        if isinstance(reply, ParamValue):
+            return self._match_param_value(reply)
         for p in self._pending.values():  # oldest first (dicts keep insertion order)
-            if isinstance(reply, ParamValue):
-                if isinstance(p.message, ParamGet | ParamSet) and (
-                    p.message.param_id == reply.param_id
-                ):
-                    return p
-            elif reply.ref_msg_id == p.message.MSG_ID and reply.ref_seq in p.seqs:
+            if reply.ref_msg_id == p.message.MSG_ID and reply.ref_seq in p.seqs:
                 return p
         return None
+
+    def _match_param_value(self, reply: ParamValue) -> _Pending | None:
+        """PARAM_VALUE carries no seq: match by param_id, oldest first. A PARAM_SET expects its
+        value clamped to the parameter's range; a different value while earlier commands on
+        this parameter were re-sent is taken as a late answer to one of those re-sends."""
+        candidates = [
+            p
+            for p in self._pending.values()
+            if isinstance(p.message, ParamGet | ParamSet) and p.message.param_id == reply.param_id
+        ]
+        if not candidates:
+            return None
+        oldest = candidates[0]
+        if isinstance(oldest.message, ParamSet) and reply.value != _expected_param_value(
+            oldest.message
+        ):
+            for p in candidates[1:]:
+                if isinstance(p.message, ParamSet) and reply.value == _expected_param_value(
+                    p.message
+                ):
+                    return p
+            if self._stale_param_replies.get(reply.param_id, 0) > 0:
+                self._stale_param_replies[reply.param_id] -= 1
+                return None
+        return oldest
 
     # ---- health ---------------------------------------------------------------------------
 
@@ -630,7 +684,8 @@ class Link:
             tx_bytes_per_s=rates[3],
             bad_frames={k: v for k, v in stats.bad.items() if v},
             seq_gaps=stats.seq_gaps,
-            frames_lost=stats.seq_lost,
+            frames_lost=stats.seq_lost + self.frames_lost_unseen,
+            frames_lost_unseen=self.frames_lost_unseen,
             command_rtt_last_s=rtts[-1] if rtts else None,
             command_rtt_median_s=median(rtts) if rtts else None,
             sync_rtt_best_s=fit.best_rtt_s if fit else None,
@@ -642,6 +697,16 @@ class Link:
             nacks=self._c.nacks,
             device_heartbeat=self.device_heartbeat,
         )
+
+
+def _expected_param_value(command: ParamSet) -> int:
+    """What the device answers to PARAM_SET: the value clamped to the parameter's range. A
+    PARAM_VALUE carries no seq, so this is what tells the answer to this PARAM_SET from a late
+    answer to an earlier (retried) one."""
+    spec = PARAMS.get(command.param_id)
+    if spec is None:
+        return command.value
+    return min(max(command.value, spec.min), spec.max)
 
 
 def _msg_name(msg_id: int) -> str:

@@ -16,6 +16,7 @@ Host times are seconds of whatever monotonic clock the caller uses (the driver: 
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from dataclasses import dataclass
 
@@ -85,10 +86,14 @@ class ClockFit:
 class TimeSync:
     """Sliding-window min-RTT estimator of the device clock as seen from the host.
 
-    ``nominal_rate`` is the expected device-us per host-second (1e6 x rtf); it is used for the
-    turnaround correction and until the window spans ``min_span_s`` of host time, after which
-    the rate is fitted. ``best_fraction`` of the window (at least ``min_best``) with the lowest
-    RTT take part in the fit.
+    The window (last ``window`` exchanges) is cut into ``buckets`` runs of consecutive
+    exchanges; the lowest-RTT exchange of each run takes part in the line fit. Taking one
+    minimum per run, rather than the N best overall, keeps the fitted points spread over the
+    whole window, so the slope (drift) is well conditioned even when the best exchanges
+    happened to cluster. ``nominal_rate_us_per_s`` (1e6 x rtf) is the expected device-us per
+    host-second: it corrects the device turnaround and is the slope until the chosen points
+    span ``min_span_s`` of host time. ``min_rtt_filter=False`` fits every exchange (for
+    comparison only).
     """
 
     def __init__(
@@ -96,19 +101,19 @@ class TimeSync:
         nominal_rate_us_per_s: float = 1e6,
         *,
         window: int = 64,
-        best_fraction: float = 0.25,
-        min_best: int = 4,
+        buckets: int = 8,
         min_span_s: float = 1.0,
+        min_rtt_filter: bool = True,
     ) -> None:
         if nominal_rate_us_per_s <= 0:
             raise ValueError("nominal_rate_us_per_s must be positive")
-        if window < 2 or not 0 < best_fraction <= 1 or min_best < 2:
-            raise ValueError("window >= 2, 0 < best_fraction <= 1 and min_best >= 2 are needed")
+        if window < 2 or not 1 <= buckets <= window:
+            raise ValueError("window >= 2 and 1 <= buckets <= window are needed")
         self.nominal_rate_us_per_s = nominal_rate_us_per_s
         self.window = window
-        self.best_fraction = best_fraction
-        self.min_best = min_best
+        self.buckets = buckets
         self.min_span_s = min_span_s
+        self.min_rtt_filter = min_rtt_filter
         self.unwrapper = Unwrapper()
         self._samples: deque[SyncSample] = deque(maxlen=window)
         self._fit: ClockFit | None = None
@@ -155,15 +160,23 @@ class TimeSync:
 
     def _refit(self) -> None:
         samples = list(self._samples)
-        count = max(self.min_best, round(len(samples) * self.best_fraction))
-        best = sorted(samples, key=lambda s: s.rtt_s)[:count]
-        best_rtt = best[0].rtt_s
+        if self.min_rtt_filter:
+            runs = min(self.buckets, len(samples))
+            bounds = [round(i * len(samples) / runs) for i in range(runs + 1)]
+            best = [
+                min(samples[a:b], key=lambda s: s.rtt_s)
+                for a, b in itertools.pairwise(bounds)
+                if b > a
+            ]
+        else:
+            best = samples
+        best_rtt = min(s.rtt_s for s in best)
         hosts = [s.host_mid_s for s in best]
         span = max(hosts) - min(hosts)
         if len(best) < 2 or span < self.min_span_s:
             # Too little spread for a slope: the best exchange with the nominal (or last) rate.
             rate = self._fit.rate_us_per_s if self._fit else self.nominal_rate_us_per_s
-            ref = best[0]
+            ref = min(best, key=lambda s: s.rtt_s)
             self._fit = ClockFit(ref.host_mid_s, ref.device_mid_us, rate, 1, best_rtt)
             return
         # Least squares about the means keeps the numbers small (host ~1e5 s, device ~1e12 us).
