@@ -41,7 +41,7 @@ from dani_hil.protocol.messages import (
 )
 from dani_hil.transport.mock import MockEndpoint
 
-PROBE = str(Path(__file__).with_name("mock_clock_probe.py"))
+PROBE = str(Path(__file__).resolve().parents[1] / "scripts" / "mock_clock_probe.py")
 
 
 def wait_for(predicate: Any, timeout_s: float, what: str) -> Any:

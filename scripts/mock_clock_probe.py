@@ -6,7 +6,7 @@ print. This wrapper observes it through the public ``PtyServer.sim_time`` and wr
 ``CLOCK_ORIGIN <monotonic seconds>`` once, so a test can compute the true device time of any
 host instant (CLOCK_MONOTONIC is shared by all processes on Linux).
 
-Usage: python tests/mock_clock_probe.py SCENE [mock options]  (same as python -m mock_device)
+Usage: python scripts/mock_clock_probe.py SCENE [mock options]  (same as python -m mock_device)
 """
 
 from __future__ import annotations

@@ -1,0 +1,140 @@
+#!/usr/bin/env python3
+"""Link benchmark against the mock device over a real pty; JSON on the last line.
+
+- rtt_median_ms / rtt_p99_ms: STOP -> ACK round trips through the whole driver (caller thread
+  -> pty -> mock -> pty -> reader thread -> caller), at rtf 1.
+- timesync_offset_error_ms: after --sync-seconds of real time at rtf 1, the error of the host
+  time the driver gives a device timestamp, against the mock's true clock (offset + drift, its
+  time origin reported by scripts/mock_clock_probe.py). Also the worst error over the last
+  half of the run, and the fitted clock rate against the true one.
+- rtt_socat_median_ms: the same round trip through socat (pty <-> TCP) and socket://, if socat
+  is installed.
+
+Usage: scripts/bench_link.py [--commands N] [--sync-seconds S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dani_hil.driver import Robot, open_robot
+from dani_hil.transport.mock import MockEndpoint
+
+PROBE = str(Path(__file__).with_name("mock_clock_probe.py"))
+CLOCK_OFFSET_S = 1000.0
+CLOCK_DRIFT_PPM = 100.0
+
+
+def round_trips(robot: Robot, count: int) -> list[float]:
+    for _ in range(20):  # warm-up
+        robot.stop()
+    rtts = []
+    for _ in range(count):
+        t0 = time.perf_counter()
+        robot.stop()
+        rtts.append(time.perf_counter() - t0)
+    return rtts
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+
+def clock_origin(endpoint: MockEndpoint, timeout_s: float = 5.0) -> float:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        match = re.search(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)
+        if match:
+            return float(match.group(1))
+        time.sleep(0.01)
+    raise SystemExit("bench_link: error: the mock clock probe reported no origin")
+
+
+def sync_errors(sync_seconds: float) -> dict[str, float]:
+    url = (
+        f"mock:paper-1?seed=1&rtf=1&clock_offset={CLOCK_OFFSET_S}&clock_drift_ppm={CLOCK_DRIFT_PPM}"
+    )
+    with open_robot(url, launcher=[sys.executable, PROBE]) as robot:
+        endpoint = robot.endpoint
+        assert isinstance(endpoint, MockEndpoint)
+        origin = clock_origin(endpoint)
+        rate_us_per_s = (1 + CLOCK_DRIFT_PPM * 1e-6) * 1e6
+        start = time.monotonic()
+        errors: list[tuple[float, float]] = []
+        while (now := time.monotonic()) - start < sync_seconds:
+            true_us = CLOCK_OFFSET_S * 1e6 + rate_us_per_s * (now - origin)
+            estimate = robot.device_to_host_s(round(true_us))
+            if estimate is not None:
+                errors.append((now - start, (estimate - now) * 1e3))
+            time.sleep(0.1)
+        rate = robot.health().link.clock_rate or 0.0
+    late = [abs(e) for t, e in errors if t >= sync_seconds / 2]
+    return {
+        "timesync_offset_error_ms": abs(errors[-1][1]),
+        "timesync_offset_error_max_late_ms": max(late),
+        "timesync_rate_error_ppm": (rate / (1 + CLOCK_DRIFT_PPM * 1e-6) - 1) * 1e6,
+    }
+
+
+def socat_rtt(count: int) -> float | None:
+    socat = shutil.which("socat")
+    if socat is None:
+        return None
+    mock = MockEndpoint("mock:paper-1?seed=1&rtf=1")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [socat, f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr", f"FILE:{mock.link_path},raw,echo=0"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(0.3)  # let socat listen (a probe connection would be the one it serves)
+        with open_robot(f"socket://127.0.0.1:{port}") as robot:
+            return statistics.median(round_trips(robot, count)) * 1e3
+    finally:
+        proc.terminate()
+        proc.wait(5)
+        mock.close()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--commands", type=int, default=2000, help="round trips to time")
+    parser.add_argument("--sync-seconds", type=float, default=10.0, help="time-sync run length")
+    args = parser.parse_args()
+    if args.commands < 10 or args.sync_seconds < 1:
+        parser.error("--commands >= 10 and --sync-seconds >= 1 are needed")
+    with open_robot("mock:paper-1?seed=1&rtf=1") as robot:
+        rtts = round_trips(robot, args.commands)
+        retries = robot.health().link.retries
+    result: dict[str, float | int | None] = {
+        "rtt_median_ms": statistics.median(rtts) * 1e3,
+        "rtt_p99_ms": percentile(rtts, 0.99) * 1e3,
+        "rtt_max_ms": max(rtts) * 1e3,
+        "commands": args.commands,
+        "retries": retries,
+    }
+    result.update(sync_errors(args.sync_seconds))
+    result["sync_seconds"] = args.sync_seconds
+    result["rtt_socat_median_ms"] = socat_rtt(min(args.commands, 500))
+    for key, value in result.items():
+        if isinstance(value, float):
+            result[key] = round(value, 4)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
