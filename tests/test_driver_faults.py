@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from dani_hil.driver import (
+    ConnectAttemptFailed,
     Connected,
     ConnectionState,
     DeviceHeartbeat,
@@ -148,6 +149,8 @@ def test_unplug_and_replug_relinks_within_two_seconds_of_the_port_returning() ->
         assert returned, "the mock's link path never came back"
         assert 0 <= back[0].t_s - returned[0] < 2.0
         assert back[0].t_s - lost[0].t_s > 0.5  # it really waited for the port
+        failed = [e for e in events if isinstance(e, ConnectAttemptFailed)]
+        assert failed and all("cannot open" in str(e.error) for e in failed)
         states = [e.state for e in events if hasattr(e, "state")]
         assert ConnectionState.DISCONNECTED in states and ConnectionState.HANDSHAKE in states
         robot.arm()  # the same Robot object works again

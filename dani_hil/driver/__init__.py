@@ -6,6 +6,7 @@ See ``robot.py`` for the threading model and ``events.py`` for what listeners re
 from dani_hil.driver.events import (
     BadFrameSeen,
     CommandRefused,
+    ConnectAttemptFailed,
     Connected,
     ConnectionState,
     ConnectionStateChanged,
@@ -28,6 +29,7 @@ from dani_hil.driver.robot import Robot, RobotHealth, RobotState, open_robot
 __all__ = [
     "BadFrameSeen",
     "CommandRefused",
+    "ConnectAttemptFailed",
     "Connected",
     "ConnectionState",
     "ConnectionStateChanged",

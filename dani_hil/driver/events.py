@@ -52,6 +52,15 @@ class Disconnected:
 
 
 @dataclass(frozen=True, slots=True)
+class ConnectAttemptFailed:
+    """Opening the port or the handshake failed; the driver retries after a backoff (unless
+    the first connect fails with a HandshakeError, which open_robot raises)."""
+
+    t_s: float
+    error: BaseException
+
+
+@dataclass(frozen=True, slots=True)
 class SonarReading:
     t_s: float
     device_time_us: int
@@ -165,6 +174,7 @@ Event = (
     ConnectionStateChanged
     | Connected
     | Disconnected
+    | ConnectAttemptFailed
     | SonarReading
     | EncoderReading
     | StatusReport

@@ -36,6 +36,7 @@ from dani_hil.driver.events import (
     OPT_IN_EVENTS,
     BadFrameSeen,
     CommandRefused,
+    ConnectAttemptFailed,
     Connected,
     ConnectionState,
     ConnectionStateChanged,
@@ -184,7 +185,8 @@ class Robot:
         self._waiters: dict[int, _Waiter] = {}
         self._subs: list[_Subscription] = []
         self._events: queue.Queue[Any] = queue.Queue(maxsize=event_queue_size)
-        self._first_error: DaniHilError | None = None
+        self._open_error: DaniHilError | None = None  # why the first link is not up (yet)
+        self._handshake_failure: tuple[str, BaseException | None] | None = None
         self._ever_linked = False
         self.reconnects = 0
         self.listener_errors = 0
@@ -210,7 +212,7 @@ class Robot:
         for thread in self._threads:
             thread.start()
         if not self._linked.wait(timeout_s) or not self._ever_linked:
-            error = self._first_error
+            error = self._open_error
             self.close()
             if error is not None:
                 raise error
@@ -281,8 +283,10 @@ class Robot:
         q: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
 
         def put(event: Any) -> None:
-            with contextlib.suppress(queue.Full):
+            try:
                 q.put_nowait(event)
+            except queue.Full:
+                self.events_dropped += 1  # counted in health(), like the dispatcher's own
 
         self.subscribe(put, types)
         return q
@@ -512,41 +516,46 @@ class Robot:
             try:
                 transport = self.endpoint.connect()
             except DaniHilError as exc:
-                if not self._ever_linked and self._first_error is None:
-                    self._first_error = exc
-                if not self.reconnect and not self._ever_linked:
-                    self._linked.set()  # start() reports the error
+                if self._attempt_failed(exc):
                     return
-                self._set_connection(ConnectionState.DISCONNECTED)
-                self._closing.wait(backoff)
-                backoff = min(backoff * 2, self.backoff_max_s)
+                backoff = self._back_off(backoff)
                 continue
             reason, error = self._run_session(transport)
             with self._lock:
                 self._drop_transport()
-                events = self.link.close() if self.link.state is not LinkState.IDLE else []
-                self._handle(events, self.clock())
+                if self.link.state is not LinkState.IDLE:
+                    self._handle(self.link.close(), self.clock())
                 self._linked.clear()
-            was_linked = self._connection is ConnectionState.LINKED
+                was_linked = self._connection is ConnectionState.LINKED
             self._set_connection(ConnectionState.DISCONNECTED)
             if self._closing.is_set():
                 return
             if was_linked:
-                backoff = self.backoff_initial_s
                 self._emit(Disconnected(reason, error, self.clock()))
-            else:
-                if isinstance(error, DaniHilError) and not self._ever_linked:
-                    self._first_error = error
-                if isinstance(error, HandshakeError) and not self._ever_linked:
-                    self._linked.set()  # a mismatch does not fix itself: fail start() now
+                backoff = self.backoff_initial_s
+                if not self.reconnect:
                     return
-                if not self.reconnect and not self._ever_linked:
-                    self._linked.set()
-                    return
-                self._closing.wait(backoff)
-                backoff = min(backoff * 2, self.backoff_max_s)
-            if not self.reconnect:
+                continue  # try at once; the backoff applies from the next failure
+            if self._attempt_failed(error if error is not None else LinkLost(reason)):
                 return
+            backoff = self._back_off(backoff)
+
+    def _attempt_failed(self, error: BaseException) -> bool:
+        """Report a failed open or handshake; True if the reader must give up."""
+        self._set_connection(ConnectionState.DISCONNECTED)
+        self._emit(ConnectAttemptFailed(self.clock(), error))
+        if self._ever_linked:
+            return not self.reconnect
+        if isinstance(error, DaniHilError):
+            self._open_error = error  # the latest reason is what start() reports
+        if isinstance(error, HandshakeError) or not self.reconnect:
+            self._linked.set()  # a mismatch does not fix itself: fail start() now
+            return True
+        return False
+
+    def _back_off(self, backoff: float) -> float:
+        self._closing.wait(backoff)
+        return min(backoff * 2, self.backoff_max_s)
 
     def _run_session(self, transport: Transport) -> tuple[str, BaseException | None]:
         """Handshake and read until the link is lost; returns why it ended."""
@@ -591,8 +600,6 @@ class Robot:
                 error = LinkLost(f"device silent for {now - self.link.last_heard_s:.2f} s")
                 return str(error), error
         return None
-
-    _handshake_failure: tuple[str, BaseException | None] | None = None
 
     # ---- the ticker runs the Link's timers ------------------------------------------------
 
