@@ -1,0 +1,53 @@
+"""`dani-hil probe URL`: connect, print what the device says about itself and the link health.
+
+The first thing to run on a new cable or robot: it shows whether the handshake works (and if
+not, the one-line reason: nothing received, noise at a wrong baud rate, a protocol version or
+schema hash that differs), then the link counters after --seconds of traffic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.errors import DaniHilError
+
+PROG = "dani-hil probe"
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, int | float | str | bool) or value is None:
+        return value
+    if hasattr(value, "value"):  # enums
+        return _plain(value.value)
+    return str(value)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("url", help="/dev/ttyUSB0, serial://PATH?baud=N, socket://H:P, mock:SCENE")
+    parser.add_argument("--baud", type=int, default=None, help="baud rate (default 115200)")
+    parser.add_argument("--seconds", type=float, default=1.0, help="traffic to watch (default 1)")
+    parser.add_argument("--timeout", type=float, default=5.0, help="connect timeout (default 5)")
+    args = parser.parse_args(argv)
+    if args.seconds < 0 or args.timeout <= 0:
+        return fail(PROG, "--seconds must be >= 0 and --timeout > 0")
+    from dani_hil.driver import open_robot  # after argument checks: keeps errors quick
+
+    try:
+        with open_robot(args.url, baudrate=args.baud, connect_timeout_s=args.timeout) as robot:
+            print(json.dumps({"device": _plain(robot.info)}))
+            time.sleep(args.seconds)
+            health = robot.health()
+            print(json.dumps({"health": _plain(health)}))
+    except DaniHilError as exc:
+        return fail(PROG, str(exc), code=1)
+    return 0
