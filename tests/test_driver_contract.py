@@ -20,7 +20,9 @@ from dani_hil.driver import (
     ConnectionState,
     DeviceHeartbeat,
     EncoderReading,
+    FrameReceived,
     ListenerError,
+    RawBytes,
     Robot,
     SonarReading,
     StatusReport,
@@ -28,6 +30,7 @@ from dani_hil.driver import (
     open_robot,
 )
 from dani_hil.errors import DeviceNack, LocalError
+from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
 from dani_hil.transport.mock import MockEndpoint
 
@@ -258,6 +261,38 @@ def test_events_queue_for_another_thread(robot: Robot) -> None:
     q = robot.events([SonarReading])
     got = q.get(timeout=3)
     assert isinstance(got, SonarReading)
+
+
+def test_a_recorder_is_a_listener_and_its_bytes_replay(robot: Robot) -> None:
+    raw: list[RawBytes] = []
+    frames: list[FrameReceived] = []
+    everything: list[Any] = []
+    unsubscribe_raw = robot.subscribe(raw.append, [RawBytes])
+    unsubscribe_frames = robot.subscribe(frames.append, [FrameReceived])
+    unsubscribe_all = robot.subscribe(everything.append)
+    time.sleep(0.4)
+    unsubscribe_raw()
+    unsubscribe_frames()
+    unsubscribe_all()
+    assert not any(isinstance(e, RawBytes | FrameReceived) for e in everything)  # opt-in only
+    rx = b"".join(e.data for e in raw if e.direction == "rx")
+    tx = b"".join(e.data for e in raw if e.direction == "tx")
+    plumbing = {"HELLO_ACK", "ACK", "NACK", "PARAM_VALUE", "TIME_SYNC_RESPONSE"}
+    replayed = [
+        (item.seq, item.message)
+        for item in Decoder().feed(rx)
+        if isinstance(item, Frame) and item.message.NAME not in plumbing
+    ]
+    seen = [(f.seq, f.message) for f in frames]
+    assert len(replayed) > 50
+    # The first read may start mid-frame; from the second frame on, the replay decodes to
+    # exactly what the driver delivered (same seq, equal messages, same order).
+    start = seen.index(replayed[1])
+    overlap = min(len(replayed) - 1, len(seen) - start)
+    assert overlap > 50
+    assert replayed[1 : 1 + overlap] == seen[start : start + overlap]
+    sent = [item for item in Decoder().feed(tx) if isinstance(item, Frame)]
+    assert any(f.message.NAME == "TIME_SYNC_REQUEST" for f in sent)
 
 
 def test_close_stops_the_mock() -> None:

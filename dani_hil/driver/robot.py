@@ -267,14 +267,19 @@ class Robot:
         sub = _Subscription(callback, tuple(types) if types is not None else None)
         with self._lock:
             self._subs = [*self._subs, sub]
-            self._raw_wanted = any(s.types and RawBytes in s.types for s in self._subs)
-            self._frames_wanted = any(s.types and FrameReceived in s.types for s in self._subs)
+            self._update_opt_ins()
 
         def unsubscribe() -> None:
             with self._lock:
                 self._subs = [s for s in self._subs if s is not sub]
+                self._update_opt_ins()
 
         return unsubscribe
+
+    def _update_opt_ins(self) -> None:
+        # Raw bytes and per-frame events cost a little per read: only built when wanted.
+        self._raw_wanted = any(s.types and RawBytes in s.types for s in self._subs)
+        self._frames_wanted = any(s.types and FrameReceived in s.types for s in self._subs)
 
     def events(
         self, types: Iterable[type] | None = None, maxsize: int = 10_000
