@@ -17,6 +17,7 @@ from dani_hil.cli.common import OneLineParser
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "probe": ("dani_hil.cli.probe", "connect to a robot URL, print device info and link health"),
+    "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
 }
 
 
