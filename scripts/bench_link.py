@@ -50,36 +50,36 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
 
 
-def clock_origin(endpoint: MockEndpoint, timeout_s: float = 5.0) -> float:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        match = re.search(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)
-        if match:
-            return float(match.group(1))
-        time.sleep(0.01)
-    raise SystemExit("bench_link: error: the mock clock probe reported no origin")
+def clock_origins(endpoint: MockEndpoint) -> list[float]:
+    """Every origin the probe reported: the start, then one per clock pause of the mock."""
+    return [float(x) for x in re.findall(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)]
 
 
-def sync_errors(sync_seconds: float) -> dict[str, float]:
+def sync_errors(sync_seconds: float) -> dict[str, float | int]:
     url = (
         f"mock:paper-1?seed=1&rtf=1&clock_offset={CLOCK_OFFSET_S}&clock_drift_ppm={CLOCK_DRIFT_PPM}"
     )
     with open_robot(url, launcher=[sys.executable, PROBE]) as robot:
         endpoint = robot.endpoint
         assert isinstance(endpoint, MockEndpoint)
-        origin = clock_origin(endpoint)
         rate_us_per_s = (1 + CLOCK_DRIFT_PPM * 1e-6) * 1e6
         start = time.monotonic()
         errors: list[tuple[float, float]] = []
         while (now := time.monotonic()) - start < sync_seconds:
-            true_us = CLOCK_OFFSET_S * 1e6 + rate_us_per_s * (now - origin)
+            origins = clock_origins(endpoint)
+            if not origins:
+                time.sleep(0.01)
+                continue
+            true_us = CLOCK_OFFSET_S * 1e6 + rate_us_per_s * (now - origins[-1])
             estimate = robot.device_to_host_s(round(true_us))
             if estimate is not None:
                 errors.append((now - start, (estimate - now) * 1e3))
             time.sleep(0.1)
         rate = robot.health().link.clock_rate or 0.0
+        pauses = len(clock_origins(endpoint)) - 1
     late = [abs(e) for t, e in errors if t >= sync_seconds / 2]
     return {
+        "mock_clock_pauses": pauses,
         "timesync_offset_error_ms": abs(errors[-1][1]),
         "timesync_offset_error_max_late_ms": max(late),
         "timesync_rate_error_ppm": (rate / (1 + CLOCK_DRIFT_PPM * 1e-6) - 1) * 1e6,

@@ -2,9 +2,10 @@
 
 The mock's simulated time is ``(monotonic() - origin) * rtf`` and its device clock is
 ``clock_offset + (1 + drift) * simulated time``; the origin is the one figure the mock does not
-print. This wrapper observes it through the public ``PtyServer.sim_time`` and writes
-``CLOCK_ORIGIN <monotonic seconds>`` once, so a test can compute the true device time of any
-host instant (CLOCK_MONOTONIC is shared by all processes on Linux).
+print, and it moves when the mock pauses its clock because it was starved of CPU. This wrapper
+observes it through the public ``PtyServer.sim_time`` and writes ``CLOCK_ORIGIN <monotonic
+seconds>`` at start and after every pause, so a test can compute the true device time of any
+host instant from the last line (CLOCK_MONOTONIC is shared by all processes on Linux).
 
 Usage: python scripts/mock_clock_probe.py SCENE [mock options]  (same as python -m mock_device)
 """
@@ -16,15 +17,16 @@ import sys
 from mock_device import cli, server
 
 _original = server.PtyServer.sim_time
-_reported = False
+_reported: float | None = None
 
 
 def sim_time(self: server.PtyServer, now_real: float) -> float:
     global _reported
     sim = _original(self, now_real)
-    if not _reported:
-        _reported = True
-        sys.stderr.write(f"CLOCK_ORIGIN {now_real - sim / self.rtf!r}\n")
+    origin = now_real - sim / self.rtf
+    if _reported is None or abs(origin - _reported) > 1e-7:
+        _reported = origin
+        sys.stderr.write(f"CLOCK_ORIGIN {origin!r}\n")
         sys.stderr.flush()
     return sim
 

@@ -161,28 +161,37 @@ def test_unplug_and_replug_relinks_within_two_seconds_of_the_port_returning() ->
 def test_time_sync_against_the_mocks_true_clock_with_offset_drift_and_wrap() -> None:
     """Device clock starts 4290 s after power-up (so it wraps 2^32 us at ~5 device seconds),
     runs 150 ppm fast, at rtf 4. After 10 device seconds the host time of a device
-    timestamp must be within 1 ms of the truth, in host and in device time."""
+    timestamp must be within 1 ms of the truth, in host and in device time.
+
+    The mock pauses its clock when starved of CPU (a step the driver detects within three
+    exchanges, ~0.6 s); the check is made at a moment at least 0.8 s after the last pause."""
     rtf, offset_s, drift_ppm = 4.0, 4290.0, 150.0
     url = f"mock:paper-1?seed=4&rtf={rtf}&clock_offset={offset_s}&clock_drift_ppm={drift_ppm}"
+    rate_us_per_s = (1 + drift_ppm * 1e-6) * rtf * 1e6
     with open_robot(url, launcher=[sys.executable, PROBE]) as robot:
         endpoint = robot.endpoint
         assert isinstance(endpoint, MockEndpoint)
-        match = wait_for(
-            lambda: re.search(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text), 5, "clock origin"
-        )
-        origin = float(match.group(1))
-        rate_us_per_s = (1 + drift_ppm * 1e-6) * rtf * 1e6
-
-        def true_device_us(host_s: float) -> float:
-            return offset_s * 1e6 + rate_us_per_s * (host_s - origin)
-
-        time.sleep(10.0 / rtf)
-        now = time.monotonic()
-        assert true_device_us(now) > 2**32  # the wrap happened
-        estimate = robot.device_to_host_s(round(true_device_us(now)))
+        start = time.monotonic()
+        origin: float | None = None
+        changed_at = start
+        pauses = -1
+        measured: tuple[float, float] | None = None  # (host time, estimate)
+        while time.monotonic() - start < 10.0 / rtf + 3.0:
+            now = time.monotonic()
+            origins = re.findall(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)
+            if origins and float(origins[-1]) != origin:
+                origin, changed_at, pauses = float(origins[-1]), now, pauses + 1
+            if origin is not None and now - start >= 10.0 / rtf and now - changed_at >= 0.8:
+                true_us = offset_s * 1e6 + rate_us_per_s * (now - origin)
+                assert true_us > 2**32  # the wrap happened
+                estimate = robot.device_to_host_s(round(true_us))
+                assert estimate is not None
+                measured = (now, estimate)
+                break
+            time.sleep(0.02)
         health = robot.health().link
-    assert estimate is not None
-    error_host_ms = (estimate - now) * 1e3
+    assert measured is not None, f"the mock paused its clock {pauses} times: no quiet moment"
+    error_host_ms = (measured[1] - measured[0]) * 1e3
     error_device_ms = error_host_ms * rtf
     assert abs(error_host_ms) < 1.0
     assert abs(error_device_ms) < 1.0

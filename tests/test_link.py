@@ -190,13 +190,16 @@ def test_handshake_timeout_names_another_protocol_version() -> None:
     link = Link(handshake_timeout_s=1.0)
     link.start(0.0)
     frame = bytearray(encode(hello_ack(), 0))
-    # Rebuild the frame with version byte 2 and a CRC that is right for it.
-    from dani_hil.protocol.framing import cobs_decode, cobs_encode, frame_crc
+    # Rebuild the frame with version byte 2 and a CRC that is right for it (CRC-16/CCITT-FALSE
+    # over the body, then the message's CRC_EXTRA byte: PROTOCOL.md).
+    from binascii import crc_hqx
+
+    from dani_hil.protocol.framing import cobs_decode, cobs_encode
 
     raw = bytearray(cobs_decode(bytes(frame[:-1])) or b"")
     raw[0] = 2
     body = bytes(raw[:-2])
-    crc = frame_crc(body, HelloAck.CRC_EXTRA)
+    crc = crc_hqx(bytes([HelloAck.CRC_EXTRA]), crc_hqx(body, 0xFFFF))
     link.receive(cobs_encode(body + crc.to_bytes(2, "little")) + b"\x00", 0.1)
     (event,) = link.poll(1.0)
     assert "another protocol version" in str(event.error)  # type: ignore[union-attr]

@@ -145,3 +145,31 @@ def test_reset_forgets_the_old_session() -> None:
     sync.reset(nominal_rate_us_per_s=2e6)
     assert not sync.synced
     assert sync.rate_us_per_s == 2e6
+
+
+def test_a_device_clock_step_is_detected_and_followed() -> None:
+    clock = Clock(offset_us=1e6, rate_us_per_s=1e6 * (1 + 50e-6))
+    sync = TimeSync()
+    end = run_exchanges(sync, clock, seconds=5, jitter_s=50e-6)
+    assert abs(host_error_s(sync, clock, end)) < 20e-6
+    # The device clock pauses 30 ms (what the mock does when it is starved of CPU).
+    clock.offset_us -= 30e3 * clock.rate_us_per_s / 1e6
+    end = run_exchanges(sync, clock, seconds=0.5, jitter_s=50e-6, start_s=end, seed=2)
+    assert sync.steps == 1
+    assert abs(host_error_s(sync, clock, end)) < 50e-6
+    # An isolated odd exchange (one RTT bound broken once) is held back, not fitted.
+    fit_before = sync.fit
+    t = end + 0.1
+    sync.add_exchange(t, clock.raw(t) + 50_000, clock.raw(t) + 50_020, t + 100e-6)
+    assert sync.fit == fit_before
+    run_exchanges(sync, clock, seconds=0.3, start_s=t + 0.1, seed=3)
+    assert sync.steps == 1
+
+
+def test_a_crystal_far_off_nominal_is_not_mistaken_for_steps() -> None:
+    clock = Clock(offset_us=0.0, rate_us_per_s=1e6 * 1.01)  # 1 % fast
+    sync = TimeSync()
+    end = run_exchanges(sync, clock, seconds=5)
+    assert sync.steps == 0
+    assert sync.rate_us_per_s == pytest.approx(clock.rate_us_per_s, rel=1e-6)
+    assert abs(host_error_s(sync, clock, end)) < 10e-6

@@ -94,6 +94,13 @@ class TimeSync:
     host-second: it corrects the device turnaround and is the slope until the chosen points
     span ``min_span_s`` of host time. ``min_rtt_filter=False`` fits every exchange (for
     comparison only).
+
+    Clock steps: an exchange can only be off the fitted line by half its RTT (NTP's bound), so
+    one that is further off by more than ``step_threshold_s`` means the device clock jumped
+    (a reboot, a firmware clock correction, the mock pausing its clock when starved). After
+    ``step_confirm`` such exchanges in a row the window restarts from them (``steps`` counts
+    it); a single odd one is held back, not fitted. Only once a rate has been fitted: before
+    that, a crystal far off nominal would look like a step.
     """
 
     def __init__(
@@ -104,6 +111,8 @@ class TimeSync:
         buckets: int = 8,
         min_span_s: float = 1.0,
         min_rtt_filter: bool = True,
+        step_threshold_s: float = 1e-3,
+        step_confirm: int = 3,
     ) -> None:
         if nominal_rate_us_per_s <= 0:
             raise ValueError("nominal_rate_us_per_s must be positive")
@@ -114,6 +123,11 @@ class TimeSync:
         self.buckets = buckets
         self.min_span_s = min_span_s
         self.min_rtt_filter = min_rtt_filter
+        self.step_threshold_s = step_threshold_s
+        self.step_confirm = step_confirm
+        self.steps = 0
+        self._suspects: list[SyncSample] = []
+        self._rate_fitted = False  # a slope was fitted once (kept across steps)
         self.unwrapper = Unwrapper()
         self._samples: deque[SyncSample] = deque(maxlen=window)
         self._fit: ClockFit | None = None
@@ -126,6 +140,8 @@ class TimeSync:
             self.nominal_rate_us_per_s = nominal_rate_us_per_s
         self.unwrapper.reset()
         self._samples.clear()
+        self._suspects.clear()
+        self._rate_fitted = False
         self._fit = None
 
     @property
@@ -154,6 +170,20 @@ class TimeSync:
             self.samples_rejected += 1
             return None
         sample = SyncSample(t1_host_s, t2, t3, t4_host_s, max(rtt_s, 0.0))
+        fit = self._fit
+        if fit is not None and self._rate_fitted:  # steps are detectable
+            off_s = abs(fit.device_to_host_s(sample.device_mid_us) - sample.host_mid_s)
+            if off_s > sample.rtt_s / 2 + self.step_threshold_s:
+                self._suspects.append(sample)
+                if len(self._suspects) < self.step_confirm:
+                    return sample
+                self.steps += 1
+                self._samples.clear()
+                self._samples.extend(self._suspects)
+                self._suspects.clear()
+                self._refit()
+                return sample
+            self._suspects.clear()
         self._samples.append(sample)
         self._refit()
         return sample
@@ -186,6 +216,7 @@ class TimeSync:
         sxx = sum((h - host_ref) ** 2 for h in hosts)
         sxy = sum((h - host_ref) * (d - dev_ref) for h, d in zip(hosts, devs, strict=True))
         self._fit = ClockFit(host_ref, dev_ref, sxy / sxx, len(best), best_rtt)
+        self._rate_fitted = True
 
     def device_to_host(self, t_device_raw_us: int) -> float | None:
         """Host time (s) of a device u32 timestamp, or None before the first exchange."""
