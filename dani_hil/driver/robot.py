@@ -174,7 +174,6 @@ class Robot:
         self.backoff_max_s = backoff_max_s
         self.silence_timeout_s = silence_timeout_s
         self.clock = clock
-        self._config_geometry = geometry
         self._geometry: DriveGeometry | None = geometry
         self._lock = threading.RLock()  # the Link, the transport, the latest state
         self._wake = threading.Condition(self._lock)  # ticker: deadlines changed
@@ -370,28 +369,31 @@ class Robot:
 
     # ---- commands -------------------------------------------------------------------------
 
-    def _send(self, message: Message) -> int | None:
+    def _send(self, message: Message) -> _Waiter | None:
+        """Queue and write ``message``; for a command, the waiter its answer will complete."""
         with self._lock:
             if self._connection is not ConnectionState.LINKED or self._transport is None:
                 raise ConnectionError_(
                     f"cannot send {message.NAME}: link is {self._connection.value}"
                 )
             token = self.link.send(message, self.clock())
+            waiter = None
             if token is not None:
-                self._waiters[token] = _Waiter()
+                waiter = self._waiters[token] = _Waiter()
             self._flush()
             self._wake.notify_all()
-            return token
+            return waiter
 
     def _command(self, message: Message) -> Message:
-        token = self._send(message)
-        assert token is not None
-        waiter = self._waiters[token]
+        waiter = self._send(message)
+        assert waiter is not None
         link = self.link
         budget_s = (link.retries + 1) * max(link.ack_timeout_s / link.rtf, link.min_ack_timeout_s)
         if not waiter.done.wait(budget_s + 2.0):  # the Link times out first; this is a backstop
             with self._lock:
-                self._waiters.pop(token, None)
+                for token, w in list(self._waiters.items()):
+                    if w is waiter:
+                        del self._waiters[token]
             raise LinkTimeout(f"no answer to {message.NAME} (driver backstop)")
         if waiter.error is not None:
             raise waiter.error
