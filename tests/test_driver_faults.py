@@ -164,7 +164,7 @@ def test_time_sync_against_the_mocks_true_clock_with_offset_drift_and_wrap() -> 
     timestamp must be within 1 ms of the truth, in host and in device time.
 
     The mock pauses its clock when starved of CPU (a step the driver detects within three
-    exchanges, ~0.6 s); the check is made at a moment at least 0.8 s after the last pause."""
+    exchanges and refits within ~1.3 s); the check is made at least 1.5 s after the last pause."""
     rtf, offset_s, drift_ppm = 4.0, 4290.0, 150.0
     url = f"mock:paper-1?seed=4&rtf={rtf}&clock_offset={offset_s}&clock_drift_ppm={drift_ppm}"
     rate_us_per_s = (1 + drift_ppm * 1e-6) * rtf * 1e6
@@ -176,12 +176,12 @@ def test_time_sync_against_the_mocks_true_clock_with_offset_drift_and_wrap() -> 
         changed_at = start
         pauses = -1
         measured: tuple[float, float] | None = None  # (host time, estimate)
-        while time.monotonic() - start < 10.0 / rtf + 3.0:
+        while time.monotonic() - start < 10.0 / rtf + 6.0:
             now = time.monotonic()
             origins = re.findall(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)
             if origins and float(origins[-1]) != origin:
                 origin, changed_at, pauses = float(origins[-1]), now, pauses + 1
-            if origin is not None and now - start >= 10.0 / rtf and now - changed_at >= 0.8:
+            if origin is not None and now - start >= 10.0 / rtf and now - changed_at >= 1.5:
                 true_us = offset_s * 1e6 + rate_us_per_s * (now - origin)
                 assert true_us > 2**32  # the wrap happened
                 estimate = robot.device_to_host_s(round(true_us))

@@ -168,8 +168,20 @@ def test_a_device_clock_step_is_detected_and_followed() -> None:
 
 def test_a_crystal_far_off_nominal_is_not_mistaken_for_steps() -> None:
     clock = Clock(offset_us=0.0, rate_us_per_s=1e6 * 1.01)  # 1 % fast
-    sync = TimeSync()
+    sync = TimeSync(max_drift_ppm=20_000)
     end = run_exchanges(sync, clock, seconds=5)
     assert sync.steps == 0
     assert sync.rate_us_per_s == pytest.approx(clock.rate_us_per_s, rel=1e-6)
     assert abs(host_error_s(sync, clock, end)) < 10e-6
+
+
+def test_a_step_before_the_first_rate_fit_does_not_ruin_the_rate() -> None:
+    # The mock pauses 80 ms half a second in: the first line fit straddles the step.
+    clock = Clock(offset_us=0.0, rate_us_per_s=4e6)
+    sync = TimeSync(nominal_rate_us_per_s=4e6)
+    end = run_exchanges(sync, clock, seconds=0.5, jitter_s=30e-6)
+    clock.offset_us -= 80e-3 * clock.rate_us_per_s
+    end = run_exchanges(sync, clock, seconds=3.0, jitter_s=30e-6, start_s=end, seed=5)
+    assert sync.steps >= 1
+    assert sync.rate_us_per_s == pytest.approx(4e6, rel=1e-3)
+    assert abs(host_error_s(sync, clock, end)) < 100e-6

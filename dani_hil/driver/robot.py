@@ -483,7 +483,7 @@ class Robot:
 
     def _flush(self) -> None:
         """Write what the Link queued (caller holds the lock)."""
-        data = self.link.data_to_send()
+        data = self.link.data_to_send(self.clock())
         if not data or self._transport is None:
             return
         try:

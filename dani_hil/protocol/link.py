@@ -233,7 +233,7 @@ class Link:
         heartbeat_period_s: float = 0.1,
         sync_burst: int = 8,
         sync_burst_interval_s: float = 0.01,
-        sync_period_s: float = 0.2,
+        sync_period_s: float = 0.1,
     ) -> None:
         self.ack_timeout_s = ack_timeout_s  # device seconds
         self.min_ack_timeout_s = min_ack_timeout_s  # real seconds
@@ -257,6 +257,7 @@ class Link:
         self._tokens = 0
         self._pending: dict[int, _Pending] = {}
         self._sync_pending: dict[int, float] = {}  # t1 low 32 bits -> full host time
+        self._unsent_syncs: list[int] = []  # queued requests, re-stamped by data_to_send(now)
         self._stale_param_replies: dict[int, int] = {}  # param_id -> late answers that may come
         self._syncs_sent = 0
         self._next_sync_s = 0.0
@@ -293,6 +294,7 @@ class Link:
         self.hello_ack = None
         self.device_heartbeat = None
         self._out.clear()
+        self._unsent_syncs.clear()
         events = self._fail_all_pending(LinkTimeout("link restarted before the device answered"))
         self._sync_pending.clear()
         self._stale_param_replies.clear()
@@ -326,9 +328,16 @@ class Link:
         self._c.tx_bytes += len(frame)
         return seq
 
-    def data_to_send(self) -> bytes:
+    def data_to_send(self, now: float | None = None) -> bytes:
+        """The bytes to write now. Pass ``now`` when about to write them: time-sync requests
+        in them are re-stamped (t1 is when the request leaves, not when it was queued)."""
         data = bytes(self._out)
         self._out.clear()
+        if now is not None:
+            for key in self._unsent_syncs:
+                if key in self._sync_pending:
+                    self._sync_pending[key] = now
+        self._unsent_syncs.clear()
         return data
 
     def send(self, message: Message, now: float) -> int | None:
@@ -357,6 +366,7 @@ class Link:
     def _send_sync(self, now: float) -> None:
         t1_us = round(now * 1e6) & U32
         self._sync_pending[t1_us] = now
+        self._unsent_syncs.append(t1_us)
         if len(self._sync_pending) > 32:  # answers that never came: forget the oldest
             del self._sync_pending[next(iter(self._sync_pending))]
         self._send(TimeSyncRequest(t1_host_us=t1_us))

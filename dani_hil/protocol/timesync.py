@@ -90,10 +90,12 @@ class TimeSync:
     exchanges; the lowest-RTT exchange of each run takes part in the line fit. Taking one
     minimum per run, rather than the N best overall, keeps the fitted points spread over the
     whole window, so the slope (drift) is well conditioned even when the best exchanges
-    happened to cluster. ``nominal_rate_us_per_s`` (1e6 x rtf) is the expected device-us per
-    host-second: it corrects the device turnaround and is the slope until the chosen points
-    span ``min_span_s`` of host time. ``min_rtt_filter=False`` fits every exchange (for
-    comparison only).
+    happened to cluster; a run whose minimum RTT exceeds twice the overall minimum plus
+    ``rtt_slack_s`` is left out. ``nominal_rate_us_per_s`` (1e6 x rtf) is the expected
+    device-us per host-second: it corrects the device turnaround and is the slope until the
+    chosen points span ``min_span_s`` of host time. The fitted rate stays within
+    ``max_drift_ppm`` of nominal (crystals are within ~100 ppm; more means the window
+    straddles a clock step). ``min_rtt_filter=False`` fits every exchange (for comparison).
 
     Clock steps: an exchange can only be off the fitted line by half its RTT (NTP's bound), so
     one that is further off by more than ``step_threshold_s`` means the device clock jumped
@@ -107,11 +109,13 @@ class TimeSync:
         self,
         nominal_rate_us_per_s: float = 1e6,
         *,
-        window: int = 64,
+        window: int = 128,
         buckets: int = 8,
         min_span_s: float = 1.0,
         min_rtt_filter: bool = True,
         step_threshold_s: float = 1e-3,
+        rtt_slack_s: float = 100e-6,
+        max_drift_ppm: float = 1000.0,
         step_confirm: int = 3,
     ) -> None:
         if nominal_rate_us_per_s <= 0:
@@ -124,10 +128,13 @@ class TimeSync:
         self.min_span_s = min_span_s
         self.min_rtt_filter = min_rtt_filter
         self.step_threshold_s = step_threshold_s
+        self.rtt_slack_s = rtt_slack_s
+        self.max_drift_ppm = max_drift_ppm
         self.step_confirm = step_confirm
         self.steps = 0
         self._suspects: list[SyncSample] = []
         self._rate_fitted = False  # a slope was fitted once (kept across steps)
+        self._clean_rate: float | None = None  # the last fitted slope that needed no clamp
         self.unwrapper = Unwrapper()
         self._samples: deque[SyncSample] = deque(maxlen=window)
         self._fit: ClockFit | None = None
@@ -142,6 +149,7 @@ class TimeSync:
         self._samples.clear()
         self._suspects.clear()
         self._rate_fitted = False
+        self._clean_rate = None
         self._fit = None
 
     @property
@@ -198,14 +206,18 @@ class TimeSync:
                 for a, b in itertools.pairwise(bounds)
                 if b > a
             ]
+            # A run whose best exchange still waited much longer than the best of all (the
+            # machine was busy for that whole run) says less than it would skew: leave it out.
+            floor = min(s.rtt_s for s in best)
+            best = [s for s in best if s.rtt_s <= 2 * floor + self.rtt_slack_s]
         else:
             best = samples
         best_rtt = min(s.rtt_s for s in best)
         hosts = [s.host_mid_s for s in best]
         span = max(hosts) - min(hosts)
         if len(best) < 2 or span < self.min_span_s:
-            # Too little spread for a slope: the best exchange with the nominal (or last) rate.
-            rate = self._fit.rate_us_per_s if self._fit else self.nominal_rate_us_per_s
+            # Too little spread for a slope: the best exchange with the last clean rate.
+            rate = self._clean_rate or self.nominal_rate_us_per_s
             ref = min(best, key=lambda s: s.rtt_s)
             self._fit = ClockFit(ref.host_mid_s, ref.device_mid_us, rate, 1, best_rtt)
             return
@@ -215,7 +227,15 @@ class TimeSync:
         dev_ref = sum(devs) / len(devs)
         sxx = sum((h - host_ref) ** 2 for h in hosts)
         sxy = sum((h - host_ref) * (d - dev_ref) for h, d in zip(hosts, devs, strict=True))
-        self._fit = ClockFit(host_ref, dev_ref, sxy / sxx, len(best), best_rtt)
+        nominal = self.nominal_rate_us_per_s
+        bound = nominal * self.max_drift_ppm * 1e-6
+        # A slope beyond any crystal's error means the window straddles a clock step: keep
+        # the fit sane (the step detector then restarts the window behind the step).
+        slope = sxy / sxx
+        rate = min(max(slope, nominal - bound), nominal + bound)
+        if rate == slope:
+            self._clean_rate = rate
+        self._fit = ClockFit(host_ref, dev_ref, rate, len(best), best_rtt)
         self._rate_fitted = True
 
     def device_to_host(self, t_device_raw_us: int) -> float | None:
