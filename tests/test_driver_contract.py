@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import shutil
 import socket
+import statistics
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -147,9 +149,10 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
     encoders = events.of(EncoderReading)
     times = [e.t_s for e in encoders]
     assert times == sorted(times)
-    # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms.
-    spacing = (times[-1] - times[0]) / (len(times) - 1)
-    assert spacing == pytest.approx(0.004, rel=0.05)
+    # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms. (The median: the
+    # mock pauses its clock when starved, and the sync then corrects the mapping by a step.)
+    spacing = statistics.median(b - a for a, b in itertools.pairwise(times))
+    assert spacing == pytest.approx(0.004, rel=0.01)
     state = robot.state
     assert state.encoders is not None and state.sonar is not None and state.status is not None
     assert 0 <= state.sonar.range_m <= 3.0
