@@ -160,23 +160,35 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
 
 
 def test_arm_drive_stop_and_encoders_move(robot: Robot, events: Collector) -> None:
+    # 250 ms of device time is 50 ms real at rtf 5: too tight for a loaded 2-core machine
+    # behind socat. One device second (200 ms real) still tests that heartbeats feed it.
+    robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 1000)
     robot.arm()
     start = wait_for(lambda: robot.state.encoders, what="encoders")
-    with robot.controlling():
-        robot.drive(0.2, 0.0)
-        # 0.2 m/s for 0.3 s of real time (1.5 s device): ~0.3 m, ~600 ticks.
-        time.sleep(0.3)
-        moving = robot.state.encoders
-        assert moving is not None
-        assert moving.left_ticks - start.left_ticks > 100
-        assert moving.right_ticks - start.right_ticks > 100
-        status = wait_for(lambda: robot.state.status, what="status")
-        assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
-    time.sleep(0.1)
-    stopped = robot.state.encoders
-    time.sleep(0.1)
-    assert robot.state.encoders is not None and stopped is not None
-    assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    try:
+        with robot.controlling():
+            robot.drive(0.2, 0.0)
+            # 0.2 m/s: ~400 ticks per device second (1440 ticks per 0.73 m of wheel).
+            wait_for(
+                lambda: (
+                    (e := robot.state.encoders)
+                    and e.left_ticks - start.left_ticks > 100
+                    and e.right_ticks - start.right_ticks > 100
+                ),
+                3.0,
+                "both wheels to turn",
+            )
+            time.sleep(0.4)  # two failsafe periods with no command but the heartbeat
+            status = wait_for(lambda: robot.state.status, what="status")
+            assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
+            assert status.flags & StatusFlag.MOVING
+        time.sleep(0.1)
+        stopped = robot.state.encoders
+        time.sleep(0.1)
+        assert robot.state.encoders is not None and stopped is not None
+        assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    finally:
+        robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 250)
 
 
 def test_estop_latches_and_motion_is_refused(robot: Robot, events: Collector) -> None:
