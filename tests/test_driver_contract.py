@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import shutil
 import socket
+import statistics
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -20,7 +22,9 @@ from dani_hil.driver import (
     ConnectionState,
     DeviceHeartbeat,
     EncoderReading,
+    FrameReceived,
     ListenerError,
+    RawBytes,
     Robot,
     SonarReading,
     StatusReport,
@@ -28,6 +32,7 @@ from dani_hil.driver import (
     open_robot,
 )
 from dani_hil.errors import DeviceNack, LocalError
+from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
 from dani_hil.transport.mock import MockEndpoint
 
@@ -144,9 +149,10 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
     encoders = events.of(EncoderReading)
     times = [e.t_s for e in encoders]
     assert times == sorted(times)
-    # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms.
-    spacing = (times[-1] - times[0]) / (len(times) - 1)
-    assert spacing == pytest.approx(0.004, rel=0.05)
+    # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms. (The median: the
+    # mock pauses its clock when starved, and the sync then corrects the mapping by a step.)
+    spacing = statistics.median(b - a for a, b in itertools.pairwise(times))
+    assert spacing == pytest.approx(0.004, rel=0.01)
     state = robot.state
     assert state.encoders is not None and state.sonar is not None and state.status is not None
     assert 0 <= state.sonar.range_m <= 3.0
@@ -154,23 +160,35 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
 
 
 def test_arm_drive_stop_and_encoders_move(robot: Robot, events: Collector) -> None:
+    # 250 ms of device time is 50 ms real at rtf 5: too tight for a loaded 2-core machine
+    # behind socat. One device second (200 ms real) still tests that heartbeats feed it.
+    robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 1000)
     robot.arm()
     start = wait_for(lambda: robot.state.encoders, what="encoders")
-    with robot.controlling():
-        robot.drive(0.2, 0.0)
-        # 0.2 m/s for 0.3 s of real time (1.5 s device): ~0.3 m, ~600 ticks.
-        time.sleep(0.3)
-        moving = robot.state.encoders
-        assert moving is not None
-        assert moving.left_ticks - start.left_ticks > 100
-        assert moving.right_ticks - start.right_ticks > 100
-        status = wait_for(lambda: robot.state.status, what="status")
-        assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
-    time.sleep(0.1)
-    stopped = robot.state.encoders
-    time.sleep(0.1)
-    assert robot.state.encoders is not None and stopped is not None
-    assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    try:
+        with robot.controlling():
+            robot.drive(0.2, 0.0)
+            # 0.2 m/s: ~400 ticks per device second (1440 ticks per 0.73 m of wheel).
+            wait_for(
+                lambda: (
+                    (e := robot.state.encoders)
+                    and e.left_ticks - start.left_ticks > 100
+                    and e.right_ticks - start.right_ticks > 100
+                ),
+                3.0,
+                "both wheels to turn",
+            )
+            time.sleep(0.4)  # two failsafe periods with no command but the heartbeat
+            status = wait_for(lambda: robot.state.status, what="status")
+            assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
+            assert status.flags & StatusFlag.MOVING
+        time.sleep(0.1)
+        stopped = robot.state.encoders
+        time.sleep(0.1)
+        assert robot.state.encoders is not None and stopped is not None
+        assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    finally:
+        robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 250)
 
 
 def test_estop_latches_and_motion_is_refused(robot: Robot, events: Collector) -> None:
@@ -258,6 +276,38 @@ def test_events_queue_for_another_thread(robot: Robot) -> None:
     q = robot.events([SonarReading])
     got = q.get(timeout=3)
     assert isinstance(got, SonarReading)
+
+
+def test_a_recorder_is_a_listener_and_its_bytes_replay(robot: Robot) -> None:
+    raw: list[RawBytes] = []
+    frames: list[FrameReceived] = []
+    everything: list[Any] = []
+    unsubscribe_raw = robot.subscribe(raw.append, [RawBytes])
+    unsubscribe_frames = robot.subscribe(frames.append, [FrameReceived])
+    unsubscribe_all = robot.subscribe(everything.append)
+    time.sleep(0.4)
+    unsubscribe_raw()
+    unsubscribe_frames()
+    unsubscribe_all()
+    assert not any(isinstance(e, RawBytes | FrameReceived) for e in everything)  # opt-in only
+    rx = b"".join(e.data for e in raw if e.direction == "rx")
+    tx = b"".join(e.data for e in raw if e.direction == "tx")
+    plumbing = {"HELLO_ACK", "ACK", "NACK", "PARAM_VALUE", "TIME_SYNC_RESPONSE"}
+    replayed = [
+        (item.seq, item.message)
+        for item in Decoder().feed(rx)
+        if isinstance(item, Frame) and item.message.NAME not in plumbing
+    ]
+    seen = [(f.seq, f.message) for f in frames]
+    assert len(replayed) > 50
+    # The first read may start mid-frame; from the second frame on, the replay decodes to
+    # exactly what the driver delivered (same seq, equal messages, same order).
+    start = seen.index(replayed[1])
+    overlap = min(len(replayed) - 1, len(seen) - start)
+    assert overlap > 50
+    assert replayed[1 : 1 + overlap] == seen[start : start + overlap]
+    sent = [item for item in Decoder().feed(tx) if isinstance(item, Frame)]
+    assert any(f.message.NAME == "TIME_SYNC_REQUEST" for f in sent)
 
 
 def test_close_stops_the_mock() -> None:
