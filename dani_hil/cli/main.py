@@ -16,6 +16,7 @@ from dani_hil.cli.common import OneLineParser
 # name -> (module, one-line help). Later issues register their sub-commands here.
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
+    "calibrate": ("dani_hil.cli.calibrate", "calibrate odometry (UMBmark) or the sonar (Fig. 5)"),
 }
 
 

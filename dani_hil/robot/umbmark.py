@@ -200,11 +200,14 @@ class DriveParams:
     tolerance and how many still encoder samples count as stopped."""
 
     cruise_wheel_speed_rad_s: float = 4.0
-    min_wheel_speed_rad_s: float = 0.4
+    min_wheel_speed_rad_s: float = 0.3
     slow_down_ticks: int = 60
-    tolerance_ticks: int = 1
+    tolerance_ticks: int = 3
     sync_gain: float = 4.0
     settle_samples: int = 5
+
+
+DEFAULT_DRIVE = DriveParams()
 
 
 @dataclass(frozen=True)
@@ -233,7 +236,7 @@ class MoveExecutor:
         moves: Sequence[WheelMove],
         geometry: Geometry,
         max_wheel_speed_rad_s: float,
-        params: DriveParams = DriveParams(),
+        params: DriveParams = DEFAULT_DRIVE,
     ) -> None:
         if not moves:
             raise LocalError("no moves to drive")

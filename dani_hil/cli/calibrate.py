@@ -1,0 +1,272 @@
+"""`dani-hil calibrate odometry|sonar`: calibration experiments on a robot or on the mock.
+
+odometry: UMBmark (Borenstein & Feng 1996) square runs, corrected wheel radii and wheelbase
+written to ``--config``, then the square again with the corrected values (``--no-verify`` skips).
+sonar: the paper's Fig. 5 experiment; CSV, PNG and the sensor model parameters in ``--config``.
+
+Progress goes to stderr (rich), the summary (or ``--json``) to stdout. Ctrl-C stops the robot.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.errors import ConfigError, DaniHilError
+
+PROG = "dani-hil calibrate"
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0] if __doc__ else None)
+    sub = parser.add_subparsers(
+        dest="what", metavar="{odometry,sonar}", required=True, parser_class=OneLineParser
+    )
+    odo = sub.add_parser(
+        "odometry",
+        help="UMBmark square runs: wheel diameter ratio and effective wheelbase",
+        description="UMBmark square runs: wheel diameter ratio and effective wheelbase.",
+    )
+    odo.add_argument("--port", required=True, help="robot URL, e.g. mock:calib-square?rtf=20")
+    odo.add_argument("--config", required=True, type=Path, help="robot config TOML to update")
+    odo.add_argument("--side", type=float, default=2.0, help="square side in m (default 2)")
+    odo.add_argument("--runs", type=int, default=5, help="runs each way (default 5)")
+    odo.add_argument("--no-verify", action="store_true", help="skip the run with new values")
+    odo.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    sonar = sub.add_parser(
+        "sonar",
+        help="servo sweep in front of a wall: sigma_d(range), stable window, sample period",
+        description="Servo sweep in front of a flat wall (the paper's Fig. 5).",
+    )
+    sonar.add_argument("--port", required=True, help="robot URL, e.g. mock:calib-wall-0.8?rtf=20")
+    sonar.add_argument("--config", required=True, type=Path, help="robot config TOML to update")
+    sonar.add_argument("--out", required=True, type=Path, help="folder for the CSV and PNG")
+    sonar.add_argument(
+        "--distances", default="0.6,0.8,1.0", help="wall distances in m (default 0.6,0.8,1.0)"
+    )
+    sonar.add_argument(
+        "--periods",
+        default="60,80,100,200,400",
+        help="sample periods in ms (default 60,80,100,200,400)",
+    )
+    sonar.add_argument("--samples", type=int, default=20, help="samples per angle (default 20)")
+    sonar.add_argument("--angles", default="-65,65,5", help="servo MIN,MAX,STEP in deg")
+    sonar.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        if args.what == "odometry":
+            if args.side <= 0:
+                return fail(PROG, f"--side must be > 0, got {args.side!r}")
+            if args.runs < 1:
+                return fail(PROG, f"--runs must be >= 1, got {args.runs!r}")
+            return _odometry(args)
+        return _sonar(args)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG}: interrupted: robot stopped\n")
+        return 130
+    except ConfigError as exc:
+        return fail(PROG, str(exc))
+    except DaniHilError as exc:
+        return fail(PROG, str(exc), code=1)
+
+
+# -- shared helpers ----------------------------------------------------------------------------
+def config_for(robot: Any, path: Path) -> Any:
+    """HELLO_ACK's values as defaults, overridden by ``path`` when it exists."""
+    from dani_hil.robot.config import RobotConfig, load_robot_config
+
+    info = robot.info
+    base = RobotConfig.from_device(
+        ticks_per_rev=info.ticks_per_rev,
+        wheel_radius_left_m=info.wheel_radius_left_m,
+        wheel_radius_right_m=info.wheel_radius_right_m,
+        half_wheelbase_m=info.half_wheelbase_m,
+        sonar_min_range_m=info.sonar_min_range_m,
+        sonar_max_range_m=info.sonar_max_range_m,
+        sonar_beam_width_rad=info.sonar_beam_width_rad,
+    )
+    return load_robot_config(path, base=base) if path.exists() else base
+
+
+def save_with_record(path: Path, config: Any, key: str, record: dict[str, Any]) -> None:
+    """Save ``config`` and put ``record`` under ``[calibration.<key>]`` (other keys kept)."""
+    from dani_hil.robot.config import read_free_form_section, save_robot_config
+
+    calibration = read_free_form_section(path, "calibration")
+    calibration[key] = record
+    save_robot_config(path, config, extra_tables={"calibration": calibration})
+
+
+def now_iso() -> str:
+    return dt.datetime.now(dt.UTC).replace(microsecond=0).isoformat()
+
+
+@contextmanager
+def progress_bar(total: int) -> Iterator[Any]:
+    """A rich progress bar on stderr; yields (progress, task id)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
+    progress = Progress(
+        TextColumn("{task.description:<28}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=False,
+    )
+    with progress:
+        task = progress.add_task("starting", total=total)
+        yield progress, task
+
+
+def ask_line(progress: Any, prompt: str) -> str:
+    """Read one line from the user with the progress bar paused; EOF aborts."""
+    progress.stop()
+    try:
+        sys.stderr.write(prompt)
+        sys.stderr.flush()
+        line = sys.stdin.readline()
+        if not line:
+            raise ConfigError("no answer on stdin (EOF)")
+        return line.strip()
+    finally:
+        progress.start()
+
+
+# -- odometry ----------------------------------------------------------------------------------
+def _geometry_dict(config: Any) -> dict[str, float]:
+    g = config.geometry
+    return {
+        "wheel_radius_left_m": g.wheel_radius_left_m,
+        "wheel_radius_right_m": g.wheel_radius_right_m,
+        "half_wheelbase_m": g.half_wheelbase_m,
+    }
+
+
+def _odometry(args: Any) -> int:
+    from dani_hil.calibration.driving import arm
+    from dani_hil.calibration.odometry_runs import run_umbmark
+    from dani_hil.driver import open_robot
+    from dani_hil.robot.umbmark import corrected_config
+
+    squares = 2 * args.runs * (1 if args.no_verify else 2)
+    with open_robot(args.port) as robot, progress_bar(squares) as (progress, task):
+        config = config_for(robot, args.config)
+
+        def show(text: str, done: int, total: int) -> None:
+            progress.update(task, description=text, completed=done, total=total)
+
+        def prepare(direction: str, number: int) -> None:
+            ask_line(
+                progress,
+                f"{direction} run {number}: put the robot on the start mark, facing along the "
+                "first leg, then press Enter ",
+            )
+
+        def ask_stop(direction: str, number: int, odo: tuple[float, float]) -> tuple[float, float]:
+            while True:
+                text = ask_line(
+                    progress,
+                    f"{direction} run {number}: where did the robot stop, from the start mark "
+                    f"(x forward, y left, m) [{odo[0]:.3f}, {odo[1]:.3f}]: ",
+                )
+                if not text:
+                    return odo
+                try:
+                    x_text, y_text = text.replace(",", " ").split()
+                    return float(x_text), float(y_text)
+                except ValueError:
+                    sys.stderr.write("  please type two numbers, e.g. 0.012 -0.030\n")
+
+        with robot.controlling():
+            arm(robot)
+            before = run_umbmark(
+                robot,
+                config,
+                side_m=args.side,
+                runs=args.runs,
+                ask_stop_position=ask_stop,
+                prepare_run=prepare,
+                progress=lambda t, d, n: show(f"before: {t}", d, n),
+                squares_total=squares,
+            )
+            calibrated = corrected_config(config, before.result)
+            record: dict[str, Any] = {
+                "date": now_iso(),
+                "port": args.port,
+                "side_m": args.side,
+                "runs": args.runs,
+                "before": before.summary(),
+                "geometry_before": _geometry_dict(config),
+            }
+            save_with_record(args.config, calibrated, "odometry", record)
+            after = None
+            if not args.no_verify:
+                after = run_umbmark(
+                    robot,
+                    calibrated,
+                    side_m=args.side,
+                    runs=args.runs,
+                    ask_stop_position=ask_stop,
+                    prepare_run=prepare,
+                    progress=lambda t, d, n: show(f"after: {t}", d, n),
+                    squares_done=2 * args.runs,
+                    squares_total=squares,
+                )
+                record["after"] = after.summary()
+                save_with_record(args.config, calibrated, "odometry", record)
+        show("done", squares, squares)
+    summary = {
+        "config": str(args.config),
+        "side_m": args.side,
+        "runs": args.runs,
+        "before": before.summary(),
+        "after": after.summary() if after is not None else None,
+        "geometry_before": _geometry_dict(config),
+        "geometry_after": _geometry_dict(calibrated),
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    b = before.summary()
+    print(
+        f"before: E_max,syst {b['e_max_syst_m']:.4f} m, turn error {b['turn_error_deg']:.2f} deg "
+        f"(alpha {b['alpha_deg']:+.2f} deg, beta {b['beta_deg']:+.2f} deg)"
+    )
+    print(f"E_d = D_R/D_L = {before.result.e_d:.5f}, E_b = {before.result.e_b:.5f}")
+    g = calibrated.geometry
+    print(
+        f"written to {args.config}: wheel radii {g.wheel_radius_left_m:.5f} / "
+        f"{g.wheel_radius_right_m:.5f} m, half wheelbase {g.half_wheelbase_m:.5f} m"
+    )
+    if after is not None:
+        a = after.summary()
+        factor = b["e_max_syst_m"] / a["e_max_syst_m"] if a["e_max_syst_m"] > 0 else math.inf
+        print(
+            f"after:  E_max,syst {a['e_max_syst_m']:.4f} m ({factor:.1f}x smaller), "
+            f"turn error {a['turn_error_deg']:.2f} deg"
+        )
+    return 0
+
+
+def _sonar(args: Any) -> int:
+    return fail(PROG, "sonar: work in progress")
