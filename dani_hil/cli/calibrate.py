@@ -9,6 +9,7 @@ Progress goes to stderr (rich), the summary (or ``--json``) to stdout. Ctrl-C st
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import math
@@ -268,5 +269,128 @@ def _odometry(args: Any) -> int:
     return 0
 
 
+def _numbers(text: str, option: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ConfigError(f"{option} {text!r}: expected comma-separated numbers") from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values):
+        raise ConfigError(f"{option} {text!r}: expected positive numbers")
+    return values
+
+
 def _sonar(args: Any) -> int:
-    return fail(PROG, "sonar: work in progress")
+    import dataclasses
+
+    from dani_hil.calibration import sonar_sweep
+    from dani_hil.calibration.sonar_analysis import analyse, angles_from_spec, cell_table
+    from dani_hil.calibration.sonar_report import write_csv, write_plot
+    from dani_hil.driver import open_robot
+
+    distances = sorted(_numbers(args.distances, "--distances"))
+    periods = sorted(p / 1000.0 for p in _numbers(args.periods, "--periods"))
+    try:
+        lo, hi, step = (float(v) for v in args.angles.split(","))
+    except ValueError:
+        raise ConfigError(f"--angles {args.angles!r}: expected MIN,MAX,STEP in degrees") from None
+    angles = angles_from_spec(lo, hi, step)
+    if args.samples < 2:
+        raise ConfigError(f"--samples must be >= 2, got {args.samples}")
+    on_mock = args.port.startswith("mock:")
+    urls = [sonar_sweep.mock_url_for_distance(args.port, d) for d in distances] if on_mock else []
+    cells = len(distances) * len(periods) * len(angles)
+    samples: list[sonar_sweep.Sample] = []
+    config = None
+    with progress_bar(cells) as (progress, task):
+
+        def show(text: str, done: int, total: int) -> None:
+            progress.update(task, description=text, completed=done, total=total)
+
+        def measure(robot: Any, index: int) -> None:
+            try:
+                samples.extend(
+                    sonar_sweep.collect_at_distance(
+                        robot,
+                        distances[index],
+                        angles,
+                        periods,
+                        args.samples,
+                        progress=show,
+                        cells_done=index * len(periods) * len(angles),
+                        cells_total=cells,
+                    )
+                )
+            finally:
+                with contextlib.suppress(DaniHilError):  # back to the usual sweep
+                    robot.configure_sweep(-math.pi / 2, math.pi / 2, math.radians(3.0), 0.08)
+
+        if on_mock:
+            for index, url in enumerate(urls):
+                with open_robot(url) as robot:
+                    if config is None:
+                        config = config_for(robot, args.config)
+                    measure(robot, index)
+        else:
+            with open_robot(args.port) as robot:
+                config = config_for(robot, args.config)
+                for index, distance in enumerate(distances):
+                    ask_line(
+                        progress,
+                        f"put the robot {distance:g} m from a flat wall, sonar facing it "
+                        "(servo at 0 deg), then press Enter ",
+                    )
+                    measure(robot, index)
+        show("analysing", cells, cells)
+    assert config is not None
+    table = cell_table(
+        [s.distance_m for s in samples],
+        [s.period_s for s in samples],
+        [s.angle_deg for s in samples],
+        [s.range_m for s in samples],
+        [s.ok for s in samples],
+    )
+    result = analyse(table)
+    args.out.mkdir(parents=True, exist_ok=True)
+    csv_path, png_path = args.out / "sonar_calibration.csv", args.out / "sonar_calibration.png"
+    write_csv(csv_path, table)
+    write_plot(png_path, table, result)
+    model = dataclasses.replace(
+        config.sonar_model,
+        sigma_d_m=result.sigma_d_m,
+        sigma_d_growth_m_per_m=result.sigma_d_growth_m_per_m,
+        stable_window_deg=result.stable_window_deg,
+        sample_period_s=result.recommended_period_s,
+    )
+    calibrated = dataclasses.replace(config, sonar_model=model)
+    summary: dict[str, Any] = {
+        "config": str(args.config),
+        "csv": str(csv_path),
+        "png": str(png_path),
+        "sigma_d_m": result.sigma_d_m,
+        "sigma_d_growth_m_per_m": result.sigma_d_growth_m_per_m,
+        "sigma_d_by_distance_m": {f"{d:g}": s for d, s in result.sigma_by_distance_m.items()},
+        "bias_by_distance_m": {f"{d:g}": b for d, b in result.bias_by_distance_m.items()},
+        "stable_window_deg": list(result.stable_window_deg),
+        "recommended_period_ms": result.recommended_period_s * 1000,
+        "samples_per_angle": args.samples,
+    }
+    if on_mock:
+        sigma_true, window_true = sonar_sweep.mock_truth(args.port)
+        summary["sigma_d_true_m"] = sigma_true
+        summary["stable_window_true_deg"] = list(window_true)
+    record = {k: v for k, v in summary.items() if v is not None and k != "config"}
+    record.update({"date": now_iso(), "port": args.port})
+    save_with_record(args.config, calibrated, "sonar", record)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    lo_w, hi_w = result.stable_window_deg
+    print(
+        f"sigma_d(1 m) = {result.sigma_d_m * 1000:.2f} mm, growth "
+        f"{result.sigma_d_growth_m_per_m * 1000:.2f} mm per m of range"
+    )
+    print(f"stable window {lo_w:g}..{hi_w:g} deg, period {result.recommended_period_s * 1000:g} ms")
+    if on_mock:
+        print(f"mock truth: sigma_d(1 m) = {summary['sigma_d_true_m']}, window {window_true}")
+    print(f"written: {csv_path}, {png_path}, {args.config}")
+    return 0
