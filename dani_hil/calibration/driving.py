@@ -107,9 +107,7 @@ class EncoderStream:
             self._feed(event)
         status = self._robot.state.status
         if status is not None and status.flags & STOPPED_BY_DEVICE:
-            raise RemoteError(
-                f"the robot stopped itself: {StatusFlag(status.flags & STOPPED_BY_DEVICE)!r}"
-            )
+            raise DeviceStopped(StatusFlag(status.flags & STOPPED_BY_DEVICE))
         return self.unwrap.left, self.unwrap.right
 
     def _feed(self, event: EncoderReading) -> None:

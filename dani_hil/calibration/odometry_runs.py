@@ -13,6 +13,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,7 +68,7 @@ class UmbmarkRuns:
     turn_error_deg: float
     turn_error_measured: bool  # True: from the true pose; False: |alpha| stands in
 
-    def summary(self) -> dict[str, float | bool]:
+    def summary(self) -> dict[str, Any]:
         return {
             "e_max_syst_m": self.result.e_max_syst_m,
             "turn_error_deg": self.turn_error_deg,
@@ -76,6 +77,10 @@ class UmbmarkRuns:
             "beta_deg": math.degrees(self.result.beta_rad),
             "e_d": self.result.e_d,
             "e_b": self.result.e_b,
+            "return_errors_m": {
+                direction: [list(r.return_error_m) for r in self.runs if r.direction == direction]
+                for direction in ("cw", "ccw")
+            },
         }
 
 

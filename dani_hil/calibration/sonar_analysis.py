@@ -5,17 +5,19 @@ Input: one row per reading (distance, period, angle, range, ok). Per cell (dista
 angle): count, valid fraction, mean and standard deviation of the valid ranges.
 
 - sigma_d: for angles within ``central_deg`` of straight ahead the wall's nearest point is inside
-  the beam, so the range is the wall distance whatever the pointing error: the pooled standard
-  deviation there is the range noise at that distance. A least-squares line through
-  (distance, sigma) gives ``sigma_d(r) = sigma_1m + growth * (r - 1 m)`` (growth >= 0).
+  the beam, so the range is the wall distance whatever the pointing error: the pooled spread
+  there is the range noise at that distance (per period, then pooled over the recommended
+  periods). A least-squares line through (distance, sigma) gives
+  ``sigma_d(r) = sigma_1m + growth * (r - 1 m)`` (growth >= 0).
 - stable window: an angle is stable when, over all distances and periods (median), at least
   ``min_valid_fraction`` of its readings are valid and their spread (standard deviation without
   multipath outliers, see ``cell_table``) is at most ``ratio_limit`` times sigma_d at that
   distance. The window is the run of stable angles that contains the angle nearest 0. Note that a
   flat wall at a shallow angle is unstable for physical reasons too (specular loss, and which ray
   of the cone returns first), so the measured window can be narrower than the noise window.
-- recommended period: the shortest period whose median spread ratio inside the window is within
-  ``period_tolerance`` of the best period's, and whose valid fraction is within 2 % of the best.
+- recommended period: the shortest period whose range noise straight ahead is within
+  ``period_tolerance`` of the quietest period's and whose share of valid echoes is within 2 % of
+  the best (the paper found 80 ms the best trade-off); only such periods count for the window.
 """
 
 from __future__ import annotations
@@ -139,23 +141,32 @@ def analyse(
     central_deg: float = 5.0,
     ratio_limit: float = 2.0,
     min_valid_fraction: float = 0.3,
-    period_tolerance: float = 0.1,
+    period_tolerance: float = 0.3,
 ) -> SonarCalibration:
     """Sensor model parameters from a CellTable (see the module docstring)."""
     central = np.abs(table.angles_deg) <= central_deg + 1e-9
     if not central.any():
         raise LocalError(f"no servo angle within {central_deg:g} deg of straight ahead")
-    # pooled variance over the central angles and all periods, per distance
-    dof = np.maximum(table.valid[:, :, central] - 1, 0).astype(np.float64)
-    var = np.nan_to_num(table.std_m[:, :, central] ** 2)
-    pooled_dof = dof.sum(axis=(1, 2))
-    if np.any(pooled_dof < 2):
+    # range noise per (distance, period): pooled spread over the central angles
+    spread = table.robust_std_m[:, :, central]
+    dof = np.where(np.isfinite(spread), np.maximum(table.valid[:, :, central] - 1, 0), 0)
+    dof = dof.astype(np.float64)
+    var_sum = (dof * np.nan_to_num(spread) ** 2).sum(axis=2)
+    if np.any(dof.sum(axis=2) < 2):
         raise LocalError("too few valid readings straight ahead to estimate sigma_d")
-    sigma = np.sqrt((dof * var).sum(axis=(1, 2)) / pooled_dof)
-    weights = table.valid[:, :, central].astype(np.float64)
-    central_mean = np.nansum(np.nan_to_num(table.mean_m[:, :, central]) * weights, axis=(1, 2))
-    bias = central_mean / weights.sum(axis=(1, 2)) - table.distances_m
+    sigma_dp = np.sqrt(var_sum / dof.sum(axis=2))  # [distance, period]
 
+    # periods: as quiet as the quietest (within the tolerance) and as many echoes
+    period_noise = (sigma_dp / sigma_dp.min(axis=1, keepdims=True)).mean(axis=0)
+    valid_fraction = table.valid / np.maximum(table.count, 1)
+    period_valid = valid_fraction[:, :, central].mean(axis=(0, 2))
+    good = (period_noise <= 1.0 + period_tolerance) & (period_valid >= period_valid.max() - 0.02)
+    recommended = float(table.periods_s[np.flatnonzero(good)[0]])  # periods are sorted
+
+    sigma = np.sqrt(var_sum[:, good].sum(axis=1) / dof[:, good].sum(axis=(1, 2)))
+    weights = table.valid[:, :, central].astype(np.float64)
+    central_sum = (np.nan_to_num(table.mean_m[:, :, central]) * weights).sum(axis=(1, 2))
+    bias = central_sum / weights.sum(axis=(1, 2)) - table.distances_m
     if table.distances_m.size >= 2:
         growth, intercept = np.polyfit(table.distances_m, sigma, 1)
         if growth < 0:
@@ -166,12 +177,10 @@ def analyse(
     sigma_model = intercept + growth * table.distances_m  # per distance
 
     with np.errstate(invalid="ignore", divide="ignore"):
-        # robust spread: a lost echo that comes back by multipath is an outlier, not noise
-        ratio = table.robust_std_m / sigma_model[:, None, None]
-        valid_fraction = table.valid / np.maximum(table.count, 1)
+        ratio = table.robust_std_m[:, good] / sigma_model[:, None, None]
     ratio = np.where(np.isnan(ratio), np.inf, ratio)
     angle_ratio = np.median(ratio, axis=(0, 1))
-    angle_valid = np.median(valid_fraction, axis=(0, 1))
+    angle_valid = np.median(valid_fraction[:, good], axis=(0, 1))
     stable = (angle_ratio <= ratio_limit) & (angle_valid >= min_valid_fraction)
     centre = int(np.argmin(np.abs(table.angles_deg)))
     if not stable[centre]:
@@ -182,17 +191,6 @@ def analyse(
     hi = centre
     while hi < stable.size - 1 and stable[hi + 1]:
         hi += 1
-    window = (float(table.angles_deg[lo]), float(table.angles_deg[hi]))
-
-    inside = slice(lo, hi + 1)
-    period_ratio = np.median(
-        np.moveaxis(ratio[:, :, inside], 1, 0).reshape(table.periods_s.size, -1), axis=1
-    )
-    period_valid = valid_fraction[:, :, inside].mean(axis=(0, 2))
-    good = (period_ratio <= (1.0 + period_tolerance) * period_ratio.min()) & (
-        period_valid >= period_valid.max() - 0.02
-    )
-    recommended = float(table.periods_s[np.flatnonzero(good)[0]])  # periods are sorted
 
     return SonarCalibration(
         sigma_d_m=sigma_1m,
@@ -203,7 +201,7 @@ def analyse(
         bias_by_distance_m={
             float(d): float(b) for d, b in zip(table.distances_m, bias, strict=True)
         },
-        stable_window_deg=window,
+        stable_window_deg=(float(table.angles_deg[lo]), float(table.angles_deg[hi])),
         recommended_period_s=recommended,
     )
 

@@ -8,8 +8,6 @@ import io
 import os
 from pathlib import Path
 
-import numpy as np
-
 from dani_hil.calibration.sonar_analysis import CellTable, SonarCalibration
 from dani_hil.robot.tomlfile import atomic_write_text
 
@@ -51,13 +49,10 @@ def write_plot(
         top.set_title(f"{period * 1000:g} ms")
         bottom.set_xlabel("servo angle (deg)")
     axes[0, 0].set_ylabel("mean range (m)")
-    axes[1, 0].set_ylabel("std (mm)")
+    axes[1, 0].set_ylabel("std (mm, log)")
     axes[0, 0].legend(fontsize="small")
-    finite = table.std_m[np.isfinite(table.std_m)]
-    if finite.size:
-        top_mm = float(np.percentile(finite, 95)) * 1000 * 1.5
-        for ax in axes[1]:
-            ax.set_ylim(0, max(top_mm, 1.0))
+    for ax in axes[1]:
+        ax.set_yscale("log")  # a lost or multipath echo is 100x the range noise
     fig.suptitle(
         f"sonar vs flat wall: sigma_d(1 m) = {calibration.sigma_d_m * 1000:.1f} mm, "
         f"stable {lo:g}..{hi:g} deg"

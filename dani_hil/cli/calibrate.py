@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
+import logging
 import math
 import sys
 from collections.abc import Iterator, Sequence
@@ -66,7 +67,12 @@ def build_parser() -> OneLineParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
     try:
+        if args.config.exists():  # a bad file fails before anything is opened or moved
+            from dani_hil.robot.config import load_robot_config
+
+            load_robot_config(args.config)
         if args.what == "odometry":
             if args.side <= 0:
                 return fail(PROG, f"--side must be > 0, got {args.side!r}")

@@ -1,0 +1,148 @@
+"""`dani-hil calibrate` end to end on the mock (real subprocesses, real ptys, faster than real
+time), its config writing, Ctrl-C and its one-line errors."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+
+CLI = [sys.executable, "-m", "dani_hil.cli.main", "calibrate"]
+
+
+def run_cli(*args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*CLI, *args], capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+def test_odometry_calibration_on_the_mock(tmp_path: Path) -> None:
+    config = tmp_path / "robot.toml"
+    config.write_text('[sonar_model]\nsigma_d_m = 0.02\n[calibration]\nnote = "kept"\n')
+    # the mock's default systematic errors; its random slip turned down (0.002 -> 0.0005 m per
+    # sqrt(m)) so that two runs each way measure the systematic part, as n = 5 to 10 would
+    done = run_cli(
+        "odometry",
+        "--port",
+        "mock:calib-square?rtf=10&seed=2&slip=0.0005",
+        "--config",
+        str(config),
+        "--runs",
+        "2",
+        "--json",
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    before, after = summary["before"], summary["after"]
+    # the mock's default systematic errors: 90 deg turns by encoder counts come out near 86 deg
+    assert 3.0 <= before["turn_error_deg"] <= 5.0
+    assert before["turn_error_measured"] is True
+    assert after["turn_error_deg"] <= 1.0
+    assert before["e_max_syst_m"] >= 10.0 * after["e_max_syst_m"]
+    data = tomllib.loads(config.read_text())
+    assert data["geometry"]["half_wheelbase_m"] == pytest.approx(
+        summary["geometry_after"]["half_wheelbase_m"]
+    )
+    assert data["geometry"]["half_wheelbase_m"] > 0.1778 * 1.03  # effective wheelbase is wider
+    assert data["sonar_model"]["sigma_d_m"] == 0.02  # other keys kept
+    assert data["calibration"]["note"] == "kept"
+    assert data["calibration"]["odometry"]["after"]["e_max_syst_m"] == after["e_max_syst_m"]
+
+
+def test_sonar_calibration_on_the_mock(tmp_path: Path) -> None:
+    config = tmp_path / "robot.toml"
+    config.write_text("[geometry]\nhalf_wheelbase_m = 0.19\n")
+    out = tmp_path / "sonar"
+    # the wall's own specular loss and cone effects switched off: what is left is the mock's
+    # configured noise model, which the tool must recover
+    done = run_cli(
+        "sonar",
+        "--port",
+        "mock:calib-wall-0.8?rtf=20&seed=3&no_specular&no_cone",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "--samples",
+        "15",
+        "--periods",
+        "60,80",
+        "--json",
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["sigma_d_m"] == pytest.approx(summary["sigma_d_true_m"], rel=0.2)
+    low, high = summary["stable_window_deg"]
+    true_low, true_high = summary["stable_window_true_deg"]
+    assert abs(low - true_low) <= 5.0 and abs(high - true_high) <= 5.0
+    lines = (out / "sonar_calibration.csv").read_text().splitlines()
+    assert lines[0] == "distance_m,period_ms,angle_deg,n,n_valid,mean_m,std_m"
+    assert len(lines) == 1 + 3 * 2 * 27
+    assert (out / "sonar_calibration.png").read_bytes()[:4] == b"\x89PNG"
+    data = tomllib.loads(config.read_text())
+    assert data["sonar_model"]["stable_window_deg"] == [low, high]
+    assert data["sonar_model"]["sigma_d_m"] == pytest.approx(summary["sigma_d_m"])
+    assert data["geometry"]["half_wheelbase_m"] == 0.19  # kept
+
+
+def test_ctrl_c_stops_the_robot_and_exits_130(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [
+            *CLI,
+            "odometry",
+            "--port",
+            "mock:calib-square?rtf=2",
+            "--config",
+            str(tmp_path / "robot.toml"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)  # linked and driving the first square by now
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "interrupted: robot stopped" in stderr
+    assert not (tmp_path / "robot.toml").exists()  # nothing half-calibrated was written
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["odometry", "--port", "mock:calib-square"], "required: --config"),
+        (["odometry", "--port", "x", "--config", "c.toml", "--side", "-1"], "--side must be > 0"),
+        (["odometry", "--port", "x", "--config", "c.toml", "--runs", "0"], "--runs must be >= 1"),
+        (["sonar", "--port", "mock:paper-1", "--config", "c.toml", "--out", "o"], "calib-wall"),
+        (
+            ["sonar", "--port", "x", "--config", "c.toml", "--out", "o", "--periods", "a"],
+            "--periods 'a'",
+        ),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_give_one_line_and_exit_2(args: list[str], expected: str) -> None:
+    done = run_cli(*args, timeout_s=30)
+    assert done.returncode == 2
+    assert expected in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_bad_config_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    config = tmp_path / "robot.toml"
+    config.write_text("[geometry]\nticks_per_rev = -5\n")
+    done = run_cli(
+        "odometry", "--port", "mock:calib-square?rtf=10", "--config", str(config), timeout_s=60
+    )
+    assert done.returncode == 2
+    assert "geometry.ticks_per_rev = -5: must be > 0" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
