@@ -11,13 +11,13 @@ import contextlib
 import math
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from dani_hil.driver import EncoderReading, Robot, TruthPoseReport
-from dani_hil.errors import LinkTimeout, RemoteError
-from dani_hil.protocol.messages import StatusFlag
+from dani_hil.errors import DaniHilError, LinkTimeout, RemoteError
+from dani_hil.protocol.messages import PARAMS, Capability, ParamId, StatusFlag
 from dani_hil.robot.config import Geometry, RobotConfig
 from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta, wrap_angle
 from dani_hil.robot.umbmark import DEFAULT_DRIVE, DriveParams, MoveExecutor, WheelMove
@@ -156,6 +156,31 @@ def arm(robot: Robot, attempts: int = 3, timeout_s: float = EVENT_TIMEOUT_S) -> 
             return
         time.sleep(0.001)
     raise LinkTimeout(f"no STATUS showing the robot armed within {timeout_s:g} s")
+
+
+@contextlib.contextmanager
+def simulator_failsafe_in_real_time(robot: Robot, real_s: float = 0.25) -> Iterator[None]:
+    """On a simulator running faster than real time, make the device failsafe last ``real_s`` of
+    REAL time for the block (restored after): at rtf 10 the usual 250 ms are 25 ms of real time,
+    less than a loaded host can promise between two commands, and a tripped failsafe voids a
+    calibration run. Does nothing on a real robot (rtf 1) or a device without parameters."""
+    info = robot.info
+    if info is None or info.rtf <= 1.0 or not info.capabilities & Capability.SIM_TRUTH:
+        yield
+        return
+    if not info.capabilities & Capability.PARAMS:
+        yield
+        return
+    original = robot.get_param(ParamId.FAILSAFE_TIMEOUT_MS)
+    wanted = min(PARAMS[ParamId.FAILSAFE_TIMEOUT_MS].max, round(real_s * 1000 * info.rtf))
+    if wanted > original:
+        robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, wanted)
+    try:
+        yield
+    finally:
+        if wanted > original:
+            with contextlib.suppress(DaniHilError):
+                robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, original)
 
 
 def _clamp(value: float, limit: float) -> float:

@@ -170,7 +170,7 @@ def _geometry_dict(config: Any) -> dict[str, float]:
 
 
 def _odometry(args: Any) -> int:
-    from dani_hil.calibration.driving import arm
+    from dani_hil.calibration.driving import arm, simulator_failsafe_in_real_time
     from dani_hil.calibration.odometry_runs import run_umbmark
     from dani_hil.driver import open_robot
     from dani_hil.robot.umbmark import corrected_config
@@ -204,7 +204,7 @@ def _odometry(args: Any) -> int:
                 except ValueError:
                     sys.stderr.write("  please type two numbers, e.g. 0.012 -0.030\n")
 
-        with robot.controlling():
+        with robot.controlling(), simulator_failsafe_in_real_time(robot):
             arm(robot)
             before = run_umbmark(
                 robot,
