@@ -149,3 +149,25 @@ def test_flat_views_satisfy_the_drivers_drive_geometry() -> None:
     assert config.sonar_offset_x_m == 0.0
     left, right = wheel_speeds(config, 0.5, 0.0)
     assert left == pytest.approx(0.5 / 0.049) and right == pytest.approx(0.5 / 0.051)
+
+
+def test_config_for_device_overlays_an_optional_file(tmp_path: Path) -> None:
+    from dataclasses import dataclass
+
+    from dani_hil.robot.config import config_for_device
+
+    @dataclass(frozen=True)
+    class Info:  # the fields of the driver's DeviceInfo that matter here
+        ticks_per_rev: int = 512
+        wheel_radius_left_m: float = 0.049
+        wheel_radius_right_m: float = 0.051
+        half_wheelbase_m: float = 0.18
+        sonar_min_range_m: float = 0.03
+        sonar_max_range_m: float = 2.5
+        sonar_beam_width_rad: float = math.radians(30.0)
+
+    assert config_for_device(Info()) == device_config()
+    assert config_for_device(Info(), tmp_path / "absent.toml") == device_config()
+    path = tmp_path / "robot.toml"
+    path.write_text("[geometry]\nhalf_wheelbase_m = 0.2\n")
+    assert config_for_device(Info(), path) == device_config().with_geometry(half_wheelbase_m=0.2)

@@ -183,6 +183,38 @@ def simulator_failsafe_in_real_time(robot: Robot, real_s: float = 0.25) -> Itera
                 robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, original)
 
 
+class WheelCommander:
+    """Sends MOTOR_CMD when the wanted speeds change, and repeats an unchanged one every
+    ``refresh_samples`` encoder samples: at a high real-time factor a command per sample would be
+    hundreds of frames a second for nothing (the heartbeat of ``controlling()`` feeds the
+    failsafe in between)."""
+
+    def __init__(self, robot: Robot, limit_rad_s: float, refresh_samples: int = 10) -> None:
+        self.robot = robot
+        self.limit = limit_rad_s
+        self.refresh_samples = refresh_samples
+        self._last: tuple[float, float] | None = None
+        self._age = 0
+
+    def __call__(self, left_rad_s: float, right_rad_s: float) -> None:
+        wanted = (_clamp(left_rad_s, self.limit), _clamp(right_rad_s, self.limit))
+        self._age += 1
+        if (
+            self._last is not None
+            and self._age < self.refresh_samples
+            and max(abs(a - b) for a, b in zip(wanted, self._last, strict=True)) < 1e-3
+        ):
+            return
+        self.robot.set_wheel_speeds(*wanted)
+        self._last = wanted
+        self._age = 0
+
+    def stop(self) -> None:
+        self.robot.set_wheel_speeds(0.0, 0.0)
+        self._last = (0.0, 0.0)
+        self._age = 0
+
+
 def _clamp(value: float, limit: float) -> float:
     return max(-limit, min(limit, value))
 
@@ -200,6 +232,7 @@ def drive_moves(
     move's end (len(moves) + 1 entries). The caller holds ``robot.controlling()``."""
     limit = min(config.limits.max_wheel_speed_rad_s, robot.geometry.max_wheel_speed_rad_s)
     executor = MoveExecutor(moves, config.geometry, limit, params)
+    command = WheelCommander(robot, limit)
     deadline = time.monotonic() + timeout_s
     with EncoderStream(robot, config.geometry) as stream:
         ticks = stream.next()
@@ -208,14 +241,14 @@ def drive_moves(
             if time.monotonic() > deadline:
                 raise LinkTimeout(f"moves not done within {timeout_s:g} s")
             step = executor.on_encoders(*ticks)
-            robot.set_wheel_speeds(_clamp(step.left_rad_s, limit), _clamp(step.right_rad_s, limit))
+            command(step.left_rad_s, step.right_rad_s)
             if step.finished_move is not None:
                 ends.append(MoveEnd(*ticks, stream.odometry, truth_pose(robot)))
                 if on_move_done is not None:
                     on_move_done(step.finished_move)
             if not executor.done:
                 ticks = stream.next()
-    robot.set_wheel_speeds(0.0, 0.0)
+    command.stop()
     return ends
 
 
@@ -233,6 +266,7 @@ def return_to_pose(
     geometry = config.geometry
     limit = min(config.limits.max_wheel_speed_rad_s, robot.geometry.max_wheel_speed_rad_s, 3.0)
     deadline = time.monotonic() + timeout_s
+    command = WheelCommander(robot, limit)
     with EncoderStream(robot) as stream:
         phase = "face"
         still = 0
@@ -263,7 +297,7 @@ def return_to_pose(
                 if abs(error) < yaw_tolerance_rad:
                     still += 1
                     if still > 5:
-                        robot.set_wheel_speeds(0.0, 0.0)
+                        command.stop()
                         return pose
                 else:
                     still = 0
@@ -271,4 +305,4 @@ def return_to_pose(
             left = (v - omega * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
             right = (v + omega * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
             scale = max(1.0, abs(left) / limit, abs(right) / limit)
-            robot.set_wheel_speeds(left / scale, right / scale)
+            command(left / scale, right / scale)

@@ -9,6 +9,7 @@ per-turn error it estimates, stands in.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from dani_hil.calibration.driving import (
     truth_pose,
 )
 from dani_hil.driver import Robot
+from dani_hil.errors import DaniHilError, LinkTimeout
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.config import RobotConfig
 from dani_hil.robot.odometry import Pose2D
@@ -115,8 +117,9 @@ def _drive_square(
     prepare_run: PrepareRun | None,
     params: DriveParams,
 ) -> list[MoveEnd]:
-    """One square; a run the failsafe cut short (the host was late, e.g. a loaded machine under
-    a high real-time factor) is driven again after re-arming, up to FAILSAFE_RETRIES times."""
+    """One square; a run the failsafe cut short or the link stalled (the host or the device was
+    late, e.g. on a loaded machine under a high real-time factor) is driven again after
+    re-arming, up to FAILSAFE_RETRIES times."""
     for attempt in range(FAILSAFE_RETRIES + 1):
         try:
             if start_truth is not None:
@@ -126,10 +129,13 @@ def _drive_square(
                 prepare_run(direction, number)
             moves = square_path_moves(config.geometry, side_m, direction)
             return drive_moves(robot, moves, config, params=params)
-        except DeviceStopped as exc:
-            if exc.flags & ~StatusFlag.FAILSAFE or attempt == FAILSAFE_RETRIES:
+        except (DeviceStopped, LinkTimeout) as exc:
+            stopped_for_good = isinstance(exc, DeviceStopped) and exc.flags & ~StatusFlag.FAILSAFE
+            if stopped_for_good or attempt == FAILSAFE_RETRIES:
                 raise
-            log.warning("%s run %d: failsafe tripped, re-arming, again", direction, number)
+            log.warning("%s run %d: %s; re-arming, driving it again", direction, number, exc)
+            with contextlib.suppress(DaniHilError):
+                robot.set_wheel_speeds(0.0, 0.0)
             arm(robot)
     raise AssertionError("unreachable")
 

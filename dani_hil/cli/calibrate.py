@@ -92,19 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 # -- shared helpers ----------------------------------------------------------------------------
 def config_for(robot: Any, path: Path) -> Any:
     """HELLO_ACK's values as defaults, overridden by ``path`` when it exists."""
-    from dani_hil.robot.config import RobotConfig, load_robot_config
+    from dani_hil.robot.config import config_for_device
 
-    info = robot.info
-    base = RobotConfig.from_device(
-        ticks_per_rev=info.ticks_per_rev,
-        wheel_radius_left_m=info.wheel_radius_left_m,
-        wheel_radius_right_m=info.wheel_radius_right_m,
-        half_wheelbase_m=info.half_wheelbase_m,
-        sonar_min_range_m=info.sonar_min_range_m,
-        sonar_max_range_m=info.sonar_max_range_m,
-        sonar_beam_width_rad=info.sonar_beam_width_rad,
-    )
-    return load_robot_config(path, base=base) if path.exists() else base
+    return config_for_device(robot.info, path)
 
 
 def save_with_record(path: Path, config: Any, key: str, record: dict[str, Any]) -> None:

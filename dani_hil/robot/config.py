@@ -32,13 +32,33 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dani_hil.errors import ConfigError
 from dani_hil.robot import tomlfile
+
+
+class DeviceGeometryInfo(Protocol):
+    """What HELLO_ACK tells about the robot, in SI (the driver's DeviceInfo has these)."""
+
+    @property
+    def ticks_per_rev(self) -> int: ...
+    @property
+    def wheel_radius_left_m(self) -> float: ...
+    @property
+    def wheel_radius_right_m(self) -> float: ...
+    @property
+    def half_wheelbase_m(self) -> float: ...
+    @property
+    def sonar_min_range_m(self) -> float: ...
+    @property
+    def sonar_max_range_m(self) -> float: ...
+    @property
+    def sonar_beam_width_rad(self) -> float: ...
+
 
 # A check returns None when the value is fine, else what it must be ("must be > 0").
 Check = Callable[[Any], str | None]
@@ -255,6 +275,23 @@ class RobotConfig:
         )
         return dataclasses.replace(start, geometry=geometry, sonar_model=model)
 
+    @classmethod
+    def from_device_info(
+        cls, info: DeviceGeometryInfo, base: RobotConfig | None = None
+    ) -> RobotConfig:
+        """``from_device`` with the fields of an object that has them by name (the driver's
+        ``DeviceInfo``)."""
+        return cls.from_device(
+            ticks_per_rev=info.ticks_per_rev,
+            wheel_radius_left_m=info.wheel_radius_left_m,
+            wheel_radius_right_m=info.wheel_radius_right_m,
+            half_wheelbase_m=info.half_wheelbase_m,
+            sonar_min_range_m=info.sonar_min_range_m,
+            sonar_max_range_m=info.sonar_max_range_m,
+            sonar_beam_width_rad=info.sonar_beam_width_rad,
+            base=base,
+        )
+
     def with_geometry(self, **changes: float | int) -> RobotConfig:
         """A copy with some geometry fields replaced (validated)."""
         return dataclasses.replace(self, geometry=dataclasses.replace(self.geometry, **changes))  # type: ignore[arg-type]
@@ -395,6 +432,17 @@ def load_robot_config(
     """The configuration in ``path`` over ``base`` (e.g. ``RobotConfig.from_device(...)``)."""
     file = Path(path)
     return RobotConfig.from_toml_dict(_read_toml(file), base=base, source=f"robot config {file}")
+
+
+def config_for_device(
+    info: DeviceGeometryInfo, path: str | os.PathLike[str] | None = None
+) -> RobotConfig:
+    """The configuration to run with: HELLO_ACK's values, overridden by the file at ``path``
+    when given and present (a missing file is fine: the calibration tools create it)."""
+    base = RobotConfig.from_device_info(info)
+    if path is None or not Path(path).exists():
+        return base
+    return load_robot_config(path, base=base)
 
 
 def read_free_form_section(path: str | os.PathLike[str], section: str) -> dict[str, Any]:
