@@ -41,6 +41,7 @@ BAD_REASONS: tuple[str, ...] = (
     "crc",  # CRC mismatch (noise, or a different definition of the message)
     "version",  # CRC fine but the protocol version byte differs from ours
     "bad_length",  # payload longer than the message's definition
+    "truncated",  # only from finish(): the stream ended inside a frame
 )
 """Every reason a BadFrame can carry, in the order the checks run."""
 
@@ -90,8 +91,7 @@ def cobs_encode(data: bytes) -> bytes:
 def cobs_decode(data: bytes) -> bytes | None:
     """Decode one COBS block sequence (no zero bytes in it); None if it is malformed."""
     n = len(data)
-    code = data[0]
-    if code == n:  # the common no-zero case: one block
+    if data[0] == n:  # no zero in the frame: one block
         return data[1:]
     parts = []
     i = 0
@@ -171,11 +171,6 @@ def encode(message: Message, seq: int) -> bytes:
     return cobs_encode(body + crc.to_bytes(2, "little")) + DELIMITER
 
 
-def frame_crc(body: bytes, crc_extra: int) -> int:
-    """The CRC of a frame body (version..payload) for a message with ``crc_extra``."""
-    return crc_hqx(bytes([crc_extra]), crc_hqx(body, 0xFFFF))
-
-
 class Decoder:
     """Stream decoder: ``feed`` bytes, get Frame / BadFrame records in stream order."""
 
@@ -217,6 +212,15 @@ class Decoder:
         self._buf = tail
         return out
 
+    def finish(self) -> list[Frame | BadFrame]:
+        """End of stream: report a partial frame still buffered (then forget it)."""
+        out: list[Frame | BadFrame] = []
+        if self._buf:
+            self._bad(out, "truncated")
+        self._buf = b""
+        self._discarding = False
+        return out
+
     def _bad(self, out: list[Frame | BadFrame], reason: str) -> None:
         self.stats.bad[reason] += 1
         out.append(BadFrame(reason))
@@ -236,28 +240,11 @@ class Decoder:
                 bad["oversize"] += 1
                 append(BadFrame("oversize"))
                 continue
-            # COBS decode inline (hot path): one slice per zero byte in the frame.
-            if part[0] == n:
-                raw = part[1:]
-            else:
-                chunks = []
-                i = 0
-                ok = True
-                while i < n:
-                    code = part[i]
-                    j = i + code
-                    if j > n:
-                        ok = False
-                        break
-                    chunks.append(part[i + 1 : j])
-                    if code != 0xFF and j < n:
-                        chunks.append(b"\x00")
-                    i = j
-                if not ok:
-                    bad["cobs"] += 1
-                    append(BadFrame("cobs"))
-                    continue
-                raw = b"".join(chunks)
+            raw = part[1:] if part[0] == n else cobs_decode(part)  # no call for 1 block
+            if raw is None:
+                bad["cobs"] += 1
+                append(BadFrame("cobs"))
+                continue
             m = len(raw)
             if m < MIN_FRAME:
                 bad["too_short"] += 1
