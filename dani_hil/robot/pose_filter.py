@@ -10,8 +10,11 @@ State: x, y, yaw of P (yaw continuous, see ``odometry``). Process noise, Borenst
 wheel travel of each step: ``var(ds) = random_var_m2_per_m * |ds| + (systematic_m_per_m * ds)**2``
 per wheel, mapped to the pose by the Jacobian of the step: no travel, no added uncertainty.
 
-Time: ``t_s`` is any monotonic clock in seconds that the caller also uses for the readings (e.g.
-device time unwrapped past its u32 wrap). Every encoder step appends (t, mean, covariance) to a
+Time: ``t_s`` is any monotonic clock in seconds that the caller also uses for the readings. The
+best one is the device's own: the driver's events carry ``device_time_us`` unwrapped past the u32
+wrap, so pass ``event.device_time_us * 1e-6`` for ENCODERS and SONAR alike (host times mapped
+through the time sync can step backwards by a little when the sync corrects itself; a sample older
+than the newest raises LocalError). Every encoder step appends (t, mean, covariance) to a
 ``PoseHistory``; the mapper asks it for the pose at each reading's time (interpolated).
 
 ``filterpy`` (about 1.3 s to import) is imported when the first filter is built.
