@@ -17,6 +17,7 @@ from dani_hil.cli.common import OneLineParser
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
+    "monitor": ("dani_hil.cli.monitor", "terminal UI: telemetry, live map, teleop, e-stop"),
 }
 
 

@@ -7,12 +7,15 @@ event loop). ``create_app`` is the one factory used by the CLI and the tests.
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import threading
 import time
 from typing import ClassVar, Literal
 
 from textual.app import App
 from textual.binding import Binding, BindingType
+from textual.css.query import NoMatches
 from textual.message import Message
 from textual.worker import Worker, WorkerState
 
@@ -111,6 +114,7 @@ class DaniHilApp(App[int]):
         self.estop_pending = False
         self.quitting = False
         self.intents_sent: list[Intent] = []
+        self.log_lines: collections.deque[LogLine] = collections.deque(maxlen=1000)
         self._last_model_t = time.monotonic()
         self._worker: Worker[None] | None = None
         self.main_screen = MainScreen()
@@ -161,7 +165,13 @@ class DaniHilApp(App[int]):
         self._redraw()
 
     def on_log_appended(self, message: LogAppended) -> None:
-        self.main_screen.add_log(message.line)
+        self._add_log(message.line)
+
+    def _add_log(self, line: LogLine) -> None:
+        self.log_lines.append(line)
+        if self.main_screen.is_mounted:
+            with contextlib.suppress(NoMatches):
+                self.main_screen.add_log(line)
 
     def _check_stale(self) -> None:
         self._redraw()
@@ -175,16 +185,17 @@ class DaniHilApp(App[int]):
     def _redraw(self) -> None:
         if not self.main_screen.is_mounted:
             return
-        self.main_screen.show(
-            self.model,
-            estop_pending=self.estop_pending,
-            speed_step=self.speed_step,
-            speed_steps=SPEED_STEPS,
-            stale_s=self._stale_s(),
-        )
+        with contextlib.suppress(NoMatches):  # the screen is being torn down at exit
+            self.main_screen.show(
+                self.model,
+                estop_pending=self.estop_pending,
+                speed_step=self.speed_step,
+                speed_steps=SPEED_STEPS,
+                stale_s=self._stale_s(),
+            )
 
     def _note(self, level: str, text: str) -> None:
-        self.main_screen.add_log(LogLine(time.monotonic() % 1e5, level, text))
+        self._add_log(LogLine(time.monotonic() % 1e5, level, text))
 
     # -- intents ------------------------------------------------------------------------------
 

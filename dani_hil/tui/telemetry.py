@@ -50,7 +50,12 @@ _LEVELS = {
 class TelemetryState:
     """The latest of everything the screen shows; ``snapshot()`` freezes it into a ViewModel."""
 
-    def __init__(self, mode: str = "monitor", sonar_offset_xy_m: tuple[float, float] = (0, 0)):
+    def __init__(
+        self,
+        mode: str = "monitor",
+        sonar_offset_xy_m: tuple[float, float] = (0.0, 0.0),
+        sonar_yaw_offset_rad: float = 0.0,
+    ):
         self.pose = PoseView()
         self.device = DeviceView()
         self.link = LinkView()
@@ -60,6 +65,7 @@ class TelemetryState:
         self.goal_xy_m: tuple[float, float] | None = None
         self.direction_rad: float | None = None
         self.sonar_offset_xy_m = sonar_offset_xy_m
+        self.sonar_yaw_offset_rad = sonar_yaw_offset_rad
         self.device_name = ""
         self._trajectory: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=TRAJECTORY_POINTS
@@ -74,19 +80,16 @@ class TelemetryState:
     def on_message(self, message: object, host_t_s: float) -> LogLine | None:
         """Fold one decoded message in; returns a line for the log pane when it deserves one."""
         if isinstance(message, Status):
-            self.device = dataclasses.replace(
-                self.device,
-                battery_v=message.battery_mv / 1000.0,
-                flags=message.flags,
-                have_status=True,
-            )
-            if self.device.estop_requested and self.device.estop:
-                self.device = dataclasses.replace(self.device, estop_requested=False)
+            self.on_status(message.battery_mv / 1000.0, message.flags)
         elif isinstance(message, Heartbeat):
             if not self.device.have_status:
                 self.device = dataclasses.replace(self.device, flags=message.state_flags)
         elif isinstance(message, Sonar):
-            self._on_sonar(message)
+            self.on_sonar(
+                math.radians(message.servo_angle_cdeg / 100.0),
+                message.range_mm / 1000.0,
+                echo=message.status == SonarStatus.OK,
+            )
         elif isinstance(message, Log):
             level = _LEVELS.get(LogSeverity(message.severity), "info")
             text = message.text.decode("utf-8", "replace")
@@ -105,17 +108,24 @@ class TelemetryState:
             return LogLine(host_t_s, "info", f"linked to {self.device_name} (firmware {fw})")
         return None
 
-    def _on_sonar(self, reading: Sonar) -> None:
+    def on_status(self, battery_v: float, flags: int) -> None:
+        self.device = dataclasses.replace(
+            self.device, battery_v=battery_v, flags=int(flags), have_status=True
+        )
+        if self.device.estop_requested and self.device.estop:
+            self.device = dataclasses.replace(self.device, estop_requested=False)
+
+    def on_sonar(self, servo_angle_rad: float, range_m: float, *, echo: bool) -> None:
+        """The beam from the sonar's position along the servo direction (needs a pose)."""
         if not self.pose.known:
             return
         yaw = self.pose.yaw_rad
         c, s = math.cos(yaw), math.sin(yaw)
         ox, oy = self.sonar_offset_xy_m
         sx, sy = self.pose.x_m + c * ox - s * oy, self.pose.y_m + s * ox + c * oy
-        angle = yaw + math.radians(reading.servo_angle_cdeg / 100.0)
-        r = reading.range_mm / 1000.0
-        end = (sx + r * math.cos(angle), sy + r * math.sin(angle))
-        self.beam = Beam((sx, sy), end, echo=reading.status == SonarStatus.OK)
+        angle = yaw + self.sonar_yaw_offset_rad + servo_angle_rad
+        end = (sx + range_m * math.cos(angle), sy + range_m * math.sin(angle))
+        self.beam = Beam((sx, sy), end, echo=echo)
 
     # -- figures computed by the controller ---------------------------------------------------
 

@@ -1,0 +1,77 @@
+"""`dani-hil monitor --port URL`: the terminal UI with teleop and no autonomy.
+
+Drive with the arrow keys, watch telemetry and the map being built; space is the e-stop.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.errors import DaniHilError
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="dani-hil monitor", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--port",
+        required=True,
+        metavar="URL",
+        help="device path, serial://PATH?baud=N, socket://..., mock:SCENE?seed=N",
+    )
+    parser.add_argument("--config", metavar="TOML", help="robot configuration overriding HELLO_ACK")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default="out/monitor",
+        help="where s saves the map files (default: out/monitor)",
+    )
+    parser.add_argument("--no-map", action="store_true", help="telemetry only, no live map")
+    parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the first link (default 10)",
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = "dani-hil monitor"
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        return fail(prog, "the monitor is interactive: run it in a terminal")
+    # Imported here: textual and the driver are not needed for --help or argument errors.
+    from dani_hil.driver import open_robot
+    from dani_hil.robot.config import load_robot_config
+    from dani_hil.tui.app import create_app
+    from dani_hil.tui.monitor import MonitorController, config_for
+
+    logging.basicConfig(level=logging.WARNING, filename=None)
+    try:
+        file_config = load_robot_config(args.config) if args.config else None
+        robot = open_robot(args.port, geometry=file_config, connect_timeout_s=args.connect_timeout)
+    except DaniHilError as exc:
+        return fail(prog, str(exc), 1)
+    try:
+        config = config_for(robot)
+        if args.config:
+            config = load_robot_config(args.config, base=config)
+        controller = MonitorController(
+            robot,
+            config=config,
+            live_map=not args.no_map,
+            out_dir=Path(args.out),
+            port_label=args.port,
+        )
+        app = create_app(controller, mode="monitor")
+        code = app.run()
+    except DaniHilError as exc:
+        return fail(prog, str(exc), 1)
+    finally:
+        robot.close()  # stops a spawned mock; the controller already stopped the motors
+    return int(code or 0)
