@@ -164,6 +164,16 @@ class MonitorController:
     def run(self, sink: Sink) -> None:
         self._sink = sink
         events = self.robot.events(maxsize=100_000)
+        info = self.robot.info
+        if info is not None:
+            self._log(
+                "info",
+                f"linked to {info.device_name} (firmware {info.firmware_version})"
+                f" on {self.port_label or self.robot.endpoint.description}",
+            )
+        if self.state.mission.note:
+            self._log("warning", self.state.mission.note)
+        self._log("info", "a = arm, then the arrow keys drive; space = e-stop; ? = help")
         self.state.set_pose(self._pose_view(self.odometry.pose))
         next_publish = 0.0
         with self._controlling():

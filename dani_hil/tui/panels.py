@@ -18,6 +18,13 @@ def _num(value: float, fmt: str, unit: str = "") -> str:
     return f"{value:{fmt}}{unit}" if math.isfinite(value) else "--"
 
 
+def _offset(offset_s: float) -> str:
+    """Device minus host clock: ms when small, seconds when the clocks have different epochs."""
+    if not math.isfinite(offset_s):
+        return "--"
+    return f"{offset_s * 1000:+.2f} ms" if abs(offset_s) < 10 else f"{offset_s:+.3f} s"
+
+
 class Panel(Static):
     """A bordered panel showing a few lines of text."""
 
@@ -119,8 +126,7 @@ class LinkPanel(Panel):
         bad = ", ".join(f"{k} {v}" for k, v in sorted(link.bad_frames.items()) if v)
         t.append(f"bad {link.bad_total}" + (f" ({bad})" if bad else "") + "\n")
         rtt_ms = link.rtt_s * 1000.0
-        off_ms = link.time_offset_s * 1000.0
-        t.append(f"RTT {_num(rtt_ms, '.2f', ' ms')}   offset {_num(off_ms, '+.2f', ' ms')}\n")
+        t.append(f"RTT {_num(rtt_ms, '.2f', ' ms')}   offset {_offset(link.time_offset_s)}\n")
         t.append(f"last heard {_num(link.last_heard_s, '.1f', ' s')} ago")
         self.set_text(t)
 
