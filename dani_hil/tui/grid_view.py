@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
+import numpy as np
 from textual import events
 from textual.binding import Binding, BindingType
 from textual.message import Message
@@ -16,6 +17,7 @@ from textual.strip import Strip
 from textual.widget import Widget
 
 from dani_hil.tui.grid_render import (
+    UNKNOWN_BAND,
     ClassArray,
     ColourMode,
     RowRenderer,
@@ -26,6 +28,7 @@ from dani_hil.tui.grid_render import (
 from dani_hil.tui.model import MapView, Overlays, PoseView
 
 ZOOM_LEVELS = (0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)  # pixels per grid cell
+FIT_MARGIN_CELLS = 5
 
 
 class GridView(Widget, can_focus=True):
@@ -99,16 +102,27 @@ class GridView(Widget, can_focus=True):
         return Viewport(self.centre_xy_m, self.scale, self.size.width, self.size.height)
 
     def fit_map(self) -> None:
-        """Centre on the map and pick the largest zoom at which all of it fits."""
+        """Centre on the known part of the map (all of it if nothing is known yet) and pick the
+        largest zoom at which it fits: a live map is padded far beyond what was seen."""
         if self.map is None:
             return
         rows, cols = self.map.shape
+        known = np.abs(np.nan_to_num(self.map.probability, nan=0.5) - 0.5) > UNKNOWN_BAND
+        r_any, c_any = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
+        if len(r_any):
+            margin = FIT_MARGIN_CELLS
+            r0, r1 = max(int(r_any[0]) - margin, 0), min(int(r_any[-1]) + 1 + margin, rows)
+            c0, c1 = max(int(c_any[0]) - margin, 0), min(int(c_any[-1]) + 1 + margin, cols)
+        else:
+            r0, r1, c0, c1 = 0, rows, 0, cols
         ox, oy = self.map.origin_xy_m
         res = self.map.resolution_m
-        self.centre_xy_m = (ox + cols * res / 2, oy + rows * res / 2)
+        self.centre_xy_m = (ox + (c0 + c1) * res / 2, oy + (r0 + r1) * res / 2)
         width, height = max(self.size.width, 1), max(self.size.height, 1)
         fits = [
-            i for i, s in enumerate(ZOOM_LEVELS) if cols * s <= width and rows * s <= 2 * height
+            i
+            for i, s in enumerate(ZOOM_LEVELS)
+            if (c1 - c0) * s <= width and (r1 - r0) * s <= 2 * height
         ]
         self.zoom_index = fits[-1] if fits else 0
         self._placed = True
