@@ -12,7 +12,7 @@ from dani_hil.protocol.messages import ParamId, StatusFlag
 from dani_hil.tui.app import create_app
 from dani_hil.tui.model import LinkState
 from dani_hil.tui.monitor import MonitorController
-from dani_hil.tui.screens import ConnectionBanner
+from dani_hil.tui.screens import ConnectionBanner, HelpScreen
 
 MOCK_URL = "mock:paper-1?seed=1&rtf=1"
 SIZE = (140, 42)
@@ -157,3 +157,39 @@ async def test_teleop_stops_by_itself_when_the_key_is_released(robot) -> None:
         assert await stands_still(robot), "the wheels kept turning after the deadman stop"
         await pilot.press("q")
     assert app.return_code == 0
+
+
+async def test_unplug_shows_disconnected_keeps_working_and_recovers() -> None:
+    url = "mock:paper-1?seed=1&rtf=1&disconnect_after=3&reconnect_delay=1.5"
+    robot = open_robot(url, connect_timeout_s=20.0)
+    try:
+        controller = MonitorController(robot, live_map=False, port_label=url)
+        app = create_app(controller)
+        async with app.run_test(size=SIZE) as pilot:
+            banner = app.main_screen.query_one(ConnectionBanner)
+            await wait_for(
+                lambda: app.model.link.state is LinkState.DISCONNECTED,
+                pilot,
+                timeout_s=10.0,
+                what="DISCONNECTED",
+            )
+            text = str(banner.render())
+            assert "DISCONNECTED" in text and "reconnecting" in text and banner.has_class("-alert")
+            await pilot.press("space")  # refused locally (no link), logged, never blocks
+            await pilot.press("question_mark")
+            assert isinstance(app.screen, HelpScreen)
+            await pilot.press("escape")
+            await wait_for(
+                lambda: app.model.link.state is LinkState.CONNECTED,
+                pilot,
+                timeout_s=10.0,
+                what="reconnected",
+            )
+            assert "reconnect" in app.model.link.detail
+            assert any("EStop" in line.text for line in app.log_lines), log_text(app)
+            # The e-stop pressed while unplugged is delivered once the link is back.
+            await wait_for(lambda: StatusFlag.ESTOP in flags(robot), pilot, what="owed e-stop")
+            await pilot.press("q")
+        assert app.return_code == 0
+    finally:
+        robot.close()

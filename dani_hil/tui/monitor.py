@@ -116,7 +116,14 @@ class Odometry:
 
 
 class MonitorController:
-    """Controller for ``dani-hil monitor``: teleop, no autonomy."""
+    """Controller for ``dani-hil monitor``: teleop, no autonomy.
+
+    A mission controller can subclass it and keep the driver plumbing (events -> pose, map,
+    panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick`` (called
+    every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
+    ``self.state.goal_xy_m`` and ``self.state.set_mission(state=..., exit_reason=...)``) and
+    ``on_mission_intent`` (GoPause, SetGoal).
+    """
 
     def __init__(
         self,
@@ -127,8 +134,10 @@ class MonitorController:
         out_dir: Path | None = None,
         port_label: str = "",
         publish_hz: float = 10.0,
+        mode: str = "monitor",
     ) -> None:
         self.robot = robot
+        self.mode = mode
         self.config = config if config is not None else config_for(robot)
         note = ""
         if live_map is True:
@@ -143,15 +152,16 @@ class MonitorController:
         self.queue = IntentQueue()
         mount = self.config.sonar_mount
         self.state = TelemetryState(
-            mode="monitor",
+            mode=mode,
             sonar_offset_xy_m=(mount.sonar_offset_x_m, mount.sonar_offset_y_m),
             sonar_yaw_offset_rad=mount.sonar_yaw_offset_rad,
         )
-        self.state.set_mission(state="teleop", note=note)
+        self.state.set_mission(state="teleop" if mode == "monitor" else "idle", note=note)
         self.odometry = Odometry(self.config)
         self._t0 = time.monotonic()
         self._drive_until = 0.0
         self._driving = False
+        self._estop_owed = False
         self._sink: Sink | None = None
         self._last_log: tuple[str, float] = ("", 0.0)
         self.commands_sent: collections.deque[tuple[float, float]] = collections.deque(maxlen=500)
@@ -190,6 +200,7 @@ class MonitorController:
                 if self._driving and now >= self._drive_until:
                     self._set_wheels(0.0, 0.0)
                     self._driving = False
+                self._tick_safely(now)
                 if now >= next_publish:
                     self._publish()
                     next_publish = now + self.publish_period_s
@@ -218,10 +229,13 @@ class MonitorController:
             if isinstance(intent, EStop):
                 self.state.request_estop()
                 self._driving = False
+                self._estop_owed = True  # until the device acknowledged it (see Connected)
                 self.robot.estop()
+                self._estop_owed = False
                 self.state.set_commands(0.0, 0.0)
                 self._log("warning", "E-STOP sent (latched until a = arm)")
             elif isinstance(intent, Arm):
+                self._estop_owed = False
                 self.state.clear_estop_request()
                 self.robot.arm()
                 self._log("info", "armed")
@@ -233,14 +247,29 @@ class MonitorController:
                 self.robot.stop()
             elif isinstance(intent, SaveMap):
                 self._save()
-            elif isinstance(intent, SetGoal):
-                self.state.goal_xy_m = (intent.x_m, intent.y_m)
-            elif isinstance(intent, GoPause):
-                self._log("info", "no autonomy in monitor mode (use dani-hil run)")
+            elif isinstance(intent, GoPause | SetGoal):
+                self.on_mission_intent(intent)
         except DaniHilError as exc:
             self._log("error", f"{type(intent).__name__}: {exc}")
         except OSError as exc:
             self._log("error", f"{type(intent).__name__}: {exc}")
+
+    # -- hooks for a mission subclass ---------------------------------------------------------
+
+    def tick(self, now_s: float) -> None:
+        """Called every loop (host monotonic time); the monitor has nothing to do."""
+
+    def on_mission_intent(self, intent: GoPause | SetGoal) -> None:
+        if isinstance(intent, SetGoal):
+            self.state.goal_xy_m = (intent.x_m, intent.y_m)
+        else:
+            self._log("info", "no autonomy in monitor mode (use dani-hil run)")
+
+    def _tick_safely(self, now_s: float) -> None:
+        try:
+            self.tick(now_s)
+        except DaniHilError as exc:
+            self._log("error", f"tick: {exc}")
 
     def _drive(self, intent: Drive) -> None:
         geometry = self.robot.geometry
@@ -303,6 +332,8 @@ class MonitorController:
                 self.odometry.reset_reference()
             again = "re" if event.reconnect else ""
             self._log("info", f"{again}linked to {event.info.device_name}")
+            if self._estop_owed:  # pressed while the link was down: deliver it now
+                self._handle(EStop())
         elif isinstance(event, Disconnected):
             self._driving = False
             self._log("error", f"link lost: {event.reason}")
