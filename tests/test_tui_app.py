@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+from textual import events
 
 from dani_hil.tui.app import create_app
 from dani_hil.tui.controller import Arm, Drive, EStop, IntentQueue, Quit, SaveMap, SetGoal
@@ -127,6 +128,13 @@ async def test_zoom_pan_follow_and_mode_keys() -> None:
         assert grid.scale > scale
         await pilot.press("minus", "minus")
         assert grid.scale < scale
+        zoomed = grid.scale
+        grid.post_message(events.MouseScrollUp(grid, 5, 5, 0, -1, 0, False, False, False))
+        await pilot.pause(0.05)
+        assert grid.scale > zoomed
+        grid.post_message(events.MouseScrollDown(grid, 5, 5, 0, 1, 0, False, False, False))
+        await pilot.pause(0.05)
+        assert grid.scale == zoomed
         await pilot.press("l")
         assert grid.centre_xy_m[0] > centre[0]
         await pilot.press("c")
