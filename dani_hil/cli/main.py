@@ -18,6 +18,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
     "monitor": ("dani_hil.cli.monitor", "terminal UI: telemetry, live map, teleop, e-stop"),
+    "probe": ("dani_hil.cli.probe", "connect to a robot URL, print device info and link health"),
+    "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
+    "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
 }
 
 
