@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "probe": ("dani_hil.cli.probe", "connect to a robot URL, print device info and link health"),
     "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
+    "calibrate": ("dani_hil.cli.calibrate", "calibrate odometry (UMBmark) or the sonar (Fig. 5)"),
 }
 
 
