@@ -10,13 +10,18 @@ fully known). The robot starts facing the goal and moves exactly to each decisio
 or ``--max-steps``. Variants: "paper" = Fig. 9's rule with the Euclidean attraction (Eq. 16) and
 no escape (stops when stuck); "escape" = the full planner with its defaults (the same rule on the
 geodesic attraction, plus detection and navigation-function escape); "euclidean_escape" = the
-paper's Euclidean field plus detection and escape.
+paper's Euclidean field plus detection and escape; "escape_closed_loop" = the full planner driving
+a unicycle at 10 Hz through ``command_for`` (the mission's situation: small moves, plans from
+wherever the robot got to).
 
 ``plan_ms`` is the median wall time of one ``Navigator.step`` call over the whole run (occupancy
 thresholding, the EDT window, candidate evaluation, and the navigation function whenever it is
 built or reused); ``plan_ms_max`` its maximum; ``navfn_build_ms`` the time to build the navigation
-function of the whole grid once. ``grid_shortest_m`` is the 8-connected shortest path on the same
-free space (inflated by radius + margin); ``path_ratio`` = path_length_m / grid_shortest_m.
+function of the whole grid once; ``plan_ms_map_changing`` (full planner) the median when the map
+changes before every plan, as it does during a mission, so the navigation function is rebuilt
+each time. ``grid_shortest_m`` is the 16-connected shortest path on the same free space (inflated
+by radius + margin; 16 neighbours: within 2.7 % of the Euclidean length, tighter than
+8-connected); ``path_ratio`` = path_length_m / grid_shortest_m.
 ``min_clearance_m`` is the smallest distance from the path (sampled every 1 cm) to an obstacle
 point, minus the robot's radius. The last line printed is the JSON result.
 """
@@ -43,6 +48,8 @@ from dani_hil.planning import (
     NavigationFunction,
     Navigator,
     PlannerParams,
+    TwistLimits,
+    command_for,
     obstacle_mask,
 )
 
@@ -66,6 +73,23 @@ def build_grid(sc: Scenario, margin_m: float) -> tuple[np.ndarray, float, tuple[
     return grid, res, (x0, y0)
 
 
+REQUIRED = ("sx", "sy", "gx", "gy", "ox", "oy", "reso", "rho0")
+
+
+def scenario_problem(sc: object) -> str | None:
+    """Why a JSON value is not a planner scenario, or None."""
+    if not isinstance(sc, dict):
+        return "not a JSON object"
+    missing = [k for k in REQUIRED if k not in sc]
+    if missing:
+        return f"not a planner scenario (missing {', '.join(missing)})"
+    if not (isinstance(sc["reso"], int | float) and sc["reso"] > 0):
+        return f"reso must be a positive number, got {sc['reso']!r}"
+    if not (isinstance(sc["ox"], list) and len(sc["ox"]) == len(sc["oy"]) and sc["ox"]):
+        return "ox and oy must be non-empty lists of the same length"
+    return None
+
+
 def scenario_params(sc: Scenario) -> PlannerParams:
     res = float(sc["reso"])
     width = sc.get("area_width")
@@ -77,7 +101,12 @@ def scenario_params(sc: Scenario) -> PlannerParams:
     )
 
 
-def run(sc: Scenario, params: PlannerParams, max_steps: int) -> dict[str, Any]:
+def run(
+    sc: Scenario, params: PlannerParams, max_steps: int, changing_map: bool = False
+) -> dict[str, Any]:
+    """Drive the scenario with one navigator. ``changing_map`` flips the far corner cell of the
+    map before every plan, as a live map changes each control period: nothing the robot can
+    feel, but every plan must then rebuild the navigation function (no cache hit)."""
     grid, res, origin = build_grid(sc, margin_of(sc, params))
     goal = (float(sc["gx"]), float(sc["gy"]))
     x, y = float(sc["sx"]), float(sc["sy"])
@@ -86,7 +115,9 @@ def run(sc: Scenario, params: PlannerParams, max_steps: int) -> dict[str, Any]:
     path = [(x, y)]
     times_ms: list[float] = []
     decision = None
-    for _ in range(max_steps):
+    for i in range(max_steps):
+        if changing_map:
+            grid[0, 0] = float(i % 2)
         t0 = time.perf_counter()
         decision = nav.step(grid, res, origin, (x, y, yaw), goal)
         times_ms.append((time.perf_counter() - t0) * 1e3)
@@ -124,6 +155,40 @@ def run(sc: Scenario, params: PlannerParams, max_steps: int) -> dict[str, Any]:
     }
 
 
+def run_closed_loop(sc: Scenario, params: PlannerParams, max_plans: int) -> dict[str, Any]:
+    """The mission's situation: a unicycle integrated at 10 Hz (dt = 0.1 s) under
+    ``command_for`` (0.2 m/s, 1.5 rad/s), planning every period from wherever it got to."""
+    grid, res, origin = build_grid(sc, margin_of(sc, params))
+    goal = (float(sc["gx"]), float(sc["gy"]))
+    x, y = float(sc["sx"]), float(sc["sy"])
+    yaw = math.atan2(goal[1] - y, goal[0] - x)
+    nav = Navigator(params)
+    limits = TwistLimits(max_speed_m_s=0.2, max_turn_rate_rad_s=1.5)
+    dt_s, length, times_ms = 0.1, 0.0, []
+    decision = None
+    for _ in range(max_plans):
+        t0 = time.perf_counter()
+        decision = nav.step(grid, res, origin, (x, y, yaw), goal)
+        times_ms.append((time.perf_counter() - t0) * 1e3)
+        if decision.terminal:
+            break
+        v, omega = command_for(decision, yaw, limits)
+        x += v * dt_s * math.cos(yaw)
+        y += v * dt_s * math.sin(yaw)
+        yaw += omega * dt_s
+        length += v * dt_s
+    status = decision.status.value if decision is not None and decision.terminal else "max_steps"
+    return {
+        "reached_goal": status == "reached",
+        "status": status,
+        "plans": len(times_ms),
+        "sim_time_s": round(len(times_ms) * dt_s, 1),
+        "escapes": decision.escapes if decision is not None else 0,
+        "plan_ms": round(statistics.median(times_ms), 3),
+        "path_length_m": round(length, 3),
+    }
+
+
 def margin_of(sc: Scenario, params: PlannerParams) -> float:
     """Free border around the scene: the robot may pass outside the outermost obstacles."""
     return max(params.rho0_m + params.robot_radius_m, params.keep_out_m) + float(sc["reso"])
@@ -155,6 +220,10 @@ def bench_scenario(sc: Scenario, max_steps: int) -> dict[str, Any]:
         ratio = result["path_length_m"] / shortest if math.isfinite(shortest) else None
         result["path_ratio"] = round(ratio, 3) if ratio is not None else None
         out[name] = result
+    changing = run(sc, base, max_steps, changing_map=True)
+    out["escape"]["plan_ms_map_changing"] = changing["plan_ms"]
+    out["escape"]["plan_ms_max_map_changing"] = changing["plan_ms_max"]
+    out["escape_closed_loop"] = run_closed_loop(sc, base, 20 * max_steps)
     out["grid_shortest_m"] = round(shortest, 3) if math.isfinite(shortest) else None
     out["navfn_build_ms"] = round(build_ms, 3)
     return out
@@ -249,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
             sc = json.loads(args.scenario.read_text())
         except (OSError, ValueError) as exc:
             print(f"bench_planner: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
+            return 2
+        problem = scenario_problem(sc)
+        if problem:
+            print(f"bench_planner: error: {args.scenario}: {problem}", file=sys.stderr)
             return 2
         result = bench_scenario(sc, args.max_steps)
     else:

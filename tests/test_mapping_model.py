@@ -9,7 +9,7 @@ import pytest
 
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.grid import OccupancyGrid, logistic, logit
-from dani_hil.mapping.integrate import SonarReadings, integrate, subcell_bins
+from dani_hil.mapping.integrate import SonarReadings, integrate, subcell_bins, table_set
 from dani_hil.mapping.poses import (
     homogeneous,
     interpolate_poses,
@@ -180,16 +180,21 @@ def test_batch_equals_sequential_when_no_cell_reaches_a_clamp() -> None:
     assert clamped.log_odds.min() >= lo - 1e-6 and clamped.log_odds.max() <= hi + 1e-6
 
 
-def test_moving_readings_match_sequential_at_fine_resolution() -> None:
-    res = 0.02
+@pytest.mark.parametrize("res", [0.02, 0.1])
+def test_moving_readings_in_one_batch_match_sequential(res: float) -> None:
+    # 25 sensor positions: at 0.1 m they fall in more than FEW_BUCKETS sub-cell buckets, so
+    # the batch takes the stacked-table path; one reading per call takes the single-table path.
     t = np.linspace(0, 1, 25)
     readings = SonarReadings.from_arrays(0.5 * t, 0.2 * t, 0.4 - t, np.full(25, 1.1))
-    batch = OccupancyGrid.centered((0, 0), 2.0, res)
+    batch = OccupancyGrid.centered((0, 0), 4.0, res)
     integrate(batch, readings, PARAMS)
-    seq = OccupancyGrid.centered((0, 0), 2.0, res)
+    seq = OccupancyGrid.centered((0, 0), 4.0, res)
     for i in range(25):
         integrate(seq, readings.select(np.array([i])), PARAMS)
     assert np.allclose(batch.log_odds, seq.log_odds, atol=1e-4)
+    assert (batch.log_odds > 0).sum() > 5 and (batch.log_odds < 0).sum() > 20
+    if res == 0.1:
+        assert table_set.cache_info().currsize >= 1
 
 
 def test_growth_keeps_world_coordinates() -> None:
@@ -246,14 +251,45 @@ def test_interpolated_poses_unwrap_yaw_and_readings_use_them() -> None:
     with pytest.raises(ConfigError):
         interpolate_poses([0.0, 0.0], poses[:2], [0.0])
     readings = readings_from_samples(
-        t_s=[0.5, 0.5],
-        servo_rad=[0.0, math.radians(80)],
-        range_m=[1.0, 1.0],
-        no_echo=[False, False],
+        t_s=[0.5, 0.5, 0.5, 0.5, 0.5],
+        servo_rad=[0.0, math.radians(80), 0.0, 0.0, 0.0],
+        range_m=[1.0, 1.0, 3.0, 3.0, 0.02],
+        status=[0, 0, 1, 2, 2],
         pose_times_s=times,
         poses=poses,
         params=PARAMS,
         mount_x_m=0.1,
     )
-    assert readings.weight.tolist() == [1.0, 0.0]  # 80° is outside the stable window
+    # 80° is outside the stable window; out of range at 0.02 m (too close) is not usable.
+    assert readings.weight.tolist() == [1.0, 0.0, 1.0, 1.0, 0.0]
+    assert readings.no_echo.tolist() == [False, False, True, True, False]
     assert readings.x_m[0] == pytest.approx(0.5 - 0.1)  # facing -x, the mount is behind
+
+
+def test_merging_two_robots_maps_adds_log_odds_on_the_common_lattice() -> None:
+    from dani_hil.mapping.merge import merge_grids
+
+    a = OccupancyGrid(np.full((2, 3), 0.5, np.float32), RES, (0.0, 0.0))
+    b = OccupancyGrid(np.full((2, 2), -0.2, np.float32), RES, (0.2, 0.1))
+    merged = merge_grids([a, b])
+    assert merged.shape == (3, 4) and merged.origin_xy_m == pytest.approx((0.0, 0.0))
+    row, col = merged.world_to_grid(0.25, 0.15)  # in both
+    assert merged.log_odds[row, col] == pytest.approx(0.3)
+    row, col = merged.world_to_grid(0.35, 0.25)  # only in b
+    assert merged.log_odds[row, col] == pytest.approx(-0.2)
+    assert merged.log_odds[2, 0] == 0.0  # in neither
+    with pytest.raises(ConfigError):
+        merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), RES, (0.05, 0.0))])
+    with pytest.raises(ConfigError):
+        merge_grids([a, OccupancyGrid(np.zeros((1, 1), np.float32), 0.05, (0.0, 0.0))])
+
+
+def test_warm_up_builds_the_tables_integrate_uses() -> None:
+    from dani_hil.mapping.integrate import polar_table, warm_up
+
+    params = SensorModelParams(max_range_m=1.0, no_echo_free_range_m=1.0)
+    warm_up(0.2, params)
+    before = polar_table.cache_info().misses
+    grid = OccupancyGrid.centered((0, 0), 2.0, 0.2)
+    integrate(grid, SonarReadings.from_arrays([0.01, 0.13], [0.02, 0.17], [0.0, 1.0], 0.8), params)
+    assert polar_table.cache_info().misses == before

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dani_hil.errors import ConfigError
-from dani_hil.planning import TwistLimits, heading_to_twist
+from dani_hil.planning import Navigator, NavStatus, TwistLimits, command_for, heading_to_twist
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,3 +79,25 @@ def test_bench_script_bad_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_command_for_stops_on_terminal_decisions_and_drives_otherwise() -> None:
+    grid = np.full((30, 30), 0.1)
+    nav = Navigator()
+    limits = TwistLimits(max_speed_m_s=0.2)
+    moving = nav.step(grid, 0.1, (0.0, 0.0), (0.5, 0.5, 0.0), (2.5, 0.5))
+    assert command_for(moving, 0.0, limits)[0] == pytest.approx(0.2)
+    reached = nav.step(grid, 0.1, (0.0, 0.0), (2.45, 0.5, 0.0), (2.5, 0.5))
+    assert reached.status is NavStatus.REACHED
+    assert command_for(reached, 0.0, limits) == (0.0, 0.0)
+
+
+def test_bench_script_refuses_a_mapping_scenario_in_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "sweep.json"
+    path.write_text(json.dumps({"sensor_xy": [0, 0], "ranges_m": [1.0]}))
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--scenario", str(path)],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "not a planner scenario" in result.stderr

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from dani_hil.errors import ConfigError
 from dani_hil.planning import (
     Attraction,
     Decision,
@@ -16,12 +17,15 @@ from dani_hil.planning import (
     NavStatus,
     NearestObstacles,
     PlannerParams,
+    TwistLimits,
     UnknownPolicy,
     candidate_headings,
     choose_heading,
+    command_for,
     motion_is_safe,
     obstacle_mask,
     paper_potential,
+    sonar_blocks_motion,
 )
 
 RES = 0.1
@@ -124,6 +128,12 @@ def test_euclidean_field_with_escape_leaves_the_u_trap_and_reaches_the_goal() ->
 
 
 def test_default_planner_goes_round_the_u_trap_without_entering_it() -> None:
+    nav = Navigator()
+    assert nav.planned_path().shape == (0, 2)
+    first = nav.step(u_trap(), RES, (0.0, 0.0), (0.8, 2.0, 0.0), (5.2, 2.0))
+    assert first.status is NavStatus.MOVING
+    planned = nav.planned_path()  # goes round an arm of the U, ends at the goal
+    assert np.abs(planned[:, 1] - 2.0).max() > 0.8 and math.dist(planned[-1], (5.2, 2.0)) < 0.15
     decisions, path = drive(Navigator(), u_trap(), (0.8, 2.0), (5.2, 2.0))
     assert decisions[-1].status is NavStatus.REACHED
     assert not any(2.6 < x < 3.6 and 1.3 < y < 2.7 for x, y in path)
@@ -142,11 +152,18 @@ def test_enclosed_goal_is_reported_unreachable() -> None:
     assert decisions[-1].status is NavStatus.UNREACHABLE  # found when the field gets stuck
 
 
-def test_goal_in_an_obstacle_or_off_the_map_is_unreachable() -> None:
-    grid = room()
-    nav = Navigator()
-    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (0.05, 2.0)).status is NavStatus.UNREACHABLE
-    assert nav.step(grid, RES, (0, 0), (1, 1, 0), (9.0, 2.0)).reason == "goal outside the map"
+def test_goal_in_an_obstacle_is_unreachable() -> None:
+    d = Navigator().step(room(), RES, (0, 0), (1, 1, 0), (0.05, 2.0))
+    assert d.status is NavStatus.UNREACHABLE and d.reason == "goal cell is an obstacle"
+
+
+def test_goal_beyond_the_map_is_unknown_space() -> None:
+    grid = np.full((20, 20), 0.1)  # a small map around the start, no walls
+    decisions, path = drive(Navigator(), grid, (0.5, 1.0), (3.5, 1.0))
+    assert decisions[-1].status is NavStatus.REACHED and path[-1][0] > 3.3
+    conservative = Navigator(PlannerParams(unknown_policy=UnknownPolicy.OBSTACLE))
+    d = conservative.step(grid, RES, (0, 0), (0.5, 1.0, 0), (3.5, 1.0))
+    assert d.status is NavStatus.UNREACHABLE
 
 
 def test_unknown_space_is_crossed_when_free_and_refused_when_an_obstacle() -> None:
@@ -186,3 +203,59 @@ def test_motion_safety_refuses_steps_into_the_inflated_obstacle() -> None:
     # already too close (map update): only steps that do not get closer
     assert motion_is_safe(*args, (2.85, 2.0), math.pi, 0.1, p)
     assert not motion_is_safe(*args, (2.85, 2.0), 0.0, 0.05, p)
+
+
+def test_robot_inside_the_keep_out_zone_is_led_out_not_declared_cut_off() -> None:
+    grid = room()
+    grid[5:35, 20] = 0.95  # wall at x = 2.05, the robot 0.12 m from it (keep-out 0.25 m)
+    for params in (PlannerParams(), PlannerParams(attraction=Attraction.EUCLIDEAN)):
+        nav = Navigator(params)
+        d = nav.step(grid, RES, (0.0, 0.0), (1.93, 2.0, 0.0), (1.0, 2.0))
+        assert d.status in (NavStatus.MOVING, NavStatus.ESCAPING), d.reason
+        assert d.target_xy_m is not None and d.target_xy_m[0] < 1.93  # away from the wall
+
+
+def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> None:
+    stop = 0.3
+    p = PlannerParams()
+    assert sonar_blocks_motion(0.2, 0.0, 0.0, p.sonar_stop_distance_m, p.sonar_stop_half_angle_rad)
+    assert sonar_blocks_motion(0.2, math.radians(10), 0.0, stop)
+    assert not sonar_blocks_motion(0.4, 0.0, 0.0, stop)
+    assert not sonar_blocks_motion(0.2, math.radians(80), 0.0, stop)
+    assert sonar_blocks_motion(0.2, math.radians(80), math.radians(70), stop)
+    assert not sonar_blocks_motion(math.inf, 0.0, 0.0, stop)
+
+
+def test_non_finite_pose_is_a_caller_error() -> None:
+    with pytest.raises(ConfigError):
+        Navigator().step(room(), RES, (0.0, 0.0), (math.nan, 1.0, 0.0), (4.0, 3.0))
+
+
+def test_closed_loop_unicycle_at_10_hz_reaches_the_goal_past_the_u_trap() -> None:
+    """The mission's situation: small moves per plan, planning from wherever the robot got."""
+    nav = Navigator(PlannerParams(goal_tolerance_m=0.15))
+    limits = TwistLimits(max_speed_m_s=0.2, max_turn_rate_rad_s=1.5)
+    grid = u_trap()
+    x, y, yaw = 0.8, 2.0, 0.0
+    for _ in range(600):
+        d = nav.step(grid, RES, (0.0, 0.0), (x, y, yaw), (5.2, 2.0))
+        if d.terminal:
+            break
+        v, omega = command_for(d, yaw, limits)
+        assert motion_is_safe(grid, RES, (0.0, 0.0), (x, y), yaw, v * 0.1, nav.params)
+        x, y, yaw = x + 0.1 * v * math.cos(yaw), y + 0.1 * v * math.sin(yaw), yaw + 0.1 * omega
+    assert d.status is NavStatus.REACHED
+
+
+def test_a_wall_discovered_ahead_is_not_mistaken_for_a_lack_of_progress() -> None:
+    """The geodesic distance jumps when the map grows a wall; progress is measured on the map
+    of the moment, so the navigator stays in field mode while the robot keeps advancing."""
+    params = PlannerParams(stuck_window_plans=3, stuck_travel_m=10.0)
+    nav = Navigator(params)
+    grid = room(rows=60)
+    modes = []
+    for k in range(8):
+        grid[1 : 25 + 2 * k, 30] = 0.95  # a wall at x = 3.05 whose top rises 0.2 m per plan
+        d = nav.step(grid, RES, (0.0, 0.0), (1.0 + 0.1 * k, 2.0, 0.0), (5.0, 2.0))
+        modes.append((d.status, d.mode))
+    assert modes == [(NavStatus.MOVING, "field")] * 8

@@ -32,13 +32,33 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dani_hil.errors import ConfigError
 from dani_hil.robot import tomlfile
+
+
+class DeviceGeometryInfo(Protocol):
+    """What HELLO_ACK tells about the robot, in SI (the driver's DeviceInfo has these)."""
+
+    @property
+    def ticks_per_rev(self) -> int: ...
+    @property
+    def wheel_radius_left_m(self) -> float: ...
+    @property
+    def wheel_radius_right_m(self) -> float: ...
+    @property
+    def half_wheelbase_m(self) -> float: ...
+    @property
+    def sonar_min_range_m(self) -> float: ...
+    @property
+    def sonar_max_range_m(self) -> float: ...
+    @property
+    def sonar_beam_width_rad(self) -> float: ...
+
 
 # A check returns None when the value is fine, else what it must be ("must be > 0").
 Check = Callable[[Any], str | None]
@@ -191,6 +211,40 @@ class RobotConfig:
     limits: Limits = field(default_factory=Limits)
     sonar_model: SonarModel = field(default_factory=SonarModel)
 
+    # Flat read-only views of the most used fields: RobotConfig then satisfies the driver's
+    # DriveGeometry protocol (open_robot(url, geometry=config)) and reads like the brief.
+    @property
+    def wheel_radius_left_m(self) -> float:
+        return self.geometry.wheel_radius_left_m
+
+    @property
+    def wheel_radius_right_m(self) -> float:
+        return self.geometry.wheel_radius_right_m
+
+    @property
+    def half_wheelbase_m(self) -> float:
+        return self.geometry.half_wheelbase_m
+
+    @property
+    def ticks_per_rev(self) -> int:
+        return self.geometry.ticks_per_rev
+
+    @property
+    def max_wheel_speed_rad_s(self) -> float:
+        return self.limits.max_wheel_speed_rad_s
+
+    @property
+    def sonar_offset_x_m(self) -> float:
+        return self.sonar_mount.sonar_offset_x_m
+
+    @property
+    def sonar_offset_y_m(self) -> float:
+        return self.sonar_mount.sonar_offset_y_m
+
+    @property
+    def sonar_yaw_offset_rad(self) -> float:
+        return self.sonar_mount.sonar_yaw_offset_rad
+
     @classmethod
     def from_device(
         cls,
@@ -220,6 +274,23 @@ class RobotConfig:
             beam_width_rad=float(sonar_beam_width_rad),
         )
         return dataclasses.replace(start, geometry=geometry, sonar_model=model)
+
+    @classmethod
+    def from_device_info(
+        cls, info: DeviceGeometryInfo, base: RobotConfig | None = None
+    ) -> RobotConfig:
+        """``from_device`` with the fields of an object that has them by name (the driver's
+        ``DeviceInfo``)."""
+        return cls.from_device(
+            ticks_per_rev=info.ticks_per_rev,
+            wheel_radius_left_m=info.wheel_radius_left_m,
+            wheel_radius_right_m=info.wheel_radius_right_m,
+            half_wheelbase_m=info.half_wheelbase_m,
+            sonar_min_range_m=info.sonar_min_range_m,
+            sonar_max_range_m=info.sonar_max_range_m,
+            sonar_beam_width_rad=info.sonar_beam_width_rad,
+            base=base,
+        )
 
     def with_geometry(self, **changes: float | int) -> RobotConfig:
         """A copy with some geometry fields replaced (validated)."""
@@ -361,6 +432,17 @@ def load_robot_config(
     """The configuration in ``path`` over ``base`` (e.g. ``RobotConfig.from_device(...)``)."""
     file = Path(path)
     return RobotConfig.from_toml_dict(_read_toml(file), base=base, source=f"robot config {file}")
+
+
+def config_for_device(
+    info: DeviceGeometryInfo, path: str | os.PathLike[str] | None = None
+) -> RobotConfig:
+    """The configuration to run with: HELLO_ACK's values, overridden by the file at ``path``
+    when given and present (a missing file is fine: the calibration tools create it)."""
+    base = RobotConfig.from_device_info(info)
+    if path is None or not Path(path).exists():
+        return base
+    return load_robot_config(path, base=base)
 
 
 def read_free_form_section(path: str | os.PathLike[str], section: str) -> dict[str, Any]:
