@@ -142,10 +142,13 @@ def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
 
 def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collector) -> None:
     wait_for(lambda: events.of(SonarReading) and events.of(StatusReport), 5, "sonar and status")
+    best_rtt_s = robot.health().link.sync_rtt_best_s
+    assert best_rtt_s is not None
     for kind in (EncoderReading, SonarReading, StatusReport, TruthPoseReport):
         event = events.of(kind)[-1]
-        # Stamped through the time sync: in the recent past, never in the future.
-        assert -0.005 < time.monotonic() - event.t_s < 1.0, kind
+        # Stamped through the time sync: in the recent past, not in the future by more than
+        # the sync's own uncertainty (half the best round trip; large on a loaded machine).
+        assert -(best_rtt_s / 2 + 0.002) < time.monotonic() - event.t_s < 1.0, kind
     encoders = events.of(EncoderReading)
     times = [e.t_s for e in encoders]
     assert times == sorted(times)
