@@ -126,12 +126,16 @@ class MissionSettings:
     sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
     outside_window: str = "downweight"
-    outside_window_weight: float = 0.3
+    outside_window_weight: float = 0.6
+    # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
+    # (most of a sweep misses them at a specular incidence), so each hit must count more.
+    # Measured with scripts/bench_mission.py (README, "Running a mission").
+    p_hit: float = 0.9
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
     # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
     out_of_range_free_m: float = 2.5
-    no_echo_free_range_m: float = 1.0
+    no_echo_free_range_m: float = 0.6
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
     # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
@@ -223,6 +227,7 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
         servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
         outside_window="downweight" if settings.outside_window == "downweight" else "drop",
         outside_window_weight=settings.outside_window_weight,
+        p_hit=settings.p_hit,
     )
 
 
