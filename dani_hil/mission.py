@@ -126,7 +126,12 @@ class MissionSettings:
     sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
     outside_window: str = "downweight"
-    outside_window_weight: float = 0.6
+    outside_window_weight: float = 1.0
+    # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
+    # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
+    # specular angle inside it never echoes: claiming the whole cone free up to the range erases
+    # such faces (measured: occupied F1 0.82 -> 0.84 on the mock, README "Running a mission").
+    cone_half_width_rad: float = math.radians(5.0)
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
@@ -219,7 +224,7 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
     lo_deg, hi_deg = model.stable_window_deg
     return SensorModelParams(
         max_range_m=model.max_range_m,
-        cone_half_width_rad=min(0.5 * model.beam_width_rad, math.radians(80.0)),
+        cone_half_width_rad=min(0.5 * model.beam_width_rad, settings.cone_half_width_rad),
         sigma_theta_rad=model.sigma_theta_rad,
         sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
         sigma_d_per_m=model.sigma_d_growth_m_per_m,
