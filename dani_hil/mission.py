@@ -130,8 +130,8 @@ class MissionSettings:
     # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
     # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
-    # such faces (measured: occupied F1 0.82 -> 0.84 on the mock, README "Running a mission").
-    cone_half_width_rad: float = math.radians(5.0)
+    # such faces (measured on the mock: README, "Running a mission").
+    cone_half_width_rad: float = math.radians(4.0)
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
