@@ -372,6 +372,12 @@ class Mission:
         self._rearms = 0
         self._sweep_after_us = 0
         self._failsafe_seen = False
+        self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
+
+    @property
+    def sensor_model(self) -> SensorModelParams | None:
+        """The mapper's parameters in use (None before the configuration is known)."""
+        return self._model
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:

@@ -165,6 +165,7 @@ def test_ctrl_c_stops_the_motors() -> None:
         threading.Thread(target=interrupt_when_driving, daemon=True).start()
         with pytest.raises(KeyboardInterrupt):
             mission.run()
+        assert mission.result is not None
         assert mission.result.exit_reason == ExitReason.INTERRUPTED
         assert mission.result.motors_stopped
         assert_stays_still(robot)

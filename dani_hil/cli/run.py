@@ -109,7 +109,7 @@ def _report(
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     if out is not None and result.grid is not None:
-        write_outputs(out, result, scores, mission._model)
+        write_outputs(out, result, scores, mission.sensor_model)
     return summary(result, scores)
 
 
@@ -144,6 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = mission.run()
     except KeyboardInterrupt:
         interrupted = True
+        if mission.result is None:  # interrupted before the mission could report
+            return fail(PROG, "interrupted", 130)
         result = mission.result
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going

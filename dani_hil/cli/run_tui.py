@@ -113,7 +113,7 @@ class MissionController:
         try:
             self.result = self.mission.run()
         finally:
-            result = getattr(self.mission, "result", None)
+            result = self.mission.result
             if result is not None:
                 self.result = result
                 self._log("info", f"mission ended: {result.exit_reason} ({result.detail})")
@@ -159,7 +159,7 @@ def run_in_tui(mission: Mission) -> MissionResult:
     controller = MissionController(mission)
     app = create_app(controller, mode="mission")
     app.run()
-    result = controller.result or getattr(mission, "result", None)
+    result = controller.result or mission.result
     if result is None:  # the app closed before the mission thread finished
         mission.request_stop(ExitReason.INTERRUPTED, "TUI closed")
         raise KeyboardInterrupt
