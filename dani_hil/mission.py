@@ -131,7 +131,7 @@ class MissionSettings:
     # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
     # such faces (measured on the mock: README, "Running a mission").
-    cone_half_width_rad: float = math.radians(4.0)
+    cone_half_width_rad: float = math.radians(5.0)
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
