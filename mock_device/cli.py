@@ -175,6 +175,13 @@ def serve_parser() -> _Parser:
         action="store_true",
         help="same noise at every servo angle (no Fig. 5 effect)",
     )
+    s.add_argument(
+        "--failsafe-timeout-ms",
+        type=int,
+        default=250,
+        metavar="MS",
+        help="FAILSAFE_TIMEOUT_MS at power-up (default 250; the host may PARAM_SET it)",
+    )
     d = p.add_argument_group("device clock")
     d.add_argument(
         "--clock-offset",
@@ -231,6 +238,7 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
         (20 <= args.sample_period_ms <= 10000, "--sample-period-ms must be in 20..10000"),
         (args.slew > 0, "--slew must be positive"),
         (abs(args.clock_drift_ppm) < 10000, "--clock-drift-ppm must be below 10000"),
+        (20 <= args.failsafe_timeout_ms <= 10000, "--failsafe-timeout-ms must be in 20..10000"),
     ]
     for ok, message in checks:
         if not ok:
@@ -272,6 +280,7 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
         clock_drift_ppm=args.clock_drift_ppm,
         sim_truth=not args.no_truth,
         seed=args.seed,
+        failsafe_timeout_ms=args.failsafe_timeout_ms,
     )
 
 

@@ -88,6 +88,7 @@ class FirmwareConfig:
     clock_drift_ppm: float = 80.0  # device crystal error: device clock = (1 + drift) x sim time
     sim_truth: bool = True  # Capability.SIM_TRUTH: send TRUTH_POSE
     seed: int = 0
+    failsafe_timeout_ms: int = PARAMS[ParamId.FAILSAFE_TIMEOUT_MS].default  # at power-up
 
 
 class Firmware:
@@ -105,6 +106,7 @@ class Firmware:
         self.params: dict[int, int] = {pid: spec.default for pid, spec in PARAMS.items()}
         if not config.sim_truth:
             self.params[ParamId.TRUTH_RATE_HZ] = 0
+        self.params[ParamId.FAILSAFE_TIMEOUT_MS] = config.failsafe_timeout_ms
         self.armed = False
         self.estop_latched = False
         self.failsafe_latched = False

@@ -209,13 +209,18 @@ class PtyServer:
             os.close(wake_w)
         return 0
 
-    def _iterate(self, wake_r: int) -> None:
-        now = time.monotonic()
+    def _hold_clock_if_late(self, now: float) -> None:
+        """Pause the simulated clock for a wake-up later than MAX_LATE_DEVICE_S (device time)."""
         late = now - self._wake_at - MAX_LATE_DEVICE_S / self.rtf
         if late > 0:
             self._real0 += late
             self.paused_s += late
             self.firmware.note_watchdog()
+        self._wake_at = math.inf
+
+    def _iterate(self, wake_r: int) -> None:
+        now = time.monotonic()
+        self._hold_clock_if_late(now)
         if now >= self._disconnect_at:
             self._disconnect(now)
         if now >= self._reconnect_at:
@@ -245,10 +250,12 @@ class PtyServer:
             if self._tx:
                 writers.append(self.master)
         readable, _writable, _ = select.select(readers, writers, [], timeout)
+        # Before anything runs on the clock: bytes that waited while we were not scheduled must
+        # not find the failsafe already expired.
+        now = time.monotonic()
+        self._hold_clock_if_late(now)
         if wake_r in readable:
             with contextlib.suppress(BlockingIOError):
                 os.read(wake_r, 512)
         if self.master is not None and self.master in readable:
-            now = time.monotonic()
-            self._wake_at = min(self._wake_at, now)  # woken by input: not late
             self._read(now)

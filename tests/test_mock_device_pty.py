@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import signal
@@ -36,7 +37,7 @@ from dani_hil.protocol.messages import (
     TimeSyncRequest,
     TimeSyncResponse,
 )
-from tests.mock_link import MockLink, read_line, spawn
+from tests.mock_link import MockLink, messages_of, read_line, spawn
 
 pytestmark = pytest.mark.timeout(60)
 US = 1e-6
@@ -129,10 +130,14 @@ def test_failsafe_stops_within_250_ms_of_silence_and_latches_until_arm() -> None
         # The wheels stand still from timeout + braking time (3 rad/s at 80 rad/s^2).
         encoders = [m for m in (f.message for f in link.frames) if isinstance(m, Encoders)]
         stop_by = t_cmd + 0.25 + 3.0 / 80.0 + 0.02
-        after = [e for e in encoders if e.device_time_us * US >= stop_by]
         time.sleep(0.1)
-        after += link.collect(Encoders, 5)
-        assert len({(e.left_ticks, e.right_ticks) for e in after}) == 1
+        encoders += link.collect(Encoders, 5)
+        after = [e for e in encoders if e.device_time_us * US >= stop_by]
+        while len(after) < 5:
+            after += [e for e in link.collect(Encoders, 1) if e.device_time_us * US >= stop_by]
+        trace = [(round(e.device_time_us * US - t_cmd, 4), e.left_ticks) for e in encoders[-40:]]
+        late = [(round(e.device_time_us * US - t_cmd, 4), e.left_ticks) for e in after]
+        assert len({(e.left_ticks, e.right_ticks) for e in after}) == 1, f"{trace} {late}"
         moving = [e for e in encoders if e.device_time_us * US < t_cmd + 0.2]
         assert moving and moving[-1].left_ticks > 0  # it did move before the timeout
         # Latched: motion is refused until ARM, then allowed again.
@@ -157,45 +162,52 @@ def test_estop_latches_until_arm() -> None:
 
 
 def _heartbeat_run(rtf: float, device_s: float) -> tuple[bool, float]:
-    """Arm, one MOTOR_CMD, HEARTBEATs at 10 Hz of device time for ``device_s``. Returns whether
-    the failsafe tripped meanwhile and the longest real gap between two host frames."""
+    """Arm, one MOTOR_CMD, then HEARTBEATs at 10 Hz of device time for ``device_s``, each with a
+    TIME_SYNC_REQUEST whose t2 tells when the device got it. Returns whether the failsafe
+    tripped while the host was sending, and the longest gap between heartbeats as the device
+    saw them (s of device time)."""
     with MockLink("calib-square", "--rtf", str(rtf)) as link:
         link.hello()
-        link.send(Arm(), MotorCmd(1500, 1500))
-        link.wait_for(Ack)
+        link.send(Arm(), MotorCmd(1500, 1500), TimeSyncRequest(0))  # the MOTOR_CMD counts too
+        sent = 1
         period_real = 0.1 / rtf
-        start = last = time.monotonic()
-        worst = 0.0
+        start = time.monotonic()
         next_at = start + period_real
         while time.monotonic() - start < device_s / rtf:
-            time.sleep(max(0.0, next_at - time.monotonic()))
-            now = time.monotonic()
-            worst = max(worst, now - last)
-            last = now
-            link.send(Heartbeat(0, 0, 0, 0))
+            while time.monotonic() < next_at:  # spin: sleep() oversleeps 2 ms on a busy box
+                pass
+            link.send(Heartbeat(0, 0, 0, 0), TimeSyncRequest(sent))
+            sent += 1
             next_at += period_real
             link.poll(0.0)
-        link.poll(0.01)
+        deadline = time.monotonic() + 5
+        while len(messages_of(link.frames, TimeSyncResponse)) < sent:
+            assert time.monotonic() < deadline, "time sync responses missing"
+            link.poll(0.05)
+        responses = messages_of(link.frames, TimeSyncResponse)
+        arrivals = [r.t2_device_us for r in sorted(responses, key=lambda r: r.t1_host_us)]
+        gaps = [((b - a) % 2**32) * US for a, b in itertools.pairwise(arrivals)]
+        last = arrivals[-1]
         tripped = any(
-            isinstance(f.message, Status) and StatusFlag.FAILSAFE in StatusFlag(f.message.flags)
-            for f in link.frames
+            isinstance(m, Status)
+            and StatusFlag.FAILSAFE in StatusFlag(m.flags)
+            and (m.device_time_us - last) % 2**32 > 2**31  # stamped before the last heartbeat
+            for m in (f.message for f in link.frames)
         )
         # Then silence: the failsafe must trip.
-        silent = link.wait_for(
+        link.wait_for(
             Status, timeout_s=5, where=lambda s: StatusFlag.FAILSAFE in StatusFlag(s.flags)
         )
-        assert silent is not None
-        return tripped, worst
+        return tripped, max(gaps)
 
 
 def test_rtf_50_heartbeats_keep_the_failsafe_quiet_and_silence_trips_it() -> None:
-    window_real = 0.25 / 50
-    for _attempt in range(3):
-        tripped, worst_gap = _heartbeat_run(50.0, 3.0)
-        if worst_gap < window_real * 0.8:  # the host really was alive all along
+    for _attempt in range(6):
+        tripped, worst_gap_device = _heartbeat_run(50.0, 2.0)
+        if worst_gap_device < 0.25 - 0.005:  # the device heard the host often enough
             assert not tripped
             return
-    pytest.skip(f"this machine stalled the test host for {worst_gap * 1e3:.1f} ms each try")
+    pytest.skip(f"heartbeats reached the device {worst_gap_device * 1e3:.0f} ms apart each try")
 
 
 def test_ber_corrupts_frames_at_about_the_expected_rate() -> None:

@@ -106,6 +106,7 @@ def test_device_clock_offset_drift_and_wrap() -> None:
 
 
 def test_params_get_set_and_errors() -> None:
+    assert of(Bench(failsafe_timeout_ms=900).send(ParamGet(1), 0.1), ParamValue)[0].value == 900
     bench = Bench()
     assert of(bench.send(ParamGet(ParamId.FAILSAFE_TIMEOUT_MS), 0.1), ParamValue)[0].value == 250
     value = of(bench.send(ParamSet(ParamId.ENCODER_RATE_HZ, 100), 0.1), ParamValue)[0]
