@@ -54,7 +54,7 @@ from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
 from dani_hil.tui.telemetry import TelemetryState
 
 if TYPE_CHECKING:
-    from dani_hil.tui.live_map import LiveMap
+    from dani_hil.tui.live_map import LiveMap, MapThread
 
 log = logging.getLogger(__name__)
 
@@ -146,6 +146,11 @@ class MonitorController:
             self.live_map, note = None, "mapping off: telemetry only"
         else:
             self.live_map = live_map
+        self.mapper: MapThread | None = None
+        if self.live_map is not None:
+            from dani_hil.tui.live_map import MapThread
+
+            self.mapper = MapThread(self.live_map, period_s=1.0 / publish_hz)
         self.out_dir = out_dir or Path("out/monitor")
         self.port_label = port_label
         self.publish_period_s = 1.0 / publish_hz
@@ -208,9 +213,13 @@ class MonitorController:
     @contextlib.contextmanager
     def _controlling(self) -> Iterator[None]:
         try:
+            if self.mapper is not None:
+                self.mapper.start()
             self.robot.set_heartbeat(True)
             yield
         finally:
+            if self.mapper is not None:
+                self.mapper.stop()
             self.robot.set_heartbeat(False)
             try:
                 self.robot.set_wheel_speeds(0.0, 0.0)
@@ -293,12 +302,15 @@ class MonitorController:
             self.state.set_commands(left_rad_s, right_rad_s)
 
     def _save(self) -> None:
-        if self.live_map is None:
+        if self.mapper is None:
             self._log("warning", "no map to save (mapping is off)")
             return
         trajectory = self.state.overlays().trajectory_xy_m
-        files = self.live_map.save(self.out_dir, trajectory if len(trajectory) else None)
-        self._log("info", "saved " + ", ".join(str(f) for f in files))
+        self.mapper.request_save(
+            self.out_dir,
+            trajectory if len(trajectory) else None,
+            lambda text: self._log("info", text),
+        )
 
     # -- events -------------------------------------------------------------------------------
 
@@ -314,13 +326,13 @@ class MonitorController:
         if isinstance(event, EncoderReading):
             pose = self.odometry.update(event.left_ticks, event.right_ticks)
             self.state.set_pose(self._pose_view(pose))
-            if self.live_map is not None:
-                self.live_map.add_pose(event.t_s, pose.x_m, pose.y_m, pose.yaw_rad)
+            if self.mapper is not None:
+                self.mapper.add_pose(event.t_s, pose.x_m, pose.y_m, pose.yaw_rad)
         elif isinstance(event, SonarReading):
             echo = event.status == SonarStatus.OK
             self.state.on_sonar(event.angle_rad, event.range_m, echo=echo)
-            if self.live_map is not None:
-                self.live_map.add_sonar(event.t_s, event.angle_rad, event.range_m, not echo)
+            if self.mapper is not None:
+                self.mapper.add_sonar(event.t_s, event.angle_rad, event.range_m, not echo)
         elif isinstance(event, StatusReport):
             self.state.on_status(event.battery_v, int(event.flags))
         elif isinstance(event, DeviceLog):
@@ -381,9 +393,8 @@ class MonitorController:
             self.state.set_link(self.link_view())
         except DaniHilError as exc:  # health() is local bookkeeping, but be safe
             log.debug("health: %s", exc)
-        if self.live_map is not None:
-            self.live_map.flush()
-            self.state.set_map(self.live_map.view())
+        if self.mapper is not None and (view := self.mapper.view()) is not None:
+            self.state.set_map(view)
         self._sink.publish(self.state.snapshot())
 
     def _log(self, level: str, text: str) -> None:
