@@ -8,7 +8,8 @@ of microseconds plus the host's own overhead.
 The master is non-blocking and the server keeps its own slave fd open for its whole life, so
 the host can close and reopen the path without the master seeing EIO. What the host does not
 read piles up to TX_BUFFER_LIMIT bytes; older frames are then dropped (a UART sends on whether
-anyone listens).
+anyone listens). A HELLO starts a session: output still queued from before it is stale and is
+dropped, so the HELLO_ACK comes first.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ from collections import deque
 from pathlib import Path
 from typing import TextIO
 
-from dani_hil.protocol import Decoder
+from dani_hil.protocol import Decoder, Frame
+from dani_hil.protocol.messages import Hello
 from mock_device.faults import DelayLine, LinkFaults
 from mock_device.firmware import Firmware
 
 log = logging.getLogger("mock_device.server")
 
-TX_BUFFER_LIMIT = 4096
+TX_BUFFER_LIMIT = 65536  # about 0.5 s of telemetry at --rtf 50
 READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
@@ -160,8 +162,18 @@ class PtyServer:
     def _feed(self, data: bytes, now: float) -> None:
         sim = self.sim_time(now)
         for item in self.decoder.feed(data):
+            if isinstance(item, Frame) and isinstance(item.message, Hello):
+                self._drop_queued()
             self._queue(self.firmware.receive(item, sim), now)
         self._write()
+
+    def _drop_queued(self) -> None:
+        """Forget output the host has not read, except the rest of a frame already started."""
+        head = self._tx[0][self._tx_offset :] if self._tx and self._tx_offset else b""
+        self._tx.clear()
+        self._tx_bytes = self._tx_offset = 0
+        if head:
+            self._append_tx(head)
 
     def _read(self, now: float) -> None:
         assert self.master is not None
