@@ -71,6 +71,12 @@ TIME_SYNC_TURNAROUND_S = 20e-6  # device time between t2 (receive) and t3 (send)
 BATTERY_FULL_MV = 12600  # 10-cell NiMH pack
 BATTERY_EMPTY_MV = 10500
 _U32 = 1 << 32
+# Parameters that set the rate of a periodic task.
+_RATE_TASKS: dict[int, str] = {
+    ParamId.ENCODER_RATE_HZ: "encoders",
+    ParamId.STATUS_RATE_HZ: "status",
+    ParamId.TRUTH_RATE_HZ: "truth",
+}
 
 
 def wrap_i32(value: int) -> int:
@@ -431,17 +437,9 @@ class Firmware:
             self._nack(seq, msg, ErrorCode.BAD_VALUE)
             return
         self.params[msg.param_id] = msg.value
-        task = (
-            {
-                ParamId.ENCODER_RATE_HZ: "encoders",
-                ParamId.STATUS_RATE_HZ: "status",
-                ParamId.TRUTH_RATE_HZ: "truth",
-            }.get(ParamId(msg.param_id))
-            if msg.param_id in ParamId._value2member_map_
-            else None
-        )
+        task = _RATE_TASKS.get(msg.param_id)
         if task is not None:
             self._next[task] = now_s + self._period(task)
-        if msg.param_id == ParamId.FAILSAFE_TIMEOUT_MS:
-            self._last_feed_s = max(self._last_feed_s, now_s) if self.armed else self._last_feed_s
+        if msg.param_id == ParamId.FAILSAFE_TIMEOUT_MS and self.armed:
+            self._last_feed_s = now_s  # a new timeout counts from now, not from the past
         self._send(ParamValue(msg.param_id, self.params[msg.param_id]))

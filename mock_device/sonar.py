@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dani_hil.protocol import SonarStatus
 from mock_device.geometry import FloatArray, incidence_rad, ray_cast, reflect
@@ -185,7 +186,7 @@ class SonarModel:
         origin: tuple[float, float],
         angle: float,
         dist: FloatArray,
-        index: np.ndarray,  # type: ignore[type-arg]
+        index: NDArray[np.intp],
         ray: int,
     ) -> float | None:
         """Fig. 3a: the axis ray mirrors off the first surface, hits a second one and scatters

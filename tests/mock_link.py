@@ -10,7 +10,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import serial
 
@@ -149,7 +149,3 @@ class MockLink:
 
 def messages_of(frames: list[Frame], kind: type[M]) -> list[M]:
     return [f.message for f in frames if isinstance(f.message, kind)]
-
-
-def as_any(value: object) -> Any:
-    return value

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from dani_hil.protocol import SCHEMA_HASH
+from dani_hil.protocol.base import Message
 from dani_hil.protocol.messages import (
     Ack,
     Arm,
@@ -103,10 +104,10 @@ def test_motion_needs_arm_and_encoders_match_the_command() -> None:
         assert StatusFlag.ARMED in StatusFlag(status.flags)
 
 
-def _send_time_of(link: MockLink, *messages: object) -> float:
+def _send_time_of(link: MockLink, *messages: Message) -> float:
     """Send ``messages`` followed by a TIME_SYNC_REQUEST; the response's t2 is the device
     time (s) at which they were handled."""
-    link.send(*messages, TimeSyncRequest(0))  # type: ignore[arg-type]
+    link.send(*messages, TimeSyncRequest(0))
     return link.wait_for(TimeSyncResponse).t2_device_us * US
 
 
