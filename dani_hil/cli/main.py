@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
+    "run": ("dani_hil.cli.run", "run a mission: static sweep map, then map, plan, drive to a goal"),
 }
 
 
