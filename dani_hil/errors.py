@@ -72,3 +72,7 @@ class LinkLost(ConnectionError_):
 
 class PoseUnavailable(LocalError, LookupError):
     """A pose was asked for a time the pose history does not cover."""
+
+
+class ReplayReadOnly(LocalError):
+    """A command was sent to a replayed recording: there is no robot to obey it."""

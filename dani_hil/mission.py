@@ -39,10 +39,11 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum, StrEnum
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -248,6 +249,25 @@ _EVENT_TYPES = (
 )
 
 
+class MissionRecorder(Protocol):
+    """What the mission tells a session recorder (dani_hil.recording.Recorder): its settings,
+    which readings it fused when (so a replay rebuilds the same map), pose and map."""
+
+    def open_robot(self, url: str, connect_timeout_s: float) -> Robot: ...
+
+    def record_settings(self, name: str, values: Mapping[str, object]) -> None: ...
+
+    def record_pose(self, t_s: float, mean: Sequence[float], cov: Any) -> None: ...
+
+    def record_map(self, t_s: float, grid: Any) -> None: ...
+
+    def record_step(self, device_time_us: int) -> None: ...
+
+
+class _SweepDone(Exception):
+    """Internal: the reading that completes the static sweep was handled."""
+
+
 class _Stop(Exception):
     """Internal: leave the loop with this reason."""
 
@@ -272,8 +292,10 @@ class Mission:
         on_progress: Callable[[MissionProgress], None] | None = None,
         robot: Robot | None = None,
         connect_timeout_s: float = 20.0,
+        recorder: MissionRecorder | None = None,
     ) -> None:
         self.url = url
+        self.recorder = recorder
         self.settings = settings
         self.config_path = config_path
         self.on_progress = on_progress
@@ -312,6 +334,8 @@ class Mission:
         self._rearms = 0
         self._sweep_after_us = 0
         self._failsafe_seen = False
+        self._next_map_record_s = 0.0
+        self._last_encoder_us: int | None = None
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -356,7 +380,9 @@ class Mission:
         robot = self._given_robot
         try:
             try:
-                if robot is None:
+                if robot is None and self.recorder is not None:  # subscribed before HELLO
+                    robot = self.recorder.open_robot(self.url, self.connect_timeout_s)
+                elif robot is None:
                     robot = open_robot(self.url, connect_timeout_s=self.connect_timeout_s)
                 self.robot = robot
                 self._prepare(robot)  # slow imports (filterpy) before telemetry queues up
@@ -396,6 +422,12 @@ class Mission:
         log.info("mission ended: %s (%s)", reason.value, detail)
         result = self._result(reason, detail, error, motors_stopped, wall_start)
         self.result = result
+        if self.recorder is not None:
+            self.recorder.record_settings(
+                "mission_end",
+                {"exit_reason": reason.value, "detail": detail,
+                 "last_encoder_us": self._last_encoder_us},
+            )  # fmt: skip
         self._publish(reason.value)
         if interrupted is not None:
             raise interrupted
@@ -418,21 +450,56 @@ class Mission:
         return ok
 
     def _prepare(self, robot: Robot) -> None:
+        self.prepare_offline(robot_config_for(robot, self.config_path))
+
+    # -- offline (dani_hil.recording.session): the same telemetry -> pose -> map, no robot ---
+    def prepare_offline(self, config: RobotConfig) -> None:
+        """Pose filter, sensor model and an empty grid for ``config`` (no robot needed)."""
         s = self.settings
-        self.config = robot_config_for(robot, self.config_path)
+        self.config = config
         self._model = sensor_model_params(self.config, s)
         self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
+        self.grid = self._new_grid()
 
-    def _setup(self, robot: Robot) -> None:
+    def handle_telemetry(self, event: EncoderReading | SonarReading | TruthPoseReport) -> None:
+        """One reading, exactly as the live loop handles it (no commands are sent)."""
+        assert self.robot is None
+        self._handle(None, event)  # type: ignore[arg-type]
+
+    def integrate_static_sweep(self, readings: list[SonarReading]) -> None:
+        self._pending_sonar.clear()
+        self._integrate(readings, static_pose=True)
+
+    def integrate_covered(self) -> None:
+        """What every control step fuses first: the pending readings the pose history covers."""
+        self._integrate(self._take_covered_readings())
+
+    def offline_result(self, reason: str, detail: str, wall_start: float) -> MissionResult:
+        """The result of a replayed mission (the recorded exit reason; no motors to stop)."""
+        try:
+            exit_reason = ExitReason(reason)
+        except ValueError:
+            exit_reason = ExitReason.ERROR
+        self._state = MissionState.DONE
+        return self._result(exit_reason, detail, None, True, wall_start)
+
+    def _new_grid(self) -> OccupancyGrid:
         s = self.settings
-        assert self.config is not None
         goal = self.goal_xy_m
         sx, sy = s.start_pose.x_m, s.start_pose.y_m
         grid = OccupancyGrid.centered((sx, sy), 1.0, s.resolution_m)
         m = s.map_margin_m
         grid.ensure_covers(min(sx, goal[0]) - m, min(sy, goal[1]) - m,
                            max(sx, goal[0]) + m, max(sy, goal[1]) + m)  # fmt: skip
-        self.grid = grid
+        return grid
+
+    def _setup(self, robot: Robot) -> None:
+        s = self.settings
+        assert self.config is not None
+        goal = self.goal_xy_m
+        self.grid = self._new_grid()
+        if self.recorder is not None:
+            self.recorder.record_settings("mission", self._recorded_settings())
         robot.arm()
         robot.set_wheel_speeds(0.0, 0.0)
         robot.configure_sweep(
@@ -451,8 +518,16 @@ class Mission:
             self._t0_us = device_time_us
         return (device_time_us - self._t0_us) * 1e-6
 
-    def _drain(self, robot: Robot, events: queue.Queue[object], wait_s: float) -> None:
-        """Handle every queued event (waiting up to ``wait_s`` real seconds for the first)."""
+    def _drain(
+        self,
+        robot: Robot,
+        events: queue.Queue[object],
+        wait_s: float,
+        after: Callable[[object], None] | None = None,
+    ) -> None:
+        """Handle every queued event (waiting up to ``wait_s`` real seconds for the first),
+        calling ``after(event)`` after each one: what the loop does at an event happens there,
+        so it depends on the order of events, never on how many were queued."""
         try:
             event = events.get(timeout=wait_s)
         except queue.Empty:
@@ -460,6 +535,8 @@ class Mission:
             return
         while True:
             self._handle(robot, event)
+            if after is not None:
+                after(event)
             try:
                 event = events.get_nowait()
             except queue.Empty:
@@ -483,6 +560,7 @@ class Mission:
             assert self._filter is not None
             pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
             self._t_now_s = max(self._t_now_s, t)
+            self._last_encoder_us = event.device_time_us
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
         elif isinstance(event, SonarReading):
             if self._t0_us is None:
@@ -540,42 +618,51 @@ class Mission:
     def _static_sweep(self, robot: Robot, events: queue.Queue[object]) -> None:
         """One full servo pass with the robot stopped (§4.1), fused in one batch at the start
         pose: the readings from one end of the sweep to the other, taken after SWEEP_CONFIG
-        (which restarts the sweep) was acknowledged."""
+        (which restarts the sweep) was acknowledged. The batch is fused right after the reading
+        that completes it was handled (events in arrival order), so which readings and which
+        pose go in is defined by the byte stream, not by how fast this thread drained."""
         s = self.settings
         self._state = MissionState.SWEEPING
         self._publish("")
         half_step = 0.5 * s.sweep_step_rad + 1e-3
         collected: list[SonarReading] = []
-        first_end: str | None = None
+        first_end: list[str] = []
+
+        def after(event: object) -> None:
+            if not isinstance(event, SonarReading) or self._t0_us is None:
+                return
+            if event.device_time_us < self._sweep_after_us:
+                return
+            end = None
+            if event.angle_rad <= s.sweep_min_rad + half_step:
+                end = "min"
+            elif event.angle_rad >= s.sweep_max_rad - half_step:
+                end = "max"
+            if not first_end:
+                if end is None:
+                    return
+                first_end.append(end)
+            collected.append(event)
+            if end is not None and end != first_end[0]:
+                raise _SweepDone
+
         while True:
-            self._drain(robot, events, 0.2)
-            for reading in self._pending_sonar:
-                if reading.device_time_us < self._sweep_after_us:
-                    continue
-                end = None
-                if reading.angle_rad <= s.sweep_min_rad + half_step:
-                    end = "min"
-                elif reading.angle_rad >= s.sweep_max_rad - half_step:
-                    end = "max"
-                if first_end is None:
-                    if end is None:
-                        continue
-                    first_end = end
-                collected.append(reading)
-                if end is not None and end != first_end:
-                    break
-            else:
-                self._pending_sonar.clear()
-                since_s = self._t_now_s - self._device_s(
-                    max(self._sweep_after_us, self._t0_us or 0)
-                )
-                if self._t0_us is not None and since_s > s.sweep_timeout_s:
-                    raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
-                continue
-            self._pending_sonar.clear()
-            break
+            try:
+                self._drain(robot, events, 0.2, after)
+            except _SweepDone:
+                break
+            since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
+            if self._t0_us is not None and since_s > s.sweep_timeout_s:
+                raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
         log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
-        self._integrate(collected, static_pose=True)
+        self.integrate_static_sweep(collected)
+        if self.recorder is not None:
+            assert self._t0_us is not None
+            self.recorder.record_settings(
+                "static_sweep",
+                {"t0_us": self._t0_us, "first_us": collected[0].device_time_us,
+                 "last_us": collected[-1].device_time_us, "readings": len(collected)},
+            )  # fmt: skip
         log.info(
             "static sweep: %d readings over %.2f .. %.2f s fused",
             len(collected),
@@ -648,22 +735,32 @@ class Mission:
         s = self.settings
         self._state = MissionState.NAVIGATING
         next_control_s = self._t_now_s
-        while True:
-            self._drain(robot, events, 0.05)
+
+        def after(event: object) -> None:
+            # A control step runs right after the encoder sample that reaches its deadline
+            # (device time), so what it fuses is fixed by the stream (see dani-hil replay).
+            nonlocal next_control_s
+            if not isinstance(event, EncoderReading):
+                return
             if s.max_time_s is not None and self._t_now_s >= s.max_time_s:
                 raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.max_time_s:g} s reached")
             if self._t_now_s < next_control_s:
-                continue
+                return
             # skip missed periods rather than running them in a burst
             periods = math.floor((self._t_now_s - next_control_s) / s.control_period_s) + 1
             next_control_s += periods * s.control_period_s
+            if self.recorder is not None:
+                self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
             self._control_step(robot)
             log.debug("control step took %.1f ms", 1000 * (time.monotonic() - began))
 
+        while True:
+            self._drain(robot, events, 0.05, after)
+
     def _control_step(self, robot: Robot) -> None:
         assert self._filter is not None and self.grid is not None
-        self._integrate(self._take_covered_readings())
+        self.integrate_covered()
         if self._failsafe_seen and not self._flags & StatusFlag.ESTOP:
             self._rearm(robot)
         if self.paused or not self._linked or self._flags & StatusFlag.ESTOP:
@@ -780,12 +877,42 @@ class Mission:
         self._wheel_cmd = (left, right)
 
     # -- reporting ---------------------------------------------------------------------------
+    def _recorded_settings(self) -> dict[str, object]:
+        """What a replay needs to rebuild this mission's pose and map (JSON values)."""
+        s = self.settings
+        assert self.config is not None
+        return {
+            "goal_xy_m": list(self.goal_xy_m),
+            "start_pose": [s.start_pose.x_m, s.start_pose.y_m, s.start_pose.yaw_rad],
+            "resolution_m": s.resolution_m,
+            "map_margin_m": s.map_margin_m,
+            "control_period_s": s.control_period_s,
+            "sweep_min_rad": s.sweep_min_rad,
+            "sweep_max_rad": s.sweep_max_rad,
+            "sweep_step_rad": s.sweep_step_rad,
+            "outside_window": s.outside_window,
+            "outside_window_weight": s.outside_window_weight,
+            "robot_config": self.config.to_toml_dict(),
+        }
+
+    def _record_progress(self, pose: Pose2D | None, cov: FloatArray | None) -> None:
+        recorder = self.recorder
+        if recorder is None or pose is None or cov is None:
+            return
+        t_host = time.monotonic()
+        recorder.record_pose(t_host, (pose.x_m, pose.y_m, pose.yaw_rad), cov)
+        done = self._state is MissionState.DONE
+        if self.grid is not None and (done or self._t_now_s >= self._next_map_record_s):
+            self._next_map_record_s = self._t_now_s + 2.0  # device seconds
+            recorder.record_map(t_host, self.grid)
+
     def _publish(self, exit_reason: str) -> None:
         grid = self.grid
         pose_cov = None
         pose = None
         if self._filter is not None and self._filter.t_s is not None:
             pose, pose_cov = self._filter.pose, self._filter.cov
+        self._record_progress(pose, pose_cov)
         truth = self._truth[-1] if self._truth else None
         traj = np.array([(r.x_m, r.y_m) for r in self._trajectory[::5]], dtype=np.float64)
         progress = MissionProgress(

@@ -21,6 +21,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
     "run": ("dani_hil.cli.run", "run a mission: static sweep map, then map, plan, drive to a goal"),
+    "replay": (
+        "dani_hil.cli.replay",
+        "replay a recorded session (MCAP): link counters, map, --info",
+    ),
 }
 
 

@@ -55,6 +55,8 @@ def build_parser() -> OneLineParser:
     p.add_argument("--out", type=Path, metavar="DIR", help="write map, trajectory, summary here")
     p.add_argument("--max-time", type=float, metavar="S", help="device (simulated) seconds")
     p.add_argument("--config", type=Path, metavar="FILE", help="robot config TOML (calibrate)")
+    record = "record the session to this MCAP file (default with --out: DIR/session.mcap)"
+    p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
 
@@ -132,7 +134,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     use_tui = not args.headless and sys.stdout.isatty() and sys.stdin.isatty()
     if use_tui:
         settings = replace_settings(settings, wait_on_estop=True)
-    mission = Mission(args.port, settings, config_path=args.config)
+    from dani_hil.recording.recorder import recorder_for_cli
+
+    try:
+        recorder = recorder_for_cli(args.record, args.out, args.port, PROG)
+    except ConfigError as exc:
+        return fail(PROG, str(exc), 2)
+    mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
     _interrupt_on_sigterm()
     interrupted = False
     try:
@@ -145,6 +153,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         interrupted = True
         result = mission.result
+    finally:
+        if recorder is not None:
+            recorder.close()
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
     try:

@@ -725,6 +725,15 @@ def _ms(seconds: float) -> int:
     return round(seconds * 1000)
 
 
+def robot_for_endpoint(endpoint: Endpoint, **options: Any) -> Robot:
+    """A Robot over ``endpoint``, not started. An endpoint may bring Robot options of its own
+    (``robot_overrides() -> dict``): a replayed recording runs the driver on its recorded
+    clock with a Link that accepts the recorded time-sync answers."""
+    overrides = getattr(endpoint, "robot_overrides", None)
+    given = {k: v for k, v in options.items() if v is not None}
+    return Robot(endpoint, **{**given, **(overrides() if overrides is not None else {})})
+
+
 def open_robot(
     url: str,
     *,
@@ -745,7 +754,7 @@ def open_robot(
     if baudrate is not None:
         endpoint_options["baudrate"] = baudrate
     endpoint = open_endpoint(url, **endpoint_options)
-    robot = Robot(endpoint, geometry=geometry, link=link, reconnect=reconnect)
+    robot = robot_for_endpoint(endpoint, geometry=geometry, link=link, reconnect=reconnect)
     try:
         robot.start(connect_timeout_s)
     except BaseException:
@@ -760,4 +769,5 @@ __all__ = [
     "RobotHealth",
     "RobotState",
     "open_robot",
+    "robot_for_endpoint",
 ]

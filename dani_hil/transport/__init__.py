@@ -9,6 +9,7 @@ Schemes are looked up in ``REGISTRY`` (scheme -> "module:function", imported onl
     /dev/ttyUSB0, /dev/serial/by-id/..., a pty path   -> serial (device path)
     serial:///dev/ttyUSB0?baud=115200                  -> serial
     mock:paper-1?seed=3&rtf=20                         -> spawns the mock device on a pty
+    replay:session.mcap?speed=2                        -> a recording's received bytes
     anything else with "://" (socket://, rfc2217://,
     hwgrep://, spy://, loop://)                        -> pyserial's serial_for_url
 
@@ -66,6 +67,7 @@ Opener = Callable[[str, Mapping[str, Any]], Endpoint]
 REGISTRY: dict[str, str | Opener] = {
     "serial": "dani_hil.transport.serial_port:open_serial_endpoint",
     "mock": "dani_hil.transport.mock:open_mock_endpoint",
+    "replay": "dani_hil.recording.replay:open_replay_endpoint",
 }
 PYSERIAL_FALLBACK = "dani_hil.transport.serial_port:open_serial_endpoint"
 

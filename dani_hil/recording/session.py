@@ -1,0 +1,210 @@
+"""Replaying a recorded session: bytes -> driver -> the mission's pose -> map steps.
+
+The recorded received bytes go through ``replay:FILE.mcap`` (the same Decoder, Link and Robot
+as live). The telemetry events then go through a :class:`~dani_hil.mission.Mission` prepared
+offline (``prepare_offline``/``handle_telemetry``/``integrate_*``): the same pose filter, the
+same sensor model and the same batches. Which readings the live mission fused when is a host
+decision, so the mission records it: the static sweep's first/last reading and, per control
+step, the encoder sample right after which the step fused its readings (``/mission/steps``).
+Since the mission fuses right after handling that sample (events in arrival order), the replay
+fuses the same readings with the same poses, and the log-odds grid comes out bit-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import queue
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dani_hil.driver import (
+    BadFrameSeen,
+    EncoderReading,
+    SonarReading,
+    TruthPoseReport,
+)
+from dani_hil.driver.robot import robot_for_endpoint
+from dani_hil.errors import ConfigError
+from dani_hil.recording import channels as ch
+from dani_hil.recording.reader import Recording, read_recording
+from dani_hil.recording.replay import ReplayEndpoint
+from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.odometry import Pose2D
+
+log = logging.getLogger(__name__)
+
+TELEMETRY = (EncoderReading, SonarReading, TruthPoseReport)
+
+
+@dataclass
+class MissionPlan:
+    """What the recording says the mission did (None parts: the recording stops earlier)."""
+
+    settings: dict[str, Any]
+    t0_us: int | None = None
+    sweep_first_us: int | None = None
+    sweep_last_us: int | None = None
+    steps_us: list[int] = field(default_factory=list)
+    end: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_recording(cls, recording: Recording) -> MissionPlan | None:
+        def decoded(name: str) -> dict[str, Any]:
+            return {k: json.loads(v) for k, v in recording.metadata.get(name, {}).items()}
+
+        settings = decoded("mission")
+        if not settings:
+            return None
+        sweep = decoded("static_sweep")
+        steps = [m.json()["device_time_us"] for m in recording.topic(ch.STEPS)]
+        return cls(
+            settings,
+            sweep.get("t0_us"),
+            sweep.get("first_us"),
+            sweep.get("last_us"),
+            steps,
+            decoded("mission_end"),
+        )
+
+
+class MissionReplay:
+    """Feeds telemetry events (in arrival order) to an offline Mission by the recorded plan."""
+
+    def __init__(self, plan: MissionPlan, url: str) -> None:
+        from dani_hil.mission import Mission, MissionSettings
+
+        s = plan.settings
+        start = s["start_pose"]
+        settings = MissionSettings(
+            goal_xy_m=(s["goal_xy_m"][0], s["goal_xy_m"][1]),
+            start_pose=Pose2D(start[0], start[1], start[2]),
+            resolution_m=s["resolution_m"],
+            map_margin_m=s["map_margin_m"],
+            control_period_s=s["control_period_s"],
+            sweep_min_rad=s["sweep_min_rad"],
+            sweep_max_rad=s["sweep_max_rad"],
+            sweep_step_rad=s["sweep_step_rad"],
+            outside_window=s["outside_window"],
+            outside_window_weight=s["outside_window_weight"],
+        )
+        self.plan = plan
+        self.mission = Mission(url, settings)
+        self.mission.prepare_offline(RobotConfig.from_toml_dict(s["robot_config"]))
+        self._started = False
+        self._swept = plan.sweep_last_us is None  # nothing to sweep-fuse if it never finished
+        self._sweep: list[SonarReading] = []
+        self._next_step = 0
+        self._ended = False
+        self.steps_done = 0
+
+    def feed(self, event: Any) -> None:
+        plan = self.plan
+        if self._ended or plan.t0_us is None:
+            return
+        if not self._started:
+            # the live mission's queue began with the encoder sample that set its time base
+            if not (isinstance(event, EncoderReading) and event.device_time_us == plan.t0_us):
+                return
+            self._started = True
+        self.mission.handle_telemetry(event)
+        if isinstance(event, SonarReading) and not self._swept:
+            assert plan.sweep_first_us is not None and plan.sweep_last_us is not None
+            if plan.sweep_first_us <= event.device_time_us <= plan.sweep_last_us:
+                self._sweep.append(event)
+            if event.device_time_us == plan.sweep_last_us:
+                self.mission.integrate_static_sweep(self._sweep)
+                self._swept = True
+        elif isinstance(event, EncoderReading):
+            steps = plan.steps_us
+            if self._next_step < len(steps) and event.device_time_us == steps[self._next_step]:
+                self._next_step += 1
+                self.steps_done += 1
+                self.mission.integrate_covered()
+            if plan.end.get("last_encoder_us") == event.device_time_us:
+                self._ended = True
+
+
+def replay_session(
+    path: str | Path, *, speed: float = math.inf, out: Path | None = None
+) -> dict[str, Any]:
+    """Replay ``path``; with ``out`` rebuild the mission's map and write the run's files.
+    Returns a JSON-able report (link counters, readings, steps)."""
+    wall_start = time.monotonic()
+    recording = read_recording(path)
+    plan = MissionPlan.from_recording(recording)
+    if out is not None and plan is None:
+        raise ConfigError(
+            f"{path}: no mission in this recording (recorded by run?): no map to build"
+        )
+    url = recording.header.get("url", "")
+    endpoint = ReplayEndpoint(path, speed=speed)
+    robot = robot_for_endpoint(endpoint)
+    events: queue.Queue[Any] = robot.events((*TELEMETRY, BadFrameSeen), maxsize=0)
+    endpoint.hold = lambda: events.qsize() > 5000
+    replay = MissionReplay(plan, url) if plan is not None and out is not None else None
+    counts = {"sonar": 0, "encoders": 0, "bad_frames": 0}
+
+    def drain(block_s: float) -> None:
+        try:
+            event = events.get(timeout=block_s)
+        except queue.Empty:
+            return
+        while True:
+            if isinstance(event, SonarReading):
+                counts["sonar"] += 1
+            elif isinstance(event, EncoderReading):
+                counts["encoders"] += 1
+            elif isinstance(event, BadFrameSeen):
+                counts["bad_frames"] += 1
+            if replay is not None and isinstance(event, TELEMETRY):
+                replay.feed(event)
+            try:
+                event = events.get_nowait()
+            except queue.Empty:
+                return
+
+    robot.start(timeout_s=10.0)
+    try:
+        while not endpoint.finished.is_set():
+            drain(0.05)
+    finally:
+        robot.close()  # delivers every queued event first
+    drain(0.0)
+    health = robot.health().link
+    report: dict[str, Any] = {
+        "frames": health.rx_frames,
+        "bytes": health.rx_bytes,
+        "bad_frames": health.bad_frames,
+        "frames_lost": health.frames_lost,
+        "sonar_readings": counts["sonar"],
+        "encoder_readings": counts["encoders"],
+        "recorded_s": endpoint.chunks[-1][0] - endpoint.chunks[0][0],
+        "wall_time_s": time.monotonic() - wall_start,
+        "complete": recording.complete,
+    }
+    if replay is not None and out is not None:
+        report["steps"] = replay.steps_done
+        report["outputs"] = [str(p) for p in _write_outputs(replay, out, url, wall_start)]
+    return report
+
+
+def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float) -> list[Path]:
+    from dani_hil.mapping.evaluate import evaluate_map
+    from dani_hil.mission_report import write_outputs
+    from dani_hil.sim_scene import mock_scene_of, truth_map
+
+    end = replay.plan.end
+    reason = str(end.get("exit_reason", "interrupted"))
+    result = replay.mission.offline_result(reason, str(end.get("detail", "replayed")), wall_start)
+    scores = None
+    scene = mock_scene_of(url)
+    if scene is not None and result.grid is not None:
+        try:
+            scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
+        except ConfigError as exc:
+            log.warning("map not scored: %s", exc)
+    return write_outputs(out, result, scores, replay.mission._model)
