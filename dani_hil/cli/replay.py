@@ -57,7 +57,7 @@ def info_text(path: Path) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        from dani_hil.recording.replay import parse_speed
+        from dani_hil.transport.replay import parse_speed
 
         speed = parse_speed(args.speed)
         if args.info:

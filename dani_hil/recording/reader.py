@@ -126,7 +126,9 @@ def read_recording(path: str | Path, *, topics: set[str] | None = None) -> Recor
             recording.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Footer):
             recording.complete = True
-    if not recording.complete and not recording.torn:
+    if recording.complete:
+        recording.torn = ""  # a cut in the closing magic bytes loses nothing
+    elif not recording.torn:
         recording.torn = "no footer (the recorder did not finish)"
     if ch.HEADER_METADATA not in recording.metadata:
         raise ConfigError(f"{path}: not a dani-hil recording (no {ch.HEADER_METADATA!r} header)")

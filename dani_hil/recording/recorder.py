@@ -305,6 +305,8 @@ class Recorder:
         self._stop.set()
         if self._flusher.is_alive() and self._flusher is not threading.current_thread():
             self._flusher.join(timeout=2.0)
+        if self._robot is not None and not self._closed:
+            self._record_health()  # the session's final counters
         with self._lock:
             if self._closed:
                 return

@@ -31,9 +31,9 @@ from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError
 from dani_hil.recording import channels as ch
 from dani_hil.recording.reader import Recording, read_recording
-from dani_hil.recording.replay import ReplayEndpoint
 from dani_hil.robot.config import RobotConfig
 from dani_hil.robot.odometry import Pose2D
+from dani_hil.transport.replay import ReplayEndpoint
 
 log = logging.getLogger(__name__)
 
@@ -179,6 +179,7 @@ def replay_session(
         "frames": health.rx_frames,
         "bytes": health.rx_bytes,
         "bad_frames": health.bad_frames,
+        "bad_frames_seen": counts["bad_frames"],
         "frames_lost": health.frames_lost,
         "sonar_readings": counts["sonar"],
         "encoder_readings": counts["encoders"],

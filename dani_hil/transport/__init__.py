@@ -67,7 +67,7 @@ Opener = Callable[[str, Mapping[str, Any]], Endpoint]
 REGISTRY: dict[str, str | Opener] = {
     "serial": "dani_hil.transport.serial_port:open_serial_endpoint",
     "mock": "dani_hil.transport.mock:open_mock_endpoint",
-    "replay": "dani_hil.recording.replay:open_replay_endpoint",
+    "replay": "dani_hil.transport.replay:open_replay_endpoint",
 }
 PYSERIAL_FALLBACK = "dani_hil.transport.serial_port:open_serial_endpoint"
 

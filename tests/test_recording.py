@@ -1,0 +1,259 @@
+"""Recording to MCAP and replay: real mock subprocesses on ptys, real `dani-hil` subprocesses."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dani_hil.driver import RawBytes, SonarReading
+from dani_hil.driver.robot import robot_for_endpoint
+from dani_hil.errors import ConfigError, ReplayReadOnly
+from dani_hil.protocol import Decoder, Frame, encode
+from dani_hil.protocol.messages import Heartbeat
+from dani_hil.recording import channels as ch
+from dani_hil.recording.reader import read_recording
+from dani_hil.recording.recorder import Recorder, open_recorded_robot
+from dani_hil.recording.session import replay_session
+from dani_hil.transport import open_endpoint
+from dani_hil.transport.replay import ReplayEndpoint, parse_speed
+
+CLI = [sys.executable, "-m", "dani_hil.cli.main"]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*CLI, *args], capture_output=True, text=True, timeout=timeout, env=ENV, check=False
+    )
+
+
+def _record_live(path: Path, url: str, seconds: float) -> tuple[dict[str, int], list[SonarReading]]:
+    """Record ``url`` for ``seconds`` in this process; the live bad-frame counts and sonar."""
+    recorder = Recorder(path, url=url)
+    robot = open_recorded_robot(url, recorder, connect_timeout_s=20)
+    sonar: list[SonarReading] = []
+    robot.subscribe(sonar.append, [SonarReading])
+    try:
+        time.sleep(seconds)
+    finally:
+        robot.close()
+        recorder.close()
+    return robot.health().link.bad_frames, sonar
+
+
+@pytest.fixture(scope="module")
+def noisy_recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, int]]:
+    path = tmp_path_factory.mktemp("rec") / "noisy.mcap"
+    bad, _ = _record_live(path, "mock:paper-1?seed=3&rtf=10&ber=2e-4", 2.0)
+    return path, bad
+
+
+# ---- record -> replay -------------------------------------------------------------------------
+
+
+def test_run_then_replay_gives_a_bit_identical_map(tmp_path: Path) -> None:
+    run_dir, replay_dir = tmp_path / "run", tmp_path / "replay"
+    url = "mock:paper-1?seed=1&rtf=20"
+    run = _cli("run", "--port", url, "--headless", "--out", str(run_dir), "--max-time", "12")
+    assert run.returncode in (0, 1), run.stderr
+    session = run_dir / "session.mcap"
+    recording = read_recording(session)
+    assert recording.complete
+    counts = recording.counts()
+    assert counts[ch.STEPS] > 20 and counts[ch.POSE] > 20 and counts[ch.MAP] >= 1
+    replay = _cli("replay", str(session), "--out", str(replay_dir))
+    assert replay.returncode == 0, replay.stderr
+    report = json.loads(replay.stdout.strip().splitlines()[-1])
+    assert report["steps"] == counts[ch.STEPS]
+    live, again = np.load(run_dir / "map.npz"), np.load(replay_dir / "map.npz")
+    assert live["log_odds"].dtype == np.float32
+    assert np.array_equal(live["log_odds"], again["log_odds"])
+    assert np.abs(live["log_odds"]).max() > 0  # a map, not an empty grid
+    assert (run_dir / "trajectory.csv").read_bytes() == (replay_dir / "trajectory.csv").read_bytes()
+    for name in ("map.png", "map.pgm", "map.yaml", "summary.json"):
+        assert (replay_dir / name).exists()
+
+
+def test_replayed_readings_equal_the_recorded_ones(noisy_recording: tuple[Path, dict[str, int]]):
+    path, _ = noisy_recording
+    recorded = [m.json() for m in read_recording(path).topic(ch.SONAR)]
+    robot = robot_for_endpoint(open_endpoint(f"replay:{path}?speed=max"))
+    got: list[SonarReading] = []
+    robot.subscribe(got.append, [SonarReading])
+    robot.start(10)
+    try:
+        assert robot.endpoint.finished.wait(30)  # type: ignore[attr-defined]
+        with pytest.raises(ReplayReadOnly, match="ARM refused: this link replays"):
+            robot.arm()
+        with pytest.raises(ReplayReadOnly):
+            robot.set_wheel_speeds(0.0, 0.0)
+    finally:
+        robot.close()
+    assert len(recorded) > 10
+    assert [(r.device_time_us, r.range_m, r.seq) for r in got] == [
+        (d["device_time_us"], d["range_m"], d["seq"]) for d in recorded
+    ]
+    # Host times come from the same (recorded) time sync: equal to well under a microsecond.
+    assert max(abs(r.t_s - d["t_s"]) for r, d in zip(got, recorded, strict=True)) < 2e-6
+
+
+def test_corrupt_frames_replay_with_the_same_bad_frame_counts(
+    noisy_recording: tuple[Path, dict[str, int]],
+) -> None:
+    path, live_bad = noisy_recording
+    assert sum(live_bad.values()) > 0, "the noisy link produced no bad frame"
+    report = replay_session(path, speed=parse_speed("max"))
+    assert report["bad_frames"] == live_bad
+    final = read_recording(path).topic(ch.LINK_HEALTH)[-1].json()
+    assert final["bad_frames"] == live_bad
+    events = [m.json() for m in read_recording(path).topic(ch.EVENTS)]
+    assert sum(e["kind"] == "BadFrameSeen" for e in events) == report["bad_frames_seen"]
+
+
+# ---- crash safety ----------------------------------------------------------------------------
+
+
+def test_a_killed_mission_leaves_every_frame_up_to_100_ms_before_the_kill(tmp_path: Path):
+    path = tmp_path / "crash.mcap"
+    url = "mock:paper-1?seed=2&rtf=2"
+    proc = subprocess.Popen(
+        [*CLI, "run", "--port", url, "--headless", "--record", str(path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=ENV,
+        start_new_session=True,  # the mission and its mock: one group to kill
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (path.exists() and path.stat().st_size > 40_000):  # mission under way
+            assert time.monotonic() < deadline, "the mission never got going"
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.1)
+        time.sleep(0.5)
+        t_kill = time.monotonic()
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=10)
+        if proc.stderr:
+            proc.stderr.close()
+    recording = read_recording(path)
+    assert not recording.complete and recording.torn
+    rx = recording.topic(ch.RAW_RX)
+    assert len(rx) > 20
+    last_s = recording.host_time_s(rx[-1])
+    print(f"last recorded read {1000 * (t_kill - last_s):.1f} ms before the kill")
+    assert t_kill - 0.1 <= last_s <= t_kill, f"last frame {t_kill - last_s:.3f} s before the kill"
+    decoder = Decoder()
+    frames = [item for item in decoder.feed(recording.rx_bytes()) if isinstance(item, Frame)]
+    assert len(frames) > 100
+    assert decoder.stats.seq_gaps == 0 and decoder.stats.bad_total <= 1  # at most a torn tail
+    # the unfinished file still replays through the driver
+    report = replay_session(path)
+    assert report["frames"] >= len(frames) - 1 and not report["complete"]
+
+
+def test_the_reader_keeps_everything_before_a_cut(tmp_path: Path) -> None:
+    path = tmp_path / "whole.mcap"
+    recorder = Recorder(path, flush_period_s=3600)  # flushed by hand below
+    frames = [encode(Heartbeat(i, 0, i, 0), i & 0xFF) for i in range(300)]
+    for i, frame in enumerate(frames):
+        recorder.on_event(RawBytes(100.0 + i * 0.01, "rx", frame))
+        if i % 25 == 24:
+            recorder.flush()  # one chunk per 25 frames
+    recorder.close()
+    data = path.read_bytes()
+    whole = [m.data for m in read_recording(path).topic(ch.RAW_RX)]
+    assert whole == frames
+    for cut in (len(data) // 3, len(data) // 2, len(data) - 200, len(data) - 1):
+        torn = tmp_path / f"cut{cut}.mcap"
+        torn.write_bytes(data[:cut])
+        recording = read_recording(torn)
+        kept = [m.data for m in recording.topic(ch.RAW_RX)]
+        if cut < len(data) // 2 + 1:
+            assert not recording.complete and recording.torn
+        assert kept == frames[: len(kept)]
+        assert len(kept) % 25 == 0  # whole chunks only
+    with pytest.raises(ConfigError, match="not an MCAP recording"):
+        (tmp_path / "junk.mcap").write_bytes(b"not mcap at all")
+        read_recording(tmp_path / "junk.mcap")
+
+
+# ---- pacing ----------------------------------------------------------------------------------
+
+
+def test_speed_keeps_recorded_timing_within_one_percent(tmp_path: Path) -> None:
+    path = tmp_path / "paced.mcap"
+    recorder = Recorder(path, flush_period_s=3600)
+    times = [50.0 + 0.02 * i + (0.013 if i % 7 == 0 else 0.0) for i in range(200)]  # ~4 s
+    for i, t in enumerate(times):
+        recorder.on_event(RawBytes(t, "rx", encode(Heartbeat(i, 0, i, 0), i & 0xFF)))
+    recorder.close()
+    endpoint = ReplayEndpoint(path, speed=2.0)
+    transport = endpoint.connect()
+    released: list[tuple[float, float]] = []
+    while not endpoint.finished.is_set():
+        if transport.read():
+            released.append((time.monotonic(), endpoint.clock()))
+    assert [rec for _, rec in released] == pytest.approx(times, abs=1e-6)
+    real0, rec0 = released[0]
+    span_real = released[-1][0] - real0
+    span_rec = (released[-1][1] - rec0) / 2.0
+    assert abs(span_real - span_rec) <= 0.01 * span_rec
+    # absolute deadlines: no chunk early, and lateness does not add up
+    lateness = [(real - real0) - (rec - rec0) / 2.0 for real, rec in released]
+    assert min(lateness) >= -1e-3
+    assert float(np.median(lateness)) < 0.005
+
+
+def test_replay_url_and_speed_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="positive number or 'max'"):
+        parse_speed("fast")
+    with pytest.raises(ConfigError, match="cannot read the recording"):
+        open_endpoint(f"replay:{tmp_path}/missing.mcap")
+    with pytest.raises(ConfigError, match="unknown replay option 'rate'"):
+        open_endpoint(f"replay:{tmp_path}/x.mcap?rate=2")
+
+
+# ---- dani-hil replay --info ------------------------------------------------------------------
+
+
+def test_replay_info_prints_header_channels_and_counts(
+    noisy_recording: tuple[Path, dict[str, int]],
+) -> None:
+    path, _ = noisy_recording
+    result = _cli("replay", "--info", str(path), timeout=60)
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    counts = read_recording(path).counts()
+    assert "state: complete" in out and "[dani-hil]" in out and "[device]" in out
+    assert "protocol_version: 1" in out and "schema_hash: 0x" in out and "tool_version:" in out
+    for topic in (ch.RAW_RX, ch.RAW_TX, ch.SONAR, ch.ENCODERS):
+        assert f"{topic} (" in out and f": {counts[topic]} messages" in out
+    bad = _cli("replay", "--info", str(tmp_path_file(path)), timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "error:" in bad.stderr
+
+
+def tmp_path_file(path: Path) -> Path:
+    junk = path.with_name("junk.mcap")
+    junk.write_bytes(b"\x89MCAP0\r\n garbage")
+    return junk
+
+
+def test_recorded_channels_are_json_with_schemas(noisy_recording: tuple[Path, dict[str, int]]):
+    path, _ = noisy_recording
+    recording = read_recording(path)
+    assert recording.channels[ch.RAW_RX] == ch.RAW_ENCODING
+    for topic in (ch.SONAR, ch.ENCODERS, ch.STATUS, ch.COMMANDS, ch.LINK_HEALTH):
+        assert recording.channels[topic] == "json"
+        message = recording.topic(topic)[0].json()
+        assert set(ch.SCHEMAS[topic]["required"]) <= set(message)
+    names = {m.json()["name"] for m in recording.topic(ch.COMMANDS)}
+    assert {"HELLO", "TIME_SYNC_REQUEST"} <= names
