@@ -12,6 +12,7 @@ fuses the same readings with the same poses, and the log-odds grid comes out bit
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -78,18 +79,12 @@ class MissionReplay:
         from dani_hil.mission import Mission, MissionSettings
 
         s = plan.settings
+        names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
         start = s["start_pose"]
         settings = MissionSettings(
             goal_xy_m=(s["goal_xy_m"][0], s["goal_xy_m"][1]),
             start_pose=Pose2D(start[0], start[1], start[2]),
-            resolution_m=s["resolution_m"],
-            map_margin_m=s["map_margin_m"],
-            control_period_s=s["control_period_s"],
-            sweep_min_rad=s["sweep_min_rad"],
-            sweep_max_rad=s["sweep_max_rad"],
-            sweep_step_rad=s["sweep_step_rad"],
-            outside_window=s["outside_window"],
-            outside_window_weight=s["outside_window_weight"],
+            **{k: v for k, v in s.items() if k in names},
         )
         self.plan = plan
         self.mission = Mission(url, settings)
