@@ -20,7 +20,7 @@ def build_parser() -> OneLineParser:
         "--port",
         required=True,
         metavar="URL",
-        help="device path, serial://PATH?baud=N, socket://..., mock:SCENE?seed=N",
+        help="device path, serial://PATH?baud=N, socket://..., mock:SCENE?seed=N, replay:FILE.mcap",
     )
     parser.add_argument("--config", metavar="TOML", help="robot configuration overriding HELLO_ACK")
     parser.add_argument(
@@ -30,6 +30,7 @@ def build_parser() -> OneLineParser:
         help="where s saves the map files (default: out/monitor)",
     )
     parser.add_argument("--no-map", action="store_true", help="telemetry only, no live map")
+    parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the session")
     parser.add_argument(
         "--connect-timeout",
         type=float,
@@ -54,7 +55,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, filename=None)
     try:
         file_config = load_robot_config(args.config) if args.config else None
-        robot = open_robot(args.port, geometry=file_config, connect_timeout_s=args.connect_timeout)
+        recorder = None
+        if args.record is not None:
+            from dani_hil.recording.recorder import recorder_for_cli
+
+            recorder = recorder_for_cli(args.record, None, args.port, prog)
+        opener = open_robot if recorder is None else recorder.open_robot
+        robot = opener(args.port, geometry=file_config, connect_timeout_s=args.connect_timeout)
     except DaniHilError as exc:
         return fail(prog, str(exc), 1)
     try:
@@ -74,4 +81,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(prog, str(exc), 1)
     finally:
         robot.close()  # stops a spawned mock; the controller already stopped the motors
+        if recorder is not None:
+            recorder.close()
     return int(code or 0)

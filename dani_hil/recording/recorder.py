@@ -132,9 +132,9 @@ class Recorder:
         self._robot = robot
         self._unsubscribe = robot.subscribe(self.on_event, RECORDED_EVENTS)
 
-    def open_robot(self, url: str, connect_timeout_s: float = 5.0) -> Robot:
+    def open_robot(self, url: str, connect_timeout_s: float = 5.0, **options: Any) -> Robot:
         """``open_robot(url)`` with this recorder subscribed before the handshake."""
-        return open_recorded_robot(url, self, connect_timeout_s=connect_timeout_s)
+        return open_recorded_robot(url, self, connect_timeout_s=connect_timeout_s, **options)
 
     # ---- what the mission calls -----------------------------------------------------------
 
