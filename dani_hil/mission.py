@@ -389,7 +389,7 @@ class Mission:
         self._sweep_after_us = 0
         self._failsafe_seen = False
         self._next_map_record_s = 0.0
-        self._last_encoder_us: int | None = None
+        self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self._footprint: set[tuple[int, int]] = set()  # lattice cells (x // res, y // res)
 
     # -- thread-safe controls ----------------------------------------------------------------
@@ -465,6 +465,8 @@ class Mission:
                 self._state = MissionState.STOPPING
                 if robot is not None:
                     motors_stopped = self._stop_motors(robot)
+                if events is not None:
+                    self._handle_queued_telemetry(events)
         except KeyboardInterrupt as exc:  # a second Ctrl-C while stopping: stop again
             if robot is not None:
                 motors_stopped = self._stop_motors(robot)
@@ -481,12 +483,26 @@ class Mission:
             self.recorder.record_settings(
                 "mission_end",
                 {"exit_reason": reason.value, "detail": detail,
-                 "last_encoder_us": self._last_encoder_us},
+                 "last_handled_us": self._last_handled_us},
             )  # fmt: skip
         self._publish(reason.value)
         if interrupted is not None:
             raise interrupted
         return result
+
+    def _handle_queued_telemetry(self, events: queue.Queue[object]) -> None:
+        """After the loop: the readings already queued go into the trajectory (no fusing), so
+        the last rows also have their true pose; a replay stops at the same samples."""
+        kinds = (EncoderReading, SonarReading, TruthPoseReport)
+        if self._filter is None:
+            return
+        for _ in range(100_000):
+            try:
+                event = events.get_nowait()
+            except queue.Empty:
+                return
+            if isinstance(event, kinds):
+                self._handle(self.robot, event)  # type: ignore[arg-type]
 
     def _stop_motors(self, robot: Robot) -> bool:
         """Zero the wheels and STOP (acknowledged); heartbeat off. True when STOP was ACKed."""
@@ -618,17 +634,19 @@ class Mission:
             assert self._filter is not None
             pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
             self._t_now_s = max(self._t_now_s, t)
-            self._last_encoder_us = event.device_time_us
+            self._last_handled_us["encoders"] = event.device_time_us
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
         elif isinstance(event, SonarReading):
             if self._t0_us is None:
                 return  # no time base yet: readings before the first encoder sample
             self._readings += 1
+            self._last_handled_us["sonar"] = event.device_time_us
             self._pending_sonar.append(event)
         elif isinstance(event, TruthPoseReport):
             if self._t0_us is None:
                 return
             t = self._device_s(event.device_time_us)
+            self._last_handled_us["truth"] = event.device_time_us
             self._truth.append(TrajectoryRow(t, event.x_m, event.y_m, event.yaw_rad))
         elif isinstance(event, StatusReport):
             self._on_status(robot, event)

@@ -101,8 +101,8 @@ def test_replayed_readings_equal_the_recorded_ones(noisy_recording: tuple[Path, 
     assert [(r.device_time_us, r.range_m, r.seq) for r in got] == [
         (d["device_time_us"], d["range_m"], d["seq"]) for d in recorded
     ]
-    # Host times come from the same (recorded) time sync: equal to well under a microsecond.
-    assert max(abs(r.t_s - d["t_s"]) for r, d in zip(got, recorded, strict=True)) < 2e-6
+    # Host times come from the same (recorded) time sync: equal to to the nanosecond stamps.
+    assert max(abs(r.t_s - d["t_s"]) for r, d in zip(got, recorded, strict=True)) < 1e-7
 
 
 def test_corrupt_frames_replay_with_the_same_bad_frame_counts(

@@ -483,7 +483,8 @@ class Robot:
 
     def _flush(self) -> None:
         """Write what the Link queued (caller holds the lock)."""
-        data = self.link.data_to_send(self.clock())
+        now = self.clock()
+        data = self.link.data_to_send(now)
         if not data or self._transport is None:
             return
         try:
@@ -492,8 +493,8 @@ class Robot:
             # The reader sees the same failure on its next read and reconnects.
             log.debug("write failed: %s", exc)
             return
-        if self._raw_wanted:
-            self._emit(RawBytes(self.clock(), "tx", data))
+        if self._raw_wanted:  # stamped like the time-sync requests in it (replay needs t1)
+            self._emit(RawBytes(now, "tx", data))
 
     # ---- I/O: the reader owns the connection ----------------------------------------------
 

@@ -39,6 +39,7 @@ from dani_hil.transport.replay import ReplayEndpoint
 log = logging.getLogger(__name__)
 
 TELEMETRY = (EncoderReading, SonarReading, TruthPoseReport)
+_KIND = {EncoderReading: "encoders", SonarReading: "sonar", TruthPoseReport: "truth"}
 
 
 @dataclass
@@ -93,18 +94,21 @@ class MissionReplay:
         self._swept = plan.sweep_last_us is None  # nothing to sweep-fuse if it never finished
         self._sweep: list[SonarReading] = []
         self._next_step = 0
-        self._ended = False
         self.steps_done = 0
 
     def feed(self, event: Any) -> None:
         plan = self.plan
-        if self._ended or plan.t0_us is None:
+        if plan.t0_us is None:
             return
         if not self._started:
             # the live mission's queue began with the encoder sample that set its time base
             if not (isinstance(event, EncoderReading) and event.device_time_us == plan.t0_us):
                 return
             self._started = True
+        kind = _KIND[type(event)]
+        last = plan.end.get("last_handled_us", {}).get(kind)
+        if last is not None and event.device_time_us > last:
+            return  # the live mission had stopped before this reading
         self.mission.handle_telemetry(event)
         if isinstance(event, SonarReading) and not self._swept:
             assert plan.sweep_first_us is not None and plan.sweep_last_us is not None
@@ -119,8 +123,6 @@ class MissionReplay:
                 self._next_step += 1
                 self.steps_done += 1
                 self.mission.integrate_covered()
-            if plan.end.get("last_encoder_us") == event.device_time_us:
-                self._ended = True
 
 
 def replay_session(

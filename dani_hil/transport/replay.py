@@ -12,10 +12,10 @@ Two things make the driver work on old bytes, both handed to the Robot through t
 - the Robot's clock is the *recorded* clock: it reads the host receive time of the chunk last
   returned. So every time the Link sees (arrival, time-sync t4, silence checks) is what it saw
   when the session was recorded, at any replay speed, and readings get the same host times;
-- a :class:`ReplayLink`: the recorded TIME_SYNC_RESPONSEs answer requests stamped by the
-  recording's host (low 32 bits of its clock in microseconds), never by this one, so the
-  replay link takes each answer as an exchange whose t1 is those 32 bits placed just before
-  now; and it refuses every command (``ReplayReadOnly``): there is no robot to obey.
+- a :class:`ReplayLink`: the recorded TIME_SYNC_RESPONSEs answer requests the recording's
+  host wrote, never this one's, so the replay link takes each answer as an exchange whose t1
+  is the recorded write time of the request it names (the /raw/tx frames); and it refuses
+  every command (``ReplayReadOnly``): there is no robot to obey.
 """
 
 from __future__ import annotations
@@ -30,8 +30,9 @@ from urllib.parse import parse_qs
 
 from dani_hil.errors import ConfigError, ConnectionError_, ReplayReadOnly
 from dani_hil.protocol.base import Message
+from dani_hil.protocol.framing import Decoder, Frame
 from dani_hil.protocol.link import Link, LinkEvent
-from dani_hil.protocol.messages import TimeSyncResponse
+from dani_hil.protocol.messages import TimeSyncRequest, TimeSyncResponse
 from dani_hil.recording import channels as ch
 from dani_hil.recording.reader import read_recording
 
@@ -53,11 +54,18 @@ def parse_speed(text: str) -> float:
 
 
 class ReplayLink(Link):
-    """A Link for recorded bytes: accepts the recorded time-sync answers, sends no command."""
+    """A Link for recorded bytes: accepts the recorded time-sync answers, sends no command.
 
-    def __init__(self, path: str = "", **kwargs: Any) -> None:
+    ``sent_syncs`` maps a request's t1 stamp (low 32 bits, microseconds) to the recorded host
+    times it was written at (the recorded TIME_SYNC_REQUEST frames): each answer gets its exact
+    t1 back. Without them t1 is the 32 bits placed just before now (1 us resolution)."""
+
+    def __init__(
+        self, path: str = "", sent_syncs: Mapping[int, list[float]] | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(**kwargs)
         self.path = path
+        self.sent_syncs = sent_syncs or {}
 
     def send(self, message: Message, now: float) -> int | None:
         raise ReplayReadOnly(
@@ -68,9 +76,12 @@ class ReplayLink(Link):
     def _on_sync(self, msg: TimeSyncResponse, now: float, events: list[LinkEvent]) -> None:
         if self.hello_ack is None:
             return
-        # The request left the recording host at most one 32-bit wrap (71 min) before now.
-        now_us = round(now * 1e6)
-        t1 = now - ((now_us - msg.t1_host_us) & U32) / 1e6
+        sent = [t for t in self.sent_syncs.get(msg.t1_host_us, ()) if t <= now]
+        if sent:
+            t1 = sent[-1]
+        else:  # the request left at most one 32-bit wrap (71 min) before now
+            now_us = round(now * 1e6)
+            t1 = now - ((now_us - msg.t1_host_us) & U32) / 1e6
         self._sync_pending[msg.t1_host_us] = t1
         super()._on_sync(msg, now, events)
 
@@ -81,11 +92,19 @@ class ReplayEndpoint:
     def __init__(self, path: str | Path, *, speed: float = 1.0) -> None:
         self.path = Path(path)
         self.speed = speed
-        recording = read_recording(self.path, topics={ch.RAW_RX})
+        recording = read_recording(self.path, topics={ch.RAW_RX, ch.RAW_TX})
         self.recording = recording
         self.chunks: list[tuple[float, bytes]] = [
-            (recording.host_time_s(m), m.data) for m in recording.messages
+            (recording.host_time_s(m), m.data) for m in recording.messages if m.topic == ch.RAW_RX
         ]
+        self.sent_syncs: dict[int, list[float]] = {}
+        decoder = Decoder()
+        for m in recording.messages:
+            if m.topic == ch.RAW_TX:
+                for item in decoder.feed(m.data):
+                    if isinstance(item, Frame) and isinstance(item.message, TimeSyncRequest):
+                        times = self.sent_syncs.setdefault(item.message.t1_host_us, [])
+                        times.append(recording.host_time_s(m))
         if not self.chunks:
             raise ConfigError(f"{self.path}: the recording has no received bytes to replay")
         self._now = self.chunks[0][0]
@@ -105,7 +124,8 @@ class ReplayEndpoint:
         return self._now
 
     def robot_overrides(self) -> dict[str, Any]:
-        return {"clock": self.clock, "link": ReplayLink(str(self.path)), "reconnect": False}
+        link = ReplayLink(str(self.path), self.sent_syncs)
+        return {"clock": self.clock, "link": link, "reconnect": False}
 
     def connect(self) -> ReplayTransport:
         if self._connected:
