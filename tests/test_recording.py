@@ -257,3 +257,43 @@ def test_recorded_channels_are_json_with_schemas(noisy_recording: tuple[Path, di
         assert set(ch.SCHEMAS[topic]["required"]) <= set(message)
     names = {m.json()["name"] for m in recording.topic(ch.COMMANDS)}
     assert {"HELLO", "TIME_SYNC_REQUEST"} <= names
+
+
+# ---- the monitor shows a recording like a live session ---------------------------------------
+
+
+async def test_the_monitor_shows_a_replay_and_refuses_commands(
+    noisy_recording: tuple[Path, dict[str, int]], tmp_path: Path
+) -> None:
+    from dani_hil.driver import open_robot
+    from dani_hil.tui.app import create_app
+    from dani_hil.tui.model import LinkState
+    from dani_hil.tui.monitor import MonitorController
+
+    path, _ = noisy_recording
+    robot = open_robot(f"replay:{path}?speed=1", connect_timeout_s=10)
+    try:
+        controller = MonitorController(robot, out_dir=tmp_path, port_label=f"replay:{path}")
+        app = create_app(controller)
+        async with app.run_test(size=(140, 42)) as pilot:
+            deadline = time.monotonic() + 10
+            while not (app.model.device.have_status and app.model.map is not None):
+                assert time.monotonic() < deadline, "no telemetry on screen"
+                await pilot.pause(0.05)
+            assert app.model.link.state is LinkState.CONNECTED
+            await pilot.press("a")
+            deadline = time.monotonic() + 5
+            while "there is no robot to command" not in _log(app):
+                assert time.monotonic() < deadline, _log(app)
+                await pilot.pause(0.05)
+            await pilot.press("q")
+            while app.return_code is None:
+                assert time.monotonic() < deadline + 5
+                await pilot.pause(0.05)
+        assert app.return_code == 0
+    finally:
+        robot.close()
+
+
+def _log(app) -> str:  # type: ignore[no-untyped-def]
+    return "\n".join(line.text for line in app.log_lines)

@@ -138,7 +138,7 @@ def replay_session(
             f"{path}: no mission in this recording (recorded by run?): no map to build"
         )
     url = recording.header.get("url", "")
-    endpoint = ReplayEndpoint(path, speed=speed)
+    endpoint = ReplayEndpoint(path, speed=speed, recording=recording)
     robot = robot_for_endpoint(endpoint)
     events: queue.Queue[Any] = robot.events((*TELEMETRY, BadFrameSeen), maxsize=0)
     endpoint.hold = lambda: events.qsize() > 5000

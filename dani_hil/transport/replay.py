@@ -34,7 +34,7 @@ from dani_hil.protocol.framing import Decoder, Frame
 from dani_hil.protocol.link import Link, LinkEvent
 from dani_hil.protocol.messages import TimeSyncRequest, TimeSyncResponse
 from dani_hil.recording import channels as ch
-from dani_hil.recording.reader import read_recording
+from dani_hil.recording.reader import Recording, read_recording
 
 U32 = 0xFFFFFFFF
 READ_TIMEOUT_S = 0.05  # a read returns b"" at the latest after this (so close() is prompt)
@@ -89,10 +89,13 @@ class ReplayLink(Link):
 class ReplayEndpoint:
     """The recording's received bytes, paced; ``clock()`` is the recorded host clock."""
 
-    def __init__(self, path: str | Path, *, speed: float = 1.0) -> None:
+    def __init__(
+        self, path: str | Path, *, speed: float = 1.0, recording: Recording | None = None
+    ) -> None:
         self.path = Path(path)
         self.speed = speed
-        recording = read_recording(self.path, topics={ch.RAW_RX, ch.RAW_TX})
+        if recording is None:  # (a caller that read the whole file already passes it)
+            recording = read_recording(self.path, topics={ch.RAW_RX, ch.RAW_TX})
         self.recording = recording
         self.chunks: list[tuple[float, bytes]] = [
             (recording.host_time_s(m), m.data) for m in recording.messages if m.topic == ch.RAW_RX
