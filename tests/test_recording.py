@@ -78,8 +78,12 @@ def test_run_then_replay_gives_a_bit_identical_map(tmp_path: Path) -> None:
     assert np.array_equal(live["log_odds"], again["log_odds"])
     assert np.abs(live["log_odds"]).max() > 0  # a map, not an empty grid
     assert (run_dir / "trajectory.csv").read_bytes() == (replay_dir / "trajectory.csv").read_bytes()
-    for name in ("map.png", "map.pgm", "map.yaml", "summary.json"):
+    for name in ("map.png", "map.pgm", "map.yaml"):
         assert (replay_dir / name).exists()
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (run_dir, replay_dir)]
+    for summary in summaries:
+        del summary["wall_time_s"]
+    assert summaries[0] == summaries[1]
 
 
 def test_replayed_readings_equal_the_recorded_ones(noisy_recording: tuple[Path, dict[str, int]]):
