@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("dani_hil.cli.run", "run a mission: static sweep map, then map, plan, drive to a goal"),
     "replay": ("dani_hil.cli.replay", "replay a recorded session (MCAP): map, counts, --info"),
     "monitor": ("dani_hil.cli.monitor", "terminal UI: telemetry, live map, teleop, e-stop"),
+    "calibrate": ("dani_hil.cli.calibrate", "calibrate odometry (UMBmark) or the sonar (Fig. 5)"),
 }
 
 

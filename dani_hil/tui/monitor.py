@@ -54,7 +54,7 @@ from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
 from dani_hil.tui.telemetry import TelemetryState
 
 if TYPE_CHECKING:
-    from dani_hil.tui.live_map import LiveMap
+    from dani_hil.tui.live_map import LiveMap, MapThread
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,14 @@ class Odometry:
 
 
 class MonitorController:
-    """Controller for ``dani-hil monitor``: teleop, no autonomy."""
+    """Controller for ``dani-hil monitor``: teleop, no autonomy.
+
+    A mission controller can subclass it and keep the driver plumbing (events -> pose, map,
+    panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick`` (called
+    every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
+    ``self.state.goal_xy_m`` and ``self.state.set_mission(state=..., exit_reason=...)``) and
+    ``on_mission_intent`` (GoPause, SetGoal).
+    """
 
     def __init__(
         self,
@@ -127,8 +134,10 @@ class MonitorController:
         out_dir: Path | None = None,
         port_label: str = "",
         publish_hz: float = 10.0,
+        mode: str = "monitor",
     ) -> None:
         self.robot = robot
+        self.mode = mode
         self.config = config if config is not None else config_for(robot)
         note = ""
         if live_map is True:
@@ -137,21 +146,27 @@ class MonitorController:
             self.live_map, note = None, "mapping off: telemetry only"
         else:
             self.live_map = live_map
+        self.mapper: MapThread | None = None
+        if self.live_map is not None:
+            from dani_hil.tui.live_map import MapThread
+
+            self.mapper = MapThread(self.live_map, period_s=1.0 / publish_hz)
         self.out_dir = out_dir or Path("out/monitor")
         self.port_label = port_label
         self.publish_period_s = 1.0 / publish_hz
         self.queue = IntentQueue()
         mount = self.config.sonar_mount
         self.state = TelemetryState(
-            mode="monitor",
+            mode=mode,
             sonar_offset_xy_m=(mount.sonar_offset_x_m, mount.sonar_offset_y_m),
             sonar_yaw_offset_rad=mount.sonar_yaw_offset_rad,
         )
-        self.state.set_mission(state="teleop", note=note)
+        self.state.set_mission(state="teleop" if mode == "monitor" else "idle", note=note)
         self.odometry = Odometry(self.config)
         self._t0 = time.monotonic()
         self._drive_until = 0.0
         self._driving = False
+        self._estop_owed = False
         self._sink: Sink | None = None
         self._last_log: tuple[str, float] = ("", 0.0)
         self.commands_sent: collections.deque[tuple[float, float]] = collections.deque(maxlen=500)
@@ -190,6 +205,7 @@ class MonitorController:
                 if self._driving and now >= self._drive_until:
                     self._set_wheels(0.0, 0.0)
                     self._driving = False
+                self._tick_safely(now)
                 if now >= next_publish:
                     self._publish()
                     next_publish = now + self.publish_period_s
@@ -197,9 +213,13 @@ class MonitorController:
     @contextlib.contextmanager
     def _controlling(self) -> Iterator[None]:
         try:
+            if self.mapper is not None:
+                self.mapper.start()
             self.robot.set_heartbeat(True)
             yield
         finally:
+            if self.mapper is not None:
+                self.mapper.stop()
             self.robot.set_heartbeat(False)
             try:
                 self.robot.set_wheel_speeds(0.0, 0.0)
@@ -218,10 +238,13 @@ class MonitorController:
             if isinstance(intent, EStop):
                 self.state.request_estop()
                 self._driving = False
+                self._estop_owed = True  # until the device acknowledged it (see Connected)
                 self.robot.estop()
+                self._estop_owed = False
                 self.state.set_commands(0.0, 0.0)
                 self._log("warning", "E-STOP sent (latched until a = arm)")
             elif isinstance(intent, Arm):
+                self._estop_owed = False
                 self.state.clear_estop_request()
                 self.robot.arm()
                 self._log("info", "armed")
@@ -233,14 +256,29 @@ class MonitorController:
                 self.robot.stop()
             elif isinstance(intent, SaveMap):
                 self._save()
-            elif isinstance(intent, SetGoal):
-                self.state.goal_xy_m = (intent.x_m, intent.y_m)
-            elif isinstance(intent, GoPause):
-                self._log("info", "no autonomy in monitor mode (use dani-hil run)")
+            elif isinstance(intent, GoPause | SetGoal):
+                self.on_mission_intent(intent)
         except DaniHilError as exc:
             self._log("error", f"{type(intent).__name__}: {exc}")
         except OSError as exc:
             self._log("error", f"{type(intent).__name__}: {exc}")
+
+    # -- hooks for a mission subclass ---------------------------------------------------------
+
+    def tick(self, now_s: float) -> None:
+        """Called every loop (host monotonic time); the monitor has nothing to do."""
+
+    def on_mission_intent(self, intent: GoPause | SetGoal) -> None:
+        if isinstance(intent, SetGoal):
+            self.state.goal_xy_m = (intent.x_m, intent.y_m)
+        else:
+            self._log("info", "no autonomy in monitor mode (use dani-hil run)")
+
+    def _tick_safely(self, now_s: float) -> None:
+        try:
+            self.tick(now_s)
+        except DaniHilError as exc:
+            self._log("error", f"tick: {exc}")
 
     def _drive(self, intent: Drive) -> None:
         geometry = self.robot.geometry
@@ -264,12 +302,15 @@ class MonitorController:
             self.state.set_commands(left_rad_s, right_rad_s)
 
     def _save(self) -> None:
-        if self.live_map is None:
+        if self.mapper is None:
             self._log("warning", "no map to save (mapping is off)")
             return
         trajectory = self.state.overlays().trajectory_xy_m
-        files = self.live_map.save(self.out_dir, trajectory if len(trajectory) else None)
-        self._log("info", "saved " + ", ".join(str(f) for f in files))
+        self.mapper.request_save(
+            self.out_dir,
+            trajectory if len(trajectory) else None,
+            lambda text: self._log("info", text),
+        )
 
     # -- events -------------------------------------------------------------------------------
 
@@ -285,13 +326,13 @@ class MonitorController:
         if isinstance(event, EncoderReading):
             pose = self.odometry.update(event.left_ticks, event.right_ticks)
             self.state.set_pose(self._pose_view(pose))
-            if self.live_map is not None:
-                self.live_map.add_pose(event.t_s, pose.x_m, pose.y_m, pose.yaw_rad)
+            if self.mapper is not None:
+                self.mapper.add_pose(event.t_s, pose.x_m, pose.y_m, pose.yaw_rad)
         elif isinstance(event, SonarReading):
             echo = event.status == SonarStatus.OK
             self.state.on_sonar(event.angle_rad, event.range_m, echo=echo)
-            if self.live_map is not None:
-                self.live_map.add_sonar(event.t_s, event.angle_rad, event.range_m, not echo)
+            if self.mapper is not None:
+                self.mapper.add_sonar(event.t_s, event.angle_rad, event.range_m, not echo)
         elif isinstance(event, StatusReport):
             self.state.on_status(event.battery_v, int(event.flags))
         elif isinstance(event, DeviceLog):
@@ -303,6 +344,8 @@ class MonitorController:
                 self.odometry.reset_reference()
             again = "re" if event.reconnect else ""
             self._log("info", f"{again}linked to {event.info.device_name}")
+            if self._estop_owed:  # pressed while the link was down: deliver it now
+                self._handle(EStop())
         elif isinstance(event, Disconnected):
             self._driving = False
             self._log("error", f"link lost: {event.reason}")
@@ -350,9 +393,8 @@ class MonitorController:
             self.state.set_link(self.link_view())
         except DaniHilError as exc:  # health() is local bookkeeping, but be safe
             log.debug("health: %s", exc)
-        if self.live_map is not None:
-            self.live_map.flush()
-            self.state.set_map(self.live_map.view())
+        if self.mapper is not None and (view := self.mapper.view()) is not None:
+            self.state.set_map(view)
         self._sink.publish(self.state.snapshot())
 
     def _log(self, level: str, text: str) -> None:
