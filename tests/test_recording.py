@@ -301,3 +301,14 @@ async def test_the_monitor_shows_a_replay_and_refuses_commands(
 
 def _log(app) -> str:  # type: ignore[no-untyped-def]
     return "\n".join(line.text for line in app.log_lines)
+
+
+def test_a_recording_without_the_handshake_is_refused_at_once(tmp_path: Path) -> None:
+    path = tmp_path / "late.mcap"
+    with Recorder(path) as recorder:  # telemetry only: recorded after the link came up
+        for i in range(50):
+            recorder.on_event(RawBytes(10.0 + 0.02 * i, "rx", encode(Heartbeat(i, 0, i, 0), i)))
+    began = time.monotonic()
+    result = _cli("replay", str(path), timeout=60)
+    assert result.returncode == 2 and "no HELLO_ACK in the recorded bytes" in result.stderr
+    assert time.monotonic() - began < 8  # no 10 s handshake wait

@@ -30,6 +30,8 @@ from dani_hil.driver import (
 )
 from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError
+from dani_hil.protocol import Decoder, Frame
+from dani_hil.protocol.messages import HelloAck
 from dani_hil.recording import channels as ch
 from dani_hil.recording.reader import Recording, read_recording
 from dani_hil.robot.config import RobotConfig
@@ -139,6 +141,10 @@ def replay_session(
         )
     url = recording.header.get("url", "")
     endpoint = ReplayEndpoint(path, speed=speed, recording=recording)
+    if not _has_handshake(endpoint):
+        raise ConfigError(
+            f"{path}: no HELLO_ACK in the recorded bytes: nothing the driver can link to"
+        )
     robot = robot_for_endpoint(endpoint)
     events: queue.Queue[Any] = robot.events((*TELEMETRY, BadFrameSeen), maxsize=0)
     endpoint.hold = lambda: events.qsize() > 5000
@@ -188,6 +194,17 @@ def replay_session(
         report["steps"] = replay.steps_done
         report["outputs"] = [str(p) for p in _write_outputs(replay, out, url, wall_start)]
     return report
+
+
+def _has_handshake(endpoint: ReplayEndpoint) -> bool:
+    """The recording holds the device's HELLO_ACK (it comes within the first reads)."""
+    decoder = Decoder()
+    for _, data in endpoint.chunks[:500]:
+        if any(
+            isinstance(i, Frame) and isinstance(i.message, HelloAck) for i in decoder.feed(data)
+        ):
+            return True
+    return False
 
 
 def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float) -> list[Path]:
