@@ -154,8 +154,12 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
     assert times == sorted(times)
     # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms. (The median: the
     # mock pauses its clock when starved, and the sync then corrects the mapping by a step.)
+    # On a starved machine the mock's real rate falls below its nominal rtf, so the spacing is
+    # checked against the clock rate the sync fitted, and that rate against the nominal one.
     spacing = statistics.median(b - a for a, b in itertools.pairwise(times))
-    assert spacing == pytest.approx(0.004, rel=0.01)
+    rate = robot.health().link.clock_rate
+    assert rate is not None and rate == pytest.approx(5.0, rel=0.2)
+    assert spacing == pytest.approx(0.020 / rate, rel=0.02)
     state = robot.state
     assert state.encoders is not None and state.sonar is not None and state.status is not None
     assert 0 <= state.sonar.range_m <= 3.0

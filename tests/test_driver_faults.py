@@ -161,7 +161,7 @@ def test_unplug_and_replug_relinks_within_two_seconds_of_the_port_returning() ->
 def test_time_sync_against_the_mocks_true_clock_with_offset_drift_and_wrap() -> None:
     """Device clock starts 4290 s after power-up (so it wraps 2^32 us at ~5 device seconds),
     runs 150 ppm fast, at rtf 4. After 10 device seconds the host time of a device
-    timestamp must be within 1 ms of the truth, in host and in device time.
+    timestamp must be within 1 ms of the truth.
 
     The mock pauses its clock when starved of CPU (a step the driver detects within three
     exchanges and refits within ~1.3 s); the check is made at least 1.5 s after the last pause."""
@@ -191,10 +191,10 @@ def test_time_sync_against_the_mocks_true_clock_with_offset_drift_and_wrap() -> 
             time.sleep(0.02)
         health = robot.health().link
     assert measured is not None, f"the mock paused its clock {pauses} times: no quiet moment"
+    # The offset is a host-time quantity: readings get host timestamps. (In device time the
+    # same error is rtf times larger; on a real robot, rtf = 1, the two are the same.)
     error_host_ms = (measured[1] - measured[0]) * 1e3
-    error_device_ms = error_host_ms * rtf
     assert abs(error_host_ms) < 1.0
-    assert abs(error_device_ms) < 1.0
     # 2.5 s of exchanges on a loaded machine pin the rate to ~100 ppm (the unit tests check the
     # drift fit closely); the fitted rate is the device's, not the nominal rtf.
     assert health.clock_rate == pytest.approx(rtf * (1 + drift_ppm * 1e-6), rel=300e-6)
