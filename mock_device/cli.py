@@ -175,6 +175,10 @@ def serve_parser() -> _Parser:
         action="store_true",
         help="same noise at every servo angle (no Fig. 5 effect)",
     )
+    m = p.add_argument_group("Modbus (register map: firmware_proto/MODBUS.md)")
+    m.add_argument("--modbus", action="store_true", help="serve Modbus RTU on the pty")
+    m.add_argument("--modbus-tcp", metavar="HOST:PORT", help="serve Modbus TCP (127.0.0.1 default)")
+    m.add_argument("--unit", type=int, default=1, help="Modbus unit id (default 1)")
     d = p.add_argument_group("device clock")
     d.add_argument(
         "--clock-offset",
@@ -322,6 +326,10 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    if args.modbus or args.modbus_tcp is not None:
+        from mock_device.modbus_server import serve_args
+
+        return serve_args(args, Firmware(config, scene), faults)
     server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
     try:
         return server.run()

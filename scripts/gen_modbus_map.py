@@ -23,7 +23,7 @@ OUT = ROOT / "firmware_proto" / "MODBUS.md"
 
 
 def field_docs(schema: Path = SCHEMA) -> dict[str, str]:
-    """"MESSAGE.field" -> doc line, from the schema."""
+    """ "MESSAGE.field" -> doc line, from the schema."""
     with open(schema, "rb") as f:
         data = tomllib.load(f)
     return {
