@@ -72,3 +72,21 @@ class LinkLost(ConnectionError_):
 
 class PoseUnavailable(LocalError, LookupError):
     """A pose was asked for a time the pose history does not cover."""
+
+
+class ModbusError(RemoteError):
+    """A Modbus request failed (the Modbus transport; see firmware_proto/MODBUS.md)."""
+
+
+class ModbusExceptionResponse(ModbusError):
+    """The device answered a Modbus request with an exception code."""
+
+    def __init__(self, code: int, name: str, request: str) -> None:
+        self.code = code
+        self.name = name
+        self.request = request
+        super().__init__(f"{request}: Modbus exception {code} ({name})")
+
+
+class ModbusTimeout(ModbusError, LinkTimeout):
+    """A Modbus request got no answer (wrong unit id, baud rate, port, or the device is off)."""

@@ -42,7 +42,8 @@ from dani_hil.protocol.messages import (
 )
 
 MAP_VERSION = 1  # bumped when a block moves; identity register 0
-RING_SLOTS = 16  # encoder and sonar rings: 16 x 80 ms = 1.28 s of sonar between two polls
+SONAR_SLOTS = 16  # 16 x 80 ms = 1.28 s of sonar readings between two polls
+ENCODER_SLOTS = 32  # 32 x 20 ms = 0.64 s of encoder samples between two polls
 MAX_READ = 125  # registers per read request (Modbus limit)
 
 Table = Literal["input", "holding"]
@@ -253,27 +254,27 @@ ENCODER_RING = _block(
     "ENCODER_RING",
     "input",
     200,
-    f"The last {RING_SLOTS} ENCODERS samples (50 Hz): record n (counting from 1) is in slot "
-    f"(n - 1) % {RING_SLOTS} with seq = n % 65536.",
+    f"The last {ENCODER_SLOTS} ENCODERS samples (50 Hz): record n (counting from 1) is in slot "
+    f"(n - 1) % {ENCODER_SLOTS} with seq = n % 65536.",
     Encoders,
     prefix=[SEQ],
-    slots=RING_SLOTS,
+    slots=ENCODER_SLOTS,
 )
 SONAR_RING = _block(
     "SONAR_RING",
     "input",
-    400,
-    f"The last {RING_SLOTS} sonar readings (one per sample period, 80 ms default): record n is "
-    f"in slot (n - 1) % {RING_SLOTS} with seq = n % 65536. Polling at 10-20 Hz loses none.",
+    500,
+    f"The last {SONAR_SLOTS} sonar readings (one per sample period, 80 ms default): record n is "
+    f"in slot (n - 1) % {SONAR_SLOTS} with seq = n % 65536. Polling at 10-20 Hz loses none.",
     Sonar,
     prefix=[SEQ],
-    slots=RING_SLOTS,
+    slots=SONAR_SLOTS,
 )
 
 MOTOR = _block(
     "MOTOR",
     "holding",
-    500,
+    1000,
     "Wheel speeds (MOTOR_CMD): a write to either or both registers commands both wheels "
     "(refused with exception 4 unless armed); feeds the failsafe timer.",
     MotorCmd,
@@ -281,18 +282,18 @@ MOTOR = _block(
 HOST_HEARTBEAT = _block(
     "HOST_HEARTBEAT",
     "holding",
-    502,
+    1002,
     "Any write is a host HEARTBEAT: it feeds the failsafe timer like MOTOR_CMD does. Write an "
     "incrementing counter (10 Hz while a controller runs).",
     prefix=[("counter", "u16", "", "free-running host counter")],
 )
-STOP = _block("STOP", "holding", 503, "Write 1: STOP (motors stop, not latched).", prefix=_ONE)
-ESTOP = _block("ESTOP", "holding", 504, "Write 1: ESTOP (latched until ARM).", prefix=_ONE)
-ARM = _block("ARM", "holding", 505, "Write 1: ARM (clears e-stop/failsafe).", prefix=_ONE)
+STOP = _block("STOP", "holding", 1003, "Write 1: STOP (motors stop, not latched).", prefix=_ONE)
+ESTOP = _block("ESTOP", "holding", 1004, "Write 1: ESTOP (latched until ARM).", prefix=_ONE)
+ARM = _block("ARM", "holding", 1005, "Write 1: ARM (clears e-stop/failsafe).", prefix=_ONE)
 SWEEP = _block(
     "SWEEP",
     "holding",
-    506,
+    1006,
     "Sweep configuration (SWEEP_CONFIG; also resumes sweeping): a write to any of the four "
     "applies all four; reads give the configuration in force.",
     SweepConfig,
@@ -300,14 +301,14 @@ SWEEP = _block(
 SERVO = _block(
     "SERVO",
     "holding",
-    510,
+    1010,
     "SERVO_SET: stop sweeping and hold the servo at this angle.",
     ServoSet,
 )
 PARAM = _block(
     "PARAM",
     "holding",
-    511,
+    1011,
     "Device parameters: write param_id alone to select one (PARAM_GET; exception 3 for an "
     "unknown id), then read value; write value (with or without param_id) to set it "
     "(PARAM_SET). Reads give the selected parameter's value in force.",
@@ -457,7 +458,7 @@ def render_markdown(field_docs: Mapping[str, str] | None = None) -> str:
         "- A read must cover only defined registers (a gap: exception 2, ILLEGAL DATA ADDRESS); "
         "at most 125 registers per read. Each request is served atomically: one read never mixes "
         "two updates.",
-        f"- Rings: record n (counting from 1) sits in slot (n - 1) % {RING_SLOTS} with "
+        "- Rings: record n (counting from 1) sits in slot (n - 1) % slots with "
         "`seq` = n % 65536; the matching `*_count` register in COUNTERS is the newest n. A "
         "reader keeps the last count it saw and reads the slots after it; a slot whose `seq` is "
         "not the one expected was overwritten (readings lost).",
@@ -534,7 +535,8 @@ __all__ = [
     "BLOCKS",
     "COMMAND_BLOCKS",
     "MAP_VERSION",
-    "RING_SLOTS",
+    "ENCODER_SLOTS",
+    "SONAR_SLOTS",
     "Block",
     "Register",
     "decode_record",

@@ -9,6 +9,8 @@ Schemes are looked up in ``REGISTRY`` (scheme -> "module:function", imported onl
     /dev/ttyUSB0, /dev/serial/by-id/..., a pty path   -> serial (device path)
     serial:///dev/ttyUSB0?baud=115200                  -> serial
     mock:paper-1?seed=3&rtf=20                         -> spawns the mock device on a pty
+    modbus-rtu:/dev/ttyUSB0?baud=N&unit=1, modbus-tcp://HOST:PORT?unit=1
+                                                       -> Modbus (register map MODBUS.md)
     anything else with "://" (socket://, rfc2217://,
     hwgrep://, spy://, loop://)                        -> pyserial's serial_for_url
 
@@ -66,6 +68,8 @@ Opener = Callable[[str, Mapping[str, Any]], Endpoint]
 REGISTRY: dict[str, str | Opener] = {
     "serial": "dani_hil.transport.serial_port:open_serial_endpoint",
     "mock": "dani_hil.transport.mock:open_mock_endpoint",
+    "modbus-rtu": "dani_hil.transport.modbus:open_modbus_endpoint",
+    "modbus-tcp": "dani_hil.transport.modbus:open_modbus_endpoint",
 }
 PYSERIAL_FALLBACK = "dani_hil.transport.serial_port:open_serial_endpoint"
 
