@@ -534,8 +534,8 @@ def render_markdown(field_docs: Mapping[str, str] | None = None) -> str:
 __all__ = [
     "BLOCKS",
     "COMMAND_BLOCKS",
-    "MAP_VERSION",
     "ENCODER_SLOTS",
+    "MAP_VERSION",
     "SONAR_SLOTS",
     "Block",
     "Register",

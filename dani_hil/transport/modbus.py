@@ -34,7 +34,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Coroutine, Mapping
+from collections.abc import Awaitable, Callable, Coroutine, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 from urllib.parse import parse_qsl, urlsplit
@@ -159,15 +159,20 @@ class Registers:
         self.target = target
         self.requests = 0
 
-    async def _call(self, what: str, request: Coroutine[Any, Any, Any]) -> Any:
+    async def _call(self, what: str, request: Callable[[], Awaitable[Any]]) -> Any:
         from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
 
         self.requests += 1
         try:
-            response = await request
+            response = await request()  # pymodbus raises "not connected" before awaiting
         except ConnectionException as exc:
             raise LinkLost(f"{self.target.description}: {what}: {exc}") from exc
         except ModbusIOException as exc:  # no (valid) answer in time
+            if not self.client.connected:
+                # pymodbus drops the connection after a timeout (to resynchronise): open it
+                # again; if that fails, the port is gone.
+                if not await self.client.connect():
+                    raise LinkLost(f"{self.target.description}: reopen failed") from exc
             raise ModbusTimeout(f"{self.target.description}: {what}: no answer ({exc})") from exc
         except ModbusException as exc:
             raise ModbusError(f"{self.target.description}: {what}: {exc}") from exc
@@ -180,24 +185,33 @@ class Registers:
     async def read_input(self, address: int, count: int) -> list[int]:
         r = await self._call(
             f"read IR {address}+{count}",
-            self.client.read_input_registers(address, count=count, device_id=self.target.unit),
+            lambda: self.client.read_input_registers(
+                address, count=count, device_id=self.target.unit
+            ),
         )
         return list(r.registers)
 
     async def read_holding(self, address: int, count: int) -> list[int]:
         r = await self._call(
             f"read HR {address}+{count}",
-            self.client.read_holding_registers(address, count=count, device_id=self.target.unit),
+            lambda: self.client.read_holding_registers(
+                address, count=count, device_id=self.target.unit
+            ),
         )
         return list(r.registers)
 
     async def write(self, address: int, words: list[int]) -> None:
         unit = self.target.unit
         if len(words) == 1:
-            call = self.client.write_register(address, words[0], device_id=unit)
+            await self._call(
+                f"write HR {address}",
+                lambda: self.client.write_register(address, words[0], device_id=unit),
+            )
         else:
-            call = self.client.write_registers(address, words, device_id=unit)
-        await self._call(f"write HR {address}+{len(words)}", call)
+            await self._call(
+                f"write HR {address}+{len(words)}",
+                lambda: self.client.write_registers(address, words, device_id=unit),
+            )
 
 
 class _Ring:
