@@ -88,7 +88,8 @@ def test_the_failsafe_applies_over_modbus(robot: Robot, events: Collector) -> No
 
     robot.arm()
     events.events.clear()
-    wait_for(lambda: status_with(StatusFlag.ARMED), 3, "ARMED in STATUS")  # not a stale one
+    wait_for(lambda: status_with(StatusFlag.ARMED), 3, "ARMED in STATUS")
+    events.events.clear()  # a STATUS from before ARM may still have FAILSAFE latched
     robot.set_wheel_speeds(1.0, 1.0)  # then silence: no heartbeat register writes
     status = wait_for(lambda: status_with(StatusFlag.FAILSAFE), 3, "FAILSAFE in STATUS")
     assert not status.flags & StatusFlag.ARMED
