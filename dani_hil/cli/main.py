@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
+    "run": ("dani_hil.cli.run", "run a mission: static sweep map, then map, plan, drive to a goal"),
 }
 
 
