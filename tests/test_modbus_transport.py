@@ -5,12 +5,15 @@ master (mbpoll) reading the identity registers."""
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -24,6 +27,7 @@ from dani_hil.transport.mock import MockEndpoint
 from dani_hil.transport.modbus import ModbusTransport, parse_modbus_url
 
 MOCK = "mock:paper-1?seed=1&rtf=5"
+CALIBRATED = Path(__file__).parent / "scenes" / "mock-true-geometry.toml"
 Collector = contract.Collector
 wait_for = contract.wait_for
 
@@ -204,3 +208,23 @@ def test_mbpoll_reads_the_documented_identity(kind: str) -> None:
         check_identity(regs, ints)
     finally:
         mock.close()
+
+
+def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Path) -> None:
+    mock = MockEndpoint("mock:paper-2?seed=1&rtf=10&modbus")
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "dani_hil.cli.main", "run",
+             "--port", f"modbus-rtu:{mock.link_path}", "--headless", "--out", str(tmp_path),
+             "--goal", "5.5,2.0", "--start-pose", "0.5,2.0,0",
+             "--config", str(CALIBRATED), "--max-time", "200"],
+            capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL, check=False,
+        )  # fmt: skip
+    finally:
+        mock.close()
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["reached_goal"] is True and summary["collisions"] == 0
+    # every sonar reading of the run arrived: 12.5 per device second through the ring
+    assert summary["readings"] >= 12 * float(summary["sim_time_s"])
+    assert (tmp_path / "map.pgm").exists() and (tmp_path / "trajectory.csv").exists()

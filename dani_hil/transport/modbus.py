@@ -168,11 +168,10 @@ class Registers:
         except ConnectionException as exc:
             raise LinkLost(f"{self.target.description}: {what}: {exc}") from exc
         except ModbusIOException as exc:  # no (valid) answer in time
-            if not self.client.connected:
-                # pymodbus drops the connection after a timeout (to resynchronise): open it
-                # again; if that fails, the port is gone.
-                if not await self.client.connect():
-                    raise LinkLost(f"{self.target.description}: reopen failed") from exc
+            # pymodbus drops the connection after a timeout (to resynchronise): open it again;
+            # if that fails, the port is gone.
+            if not self.client.connected and not await self.client.connect():
+                raise LinkLost(f"{self.target.description}: reopen failed") from exc
             raise ModbusTimeout(f"{self.target.description}: {what}: no answer ({exc})") from exc
         except ModbusException as exc:
             raise ModbusError(f"{self.target.description}: {what}: {exc}") from exc
