@@ -50,13 +50,14 @@ from dani_hil.protocol.messages import (
     TruthPose,
 )
 from mock_device.firmware import Firmware
+from mock_device.server import MAX_LATE_DEVICE_S  # the same clock-pause rule as the pty server
 
 log = logging.getLogger("mock_device.modbus")
 
-# Like the pty server: a late wake-up lets at most this much device time through, beyond it the
-# simulated clock pauses (the failsafe must not judge a starved process's host as late).
-MAX_LATE_DEVICE_S = 0.05
-TICK_MAX_S = 0.05  # the firmware runs at least this often (real seconds)
+# Every request runs the firmware up to its own time first (periodic tasks and the failsafe
+# fire at their exact simulated times inside Firmware._run_until), so between requests the
+# firmware only needs a coarse tick: nobody sees the registers meanwhile.
+TICK_S = 0.02
 
 Result = list[int] | int  # registers, or a Modbus exception code
 
@@ -263,18 +264,16 @@ class SimClock:
         self.wake_at = math.inf
         self.paused_s = 0.0
 
-    def now(self, *, planned: bool = False) -> float:
+    def now(self) -> float:
+        # ``wake_at`` is when the ticker planned to run again: anything running later than that
+        # (ticker or request) means the process was not scheduled.
         real = self._real()
         late = real - self.wake_at - MAX_LATE_DEVICE_S / self.rtf
         if late > 0:
             self.origin += late
             self.paused_s += late
-        if not planned:
-            self.wake_at = min(self.wake_at, real)  # woken by a request: not late
+            self.wake_at = real
         return (real - self.origin) * self.rtf
-
-    def real_of(self, sim_s: float) -> float:
-        return self.origin + sim_s / self.rtf
 
 
 def make_context(device: RegisterDevice, unit: int, clock: SimClock) -> Any:
@@ -322,13 +321,12 @@ def make_context(device: RegisterDevice, unit: int, clock: SimClock) -> Any:
 
 
 async def _tick(device: RegisterDevice, clock: SimClock) -> None:
-    """Run the firmware by itself between requests (its periodic tasks, the failsafe)."""
+    """Run the firmware between requests (so a master that stops polling does not leave a
+    long stretch of physics for its next request)."""
     while True:
-        sim = clock.now(planned=True)
-        device.advance(sim)
-        wake = min(clock.real_of(device.firmware.next_event_s()), time.monotonic() + TICK_MAX_S)
-        clock.wake_at = wake
-        await asyncio.sleep(max(0.0, wake - time.monotonic()))
+        device.advance(clock.now())
+        clock.wake_at = time.monotonic() + TICK_S
+        await asyncio.sleep(TICK_S)
 
 
 class PtyRelay:

@@ -10,7 +10,14 @@
 - rtt_socat_median_ms: the same round trip through socat (pty <-> TCP) and socket://, if socat
   is installed.
 
-Usage: scripts/bench_link.py [--commands N] [--sync-seconds S]
+- modbus_{rtu,tcp}_rtt_median_ms / _p99_ms: the same STOP -> ACK round trip through the Modbus
+  transport (one register write) to the mock's Modbus server (RTU on its pty, TCP on
+  127.0.0.1), at rtf 1.
+- sonar_rate_hz, modbus_{rtu,tcp}_sonar_rate_hz: sonar readings the driver delivered per device
+  second at rtf 10 for --sonar-seconds of real time (the mock takes one per 80 ms: 12.5 Hz),
+  with *_frames_lost from the link health.
+
+Usage: scripts/bench_link.py [--commands N] [--sync-seconds S] [--sonar-seconds S]
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from dani_hil.driver import Robot, open_robot
+from dani_hil.driver import Robot, SonarReading, open_robot
 from dani_hil.transport.mock import MockEndpoint
 
 PROBE = str(Path(__file__).with_name("mock_clock_probe.py"))
@@ -109,13 +116,54 @@ def socat_rtt(count: int) -> float | None:
         mock.close()
 
 
+def modbus_mock(kind: str, rtf: float) -> tuple[MockEndpoint, str]:
+    """A mock serving Modbus RTU on its pty or TCP on 127.0.0.1, and the URL that reaches it."""
+    if kind == "rtu":
+        mock = MockEndpoint(f"mock:paper-1?seed=1&rtf={rtf:g}&modbus")
+        return mock, f"modbus-rtu:{mock.link_path}"
+    mock = MockEndpoint(f"mock:paper-1?seed=1&rtf={rtf:g}&modbus_tcp=127.0.0.1:0")
+    return mock, f"modbus-tcp://{mock.port_path}"
+
+
+def sonar_rate(url: str, seconds: float) -> tuple[float, int]:
+    """Sonar readings delivered per device second, and frames lost, over ``seconds``."""
+    with open_robot(url) as robot:
+        readings: list[SonarReading] = []
+        robot.subscribe(readings.append, [SonarReading])
+        time.sleep(seconds)
+        lost = robot.health().link.frames_lost
+    span_s = (readings[-1].device_time_us - readings[0].device_time_us) / 1e6
+    return (len(readings) - 1) / span_s, lost
+
+
+def modbus_figures(kind: str, count: int, sonar_seconds: float) -> dict[str, float | int]:
+    mock, url = modbus_mock(kind, 1)
+    try:
+        with open_robot(url) as robot:
+            rtts = round_trips(robot, count)
+    finally:
+        mock.close()
+    mock, url = modbus_mock(kind, 10)
+    try:
+        rate, lost = sonar_rate(url, sonar_seconds)
+    finally:
+        mock.close()
+    return {
+        f"modbus_{kind}_rtt_median_ms": statistics.median(rtts) * 1e3,
+        f"modbus_{kind}_rtt_p99_ms": percentile(rtts, 0.99) * 1e3,
+        f"modbus_{kind}_sonar_rate_hz": rate,
+        f"modbus_{kind}_frames_lost": lost,
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--commands", type=int, default=2000, help="round trips to time")
     parser.add_argument("--sync-seconds", type=float, default=10.0, help="time-sync run length")
+    parser.add_argument("--sonar-seconds", type=float, default=3.0, help="sonar-rate run length")
     args = parser.parse_args()
-    if args.commands < 10 or args.sync_seconds < 1:
-        parser.error("--commands >= 10 and --sync-seconds >= 1 are needed")
+    if args.commands < 10 or args.sync_seconds < 1 or args.sonar_seconds < 1:
+        parser.error("--commands >= 10, --sync-seconds >= 1 and --sonar-seconds >= 1 are needed")
     with open_robot("mock:paper-1?seed=1&rtf=1") as robot:
         rtts = round_trips(robot, args.commands)
         retries = robot.health().link.retries
@@ -129,6 +177,11 @@ def main() -> int:
     result.update(sync_errors(args.sync_seconds))
     result["sync_seconds"] = args.sync_seconds
     result["rtt_socat_median_ms"] = socat_rtt(min(args.commands, 500))
+    result["sonar_rate_hz"], result["frames_lost"] = sonar_rate(
+        "mock:paper-1?seed=1&rtf=10", args.sonar_seconds
+    )
+    for kind in ("rtu", "tcp"):
+        result.update(modbus_figures(kind, min(args.commands, 1000), args.sonar_seconds))
     for key, value in result.items():
         if isinstance(value, float):
             result[key] = round(value, 4)

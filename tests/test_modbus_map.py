@@ -163,21 +163,21 @@ def test_failsafe_trips_without_heartbeat_writes_and_not_with_them() -> None:
 
 def test_rings_keep_every_record_in_order() -> None:
     d = Device()
-    d.run(1.0)  # 50 encoder samples (more than the ring), 12 sonar readings
+    d.run(1.5)  # 75 encoder samples (more than the ring holds), 18 sonar readings
     counts = d.read(mm.COUNTERS)
     n = int(counts["encoder_count"])
-    assert 48 <= n <= 52
+    assert 73 <= n <= 77
     ring = mm.ENCODER_RING
     words = d.dev.read(
         "input", ring.address, mm.MAX_READ // ring.record_size * ring.record_size, d.t
     )
     assert isinstance(words, list)
     seqs = {int(mm.decode_record(ring, words[i * 7 : i * 7 + 7])["seq"]) for i in range(17)}
-    # slot k holds record n with (n - 1) % 32 == k: the newest 32 records are all there
+    # slot k holds the newest record r with (r - 1) % slots == k: the newest `slots` records
     assert {s % ring.slots for s in seqs} == {(k + 1) % ring.slots for k in range(17)}
     assert max(seqs) <= n and min(seqs) > n - ring.slots
     latest = d.read(mm.LATEST_SONAR)
-    assert latest["seq"] == counts["sonar_count"] and 11 <= int(latest["seq"]) <= 13
+    assert latest["seq"] == counts["sonar_count"] and 17 <= int(latest["seq"]) <= 19
 
 
 def test_params_select_read_and_set() -> None:

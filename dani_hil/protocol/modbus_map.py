@@ -43,7 +43,7 @@ from dani_hil.protocol.messages import (
 
 MAP_VERSION = 1  # bumped when a block moves; identity register 0
 SONAR_SLOTS = 16  # 16 x 80 ms = 1.28 s of sonar readings between two polls
-ENCODER_SLOTS = 32  # 32 x 20 ms = 0.64 s of encoder samples between two polls
+ENCODER_SLOTS = 64  # 64 x 20 ms = 1.28 s of encoder samples between two polls
 MAX_READ = 125  # registers per read request (Modbus limit)
 
 Table = Literal["input", "holding"]
@@ -263,7 +263,7 @@ ENCODER_RING = _block(
 SONAR_RING = _block(
     "SONAR_RING",
     "input",
-    500,
+    700,
     f"The last {SONAR_SLOTS} sonar readings (one per sample period, 80 ms default): record n is "
     f"in slot (n - 1) % {SONAR_SLOTS} with seq = n % 65536. Polling at 10-20 Hz loses none.",
     Sonar,
