@@ -34,12 +34,12 @@ wait_for = contract.wait_for
 logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
 
-def modbus_mock(kind: str, extra: str = "") -> tuple[MockEndpoint, str]:
+def modbus_mock(kind: str, extra: str = "", mock_url: str = MOCK) -> tuple[MockEndpoint, str]:
     """A mock serving Modbus (``kind`` rtu or tcp) and the URL that reaches it."""
     if kind == "rtu":
-        mock = MockEndpoint(f"{MOCK}&modbus{extra}")
+        mock = MockEndpoint(f"{mock_url}&modbus{extra}")
         return mock, f"modbus-rtu:{mock.link_path}?unit=1"
-    mock = MockEndpoint(f"{MOCK}&modbus_tcp=127.0.0.1:0{extra}")
+    mock = MockEndpoint(f"{mock_url}&modbus_tcp=127.0.0.1:0{extra}")
     return mock, f"modbus-tcp://{mock.port_path}?unit=1"
 
 
@@ -86,7 +86,23 @@ test_a_recorder_is_a_listener_and_its_bytes_replay = (
 )
 
 
-def test_the_failsafe_applies_over_modbus(robot: Robot, events: Collector) -> None:
+@pytest.fixture
+def robot_rtf1() -> Iterator[Robot]:
+    # Real time: the 250 ms failsafe window is then 250 ms of real time, so a loaded test
+    # machine does not starve the heartbeat (at rtf 5 a 50 ms stall of the host trips it).
+    mock, url = modbus_mock("rtu", mock_url="mock:paper-1?seed=1&rtf=1")
+    try:
+        with open_robot(url) as r:
+            yield r
+    finally:
+        mock.close()
+
+
+def test_the_failsafe_applies_over_modbus(robot_rtf1: Robot) -> None:
+    robot = robot_rtf1
+    events = Collector()
+    robot.subscribe(events)
+
     def status_with(flag: StatusFlag) -> StatusReport | None:
         return next((e for e in events.of(StatusReport) if e.flags & flag), None)
 
@@ -103,7 +119,7 @@ def test_the_failsafe_applies_over_modbus(robot: Robot, events: Collector) -> No
     robot.arm()
     with robot.controlling():  # heartbeat register writes keep it alive
         robot.set_wheel_speeds(1.0, 1.0)
-        time.sleep(0.2)  # 1 s of device time, four failsafe timeouts
+        time.sleep(1.0)  # four failsafe timeouts
         events.events.clear()
         wait_for(lambda: len(events.of(StatusReport)) >= 2, what="STATUS")
         assert not any(e.flags & StatusFlag.FAILSAFE for e in events.of(StatusReport))
