@@ -172,6 +172,7 @@ def test_urls_parse_and_bad_ones_fail_in_one_line() -> None:
         "modbus-rtu:/dev/x?baud=fast",
         "modbus-tcp://h:1?colour=red",
         "modbus-tcp://h:1?unit=300",
+        "modbus-rtu:/dev/x?unit=0",
         "modbus-tcp://h:1?poll_hz=0",
     ):
         with pytest.raises(ConfigError):

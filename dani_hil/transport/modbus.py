@@ -34,6 +34,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Awaitable, Callable, Coroutine, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -138,6 +139,10 @@ def parse_modbus_url(url: str) -> ModbusTarget:
         if not path:
             raise ConfigError(f"{url}: no device path (expected modbus-rtu:/dev/ttyUSB0?unit=1)")
         baud = number("baud", number("baudrate", DEFAULT_BAUDRATE, int), int)
+        if not 1 <= unit <= 247:  # 0 is broadcast on a serial line: nobody answers
+            raise ConfigError(f"{url}: an RTU unit id is in 1..247")
+        if baud <= 0:
+            raise ConfigError(f"{url}: baud must be positive")
         return ModbusTarget("rtu", path, 0, baud, unit, poll_hz, timeout_s)
     if scheme == "modbus-tcp":
         parts = urlsplit(f"//{body.removeprefix('//')}")
@@ -279,7 +284,8 @@ class ModbusTransport:
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="modbus", daemon=True)
         self._thread.start()
-        self._commands: asyncio.Queue[Frame] | None = None
+        self._commands: deque[Frame] = deque()  # filled by _enqueue on the loop
+        self._wakeup: asyncio.Event | None = None
         self._worker: asyncio.Future[None] | None = None
         self._client: Any = None
         self.regs: Registers | None = None
@@ -319,7 +325,7 @@ class ModbusTransport:
         if not ok or not client.connected:
             raise ConnectionError_(f"cannot open {t.description}")
         self.regs = Registers(client, t)
-        self._commands = asyncio.Queue()
+        self._wakeup = asyncio.Event()
         self._worker = asyncio.ensure_future(self._work())
 
     def close(self) -> None:
@@ -360,14 +366,19 @@ class ModbusTransport:
     def write(self, data: bytes) -> None:
         if self._failure is not None:
             raise self._failure
-        if self._closed or self._commands is None:
+        if self._closed or self._wakeup is None:
             raise LinkLost(f"{self.description}: closed")
         for item in self._decoder.feed(data):
             if isinstance(item, Frame):
                 self.rx_frames += 1
-                self._loop.call_soon_threadsafe(self._commands.put_nowait, item)
+                self._loop.call_soon_threadsafe(self._enqueue, item)
 
     # -- the worker (event loop thread) --------------------------------------------------------
+    def _enqueue(self, frame: Frame) -> None:
+        assert self._wakeup is not None
+        self._commands.append(frame)
+        self._wakeup.set()
+
     def _emit(self, message: Message, skipped: int = 0) -> None:
         self._tx_seq = (self._tx_seq + skipped) & 0xFF  # lost records show as a seq gap
         self.tx_frames += skipped
@@ -389,26 +400,21 @@ class ModbusTransport:
         return max(1.0 / (self.target.poll_hz * self._rtf), 1.0 / MAX_POLL_REAL_HZ)
 
     async def _work(self) -> None:
-        assert self._commands is not None
         commands = self._commands
         next_poll = time.monotonic()
         try:
             while True:
-                if not self._linked:  # nothing to poll before HELLO
-                    await self._command(await commands.get())
+                if commands:  # commands go before polls
+                    await self._command(commands.popleft())
                     continue
-                if not commands.empty():  # commands go before polls
-                    await self._command(commands.get_nowait())
+                # nothing to poll before HELLO
+                wait = next_poll - time.monotonic() if self._linked else None
+                if wait is None or wait > 0:
+                    assert self._wakeup is not None
+                    self._wakeup.clear()
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self._wakeup.wait(), wait)
                     continue
-                wait = next_poll - time.monotonic()
-                if wait > 0:
-                    try:
-                        frame = await asyncio.wait_for(commands.get(), wait)
-                    except TimeoutError:
-                        pass
-                    else:
-                        await self._command(frame)
-                        continue
                 next_poll = max(next_poll + self._poll_period_s(), time.monotonic())
                 await self._poll()
         except LinkLost as exc:
