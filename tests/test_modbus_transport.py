@@ -246,3 +246,24 @@ def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Pat
     # servo settles after the mission re-aims it
     assert summary["readings"] >= 10 * float(summary["sim_time_s"])
     assert (tmp_path / "map.pgm").exists() and (tmp_path / "trajectory.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--modbus", "--modbus-tcp", "127.0.0.1:0"], "exclude each other"),
+        (["--modbus-tcp", "localhost:http"], "HOST:PORT"),
+        (["--modbus", "--unit", "0"], "--unit"),
+        (["--modbus", "--ber", "0.01"], "framed-link faults"),
+        (["--modbus-tcp", "127.0.0.1:0", "--disconnect-after", "1"], "needs the pty"),
+    ],
+)
+def test_mock_modbus_bad_arguments_fail_in_one_line(args: list[str], says: str) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "mock_device", "paper-1", *args],
+        capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], done.stderr
+    assert done.stdout == ""
