@@ -10,6 +10,8 @@
 - rtt_socat_median_ms: the same round trip through socat (pty <-> TCP) and socket://, if socat
   is installed.
 
+- modbus_rtu_timesync_*: the time-sync figures through the Modbus RTU transport (TIME_SYNC
+  from reads of the device-clock registers).
 - modbus_{rtu,tcp}_rtt_median_ms / _p99_ms: the same STOP -> ACK round trip through the Modbus
   transport (one register write) to the mock's Modbus server (RTU on its pty, TCP on
   127.0.0.1), at rtf 1.
@@ -62,28 +64,49 @@ def clock_origins(endpoint: MockEndpoint) -> list[float]:
     return [float(x) for x in re.findall(r"CLOCK_ORIGIN (\S+)", endpoint.stderr_text)]
 
 
+SYNC_MOCK = (
+    f"mock:paper-1?seed=1&rtf=1&clock_offset={CLOCK_OFFSET_S}&clock_drift_ppm={CLOCK_DRIFT_PPM}"
+)
+
+
 def sync_errors(sync_seconds: float) -> dict[str, float | int]:
-    url = (
-        f"mock:paper-1?seed=1&rtf=1&clock_offset={CLOCK_OFFSET_S}&clock_drift_ppm={CLOCK_DRIFT_PPM}"
-    )
-    with open_robot(url, launcher=[sys.executable, PROBE]) as robot:
+    with open_robot(SYNC_MOCK, launcher=[sys.executable, PROBE]) as robot:
         endpoint = robot.endpoint
         assert isinstance(endpoint, MockEndpoint)
-        rate_us_per_s = (1 + CLOCK_DRIFT_PPM * 1e-6) * 1e6
-        start = time.monotonic()
-        errors: list[tuple[float, float]] = []
-        while (now := time.monotonic()) - start < sync_seconds:
-            origins = clock_origins(endpoint)
-            if not origins:
-                time.sleep(0.01)
-                continue
-            true_us = CLOCK_OFFSET_S * 1e6 + rate_us_per_s * (now - origins[-1])
-            estimate = robot.device_to_host_s(round(true_us))
-            if estimate is not None:
-                errors.append((now - start, (estimate - now) * 1e3))
-            time.sleep(0.1)
-        rate = robot.health().link.clock_rate or 0.0
-        pauses = len(clock_origins(endpoint)) - 1
+        return measure_sync(robot, endpoint, sync_seconds)
+
+
+def modbus_sync_errors(sync_seconds: float) -> dict[str, float | int]:
+    """The same measurement through the Modbus RTU transport (TIME_SYNC from CLOCK reads)."""
+    mock = MockEndpoint(f"{SYNC_MOCK}&modbus", launcher=[sys.executable, PROBE])
+    try:
+        with open_robot(f"modbus-rtu:{mock.link_path}") as robot:
+            figures = measure_sync(robot, mock, sync_seconds)
+    finally:
+        mock.close()
+    return {f"modbus_rtu_{key}": value for key, value in figures.items()}
+
+
+def measure_sync(
+    robot: Robot, endpoint: MockEndpoint, sync_seconds: float
+) -> dict[str, float | int]:
+    """Error of the host time the driver gives a device timestamp, against the mock's true
+    clock (its origin reported by the probe), over ``sync_seconds``."""
+    rate_us_per_s = (1 + CLOCK_DRIFT_PPM * 1e-6) * 1e6
+    start = time.monotonic()
+    errors: list[tuple[float, float]] = []
+    while (now := time.monotonic()) - start < sync_seconds:
+        origins = clock_origins(endpoint)
+        if not origins:
+            time.sleep(0.01)
+            continue
+        true_us = CLOCK_OFFSET_S * 1e6 + rate_us_per_s * (now - origins[-1])
+        estimate = robot.device_to_host_s(round(true_us))
+        if estimate is not None:
+            errors.append((now - start, (estimate - now) * 1e3))
+        time.sleep(0.1)
+    rate = robot.health().link.clock_rate or 0.0
+    pauses = len(clock_origins(endpoint)) - 1
     late = [abs(e) for t, e in errors if t >= sync_seconds / 2]
     return {
         "mock_clock_pauses": pauses,
@@ -182,6 +205,7 @@ def main() -> int:
     )
     for kind in ("rtu", "tcp"):
         result.update(modbus_figures(kind, min(args.commands, 1000), args.sonar_seconds))
+    result.update(modbus_sync_errors(args.sync_seconds))
     for key, value in result.items():
         if isinstance(value, float):
             result[key] = round(value, 4)
