@@ -74,6 +74,10 @@ class PoseUnavailable(LocalError, LookupError):
     """A pose was asked for a time the pose history does not cover."""
 
 
+class ReplayReadOnly(LocalError):
+    """A command was sent to a replayed recording: there is no robot to obey it."""
+
+
 class ModbusError(RemoteError):
     """A Modbus request failed (the Modbus transport; see firmware_proto/MODBUS.md)."""
 

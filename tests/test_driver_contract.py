@@ -142,10 +142,13 @@ def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
 
 def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collector) -> None:
     wait_for(lambda: events.of(SonarReading) and events.of(StatusReport), 5, "sonar and status")
+    best_rtt_s = robot.health().link.sync_rtt_best_s
+    assert best_rtt_s is not None
     for kind in (EncoderReading, SonarReading, StatusReport, TruthPoseReport):
         event = events.of(kind)[-1]
-        # Stamped through the time sync: in the recent past, never in the future.
-        assert -0.005 < time.monotonic() - event.t_s < 1.0, kind
+        # Stamped through the time sync: in the recent past, not in the future by more than
+        # the sync's own uncertainty (half the best round trip; large on a loaded machine).
+        assert -(best_rtt_s / 2 + 0.002) < time.monotonic() - event.t_s < 1.0, kind
     encoders = events.of(EncoderReading)
     times = [e.t_s for e in encoders]
     assert times == sorted(times)
@@ -160,23 +163,35 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
 
 
 def test_arm_drive_stop_and_encoders_move(robot: Robot, events: Collector) -> None:
+    # 250 ms of device time is 50 ms real at rtf 5: too tight for a loaded 2-core machine
+    # behind socat. One device second (200 ms real) still tests that heartbeats feed it.
+    robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 1000)
     robot.arm()
     start = wait_for(lambda: robot.state.encoders, what="encoders")
-    with robot.controlling():
-        robot.drive(0.2, 0.0)
-        # 0.2 m/s for 0.3 s of real time (1.5 s device): ~0.3 m, ~600 ticks.
-        time.sleep(0.3)
-        moving = robot.state.encoders
-        assert moving is not None
-        assert moving.left_ticks - start.left_ticks > 100
-        assert moving.right_ticks - start.right_ticks > 100
-        status = wait_for(lambda: robot.state.status, what="status")
-        assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
-    time.sleep(0.1)
-    stopped = robot.state.encoders
-    time.sleep(0.1)
-    assert robot.state.encoders is not None and stopped is not None
-    assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    try:
+        with robot.controlling():
+            robot.drive(0.2, 0.0)
+            # 0.2 m/s: ~400 ticks per device second (1440 ticks per 0.73 m of wheel).
+            wait_for(
+                lambda: (
+                    (e := robot.state.encoders)
+                    and e.left_ticks - start.left_ticks > 100
+                    and e.right_ticks - start.right_ticks > 100
+                ),
+                3.0,
+                "both wheels to turn",
+            )
+            time.sleep(0.4)  # two failsafe periods with no command but the heartbeat
+            status = wait_for(lambda: robot.state.status, what="status")
+            assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
+            assert status.flags & StatusFlag.MOVING
+        time.sleep(0.1)
+        stopped = robot.state.encoders
+        time.sleep(0.1)
+        assert robot.state.encoders is not None and stopped is not None
+        assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+    finally:
+        robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 250)
 
 
 def test_estop_latches_and_motion_is_refused(robot: Robot, events: Collector) -> None:
@@ -253,9 +268,10 @@ def test_health_counts_traffic_and_device_counters(robot: Robot, events: Collect
     assert link.rx_frames > 100 and link.tx_frames > 0
     assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf 5
     assert link.bad_frames == {} and link.frames_lost == 0
-    assert link.command_rtt_median_s is not None and link.command_rtt_median_s < 0.05
+    # Plausible, not fast: scripts/bench_link.py measures speed; this machine is shared.
+    assert link.command_rtt_median_s is not None and 0 < link.command_rtt_median_s < 0.5
     assert link.timesync_offset_s is not None
-    assert link.last_heard_age_s is not None and link.last_heard_age_s < 0.1
+    assert link.last_heard_age_s is not None and link.last_heard_age_s < 0.5
     assert link.device_heartbeat is not None and link.device_heartbeat.tx_frames > 0
     assert health.connection is ConnectionState.LINKED
 

@@ -11,6 +11,7 @@ Schemes are looked up in ``REGISTRY`` (scheme -> "module:function", imported onl
     mock:paper-1?seed=3&rtf=20                         -> spawns the mock device on a pty
     modbus-rtu:/dev/ttyUSB0?baud=N&unit=1, modbus-tcp://HOST:PORT?unit=1
                                                        -> Modbus (register map MODBUS.md)
+    replay:session.mcap?speed=2                        -> a recording's received bytes
     anything else with "://" (socket://, rfc2217://,
     hwgrep://, spy://, loop://)                        -> pyserial's serial_for_url
 
@@ -70,6 +71,7 @@ REGISTRY: dict[str, str | Opener] = {
     "mock": "dani_hil.transport.mock:open_mock_endpoint",
     "modbus-rtu": "dani_hil.transport.modbus:open_modbus_endpoint",
     "modbus-tcp": "dani_hil.transport.modbus:open_modbus_endpoint",
+    "replay": "dani_hil.transport.replay:open_replay_endpoint",
 }
 PYSERIAL_FALLBACK = "dani_hil.transport.serial_port:open_serial_endpoint"
 
