@@ -105,10 +105,10 @@ class Register:
     doc: str
     address: int
     source: str  # "MESSAGE.field" for a schema field, "" for a map-only register
+    width: int = 0  # registers taken (from the type; filled in by __post_init__)
 
-    @property
-    def width(self) -> int:
-        return type_width(self.type)
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "width", type_width(self.type))  # computed once: hot path
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,7 +125,7 @@ class Block:
 
     @property
     def record_size(self) -> int:
-        return sum(r.width for r in self.registers)
+        return self.registers[-1].address + self.registers[-1].width - self.address
 
     @property
     def size(self) -> int:
@@ -374,17 +374,17 @@ def encode_value(type_: str, value: int | bytes) -> list[int]:
 
 
 def decode_value(type_: str, words: Sequence[int]) -> int | bytes:
-    if type_.startswith("bytes["):
+    if type_[0] == "b":  # bytes[N]
         n = int(type_[6:-1])
         raw = b"".join(bytes(((w >> 8) & 0xFF, w & 0xFF)) for w in words)
         return raw[:n].rstrip(b"\0")
-    if type_width(type_) == 1:
-        value = words[0] & 0xFFFF
-        bits = 16
-    else:
+    if type_[1:] == "32":
         value = ((words[0] & 0xFFFF) << 16) | (words[1] & 0xFFFF)
         bits = 32
-    if type_.startswith("i") and value >= 1 << (bits - 1):
+    else:
+        value = words[0] & 0xFFFF
+        bits = 16
+    if type_[0] == "i" and value >= 1 << (bits - 1):
         value -= 1 << bits
     return value  # a u8 field in a whole register: the message's validation bounds it
 
@@ -400,10 +400,10 @@ def decode_record(block: Block, words: Sequence[int]) -> dict[str, int | bytes]:
     if len(words) < block.record_size:
         raise ValueError(f"{block.name}: {len(words)} registers, a record has {block.record_size}")
     out: dict[str, int | bytes] = {}
-    at = 0
+    base = block.address
     for reg in block.registers:
+        at = reg.address - base
         out[reg.name] = decode_value(reg.type, words[at : at + reg.width])
-        at += reg.width
     return out
 
 
