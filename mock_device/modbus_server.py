@@ -108,9 +108,9 @@ class RegisterDevice:
 
     def _on_device_message(self, msg: Message) -> None:
         if isinstance(msg, Encoders):
-            self._ring("encoder", mm.ENCODER_RING, mm.LATEST_ENCODERS, msg)
+            self._ring("encoder", mm.ENCODER_RING, mm.RECENT_ENCODERS, msg)
         elif isinstance(msg, Sonar):
-            self._ring("sonar", mm.SONAR_RING, mm.LATEST_SONAR, msg)
+            self._ring("sonar", mm.SONAR_RING, mm.RECENT_SONAR, msg)
         elif isinstance(msg, Status):
             self._latest("status", mm.STATUS, msg)
         elif isinstance(msg, Heartbeat):
@@ -137,12 +137,16 @@ class RegisterDevice:
     def _count(self, name: str, value: int) -> None:
         self._put(mm.COUNTERS.register(f"{name}_count").address, [value & 0xFFFF])
 
-    def _ring(self, name: str, ring: mm.Block, latest: mm.Block, msg: Message) -> None:
+    def _ring(self, name: str, ring: mm.Block, recent: mm.Block, msg: Message) -> None:
         n = self._counts[name] + 1
         self._counts[name] = n
         words = mm.message_words(ring, msg, seq=n & 0xFFFF)
         self._put(ring.slot_address(n - 1), words)
-        self._put(latest.address, words)
+        size = recent.record_size  # the window shifts by one record, the newest goes last
+        self.input[recent.address : recent.end - size] = self.input[
+            recent.address + size : recent.end
+        ]
+        self._put(recent.end - size, words)
         self._count(name, n)
 
     def _latest(self, name: str, block: mm.Block, msg: Message) -> None:

@@ -176,8 +176,22 @@ def test_rings_keep_every_record_in_order() -> None:
     # slot k holds the newest record r with (r - 1) % slots == k: the newest `slots` records
     assert {s % ring.slots for s in seqs} == {(k + 1) % ring.slots for k in range(17)}
     assert max(seqs) <= n and min(seqs) > n - ring.slots
-    latest = d.read(mm.LATEST_SONAR)
-    assert latest["seq"] == counts["sonar_count"] and 17 <= int(latest["seq"]) <= 19
+    # the RECENT windows: the newest records in order, the latest in the last slot
+    for recent, ring, key in (
+        (mm.RECENT_SONAR, mm.SONAR_RING, "sonar_count"),
+        (mm.RECENT_ENCODERS, mm.ENCODER_RING, "encoder_count"),
+    ):
+        size = recent.record_size
+        words = d.dev.read("input", recent.address, recent.size, d.t)
+        assert isinstance(words, list)
+        window = [
+            mm.decode_record(recent, words[i * size : (i + 1) * size]) for i in range(recent.slots)
+        ]
+        count = int(counts[key])
+        assert [w["seq"] for w in window] == list(range(count - recent.slots + 1, count + 1))
+        newest = d.dev.read("input", ring.slot_address(count - 1), size, d.t)
+        assert isinstance(newest, list) and mm.decode_record(ring, newest) == window[-1]
+    assert 17 <= int(counts["sonar_count"]) <= 19
 
 
 def test_params_select_read_and_set() -> None:

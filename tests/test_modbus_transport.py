@@ -228,7 +228,9 @@ def test_mbpoll_reads_the_documented_identity(kind: str) -> None:
 
 
 def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Path) -> None:
-    mock = MockEndpoint("mock:paper-2?seed=1&rtf=10&modbus")
+    # rtf 5: the 250 ms failsafe is 50 ms of real time; at rtf 10 a loaded 2-core machine makes
+    # the mission (framed or Modbus) re-arm often and give up as stuck.
+    mock = MockEndpoint("mock:paper-2?seed=1&rtf=5&modbus")
     try:
         done = subprocess.run(
             [sys.executable, "-m", "dani_hil.cli.main", "run",

@@ -234,21 +234,26 @@ LAST_NACK = _block(
     "the refused command's message id; ref_seq is the device's own count).",
     Nack,
 )
-LATEST_ENCODERS = _block(
-    "LATEST_ENCODERS",
+RECENT_ENCODERS = _block(
+    "RECENT_ENCODERS",
     "input",
-    140,
-    "The newest ENCODER_RING record (for simple masters; the host reads the ring).",
+    130,
+    "The newest ENCODERS records in order, oldest in slot 0, the newest in the last slot (a "
+    "window that shifts by one per record): one poll of CLOCK..RECENT_SONAR gets the new records "
+    "without a ring read while fewer than this arrived since the last poll.",
     Encoders,
     prefix=[SEQ],
+    slots=6,
 )
-LATEST_SONAR = _block(
-    "LATEST_SONAR",
+RECENT_SONAR = _block(
+    "RECENT_SONAR",
     "input",
-    150,
-    "The newest sonar reading with its sequence counter, servo angle and device time.",
+    172,
+    "The newest sonar readings, oldest first: the last slot is the latest reading with its "
+    "sequence counter, servo angle and device time.",
     Sonar,
     prefix=[SEQ],
+    slots=4,
 )
 ENCODER_RING = _block(
     "ENCODER_RING",
@@ -323,8 +328,8 @@ BLOCKS: tuple[Block, ...] = (
     DEVICE_HEARTBEAT,
     TRUTH,
     LAST_NACK,
-    LATEST_ENCODERS,
-    LATEST_SONAR,
+    RECENT_ENCODERS,
+    RECENT_SONAR,
     ENCODER_RING,
     SONAR_RING,
     MOTOR,
@@ -338,9 +343,9 @@ BLOCKS: tuple[Block, ...] = (
 )
 COMMAND_BLOCKS: tuple[Block, ...] = tuple(b for b in BLOCKS if b.table == "holding")
 
-# The host's poll reads CLOCK..LAST_NACK in one request.
+# The host's poll reads CLOCK..RECENT_SONAR in one request.
 TELEMETRY_START = CLOCK.address
-TELEMETRY_END = LAST_NACK.end
+TELEMETRY_END = RECENT_SONAR.end
 
 
 def table_size(table: Table) -> int:
@@ -462,6 +467,11 @@ def render_markdown(field_docs: Mapping[str, str] | None = None) -> str:
         "`seq` = n % 65536; the matching `*_count` register in COUNTERS is the newest n. A "
         "reader keeps the last count it saw and reads the slots after it; a slot whose `seq` is "
         "not the one expected was overwritten (readings lost).",
+        f"- Polling: one read of IR {TELEMETRY_START}..{TELEMETRY_END - 1} (CLOCK .. "
+        f"RECENT_SONAR, {TELEMETRY_END - TELEMETRY_START} registers) gives the device clock, the "
+        "counters, the latest STATUS, HEARTBEAT, TRUTH_POSE and NACK, and the newest "
+        f"{RECENT_ENCODERS.slots} encoder and {RECENT_SONAR.slots} sonar records; read a ring only "
+        "when more records arrived since the last poll than its RECENT window holds.",
         "- Device times are u32 microseconds of the device clock (wrap every 71.6 min).",
         "",
         "## Commands and errors",

@@ -15,7 +15,8 @@ device would have sent from what it reads:
   NACK with the ErrorCode from LAST_NACK (so the driver raises DeviceNack as on the framed
   link); a request with no answer gets no reply, so the Link retries and raises LinkTimeout;
 - a poll (``poll_hz`` in DEVICE time, so it scales with the mock's rtf; 25 Hz default) reads
-  CLOCK..LAST_NACK in one request and the new records of the encoder and sonar rings, and
+  CLOCK..RECENT_SONAR in one request (the rings only when more records arrived than the RECENT
+  windows hold), and
   becomes ENCODERS / SONAR / STATUS / HEARTBEAT / TRUTH_POSE frames with the device's own
   timestamps. Ring records lost between polls show as a gap in the synthesised frame seq, so
   the Link counts them as lost frames.
@@ -221,28 +222,36 @@ class Registers:
 class _Ring:
     """Where the host is in one ring of the map (the last record count it delivered)."""
 
-    def __init__(self, block: mm.Block, counter: str) -> None:
+    def __init__(self, block: mm.Block, recent: mm.Block, counter: str) -> None:
         self.block = block
+        self.recent = recent
         self.counter = counter
         self.last = 0
 
-    async def new_records(self, regs: Registers, count: int) -> tuple[list[Message], int]:
-        """The records after ``last`` up to ``count`` in order, and how many were lost."""
+    async def new_records(
+        self, regs: Registers, count: int, recent_words: list[int]
+    ) -> tuple[list[Message], int]:
+        """The records after ``last`` up to ``count`` in order, and how many were lost.
+        ``recent_words``: the RECENT window read with the counters (usually all it takes)."""
         new = (count - self.last) & 0xFFFF
         if not new:
             return [], 0
-        slots = self.block.slots
-        lost = max(0, new - slots)
-        first = (self.last + lost) & 0xFFFF  # records first+1 .. count are still in the ring
-        wanted = new - lost
         size = self.block.record_size
-        per_read = mm.MAX_READ // size
-        words: list[int] = []
-        slot, left = first % slots, wanted
-        while left:  # contiguous runs of slots, split at the ring's end and the read limit
-            n = min(left, slots - slot, per_read)
-            words += await regs.read_input(self.block.slot_address(slot), n * size)
-            slot, left = (slot + n) % slots, left - n
+        if new <= self.recent.slots:  # the window read with the counters has them all
+            words = recent_words[(self.recent.slots - new) * size :]
+            lost, first, wanted = 0, self.last, new
+        else:
+            slots = self.block.slots
+            lost = max(0, new - slots)
+            first = (self.last + lost) & 0xFFFF  # records first+1 .. count are in the ring
+            wanted = new - lost
+            per_read = mm.MAX_READ // size
+            words = []
+            slot, left = first % slots, wanted
+            while left:  # contiguous runs of slots, split at the ring's end and the read limit
+                n = min(left, slots - slot, per_read)
+                words += await regs.read_input(self.block.slot_address(slot), n * size)
+                slot, left = (slot + n) % slots, left - n
         out: list[Message] = []
         for i in range(wanted):
             record = mm.decode_record(self.block, words[i * size : (i + 1) * size])
@@ -271,8 +280,8 @@ class ModbusTransport:
         self._last_motor_nack = -1e9
         self._counts: dict[str, int] = {}
         self._rings = {
-            "encoder_count": _Ring(mm.ENCODER_RING, "encoder_count"),
-            "sonar_count": _Ring(mm.SONAR_RING, "sonar_count"),
+            "encoder_count": _Ring(mm.ENCODER_RING, mm.RECENT_ENCODERS, "encoder_count"),
+            "sonar_count": _Ring(mm.SONAR_RING, mm.RECENT_SONAR, "sonar_count"),
         }
         self._failed_polls = 0
         self.rx_frames = 0  # frames from the driver
@@ -443,7 +452,8 @@ class ModbusTransport:
             )
             counts = mm.decode_record(mm.COUNTERS, _slice(words, mm.COUNTERS))
             for key, ring in self._rings.items():
-                records, lost = await ring.new_records(self.regs, int(counts[key]))
+                recent = _slice(words, ring.recent)
+                records, lost = await ring.new_records(self.regs, int(counts[key]), recent)
                 self.records_lost += lost
                 for i, message in enumerate(records):
                     self._emit(message, lost if i == 0 else 0)
