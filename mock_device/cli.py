@@ -175,6 +175,17 @@ def serve_parser() -> _Parser:
         action="store_true",
         help="same noise at every servo angle (no Fig. 5 effect)",
     )
+    m = p.add_argument_group("Modbus (register map: firmware_proto/MODBUS.md)")
+    m.add_argument("--modbus", action="store_true", help="serve Modbus RTU on the pty")
+    m.add_argument("--modbus-tcp", metavar="HOST:PORT", help="serve Modbus TCP (127.0.0.1 default)")
+    m.add_argument("--unit", type=int, default=1, help="Modbus unit id (default 1)")
+    s.add_argument(
+        "--failsafe-timeout-ms",
+        type=int,
+        default=250,
+        metavar="MS",
+        help="FAILSAFE_TIMEOUT_MS at power-up (default 250; the host may PARAM_SET it)",
+    )
     d = p.add_argument_group("device clock")
     d.add_argument(
         "--clock-offset",
@@ -231,6 +242,7 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
         (20 <= args.sample_period_ms <= 10000, "--sample-period-ms must be in 20..10000"),
         (args.slew > 0, "--slew must be positive"),
         (abs(args.clock_drift_ppm) < 10000, "--clock-drift-ppm must be below 10000"),
+        (20 <= args.failsafe_timeout_ms <= 10000, "--failsafe-timeout-ms must be in 20..10000"),
     ]
     for ok, message in checks:
         if not ok:
@@ -272,6 +284,7 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
         clock_drift_ppm=args.clock_drift_ppm,
         sim_truth=not args.no_truth,
         seed=args.seed,
+        failsafe_timeout_ms=args.failsafe_timeout_ms,
     )
 
 
@@ -322,6 +335,10 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    if args.modbus or args.modbus_tcp is not None:
+        from mock_device.modbus_server import serve_args
+
+        return serve_args(args, Firmware(config, scene), faults)
     server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
     try:
         return server.run()

@@ -8,7 +8,8 @@ of microseconds plus the host's own overhead.
 The master is non-blocking and the server keeps its own slave fd open for its whole life, so
 the host can close and reopen the path without the master seeing EIO. What the host does not
 read piles up to TX_BUFFER_LIMIT bytes; older frames are then dropped (a UART sends on whether
-anyone listens).
+anyone listens). A HELLO starts a session: output still queued from before it is stale and is
+dropped, so the HELLO_ACK comes first.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ from collections import deque
 from pathlib import Path
 from typing import TextIO
 
-from dani_hil.protocol import Decoder
+from dani_hil.protocol import Decoder, Frame
+from dani_hil.protocol.messages import Hello
 from mock_device.faults import DelayLine, LinkFaults
 from mock_device.firmware import Firmware
 
 log = logging.getLogger("mock_device.server")
 
-TX_BUFFER_LIMIT = 4096
+TX_BUFFER_LIMIT = 65536  # about 0.5 s of telemetry at --rtf 50
 READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
@@ -160,8 +162,18 @@ class PtyServer:
     def _feed(self, data: bytes, now: float) -> None:
         sim = self.sim_time(now)
         for item in self.decoder.feed(data):
+            if isinstance(item, Frame) and isinstance(item.message, Hello):
+                self._drop_queued()
             self._queue(self.firmware.receive(item, sim), now)
         self._write()
+
+    def _drop_queued(self) -> None:
+        """Forget output the host has not read, except the rest of a frame already started."""
+        head = self._tx[0][self._tx_offset :] if self._tx and self._tx_offset else b""
+        self._tx.clear()
+        self._tx_bytes = self._tx_offset = 0
+        if head:
+            self._append_tx(head)
 
     def _read(self, now: float) -> None:
         assert self.master is not None
@@ -209,13 +221,18 @@ class PtyServer:
             os.close(wake_w)
         return 0
 
-    def _iterate(self, wake_r: int) -> None:
-        now = time.monotonic()
+    def _hold_clock_if_late(self, now: float) -> None:
+        """Pause the simulated clock for a wake-up later than MAX_LATE_DEVICE_S (device time)."""
         late = now - self._wake_at - MAX_LATE_DEVICE_S / self.rtf
         if late > 0:
             self._real0 += late
             self.paused_s += late
             self.firmware.note_watchdog()
+        self._wake_at = math.inf
+
+    def _iterate(self, wake_r: int) -> None:
+        now = time.monotonic()
+        self._hold_clock_if_late(now)
         if now >= self._disconnect_at:
             self._disconnect(now)
         if now >= self._reconnect_at:
@@ -245,10 +262,12 @@ class PtyServer:
             if self._tx:
                 writers.append(self.master)
         readable, _writable, _ = select.select(readers, writers, [], timeout)
+        # Before anything runs on the clock: bytes that waited while we were not scheduled must
+        # not find the failsafe already expired.
+        now = time.monotonic()
+        self._hold_clock_if_late(now)
         if wake_r in readable:
             with contextlib.suppress(BlockingIOError):
                 os.read(wake_r, 512)
         if self.master is not None and self.master in readable:
-            now = time.monotonic()
-            self._wake_at = min(self._wake_at, now)  # woken by input: not late
             self._read(now)

@@ -483,7 +483,8 @@ class Robot:
 
     def _flush(self) -> None:
         """Write what the Link queued (caller holds the lock)."""
-        data = self.link.data_to_send(self.clock())
+        now = self.clock()
+        data = self.link.data_to_send(now)
         if not data or self._transport is None:
             return
         try:
@@ -492,8 +493,8 @@ class Robot:
             # The reader sees the same failure on its next read and reconnects.
             log.debug("write failed: %s", exc)
             return
-        if self._raw_wanted:
-            self._emit(RawBytes(self.clock(), "tx", data))
+        if self._raw_wanted:  # stamped like the time-sync requests in it (replay needs t1)
+            self._emit(RawBytes(now, "tx", data))
 
     # ---- I/O: the reader owns the connection ----------------------------------------------
 
@@ -727,6 +728,15 @@ def _ms(seconds: float) -> int:
     return round(seconds * 1000)
 
 
+def robot_for_endpoint(endpoint: Endpoint, **options: Any) -> Robot:
+    """A Robot over ``endpoint``, not started. An endpoint may bring Robot options of its own
+    (``robot_overrides() -> dict``): a replayed recording runs the driver on its recorded
+    clock with a Link that accepts the recorded time-sync answers."""
+    overrides = getattr(endpoint, "robot_overrides", None)
+    given = {k: v for k, v in options.items() if v is not None}
+    return Robot(endpoint, **{**given, **(overrides() if overrides is not None else {})})
+
+
 def open_robot(
     url: str,
     *,
@@ -747,7 +757,7 @@ def open_robot(
     if baudrate is not None:
         endpoint_options["baudrate"] = baudrate
     endpoint = open_endpoint(url, **endpoint_options)
-    robot = Robot(endpoint, geometry=geometry, link=link, reconnect=reconnect)
+    robot = robot_for_endpoint(endpoint, geometry=geometry, link=link, reconnect=reconnect)
     try:
         robot.start(connect_timeout_s)
     except BaseException:
@@ -762,4 +772,5 @@ __all__ = [
     "RobotHealth",
     "RobotState",
     "open_robot",
+    "robot_for_endpoint",
 ]
