@@ -350,7 +350,7 @@ class Mission:
         config_path: str | Path | None = None,
         on_progress: Callable[[MissionProgress], None] | None = None,
         robot: Robot | None = None,
-        connect_timeout_s: float = 20.0,
+        connect_timeout_s: float = 8.0,
         recorder: MissionRecorder | None = None,
     ) -> None:
         self.url = url
