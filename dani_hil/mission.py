@@ -143,6 +143,8 @@ class MissionSettings:
     out_of_range_free_m: float = 2.5
     no_echo_free_range_m: float = 0.6
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
+    # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
+    unreachable_confirm_s: float = 5.0
     wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
     # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
     known_space_only: bool = True
@@ -397,6 +399,7 @@ class Mission:
         self._next_map_record_s = 0.0
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
+        self._unreachable_since_s: float | None = None
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -869,7 +872,17 @@ class Mission:
             self._command(robot, 0.0, 0.0)
             raise _Stop(ExitReason.REACHED, decision.reason)
         if decision.status is NavStatus.UNREACHABLE:
-            raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
+            # One noisy reading can close a gap for a moment: stand still and keep mapping for
+            # a full sweep; only a verdict that lasts that long ends the mission.
+            if self._unreachable_since_s is None:
+                self._unreachable_since_s = self._t_now_s
+            if self._t_now_s - self._unreachable_since_s >= self.settings.unreachable_confirm_s:
+                raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
+            self._command(robot, 0.0, 0.0)
+            self._detail = f"{decision.reason}: standing still, mapping to confirm"
+            self._publish("")
+            return
+        self._unreachable_since_s = None
         if decision.status is NavStatus.STUCK:
             raise _Stop(ExitReason.STUCK, f"stuck: {decision.reason}")
         assert decision.heading_rad is not None
