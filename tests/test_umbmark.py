@@ -3,6 +3,7 @@ radii and wheelbase driven by the square-path executor."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -19,6 +20,7 @@ from dani_hil.robot.umbmark import (
     e_max_syst,
     return_error,
     square_path_moves,
+    square_return_error,
     straight_ticks,
     turn_errors_rad,
     turn_ticks,
@@ -151,13 +153,53 @@ def test_first_order_model_gives_back_alpha_and_beta() -> None:
     result = umbmark(cw, ccw, side, 0.2)
     assert result.alpha_rad == pytest.approx(alpha, rel=1e-12)
     assert result.beta_rad == pytest.approx(beta, rel=1e-12)
-    assert result.e_b == pytest.approx(90.0 / 88.0, rel=1e-12)
+    assert result.e_b_first_order == pytest.approx(90.0 / 88.0, rel=1e-12)
     # R = (L/2)/sin(beta/2); E_d = (R + b/2)/(R - b/2) with the effective b
     radius = (side / 2) / math.sin(beta / 2)
     half_b = 0.2 * 90.0 / 88.0
-    assert result.e_d == pytest.approx((radius + half_b) / (radius - half_b), rel=1e-12)
+    expected_e_d = (radius + half_b) / (radius - half_b)
+    assert result.e_d_first_order == pytest.approx(expected_e_d, rel=1e-12)
+    # the exact fit starts there and stays close for a 2 deg error
+    assert result.e_b == pytest.approx(90.0 / 88.0, rel=2e-3)
+    assert result.e_d == pytest.approx(expected_e_d, rel=2e-3)
     expected_e_max = max(math.hypot(*cw[0]), math.hypot(*ccw[0]))
     assert result.e_max_syst_m == pytest.approx(expected_e_max, rel=1e-12)
+
+
+@pytest.mark.parametrize(("e_d", "e_b"), [(1.003, 90.0 / 86.0), (0.99, 0.97), (1.0, 1.0)])
+def test_exact_fit_recovers_the_geometry_the_first_order_equations_miss(
+    e_d: float, e_b: float
+) -> None:
+    side, half_b = 2.0, 0.1778
+    cw = [square_return_error(side, half_b, e_d, e_b, "cw")]
+    ccw = [square_return_error(side, half_b, e_d, e_b, "ccw")]
+    result = umbmark(cw, ccw, side, half_b)
+    assert result.e_d == pytest.approx(e_d, abs=1e-9)
+    assert result.e_b == pytest.approx(e_b, abs=1e-9)
+    if e_b == 90.0 / 86.0:  # the mock's 4 deg: the closed form is off by about 0.1 deg of turn
+        assert abs(result.e_b_first_order - e_b) > 1e-3
+
+
+def test_exact_correction_closes_the_ideal_square() -> None:
+    # on a slip-free robot driven by counts (stops within 3 ticks), one exact correction leaves
+    # < 1 % of E_max,syst; the paper's first-order one about 3 %
+    nominal = NOMINAL.geometry
+    truth = Geometry(0.116 * 2 / 2.003, 0.116 * 2 * 1.003 / 2.003, 0.1778 * 90 / 86, 1440)
+    robot = KinematicRobot(truth, np.random.default_rng(0), slip=0.0)
+    cw = [drive_square(robot, NOMINAL, 2.0, "cw").return_error_m]
+    ccw = [drive_square(robot, NOMINAL, 2.0, "ccw").return_error_m]
+    before = umbmark(cw, ccw, 2.0, nominal.half_wheelbase_m)
+    calibrated = corrected_config(NOMINAL, before)
+    cw2 = [drive_square(robot, calibrated, 2.0, "cw").return_error_m]
+    ccw2 = [drive_square(robot, calibrated, 2.0, "ccw").return_error_m]
+    assert e_max_syst(cw2, ccw2) < 0.01 * before.e_max_syst_m
+    first_order = dataclasses.replace(
+        before, e_d=before.e_d_first_order, e_b=before.e_b_first_order
+    )
+    linear = corrected_config(NOMINAL, first_order)
+    cw3 = [drive_square(robot, linear, 2.0, "cw").return_error_m]
+    ccw3 = [drive_square(robot, linear, 2.0, "ccw").return_error_m]
+    assert e_max_syst(cw3, ccw3) > 0.02 * before.e_max_syst_m
 
 
 def test_centres_of_gravity_and_e_max() -> None:

@@ -79,6 +79,8 @@ class UmbmarkRuns:
             "beta_deg": math.degrees(self.result.beta_rad),
             "e_d": self.result.e_d,
             "e_b": self.result.e_b,
+            "e_d_first_order": self.result.e_d_first_order,
+            "e_b_first_order": self.result.e_b_first_order,
             "return_errors_m": {
                 direction: [list(r.return_error_m) for r in self.runs if r.direction == direction]
                 for direction in ("cw", "ccw")

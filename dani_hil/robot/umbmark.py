@@ -21,6 +21,13 @@ of curvature ``R = (L/2) / sin(beta/2)`` and the diameter ratio ``E_d = D_R / D_
 (R - l)`` (l the effective half wheelbase). The corrected radii keep the ratio E_d (relative to
 the radii the runs were driven with) and the mean radius. The paper's measure of odometric
 accuracy: ``E_max,syst = max(|cg_cw|, |cg_ccw|)``.
+
+Those equations are first order in alpha and beta. At a 4 deg turn error (the paper's 86 deg) the
+correction they give leaves about 3 % of E_max,syst behind (alpha comes out ~0.1 deg too large):
+enough to cap the improvement near 30x before any random error. So ``umbmark`` takes their
+E_d, E_b only as the starting point and solves the same model exactly: the square driven with
+the runs' geometry on a robot whose true geometry is (E_d, E_b) relative to it, integrated
+exactly (``square_return_error``), fitted to the two centres of gravity by Gauss-Newton.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dani_hil.errors import LocalError
 from dani_hil.robot.config import Geometry, RobotConfig
-from dani_hil.robot.odometry import Pose2D, wrap_angle
+from dani_hil.robot.odometry import Pose2D, step_pose, wrap_angle
 
 Direction = Literal["cw", "ccw"]
 
@@ -53,8 +60,10 @@ class UmbmarkResult:
     e_max_syst_m: float
     alpha_rad: float  # type A: each 90 deg turn comes out as 90 deg - alpha
     beta_rad: float  # type B: each straight leg curves by beta (positive: to the left)
-    e_d: float  # D_R / D_L, relative to the radii the runs used
-    e_b: float  # effective / nominal wheelbase
+    e_d: float  # D_R / D_L, relative to the radii the runs used (exact model fit)
+    e_b: float  # effective / nominal wheelbase (exact model fit)
+    e_d_first_order: float  # the paper's closed-form E_d (the fit's starting point)
+    e_b_first_order: float  # the paper's closed-form E_b
 
 
 def _as_errors(errors: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -91,10 +100,16 @@ def umbmark(
             f"UMBmark: error angles alpha {math.degrees(alpha):.1f} deg, beta "
             f"{math.degrees(beta):.1f} deg are too large for a systematic error (check the runs)"
         )
-    e_b = (math.pi / 2) / (math.pi / 2 - alpha)
-    half_b = e_b * half_wheelbase_m
+    e_b_linear = (math.pi / 2) / (math.pi / 2 - alpha)
+    half_b = e_b_linear * half_wheelbase_m
     lever = half_b * math.sin(beta / 2)
-    e_d = (side_m / 2 + lever) / (side_m / 2 - lever)
+    e_d_linear = (side_m / 2 + lever) / (side_m / 2 - lever)
+    e_d, e_b = _fit_exact(
+        (float(x_cw), float(y_cw), float(x_ccw), float(y_ccw)),
+        side_m,
+        half_wheelbase_m,
+        (e_d_linear, e_b_linear),
+    )
     return UmbmarkResult(
         side_m=side_m,
         runs=min(len(cw_all), len(ccw_all)),
@@ -103,9 +118,68 @@ def umbmark(
         e_max_syst_m=float(max(math.hypot(x_cw, y_cw), math.hypot(x_ccw, y_ccw))),
         alpha_rad=float(alpha),
         beta_rad=float(beta),
-        e_d=float(e_d),
-        e_b=float(e_b),
+        e_d=e_d,
+        e_b=e_b,
+        e_d_first_order=float(e_d_linear),
+        e_b_first_order=float(e_b_linear),
     )
+
+
+def square_return_error(
+    side_m: float, half_wheelbase_m: float, e_d: float, e_b: float, direction: Direction
+) -> tuple[float, float]:
+    """The return error (true minus odometry, start frame) of one square driven exactly by the
+    odometry of a geometry with ``half_wheelbase_m``, on a robot whose wheel-diameter ratio is
+    ``e_d`` times and wheelbase ``e_b`` times that geometry's (mean radius the same). The
+    odometry closes the square, so the error is where the true robot ends."""
+    scale_l, scale_r = 2.0 / (1.0 + e_d), 2.0 * e_d / (1.0 + e_d)  # true / odometry travel
+    half_b = e_b * half_wheelbase_m
+    arc_m = half_wheelbase_m * (math.pi / 2 if direction == "ccw" else -math.pi / 2)
+    pose = Pose2D(0.0, 0.0, 0.0)
+    for _ in range(4):
+        pose = step_pose(pose, side_m * scale_l, side_m * scale_r, half_b)
+        pose = step_pose(pose, -arc_m * scale_l, arc_m * scale_r, half_b)
+    return pose.x_m, pose.y_m
+
+
+def _model(
+    params: NDArray[np.float64], side_m: float, half_wheelbase_m: float
+) -> NDArray[np.float64]:
+    e_d, e_b = float(params[0]), float(params[1])
+    return np.array(
+        square_return_error(side_m, half_wheelbase_m, e_d, e_b, "cw")
+        + square_return_error(side_m, half_wheelbase_m, e_d, e_b, "ccw")
+    )
+
+
+def _fit_exact(
+    measured: tuple[float, float, float, float],
+    side_m: float,
+    half_wheelbase_m: float,
+    start: tuple[float, float],
+    iterations: int = 20,
+) -> tuple[float, float]:
+    """(E_d, E_b) whose exact square errors best match (least squares) the measured centres of
+    gravity (cw x, y, ccw x, y); Gauss-Newton with a numerical Jacobian from ``start``."""
+    target = np.asarray(measured)
+    params = np.asarray(start, dtype=np.float64)
+    step_size = 1e-7
+    for _ in range(iterations):
+        residual = _model(params, side_m, half_wheelbase_m) - target
+        jacobian = np.empty((4, 2))
+        for k in range(2):
+            probe = params.copy()
+            probe[k] += step_size
+            jacobian[:, k] = (
+                _model(probe, side_m, half_wheelbase_m) - target - residual
+            ) / step_size
+        delta = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]
+        params = params + delta
+        if not np.all(np.isfinite(params)) or params[0] <= 0 or params[1] <= 0:
+            raise LocalError("UMBmark: the exact error model does not fit the runs (check them)")
+        if float(np.max(np.abs(delta))) < 1e-13:
+            break
+    return float(params[0]), float(params[1])
 
 
 def corrected_geometry(geometry: Geometry, result: UmbmarkResult) -> Geometry:
