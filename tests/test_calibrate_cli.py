@@ -25,16 +25,21 @@ def run_cli(*args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess
 def test_odometry_calibration_on_the_mock(tmp_path: Path) -> None:
     config = tmp_path / "robot.toml"
     config.write_text('[sonar_model]\nsigma_d_m = 0.02\n[calibration]\nnote = "kept"\n')
-    # the mock's default systematic errors; its random slip turned down (0.002 -> 0.0005 m per
-    # sqrt(m)) so that two runs each way measure the systematic part, as n = 5 to 10 would
+    # the mock at its defaults (systematic errors and random slip of 2 mm per sqrt(m)). What is
+    # left after the correction is random: the centres of gravity of n runs scatter by about
+    # 4 cm / sqrt(n) on a 2 m square. A 1 m square keeps the systematic error (mostly the 4 deg
+    # turns, linear in the side) well above that scatter (~ side^1.5), and takes half the time:
+    # with 8 runs each way a simulation of the same slip model puts P(< 10x) under 1 %.
     done = run_cli(
         "odometry",
         "--port",
-        "mock:calib-square?rtf=10&seed=2&slip=0.0005",
+        "mock:calib-square?rtf=20&seed=2",
         "--config",
         str(config),
+        "--side",
+        "1",
         "--runs",
-        "2",
+        "8",
         "--json",
     )
     assert done.returncode == 0, done.stderr

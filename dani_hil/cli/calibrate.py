@@ -39,7 +39,9 @@ def build_parser() -> OneLineParser:
     odo.add_argument("--port", required=True, help="robot URL, e.g. mock:calib-square?rtf=20")
     odo.add_argument("--config", required=True, type=Path, help="robot config TOML to update")
     odo.add_argument("--side", type=float, default=2.0, help="square side in m (default 2)")
-    odo.add_argument("--runs", type=int, default=5, help="runs each way (default 5)")
+    # 10, not the paper's 5: the centres of gravity keep ~1/sqrt(n) of the random scatter, and at
+    # the mock's slip 5 runs each way fall short of a 10x improvement about one time in ten
+    odo.add_argument("--runs", type=int, default=10, help="runs each way (default 10)")
     odo.add_argument("--no-verify", action="store_true", help="skip the run with new values")
     odo.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     sonar = sub.add_parser(
