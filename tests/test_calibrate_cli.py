@@ -78,10 +78,19 @@ def test_sonar_calibration_on_the_mock(tmp_path: Path) -> None:
         "15",
         "--periods",
         "60,80",
+        "--record",
+        str(tmp_path / "calibration.mcap"),
         "--json",
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
+    # the session is recorded like a run: raw bytes both ways and the decoded readings
+    from dani_hil.recording import channels
+    from dani_hil.recording.reader import read_recording
+
+    counts = read_recording(tmp_path / "calibration.mcap").counts()
+    assert counts[channels.RAW_RX] > 0 and counts[channels.RAW_TX] > 0
+    assert counts[channels.SONAR] >= 3 * 2 * 27 * 15
     assert summary["sigma_d_m"] == pytest.approx(summary["sigma_d_true_m"], rel=0.2)
     low, high = summary["stable_window_deg"]
     true_low, true_high = summary["stable_window_true_deg"]

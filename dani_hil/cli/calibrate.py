@@ -63,6 +63,10 @@ def build_parser() -> OneLineParser:
     sonar.add_argument("--samples", type=int, default=20, help="samples per angle (default 20)")
     sonar.add_argument("--angles", default="-65,65,5", help="servo MIN,MAX,STEP in deg")
     sonar.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    for command in (odo, sonar):
+        command.add_argument(
+            "--record", type=Path, metavar="FILE.mcap", help="record the session (MCAP)"
+        )
     return parser
 
 
@@ -70,18 +74,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
+    recorder = None
     try:
         if args.config.exists():  # a bad file fails before anything is opened or moved
             from dani_hil.robot.config import load_robot_config
 
             load_robot_config(args.config)
+        if args.record is not None:
+            from dani_hil.recording.recorder import recorder_for_cli
+
+            recorder = recorder_for_cli(args.record, None, args.port, f"{PROG} {args.what}")
+        opener = _opener(recorder)
         if args.what == "odometry":
             if args.side <= 0:
                 return fail(PROG, f"--side must be > 0, got {args.side!r}")
             if args.runs < 1:
                 return fail(PROG, f"--runs must be >= 1, got {args.runs!r}")
-            return _odometry(args)
-        return _sonar(args)
+            return _odometry(args, opener)
+        return _sonar(args, opener)
     except KeyboardInterrupt:
         sys.stderr.write(f"{PROG}: interrupted: robot stopped\n")
         return 130
@@ -89,6 +99,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(PROG, str(exc))
     except DaniHilError as exc:
         return fail(PROG, str(exc), code=1)
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+
+def _opener(recorder: Any) -> Any:
+    """``open_robot``, or the recorder's (subscribed before the handshake) with ``--record``;
+    the sonar tool on the mock opens one robot per wall distance, all in the same file."""
+    if recorder is not None:
+        return recorder.open_robot
+    from dani_hil.driver import open_robot
+
+    return open_robot
 
 
 # -- shared helpers ----------------------------------------------------------------------------
@@ -161,10 +184,9 @@ def _geometry_dict(config: Any) -> dict[str, float]:
     }
 
 
-def _odometry(args: Any) -> int:
+def _odometry(args: Any, open_robot: Any) -> int:
     from dani_hil.calibration.driving import arm, simulator_failsafe_in_real_time
     from dani_hil.calibration.odometry_runs import run_umbmark
-    from dani_hil.driver import open_robot
     from dani_hil.robot.umbmark import corrected_config
 
     squares = 2 * args.runs * (1 if args.no_verify else 2)
@@ -277,13 +299,12 @@ def _numbers(text: str, option: str) -> list[float]:
     return values
 
 
-def _sonar(args: Any) -> int:
+def _sonar(args: Any, open_robot: Any) -> int:
     import dataclasses
 
     from dani_hil.calibration import sonar_sweep
     from dani_hil.calibration.sonar_analysis import analyse, angles_from_spec, cell_table
     from dani_hil.calibration.sonar_report import write_csv, write_plot
-    from dani_hil.driver import open_robot
 
     distances = sorted(_numbers(args.distances, "--distances"))
     periods = sorted(p / 1000.0 for p in _numbers(args.periods, "--periods"))
