@@ -529,9 +529,10 @@ def render_markdown(field_docs: Mapping[str, str] | None = None) -> str:
         "# identity (IR 0..29), 0-based addresses, once",
         "mbpoll -m rtu -a 1 -b 115200 -P none -t 3 -0 -r 0 -c 30 -1 /tmp/dani-modbus",
         "# ticks_per_rev alone; then the wheel radius (u32, high word first) as one value",
-        f"mbpoll -m rtu -a 1 -t 3 -0 -r {IDENTITY.register('ticks_per_rev').address} -c 1 "
-        "-1 /tmp/dani-modbus",
-        f"mbpoll -m rtu -a 1 -t 3:int -B -0 -r "
+        "# (mbpoll's serial defaults are 19200 baud, even parity: say what the line uses)",
+        f"mbpoll -m rtu -a 1 -b 115200 -P none -t 3 -0 "
+        f"-r {IDENTITY.register('ticks_per_rev').address} -c 1 -1 /tmp/dani-modbus",
+        "mbpoll -m rtu -a 1 -b 115200 -P none -t 3:int -B -0 -r "
         f"{IDENTITY.register('wheel_radius_left_um').address} -c 1 -1 /tmp/dani-modbus",
         "# over TCP: python -m mock_device paper-1 --modbus-tcp 127.0.0.1:5020",
         "mbpoll -m tcp -p 5020 -a 1 -t 3 -0 -r 0 -c 30 -1 127.0.0.1",
