@@ -5,6 +5,7 @@ master (mbpoll) reading the identity registers."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import re
@@ -18,7 +19,14 @@ from pathlib import Path
 import pytest
 
 import tests.test_driver_contract as contract
-from dani_hil.driver import CommandRefused, Connected, Robot, StatusReport, open_robot
+from dani_hil.driver import (
+    CommandRefused,
+    Connected,
+    EncoderReading,
+    Robot,
+    StatusReport,
+    open_robot,
+)
 from dani_hil.errors import ConfigError, LinkTimeout, ModbusExceptionResponse
 from dani_hil.protocol import modbus_map as mm
 from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH, ErrorCode, StatusFlag
@@ -269,3 +277,30 @@ def test_mock_modbus_bad_arguments_fail_in_one_line(args: list[str], says: str) 
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], done.stderr
     assert done.stdout == ""
+
+
+def test_slow_polls_read_the_rings_and_count_what_the_rings_lost() -> None:
+    # rtf 2: a host stall of 0.39 s real still fits the rings at 2 polls per device second
+    mock, url = modbus_mock("tcp", mock_url="mock:paper-1?seed=1&rtf=2")
+    try:
+        # 2 polls per device second: 25 encoder samples and 6 readings per poll, more than the
+        # RECENT windows hold, fewer than the rings do: every sample arrives, in order.
+        with open_robot(f"{url}&poll_hz=2") as r:
+            encoders: list[EncoderReading] = []
+            r.subscribe(encoders.append, [EncoderReading])
+            time.sleep(1.5)  # 3 s of device time
+            transport = r._transport
+            assert isinstance(transport, ModbusTransport)
+            assert transport.records_lost == 0 and r.health().link.frames_lost == 0
+        steps = {b.device_time_us - a.device_time_us for a, b in itertools.pairwise(encoders)}
+        assert len(encoders) > 100 and steps <= {19999, 20000, 20001}  # 50 Hz, none missing
+        # 0.5 polls per device second: 2 s between polls, the 1.28 s rings overflow; the lost
+        # records show as lost frames, as lost bytes would on the framed link.
+        with open_robot(f"{url}&poll_hz=0.5") as r:
+            time.sleep(2.5)  # 2 polls after the first
+            lost = r.health().link.frames_lost
+            assert lost > 20
+            transport = r._transport
+            assert isinstance(transport, ModbusTransport) and transport.records_lost >= lost
+    finally:
+        mock.close()
