@@ -131,7 +131,7 @@ class MissionSettings:
     # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
     # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
-    # such faces (measured: occupied F1 0.82 -> 0.84 on the mock, README "Running a mission").
+    # such faces (measured on the mock: README, "Running a mission").
     cone_half_width_rad: float = math.radians(5.0)
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
@@ -350,7 +350,7 @@ class Mission:
         config_path: str | Path | None = None,
         on_progress: Callable[[MissionProgress], None] | None = None,
         robot: Robot | None = None,
-        connect_timeout_s: float = 20.0,
+        connect_timeout_s: float = 8.0,
         recorder: MissionRecorder | None = None,
     ) -> None:
         self.url = url
@@ -396,6 +396,12 @@ class Mission:
         self._failsafe_seen = False
         self._next_map_record_s = 0.0
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
+        self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
+
+    @property
+    def sensor_model(self) -> SensorModelParams | None:
+        """The mapper's parameters in use (None before the configuration is known)."""
+        return self._model
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:

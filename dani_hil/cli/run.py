@@ -111,7 +111,7 @@ def _report(
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     if out is not None and result.grid is not None:
-        write_outputs(out, result, scores, mission._model)
+        write_outputs(out, result, scores, mission.sensor_model)
     return summary(result, scores)
 
 
@@ -152,6 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = mission.run()
     except KeyboardInterrupt:
         interrupted = True
+        if mission.result is None:  # interrupted before the mission could report
+            return fail(PROG, "interrupted", 130)
         result = mission.result
     finally:
         if recorder is not None:
