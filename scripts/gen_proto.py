@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """Generate the protocol definitions from firmware_proto/messages.toml.
 
-Writes dani_hil/protocol/messages.py (Python) and firmware_proto/c/dani_msgs.h (C99). Both are
-committed; `gen_proto.py --check` exits 1 when regenerating would change either of them.
+Writes dani_hil/protocol/messages.py (Python), firmware_proto/c/dani_msgs.h and
+dani_msgs_table.{h,c} (C99), and the generated section of firmware_proto/PROTOCOL.md (between
+its BEGIN/END GENERATED markers). All are committed; `gen_proto.py --check` exits 1 when
+regenerating would change any of them (tests/test_gen_proto.py runs it).
 
 The schema hash and each message's CRC_EXTRA are computed here, once, so Python and C cannot
 disagree about them:
