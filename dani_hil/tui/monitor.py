@@ -73,16 +73,7 @@ def config_for(robot: Robot, base: RobotConfig | None = None) -> RobotConfig:
     info = robot.info
     if info is None:
         return base or RobotConfig()
-    return RobotConfig.from_device(
-        ticks_per_rev=info.ticks_per_rev,
-        wheel_radius_left_m=info.wheel_radius_left_m,
-        wheel_radius_right_m=info.wheel_radius_right_m,
-        half_wheelbase_m=info.half_wheelbase_m,
-        sonar_min_range_m=info.sonar_min_range_m,
-        sonar_max_range_m=info.sonar_max_range_m,
-        sonar_beam_width_rad=info.sonar_beam_width_rad,
-        base=base,
-    )
+    return RobotConfig.from_device_info(info, base)
 
 
 def make_live_map(config: RobotConfig) -> tuple[LiveMap | None, str]:
