@@ -5,7 +5,7 @@ Mix: 60% SONAR, 20% HEARTBEAT, 20% STATUS with plausible field values, sequence 
 running on. The Python decoder is fed 4096-byte chunks (what a serial read returns) and the
 best of --repeat runs is kept. The C decoder (firmware_proto/build/bench_decoder, built here
 with make) decodes the same bytes, one byte per call as in a UART interrupt.
-At 115200 baud 8N1 the link carries 11.52 kB/s, i.e. about 800 such frames/s.
+At 115200 baud 8N1 the link carries 11.52 kB/s, i.e. about 690 such frames/s (17 bytes each).
 """
 
 from __future__ import annotations
