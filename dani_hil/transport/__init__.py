@@ -15,9 +15,8 @@ Schemes are looked up in ``REGISTRY`` (scheme -> "module:function", imported onl
     anything else with "://" (socket://, rfc2217://,
     hwgrep://, spy://, loop://)                        -> pyserial's serial_for_url
 
-A later issue adds a scheme with one line in ``REGISTRY`` or ``register_scheme("modbus",
-"dani_hil.transport.modbus:open_endpoint")``; the opener takes ``(url, options)`` and returns an
-Endpoint.
+A new scheme is one line in ``REGISTRY``, or at run time ``register_scheme("name",
+"package.module:function")``; the opener takes ``(url, options)`` and returns an Endpoint.
 """
 
 from __future__ import annotations
