@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from dani_hil.atomic_file import atomic_write_bytes
 from dani_hil.mapping.evaluate import MapScores
-from dani_hil.mapping.files import atomic_write_bytes, save_npz, save_png, save_ros
+from dani_hil.mapping.files import save_npz, save_png, save_ros
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission import MissionResult
 

@@ -20,7 +20,6 @@ import json
 import math
 import os
 import struct
-import tempfile
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dani_hil.atomic_file import atomic_write_bytes as atomic_write_bytes  # re-exported
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
@@ -72,23 +72,6 @@ def grid_from_classes(
     log_odds[classes == FREE] = lo
     log_odds[classes == OCCUPIED] = hi
     return OccupancyGrid(log_odds, resolution_m, origin_xy_m)
-
-
-# -- atomic writes --------------------------------------------------------------------------------
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # -- ROS map_server / nav2 ------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""A small TOML writer and atomic file replacement (the standard library only reads TOML).
+"""A small TOML writer (the standard library only reads TOML); ``atomic_write_text`` is
+re-exported from ``dani_hil.atomic_file`` for the config savers.
 
 The writer covers what ``tomllib`` gives back: tables, arrays of tables, arrays, strings, ints,
 floats, bools and dates. Comments of a rewritten file are not kept.
@@ -9,11 +10,10 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
-import os
 import re
-import tempfile
 from collections.abc import Mapping
-from pathlib import Path
+
+from dani_hil.atomic_file import atomic_write_text as atomic_write_text  # re-exported
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -88,19 +88,3 @@ def dumps(data: Mapping[str, object]) -> str:
     lines: list[str] = []
     _emit_table(lines, [], data)
     return "\n".join(lines) + "\n"
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder + os.replace."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
