@@ -387,8 +387,7 @@ class Robot:
     def _command(self, message: Message) -> Message:
         waiter = self._send(message)
         assert waiter is not None
-        link = self.link
-        budget_s = (link.retries + 1) * max(link.ack_timeout_s / link.rtf, link.min_ack_timeout_s)
+        budget_s = (self.link.retries + 1) * self.link.ack_timeout_real_s()
         if not waiter.done.wait(budget_s + 2.0):  # the Link times out first; this is a backstop
             with self._lock:
                 for token, w in list(self._waiters.items()):

@@ -351,11 +351,12 @@ class Link:
         self._tokens += 1
         token = self._tokens
         self._pending[token] = _Pending(
-            token, message, [seq], now, now + self._ack_timeout_real(), 1, now
+            token, message, [seq], now, now + self.ack_timeout_real_s(), 1, now
         )
         return token
 
-    def _ack_timeout_real(self) -> float:
+    def ack_timeout_real_s(self) -> float:
+        """Host seconds to wait for one try's answer: ack_timeout_s of device time, floored."""
         return max(self.ack_timeout_s / self.rtf, self.min_ack_timeout_s)
 
     def _send_hello(self, now: float) -> None:
@@ -451,7 +452,7 @@ class Link:
                 p.seqs.append(self._send(p.message))  # commands are idempotent: resend
                 p.tries += 1
                 p.sent_at = now
-                p.deadline = now + self._ack_timeout_real()
+                p.deadline = now + self.ack_timeout_real_s()
                 self._c.retries += 1
         self._sample_rates(now)
         return events
