@@ -47,16 +47,37 @@ def test_host_never_imports_mock_device() -> None:
         assert "mock_device" not in imported_roots(path), path.relative_to(ROOT)
 
 
-def test_mock_imports_only_protocol_from_host() -> None:
-    allowed = ("dani_hil.protocol", "dani_hil.errors", "dani_hil.geometry")
-    for path in python_files("mock_device"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                name = node.module
-            elif isinstance(node, ast.Import):
-                name = node.names[0].name
+def host_modules_imported(path: Path) -> set[str]:
+    """Every dani_hil module ``path`` imports; ``from dani_hil import x`` counts as dani_hil.x."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module == "dani_hil":
+                names.update(f"dani_hil.{alias.name}" for alias in node.names)
             else:
-                continue
-            if name.startswith("dani_hil") and name != "dani_hil":
-                assert name.startswith(allowed), f"{path.relative_to(ROOT)} imports {name}"
+                names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+    return {n for n in names if n == "dani_hil" or n.startswith("dani_hil.")}
+
+
+def test_host_modules_imported_sees_every_form(tmp_path: Path) -> None:
+    sample = tmp_path / "m.py"
+    sample.write_text(
+        "import os, dani_hil.driver\nfrom dani_hil import mission, errors\n"
+        "from dani_hil.protocol.messages import Hello\n"
+    )
+    assert host_modules_imported(sample) == {
+        "dani_hil.driver",
+        "dani_hil.mission",
+        "dani_hil.errors",
+        "dani_hil.protocol.messages",
+    }
+
+
+def test_mock_imports_only_protocol_from_host() -> None:
+    allowed = ("dani_hil.protocol", "dani_hil.errors")
+    for path in python_files("mock_device"):
+        for name in host_modules_imported(path):
+            ok = any(name == a or name.startswith(a + ".") for a in allowed)
+            assert ok, f"{path.relative_to(ROOT)} imports {name}"
