@@ -109,11 +109,12 @@ class Odometry:
 class MonitorController:
     """Controller for ``dani-hil monitor``: teleop, no autonomy.
 
-    A mission controller can subclass it and keep the driver plumbing (events -> pose, map,
-    panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick`` (called
-    every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
+    Hooks for a subclass that wants autonomy on top of the driver plumbing (events -> pose,
+    map, panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick``
+    (called every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
     ``self.state.goal_xy_m`` and ``self.state.set_mission(state=..., exit_reason=...)``) and
-    ``on_mission_intent`` (GoPause, SetGoal).
+    ``on_mission_intent`` (GoPause, SetGoal). ``dani-hil run`` does not use them: its TUI
+    controller is ``dani_hil.cli.run_tui.MissionController``, a wrapper around ``Mission``.
     """
 
     def __init__(
