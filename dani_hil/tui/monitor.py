@@ -73,16 +73,7 @@ def config_for(robot: Robot, base: RobotConfig | None = None) -> RobotConfig:
     info = robot.info
     if info is None:
         return base or RobotConfig()
-    return RobotConfig.from_device(
-        ticks_per_rev=info.ticks_per_rev,
-        wheel_radius_left_m=info.wheel_radius_left_m,
-        wheel_radius_right_m=info.wheel_radius_right_m,
-        half_wheelbase_m=info.half_wheelbase_m,
-        sonar_min_range_m=info.sonar_min_range_m,
-        sonar_max_range_m=info.sonar_max_range_m,
-        sonar_beam_width_rad=info.sonar_beam_width_rad,
-        base=base,
-    )
+    return RobotConfig.from_device_info(info, base)
 
 
 def make_live_map(config: RobotConfig) -> tuple[LiveMap | None, str]:
@@ -118,11 +109,12 @@ class Odometry:
 class MonitorController:
     """Controller for ``dani-hil monitor``: teleop, no autonomy.
 
-    A mission controller can subclass it and keep the driver plumbing (events -> pose, map,
-    panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick`` (called
-    every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
+    Hooks for a subclass that wants autonomy on top of the driver plumbing (events -> pose,
+    map, panels; e-stop/arm/save; stopping on Quit): pass ``mode="mission"``, override ``tick``
+    (called every loop, ~50 Hz: plan, command the wheels, set ``self.state.direction_rad``,
     ``self.state.goal_xy_m`` and ``self.state.set_mission(state=..., exit_reason=...)``) and
-    ``on_mission_intent`` (GoPause, SetGoal).
+    ``on_mission_intent`` (GoPause, SetGoal). ``dani-hil run`` does not use them: its TUI
+    controller is ``dani_hil.cli.run_tui.MissionController``, a wrapper around ``Mission``.
     """
 
     def __init__(
