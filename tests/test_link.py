@@ -412,3 +412,28 @@ def test_param_set_answer_may_be_the_clamped_or_coerced_value() -> None:
     (done,) = peer.send(ParamValue(ParamId.ENCODER_RATE_HZ, 250), 1.001)  # device's own rounding
     assert isinstance(done, CommandDone) and done.token == token
     assert isinstance(done.reply, ParamValue) and done.reply.value == 250
+
+
+def test_a_leased_heartbeat_stops_when_the_controller_stops_renewing_it() -> None:
+    link, peer = linked_pair(rtf_milli=1000)  # 10 Hz
+    peer.take()
+
+    def heartbeats_in(t0: float, t1: float, renew: bool) -> int:
+        now = t0
+        while now < t1:
+            if renew:
+                link.renew_heartbeat(now)
+            link.poll(now)
+            now += 0.01
+        return len([f for f in peer.take() if isinstance(f.message, Heartbeat)])
+
+    link.set_heartbeat(True, 1.0, lease_s=0.5)
+    assert heartbeats_in(1.0, 3.0, renew=True) == pytest.approx(20, abs=1)
+    # the loop hangs: heartbeats for the rest of the lease only, then none (no deadline either)
+    assert heartbeats_in(3.0, 5.0, renew=False) == pytest.approx(5, abs=1)
+    deadline = link.next_deadline()
+    assert deadline is None or deadline > 5.0  # the stale heartbeat time is not a deadline
+    # the loop is back: heartbeats resume at once, without a burst for the missed ones
+    assert heartbeats_in(5.0, 6.0, renew=True) == pytest.approx(10, abs=1)
+    link.set_heartbeat(True, 6.0)  # no lease: heartbeats without renewals
+    assert heartbeats_in(6.0, 8.0, renew=False) == pytest.approx(20, abs=1)

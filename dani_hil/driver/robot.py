@@ -459,11 +459,21 @@ class Robot:
         assert isinstance(reply, ParamValue)
         return reply.value
 
-    def set_heartbeat(self, enabled: bool) -> None:
+    def set_heartbeat(self, enabled: bool, lease_s: float | None = None) -> None:
         """HEARTBEAT at 10 Hz device time while enabled: keeps the device failsafe from
-        tripping while a controller runs (the failsafe still trips if the host goes away)."""
+        tripping while a controller runs (the failsafe still trips if the host goes away).
+
+        With ``lease_s`` the heartbeat also stops ``lease_s`` seconds after the last
+        :meth:`keepalive`, so a control loop that hangs (while this process and its threads
+        live on) lets the failsafe stop the robot: call ``keepalive()`` each loop pass."""
         with self._lock:
-            self.link.set_heartbeat(enabled, self.clock())
+            self.link.set_heartbeat(enabled, self.clock(), lease_s)
+            self._wake.notify_all()
+
+    def keepalive(self) -> None:
+        """The controller's loop is alive: renew the heartbeat lease of set_heartbeat()."""
+        with self._lock:
+            self.link.renew_heartbeat(self.clock())
             self._wake.notify_all()
 
     @contextlib.contextmanager

@@ -22,6 +22,7 @@ LINKED carries a host time.
 from __future__ import annotations
 
 import enum
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from statistics import median
@@ -250,6 +251,10 @@ class Link:
         self.hello_ack: HelloAck | None = None
         self.rtf = 1.0
         self.heartbeat_enabled = False
+        # With a lease, heartbeats stop when the controller stops renewing it (renew_heartbeat):
+        # a hung control loop must not keep the failsafe quiet while the robot drives on.
+        self._heartbeat_lease_s: float | None = None
+        self._heartbeat_lease_until_s = math.inf
         self.device_heartbeat: Heartbeat | None = None
         self.last_heard_s: float | None = None
         self._out = bytearray()
@@ -389,11 +394,26 @@ class Link:
         period = self.heartbeat_period_s / self.rtf
         self._next_heartbeat_s = max(self._next_heartbeat_s + period, now)
 
-    def set_heartbeat(self, enabled: bool, now: float) -> None:
-        """Send HEARTBEAT at 10 Hz device time while enabled (a controller is active)."""
+    def set_heartbeat(self, enabled: bool, now: float, lease_s: float | None = None) -> None:
+        """Send HEARTBEAT at 10 Hz device time while enabled (a controller is active).
+
+        With ``lease_s`` (host seconds) heartbeats go out only until ``lease_s`` after the last
+        :meth:`renew_heartbeat` (or this call): the controller's loop renews it each pass."""
         if enabled and not self.heartbeat_enabled:
             self._next_heartbeat_s = now
         self.heartbeat_enabled = enabled
+        self._heartbeat_lease_s = lease_s
+        self._heartbeat_lease_until_s = math.inf if lease_s is None else now + lease_s
+
+    def renew_heartbeat(self, now: float) -> None:
+        """The controller is alive: extend the heartbeat lease (no effect without a lease)."""
+        if self._heartbeat_lease_s is not None:
+            if now >= self._heartbeat_lease_until_s:  # expired: resume from now, no burst
+                self._next_heartbeat_s = max(self._next_heartbeat_s, now)
+            self._heartbeat_lease_until_s = now + self._heartbeat_lease_s
+
+    def _heartbeat_due(self, now: float) -> bool:
+        return self.heartbeat_enabled and now < self._heartbeat_lease_until_s
 
     @property
     def syncs_supported(self) -> bool:
@@ -412,7 +432,7 @@ class Link:
         elif self.state is LinkState.LINKED:
             if self.syncs_supported:
                 times.append(self._next_sync_s)
-            if self.heartbeat_enabled:
+            if self._heartbeat_due(self._next_heartbeat_s):
                 times.append(self._next_heartbeat_s)
         return min(times) if times else None
 
@@ -430,7 +450,7 @@ class Link:
         elif self.state is LinkState.LINKED:
             if self.syncs_supported and now >= self._next_sync_s:
                 self._send_sync(now)
-            if self.heartbeat_enabled and now >= self._next_heartbeat_s:
+            if self._heartbeat_due(now) and now >= self._next_heartbeat_s:
                 self._send_heartbeat(now)
         for p in list(self._pending.values()):
             if now < p.deadline:

@@ -59,6 +59,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 LOOP_S = 0.02
+# The heartbeat stops this long after the loop last ran (a hung loop: the failsafe brakes).
+HEARTBEAT_LEASE_S = 0.5
 EVENTS_PER_LOOP = 5000
 _LEVELS = {
     LogSeverity.DEBUG: "debug",
@@ -193,6 +195,7 @@ class MonitorController:
                     self._handle(intent)
                     intent = self.queue.get(0.0)
                 self._drain(events)
+                self.robot.keepalive()
                 now = time.monotonic()
                 if self._driving and now >= self._drive_until:
                     self._set_wheels(0.0, 0.0)
@@ -207,7 +210,8 @@ class MonitorController:
         try:
             if self.mapper is not None:
                 self.mapper.start()
-            self.robot.set_heartbeat(True)
+            # leased: if this loop hangs, the heartbeat stops and the device failsafe brakes
+            self.robot.set_heartbeat(True, lease_s=HEARTBEAT_LEASE_S)
             yield
         finally:
             if self.mapper is not None:
