@@ -25,16 +25,21 @@ def run_cli(*args: str, timeout_s: float = 240.0) -> subprocess.CompletedProcess
 def test_odometry_calibration_on_the_mock(tmp_path: Path) -> None:
     config = tmp_path / "robot.toml"
     config.write_text('[sonar_model]\nsigma_d_m = 0.02\n[calibration]\nnote = "kept"\n')
-    # the mock's default systematic errors; its random slip turned down (0.002 -> 0.0005 m per
-    # sqrt(m)) so that two runs each way measure the systematic part, as n = 5 to 10 would
+    # the mock at its defaults (systematic errors and random slip of 2 mm per sqrt(m)). What is
+    # left after the correction is random: the centres of gravity of n runs scatter by about
+    # 4 cm / sqrt(n) on a 2 m square. A 1 m square keeps the systematic error (mostly the 4 deg
+    # turns, linear in the side) well above that scatter (~ side^1.5), and takes half the time:
+    # with 8 runs each way scripts/bench_umbmark_slip.py puts P(< 10x) near 0.4 %.
     done = run_cli(
         "odometry",
         "--port",
-        "mock:calib-square?rtf=10&seed=2&slip=0.0005",
+        "mock:calib-square?rtf=20&seed=2",
         "--config",
         str(config),
+        "--side",
+        "1",
         "--runs",
-        "2",
+        "8",
         "--json",
     )
     assert done.returncode == 0, done.stderr
@@ -73,10 +78,19 @@ def test_sonar_calibration_on_the_mock(tmp_path: Path) -> None:
         "15",
         "--periods",
         "60,80",
+        "--record",
+        str(tmp_path / "calibration.mcap"),
         "--json",
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
+    # the session is recorded like a run: raw bytes both ways and the decoded readings
+    from dani_hil.recording import channels
+    from dani_hil.recording.reader import read_recording
+
+    counts = read_recording(tmp_path / "calibration.mcap").counts()
+    assert counts[channels.RAW_RX] > 0 and counts[channels.RAW_TX] > 0
+    assert counts[channels.SONAR] >= 3 * 2 * 27 * 15
     assert summary["sigma_d_m"] == pytest.approx(summary["sigma_d_true_m"], rel=0.2)
     low, high = summary["stable_window_deg"]
     true_low, true_high = summary["stable_window_true_deg"]
