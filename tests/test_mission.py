@@ -109,7 +109,11 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     first, last = lines[1].split(","), lines[-1].split(",")
     assert float(first[0]) == 0.0 and float(first[1]) == pytest.approx(0.5)
     assert math.dist(map(float, last[1:3]), map(float, last[4:6])) < 0.3
-    assert math.dist(map(float, last[1:3]), PAPER_1_GOAL) <= 0.1 + 1e-6
+    # reached: the estimate came within the goal tolerance; the rows after the stop command
+    # may show the robot braking a few cm further (it decelerates over ~0.1 s of device time)
+    rows = [line.split(",") for line in lines[1:]]
+    assert min(math.dist(map(float, r[1:3]), PAPER_1_GOAL) for r in rows) <= 0.1 + 1e-6
+    assert math.dist(map(float, last[1:3]), PAPER_1_GOAL) <= 0.15
 
 
 # -- every exit path stops the motors ----------------------------------------------------------
