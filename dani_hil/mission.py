@@ -281,19 +281,9 @@ def fuse_sonar(
 
 def robot_config_for(robot: Robot, config_path: str | Path | None) -> RobotConfig:
     """HELLO_ACK's values over the built-in defaults, then the TOML file (if any) over them."""
+    # not config_for_device: for `run`, a --config file that does not exist is an error
     info = robot.info
-    base = RobotConfig()
-    if info is not None:
-        base = RobotConfig.from_device(
-            ticks_per_rev=info.ticks_per_rev,
-            wheel_radius_left_m=info.wheel_radius_left_m,
-            wheel_radius_right_m=info.wheel_radius_right_m,
-            half_wheelbase_m=info.half_wheelbase_m,
-            sonar_min_range_m=info.sonar_min_range_m,
-            sonar_max_range_m=info.sonar_max_range_m,
-            sonar_beam_width_rad=info.sonar_beam_width_rad,
-            base=base,
-        )
+    base = RobotConfig() if info is None else RobotConfig.from_device_info(info)
     if config_path is None:
         return base
     return load_robot_config(config_path, base=base)
