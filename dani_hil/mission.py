@@ -615,6 +615,10 @@ class Mission:
             self._handle(robot, event)
             if after is not None:
                 after(event)
+            # A host that only just keeps up never sees an empty queue: a stop request (q in
+            # the TUI, Ctrl-C's handler) must still end the loop at once.
+            if self._stop_request is not None:
+                break
             try:
                 event = events.get_nowait()
             except queue.Empty:

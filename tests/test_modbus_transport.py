@@ -161,8 +161,9 @@ def test_port_vanishes_and_the_driver_reconnects() -> None:
         with open_robot(url) as r:
             seen: list[Connected] = []
             r.subscribe(seen.append, [Connected])
-            wait_for(lambda: r.reconnects >= 1, 8, "a reconnect")
-            assert any(c.reconnect for c in seen)
+            # the dispatcher delivers Connected after the counter moves: wait for the event
+            wait_for(lambda: any(c.reconnect for c in seen), 8, "a reconnect event")
+            assert r.reconnects >= 1
             before = r.state.encoders
             wait_for(lambda: r.state.encoders is not before, 3, "telemetry after reconnect")
     finally:

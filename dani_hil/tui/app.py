@@ -259,7 +259,7 @@ class DaniHilApp(App[int]):
 
     def _quit_anyway(self) -> None:
         self._note("warning", "controller did not stop in time; leaving")
-        self.exit(1)
+        self.exit(return_code=1)
 
     def on_grid_view_goal_selected(self, message: GridView.GoalSelected) -> None:
         self.submit(SetGoal(message.x_m, message.y_m))
