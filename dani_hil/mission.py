@@ -692,6 +692,9 @@ class Mission:
         self._last_rearm_s = self._t_now_s
         self._failsafe_seen = False
         self._rearms += 1
+        # On a loaded host a late command brakes the robot now and then; the time it stood
+        # braked must not add up to a "stuck" verdict (--max-time still bounds the mission).
+        self._navigator.restart_progress()
         log.info("device failsafe latched (host late): re-arming (%d)", self._rearms)
         try:
             robot.arm()

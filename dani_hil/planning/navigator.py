@@ -167,6 +167,11 @@ class Navigator:
             self._navfn_key = key
         return self._navfn
 
+    def restart_progress(self) -> None:
+        """Start the no-progress window again: the robot was held by something other than the
+        plan (the device's failsafe braked it), which is not the plan failing to progress."""
+        self._restart_progress()
+
     def _restart_progress(self) -> None:
         self._progress = _Progress()
         self._progress_navfn = None
