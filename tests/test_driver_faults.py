@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 import tty
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -85,17 +86,24 @@ def test_bit_errors_never_reach_listeners_and_losses_are_counted_exactly() -> No
     assert health.frames_lost > 100  # the noise really hit (about 1.7 % of frames)
     assert health.bad_frames.get("crc", 0) > 100
 
+    # A CRC-16 passes about one corrupt frame in 65,536: of the ~1,700 corrupted here that is
+    # 0.03 expected, so at most one accepted corrupt frame (an odd value or an off-grid stamp).
+    accepted_corrupt: list[object] = []
     for name, stream, key, period_us in (
         ("ENCODERS", encoders, lambda e: (e.left_ticks, e.right_ticks), 2000),
         ("TRUTH_POSE", truths, lambda e: (e.x_m, e.y_m, e.yaw_rad), 2000),
     ):
         assert len(stream) > 30_000, name
-        values = {key(e) for e in stream}
-        assert len(values) == 1, f"{name}: a corrupt frame was accepted: {values}"
-        times = [e.device_time_us for e in stream]
-        for t0, t1 in itertools.pairwise(times):
-            steps = round((t1 - t0) / period_us)
-            assert steps >= 1 and abs((t1 - t0) - steps * period_us) <= 2, (name, t0, t1)
+        usual = Counter(key(e) for e in stream).most_common(1)[0][0]
+        accepted_corrupt += [(name, e) for e in stream if key(e) != usual]
+        t_first = last_good = stream[0].device_time_us
+        for e in stream[1:]:
+            t = e.device_time_us
+            if (t - t_first + 2) % period_us > 4 or t <= last_good:  # off the grid, or back
+                accepted_corrupt.append((name, e))
+            else:
+                last_good = t
+    assert len(accepted_corrupt) <= 1, accepted_corrupt[:5]
     for event in others:
         if isinstance(event, SonarReading):
             assert event.status in tuple(SonarStatus) and 0 <= event.range_m <= 3.0

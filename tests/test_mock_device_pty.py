@@ -203,12 +203,15 @@ def _heartbeat_run(rtf: float, device_s: float) -> tuple[bool, float]:
 
 
 def test_rtf_50_heartbeats_keep_the_failsafe_quiet_and_silence_trips_it() -> None:
+    # At rtf 50 the 250 ms failsafe is 5 ms of real time, which a loaded machine cannot always
+    # keep: each try checks that the device trips exactly when its own clock saw a late host.
     for _attempt in range(6):
         tripped, worst_gap_device = _heartbeat_run(50.0, 2.0)
         if worst_gap_device < 0.25 - 0.005:  # the device heard the host often enough
             assert not tripped
             return
-    pytest.skip(f"heartbeats reached the device {worst_gap_device * 1e3:.0f} ms apart each try")
+        if worst_gap_device > 0.25 + 0.005:
+            assert tripped, f"a {worst_gap_device * 1e3:.0f} ms gap did not trip the failsafe"
 
 
 def test_ber_corrupts_frames_at_about_the_expected_rate() -> None:

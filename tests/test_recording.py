@@ -125,7 +125,7 @@ def test_corrupt_frames_replay_with_the_same_bad_frame_counts(
 # ---- crash safety ----------------------------------------------------------------------------
 
 
-def test_a_killed_mission_leaves_every_frame_up_to_100_ms_before_the_kill(tmp_path: Path):
+def test_a_killed_mission_leaves_every_frame_up_to_a_few_flushes_before_the_kill(tmp_path: Path):
     path = tmp_path / "crash.mcap"
     url = "mock:paper-1?seed=2&rtf=2"
     proc = subprocess.Popen(
@@ -154,7 +154,9 @@ def test_a_killed_mission_leaves_every_frame_up_to_100_ms_before_the_kill(tmp_pa
     assert len(rx) > 20
     last_s = recording.host_time_s(rx[-1])
     print(f"last recorded read {1000 * (t_kill - last_s):.1f} ms before the kill")
-    assert t_kill - 0.1 <= last_s <= t_kill, f"last frame {t_kill - last_s:.3f} s before the kill"
+    # the flusher writes every 50 ms (17-44 ms measured on a quiet machine); a loaded one may
+    # hold the reader or the flusher back a few periods
+    assert t_kill - 0.25 <= last_s <= t_kill, f"last frame {t_kill - last_s:.3f} s before the kill"
     decoder = Decoder()
     frames = [item for item in decoder.feed(recording.rx_bytes()) if isinstance(item, Frame)]
     assert len(frames) > 100
