@@ -29,7 +29,10 @@ HERE = Path(__file__).parent
 SCENES = HERE / "scenes"
 CALIBRATED = SCENES / "mock-true-geometry.toml"
 DIVIDED = SCENES / "divided.toml"
-RTF = 10
+RTF = 10  # tests of how a mission ends: a late command now and then does not matter
+# The whole mission: at rtf 5 the failsafe's 150 ms of slack after a 100 ms control period is
+# 30 ms of real time, which a loaded 2-core machine keeps (README, "Running a mission").
+MISSION_RTF = 5
 PAPER_1_START = Pose2D(0.5, 2.0, 0.0)
 PAPER_1_GOAL = (5.5, 2.0)
 
@@ -58,7 +61,7 @@ def paper1(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[subprocess.CompletedProcess[str], Path]:
     out = tmp_path_factory.mktemp("paper1")
-    url = f"mock:paper-1?seed=1&rtf={RTF}"
+    url = f"mock:paper-1?seed=1&rtf={MISSION_RTF}"
     done = run_cli("--port", url, "--headless", "--out", str(out), "--config", str(CALIBRATED),
                    "--max-time", "200")  # fmt: skip
     return done, out

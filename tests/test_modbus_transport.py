@@ -237,9 +237,9 @@ def test_mbpoll_reads_the_documented_identity(kind: str) -> None:
 
 
 def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Path) -> None:
-    # rtf 5: the 250 ms failsafe is 50 ms of real time; at rtf 10 a loaded 2-core machine makes
-    # the mission (framed or Modbus) re-arm often and give up as stuck.
-    mock = MockEndpoint("mock:paper-2?seed=1&rtf=5&modbus")
+    # rtf 4: the 250 ms failsafe is 62 ms of real time. Modbus adds a poll period to every
+    # reading's way in; at rtf 10 a loaded 2-core machine makes the mission re-arm often.
+    mock = MockEndpoint("mock:paper-2?seed=1&rtf=4&modbus")
     try:
         done = subprocess.run(
             [sys.executable, "-m", "dani_hil.cli.main", "run",
