@@ -74,7 +74,7 @@ from dani_hil.planning import (
     motion_is_safe,
 )
 from dani_hil.protocol.messages import SonarStatus, StatusFlag
-from dani_hil.robot.config import RobotConfig, load_robot_config
+from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import ORIGIN, Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
 
@@ -277,16 +277,6 @@ def fuse_sonar(
         )  # fmt: skip
         integrate(grid, batch, no_echo_model)
     return sx, sy, syaw
-
-
-def robot_config_for(robot: Robot, config_path: str | Path | None) -> RobotConfig:
-    """HELLO_ACK's values over the built-in defaults, then the TOML file (if any) over them."""
-    # not config_for_device: for `run`, a --config file that does not exist is an error
-    info = robot.info
-    base = RobotConfig() if info is None else RobotConfig.from_device_info(info)
-    if config_path is None:
-        return base
-    return load_robot_config(config_path, base=base)
 
 
 _EVENT_TYPES = (

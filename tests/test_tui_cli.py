@@ -1,9 +1,12 @@
-"""`dani-hil monitor` argument and environment errors: one line on stderr, exit 2."""
+"""`dani-hil monitor` from the command line: argument and environment errors (one line on stderr,
+exit 2), a run on a pty, and how --config is laid over the device's HELLO_ACK."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+
+import pytest
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -92,3 +95,61 @@ def test_in_a_real_terminal_it_links_shows_and_q_exits(tmp_path) -> None:
             proc.kill()
             proc.wait()
         os.close(primary)
+
+
+def test_config_file_is_laid_over_hello_ack_not_over_the_defaults(tmp_path, monkeypatch) -> None:
+    """`monitor --config FILE`: what the file does not set comes from the device's HELLO_ACK,
+    both in the controller's config and in the geometry its teleop drives with."""
+    from dani_hil.cli import monitor
+    from dani_hil.robot.config import RobotConfig
+    from dani_hil.tui.controller import Drive, Quit
+
+    defaults = RobotConfig().geometry
+    # a mock whose HELLO_ACK geometry differs from the built-in defaults in every field
+    url = "mock:paper-1?seed=1&rtf=1&wheel_radius=0.1&half_wheelbase=0.2&ticks_per_rev=2000"
+    assert defaults.wheel_radius_left_m != 0.1 and defaults.half_wheelbase_m != 0.2
+    assert defaults.ticks_per_rev != 2000
+    config_file = tmp_path / "robot.toml"
+    config_file.write_text("[geometry]\nwheel_radius_right_m = 0.105\n")  # one field only
+    seen = {}
+
+    class FakeApp:
+        """Stands in for the textual app: one teleop command, then quit."""
+
+        def __init__(self, controller) -> None:
+            self.controller = controller
+
+        def run(self) -> int:
+            controller = self.controller
+            seen["config"] = controller.config
+            controller.submit(Drive(0.5, 0.3))
+            controller.submit(Quit())
+
+            class Sink:
+                def publish(self, model) -> None:
+                    pass
+
+                def log(self, line) -> None:
+                    pass
+
+            controller.run(Sink())
+            seen["commands"] = list(controller.commands_sent)
+            return 0
+
+    monkeypatch.setattr("sys.stdin.isatty", lambda: True)
+    monkeypatch.setattr("sys.stdout.isatty", lambda: True)
+    monkeypatch.setattr("dani_hil.tui.app.create_app", lambda controller, mode: FakeApp(controller))
+    argv = ["--port", url, "--config", str(config_file), "--no-map", "--out", str(tmp_path)]
+    argv += ["--connect-timeout", "20"]
+    assert monitor.main(argv) == 0
+
+    g = seen["config"].geometry
+    assert g.wheel_radius_right_m == 0.105  # the file
+    # the rest HELLO_ACK's (sent in micrometres, hence approx)
+    assert (g.wheel_radius_left_m, g.half_wheelbase_m) == pytest.approx((0.1, 0.2))
+    assert g.ticks_per_rev == 2000
+    # teleop: Drive(0.5, 0.3) with that geometry (left 0.1, right 0.105, l 0.2), limit 10 rad/s
+    r = 0.5 * (0.1 + 0.105)
+    v, omega = 0.5 * 10.0 * r, 0.3 * 10.0 * r / 0.2
+    expected = ((v - omega * 0.2) / 0.1, (v + omega * 0.2) / 0.105)
+    assert seen["commands"][0] == pytest.approx(expected)

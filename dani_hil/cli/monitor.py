@@ -48,26 +48,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(prog, "the monitor is interactive: run it in a terminal")
     # Imported here: textual and the driver are not needed for --help or argument errors.
     from dani_hil.driver import open_robot
-    from dani_hil.robot.config import load_robot_config
+    from dani_hil.robot.config import load_robot_config, robot_config_for
     from dani_hil.tui.app import create_app
-    from dani_hil.tui.monitor import MonitorController, config_for
+    from dani_hil.tui.monitor import MonitorController
 
     logging.basicConfig(level=logging.WARNING, filename=None)
     try:
-        file_config = load_robot_config(args.config) if args.config else None
+        if args.config:
+            load_robot_config(args.config)  # a bad file fails before anything is opened
         recorder = None
         if args.record is not None:
             from dani_hil.recording.recorder import recorder_for_cli
 
             recorder = recorder_for_cli(args.record, None, args.port, prog)
         opener = open_robot if recorder is None else recorder.open_robot
-        robot = opener(args.port, geometry=file_config, connect_timeout_s=args.connect_timeout)
+        robot = opener(args.port, connect_timeout_s=args.connect_timeout)
     except DaniHilError as exc:
         return fail(prog, str(exc), 1)
     try:
-        config = config_for(robot)
-        if args.config:
-            config = load_robot_config(args.config, base=config)
+        # as `dani-hil run`: HELLO_ACK over the defaults, then the file over that; the teleop
+        # drives with this config (the driver keeps HELLO_ACK's geometry and the device's limit)
+        config = robot_config_for(robot, args.config)
         controller = MonitorController(
             robot,
             config=config,

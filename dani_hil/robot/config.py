@@ -60,6 +60,13 @@ class DeviceGeometryInfo(Protocol):
     def sonar_beam_width_rad(self) -> float: ...
 
 
+class DeviceInfoSource(Protocol):
+    """What carries the device's HELLO_ACK values: the driver's ``Robot`` (None before a link)."""
+
+    @property
+    def info(self) -> DeviceGeometryInfo | None: ...
+
+
 # A check returns None when the value is fine, else what it must be ("must be > 0").
 Check = Callable[[Any], str | None]
 
@@ -443,6 +450,19 @@ def config_for_device(
     if path is None or not Path(path).exists():
         return base
     return load_robot_config(path, base=base)
+
+
+def robot_config_for(
+    robot: DeviceInfoSource, config_path: str | os.PathLike[str] | None
+) -> RobotConfig:
+    """HELLO_ACK's values over the built-in defaults, then the TOML file (if any) over them."""
+    # not config_for_device: for `run` and `monitor`, a --config file that does not exist is
+    # an error
+    info = robot.info
+    base = RobotConfig() if info is None else RobotConfig.from_device_info(info)
+    if config_path is None:
+        return base
+    return load_robot_config(config_path, base=base)
 
 
 def read_free_form_section(path: str | os.PathLike[str], section: str) -> dict[str, Any]:

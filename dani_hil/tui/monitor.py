@@ -35,7 +35,7 @@ from dani_hil.driver import (
 )
 from dani_hil.errors import DaniHilError
 from dani_hil.protocol.messages import LogSeverity, SonarStatus
-from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D, step_pose, tick_delta
 from dani_hil.tui.controller import (
     Arm,
@@ -70,12 +70,9 @@ _LEVELS = {
 }
 
 
-def config_for(robot: Robot, base: RobotConfig | None = None) -> RobotConfig:
-    """The robot configuration: the device's HELLO_ACK values over ``base`` (or defaults)."""
-    info = robot.info
-    if info is None:
-        return base or RobotConfig()
-    return RobotConfig.from_device_info(info, base)
+def config_for(robot: Robot) -> RobotConfig:
+    """The robot configuration without a file: the device's HELLO_ACK values over defaults."""
+    return robot_config_for(robot, None)
 
 
 def make_live_map(config: RobotConfig) -> tuple[LiveMap | None, str]:
@@ -277,8 +274,8 @@ class MonitorController:
             self._log("error", f"tick: {exc}")
 
     def _drive(self, intent: Drive) -> None:
-        geometry = self.robot.geometry
-        limit = geometry.max_wheel_speed_rad_s
+        geometry = self.config  # the geometry odometry uses (with a --config file's values)
+        limit = min(geometry.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s)
         r = 0.5 * (geometry.wheel_radius_left_m + geometry.wheel_radius_right_m)
         v = intent.forward * limit * r
         omega = intent.turn * limit * r / geometry.half_wheelbase_m
