@@ -288,7 +288,7 @@ def make_context(device: RegisterDevice, unit: int, clock: SimClock) -> Any:
 
     tables = {3: "holding", 4: "input", 6: "holding", 16: "holding", 23: "holding"}
 
-    class Context(ModbusServerContext):  # type: ignore[misc]
+    class Context(ModbusServerContext):
         # ModbusServerContext.__init__ wants pymodbus device blocks; this one answers itself,
         # through the path pymodbus keeps for its own simulator context ("old_simulator").
         def __init__(self) -> None:

@@ -301,7 +301,7 @@ async def test_the_monitor_shows_a_replay_and_refuses_commands(
         robot.close()
 
 
-def _log(app) -> str:  # type: ignore[no-untyped-def]
+def _log(app) -> str:
     return "\n".join(line.text for line in app.log_lines)
 
 

@@ -26,7 +26,7 @@ def attractive_potential(xy_m: FloatArray, goal_xy_m: FloatArray, k_att: float) 
 
 def attractive_force(xy_m: FloatArray, goal_xy_m: FloatArray, k_att: float) -> FloatArray:
     """Eq. 16 as a vector: F_att = −k_att (q − q_goal)."""
-    return -k_att * (np.asarray(xy_m, dtype=np.float64) - goal_xy_m)  # type: ignore[no-any-return]
+    return -k_att * (np.asarray(xy_m, dtype=np.float64) - goal_xy_m)
 
 
 def repulsive_potential(rho_m: FloatArray, k_rep: float, rho0_m: float) -> FloatArray:
@@ -34,7 +34,7 @@ def repulsive_potential(rho_m: FloatArray, k_rep: float, rho0_m: float) -> Float
     rho = np.asarray(rho_m, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         inner = 0.5 * k_rep * (1.0 / rho - 1.0 / rho0_m) ** 2
-    return np.where(rho <= 0, np.inf, np.where(rho <= rho0_m, inner, 0.0))  # type: ignore[no-any-return]
+    return np.where(rho <= 0, np.inf, np.where(rho <= rho0_m, inner, 0.0))
 
 
 def repulsive_force(
@@ -53,7 +53,7 @@ def repulsive_force(
     with np.errstate(invalid="ignore"):
         force = magnitude[..., None] * away
     # 0 * inf is nan: a zero component or a zero magnitude stays exactly zero
-    return np.where((away == 0.0) | (magnitude[..., None] == 0.0), 0.0, force)  # type: ignore[no-any-return]
+    return np.where((away == 0.0) | (magnitude[..., None] == 0.0), 0.0, force)
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,7 @@ def paper_potential(
     """Eq. 14, U = U_att + U_rep, at points (..., 2), with the Euclidean attraction."""
     dist, _ = obstacles.query(xy_m)
     rho = dist - params.robot_radius_m
-    return attractive_potential(xy_m, goal_xy_m, params.k_att) + repulsive_potential(  # type: ignore[no-any-return]
+    return attractive_potential(xy_m, goal_xy_m, params.k_att) + repulsive_potential(
         rho, params.k_rep, params.rho0_m
     )
 
@@ -138,6 +138,6 @@ def resultant_force(
     """F = −∇U = F_att + F_rep (Eq. 15 corrected) at points (..., 2), for the TUI and tests."""
     dist, away = obstacles.query(xy_m)
     rho = dist - params.robot_radius_m
-    return attractive_force(xy_m, goal_xy_m, params.k_att) + repulsive_force(  # type: ignore[no-any-return]
+    return attractive_force(xy_m, goal_xy_m, params.k_att) + repulsive_force(
         rho, away, params.k_rep, params.rho0_m
     )

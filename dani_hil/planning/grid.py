@@ -53,7 +53,7 @@ class GridFrame:
         return row, col
 
     def inside(self, row: IntArray, col: IntArray) -> BoolArray:
-        return (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)  # type: ignore[no-any-return]
+        return (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
 
     def centres_of(self, row: IntArray, col: IntArray) -> FloatArray:
         """World coordinates (..., 2) of the centres of cells (row, col)."""
@@ -70,7 +70,7 @@ def obstacle_mask(prob: npt.NDArray[np.floating], params: PlannerParams) -> Bool
     if params.unknown_policy is UnknownPolicy.OBSTACLE:
         unknown = ~(np.abs(p - 0.5) > params.unknown_band)  # catches NaN too
         occupied |= unknown
-    return occupied  # type: ignore[no-any-return]
+    return occupied
 
 
 def cover_points(

@@ -116,7 +116,7 @@ class NavigationFunction:
         D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell.
         """
         xy = np.asarray(xy_m, dtype=np.float64)
-        return np.where(np.isfinite(b := self._bilinear(xy)), b, self._hop(xy, reach_cells))  # type: ignore[no-any-return]
+        return np.where(np.isfinite(b := self._bilinear(xy)), b, self._hop(xy, reach_cells))
 
     def _bilinear(self, xy: FloatArray) -> FloatArray:
         f = self.frame
@@ -135,7 +135,7 @@ class NavigationFunction:
             value = (d[r0, c0] * (1 - tx) + d[r0, c1] * tx) * (1 - ty) + (
                 d[r1, c0] * (1 - tx) + d[r1, c1] * tx
             ) * ty
-        return np.where(inside, value, np.inf)  # type: ignore[no-any-return]
+        return np.where(inside, value, np.inf)
 
     def _hop(self, xy: FloatArray, reach_cells: int) -> FloatArray:
         row, col = self.frame.cells_of(xy)

@@ -257,7 +257,7 @@ class Navigator:
 
             def attraction(points: FloatArray) -> FloatArray:
                 d = navfn.value(points, reach_cells=reach)
-                return 0.5 * p.k_att * d * d  # type: ignore[no-any-return]
+                return 0.5 * p.k_att * d * d
         else:
             d_here = s.to_goal_m
 
@@ -267,7 +267,7 @@ class Navigator:
         def potential(points: FloatArray) -> FloatArray:
             dist, _ = s.obstacles.query(points)
             rep = repulsive_potential(dist - p.robot_radius_m, p.k_rep, p.rho0_m)
-            return attraction(points) + rep  # type: ignore[no-any-return]
+            return attraction(points) + rep
 
         return potential, d_here
 

@@ -48,7 +48,7 @@ def safe_steps(
     ok = along > keep_out
     if recovering:
         ok = ok | (along >= float(here))
-    return ok  # type: ignore[no-any-return]
+    return ok
 
 
 def sonar_blocks_motion(
