@@ -48,6 +48,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.driver import (
     CommandRefused,
     Connected,
@@ -970,7 +971,7 @@ class Mission:
         dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
         dist = np.hypot(dx, dy)
         bearing = np.arctan2(dy, dx) - pose.yaw_rad
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = wrap_angle_closed_low(bearing)
         near = (dist < s.stop_distance_m) & (np.abs(bearing) <= s.front_half_angle_rad)
         return bool(near.any())
 

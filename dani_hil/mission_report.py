@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.atomic_file import atomic_write_bytes
 from dani_hil.mapping.evaluate import MapScores
 from dani_hil.mapping.files import save_npz, save_png, save_ros
@@ -72,7 +72,7 @@ def trajectory_csv(result: MissionResult) -> str:
         true = ("", "", "")
         if truth and tt[0] <= row.t_s <= tt[-1]:
             yaw = float(np.interp(row.t_s, tt, tyaw))
-            yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+            yaw = wrap_angle_closed_low(yaw)
             true = (
                 f"{float(np.interp(row.t_s, tt, tx)):.5f}",
                 f"{float(np.interp(row.t_s, tt, ty)):.5f}",

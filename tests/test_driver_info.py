@@ -6,19 +6,19 @@ import math
 
 import pytest
 
-from dani_hil.driver import DeviceInfo, Geometry, wheel_speeds
+from dani_hil.driver import DeviceDriveGeometry, DeviceInfo, wheel_speeds
 from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH, Capability, HelloAck
 
 
 def test_wheel_speeds_inverts_the_differential_drive_equations() -> None:
-    g = Geometry(0.1, 0.12, 0.2, 10.0)
+    g = DeviceDriveGeometry(0.1, 0.12, 0.2, 10.0)
     left, right = wheel_speeds(g, 0.3, 0.5)
     # v = (r_R w_R + r_L w_L) / 2, omega = (r_R w_R - r_L w_L) / (2 l)
     assert (0.12 * right + 0.1 * left) / 2 == pytest.approx(0.3)
     assert (0.12 * right - 0.1 * left) / (2 * 0.2) == pytest.approx(0.5)
     assert wheel_speeds(g, 0.0, 1.0) == pytest.approx((-2.0, 0.2 / 0.12))
     with pytest.raises(ValueError):
-        wheel_speeds(Geometry(0.0, 0.1, 0.2, 1.0), 1.0, 0.0)
+        wheel_speeds(DeviceDriveGeometry(0.0, 0.1, 0.2, 1.0), 1.0, 0.0)
 
 
 def test_device_info_is_hello_ack_in_si_units() -> None:
@@ -46,6 +46,6 @@ def test_device_info_is_hello_ack_in_si_units() -> None:
     assert info.sonar_max_range_m == pytest.approx(3.0)
     assert info.sonar_beam_width_rad == pytest.approx(math.radians(15))
     assert info.rtf == 1.0
-    geometry = Geometry.from_info(info, 5.0)
+    geometry = DeviceDriveGeometry.from_info(info, 5.0)
     assert geometry.max_wheel_speed_rad_s == 5.0
     assert geometry.wheel_radius_left_m == pytest.approx(0.116)

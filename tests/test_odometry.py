@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from dani_hil.angles import wrap_angle_closed_high
 from dani_hil.robot.config import Geometry
 from dani_hil.robot.odometry import (
     ORIGIN,
@@ -17,7 +18,6 @@ from dani_hil.robot.odometry import (
     tick_delta,
     tick_deltas,
     unwrap_ticks,
-    wrap_angle,
 )
 
 # 0.1 pi m per wheel turn, 1000 ticks: one tick is 0.1 pi mm; the paths below are whole ticks
@@ -134,8 +134,8 @@ def test_integrate_travel_starts_at_the_start_pose() -> None:
         integrate_travel([1.0, 2.0], [1.0], 0.2)
 
 
-def test_wrap_angle() -> None:
+def test_wrap_angle_closed_high() -> None:
     np.testing.assert_allclose(
-        wrap_angle([0.0, math.pi, -math.pi, 3 * math.pi / 2, 7.0]),
+        wrap_angle_closed_high([0.0, math.pi, -math.pi, 3 * math.pi / 2, 7.0]),
         [0.0, math.pi, math.pi, -math.pi / 2, 7.0 - 2 * math.pi],
     )

@@ -15,11 +15,12 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from dani_hil.angles import wrap_angle_closed_high
 from dani_hil.driver import EncoderReading, Robot, TruthPoseReport
 from dani_hil.errors import DaniHilError, LinkTimeout, RemoteError
 from dani_hil.protocol.messages import PARAMS, Capability, ParamId, StatusFlag
 from dani_hil.robot.config import Geometry, RobotConfig
-from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta, wrap_angle
+from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta
 from dani_hil.robot.umbmark import DEFAULT_DRIVE, DriveParams, MoveExecutor, WheelMove
 
 EVENT_TIMEOUT_S = 2.0  # real seconds without an encoder sample: the link is gone
@@ -279,7 +280,7 @@ def return_to_pose(
                 raise LinkTimeout("the device sends no TRUTH_POSE (not a simulator?)")
             dx, dy = target.x_m - pose.x_m, target.y_m - pose.y_m
             distance = math.hypot(dx, dy)
-            bearing = float(wrap_angle(math.atan2(dy, dx) - pose.yaw_rad))
+            bearing = float(wrap_angle_closed_high(math.atan2(dy, dx) - pose.yaw_rad))
             if phase != "align" and distance < position_tolerance_m:
                 phase = "align"
             elif phase == "drive" and abs(bearing) > math.radians(30):
@@ -293,7 +294,7 @@ def return_to_pose(
                 v = min(0.3, 1.5 * distance + 0.01)
                 omega = 3.0 * bearing
             else:
-                error = float(wrap_angle(target.yaw_rad - pose.yaw_rad))
+                error = float(wrap_angle_closed_high(target.yaw_rad - pose.yaw_rad))
                 if abs(error) < yaw_tolerance_rad:
                     still += 1
                     if still > 5:

@@ -23,7 +23,7 @@ from dani_hil.driver.events import (
     StatusReport,
     TruthPoseReport,
 )
-from dani_hil.driver.info import DeviceInfo, DriveGeometry, Geometry, wheel_speeds
+from dani_hil.driver.info import DeviceDriveGeometry, DeviceInfo, DriveGeometry, wheel_speeds
 from dani_hil.driver.robot import Robot, RobotHealth, RobotState, open_robot
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "Connected",
     "ConnectionState",
     "ConnectionStateChanged",
+    "DeviceDriveGeometry",
     "DeviceHeartbeat",
     "DeviceInfo",
     "DeviceLog",
@@ -41,7 +42,6 @@ __all__ = [
     "EncoderReading",
     "Event",
     "FrameReceived",
-    "Geometry",
     "ListenerError",
     "RawBytes",
     "ReaderError",

@@ -68,8 +68,9 @@ class DeviceInfo:
 
 
 @dataclass(frozen=True, slots=True)
-class Geometry:
-    """The driver's own DriveGeometry: HELLO_ACK's figures and a speed limit."""
+class DeviceDriveGeometry:
+    """The driver's own DriveGeometry: HELLO_ACK's figures and a speed limit (not the
+    ``[geometry]`` section of a robot config, ``dani_hil.robot.config.Geometry``)."""
 
     wheel_radius_left_m: float
     wheel_radius_right_m: float
@@ -77,7 +78,7 @@ class Geometry:
     max_wheel_speed_rad_s: float
 
     @classmethod
-    def from_info(cls, info: DeviceInfo, max_wheel_speed_rad_s: float) -> Geometry:
+    def from_info(cls, info: DeviceInfo, max_wheel_speed_rad_s: float) -> DeviceDriveGeometry:
         return cls(
             info.wheel_radius_left_m,
             info.wheel_radius_right_m,

@@ -55,9 +55,9 @@ from dani_hil.driver.events import (
 )
 from dani_hil.driver.info import (
     WIRE_MAX_WHEEL_SPEED_RAD_S,
+    DeviceDriveGeometry,
     DeviceInfo,
     DriveGeometry,
-    Geometry,
     wheel_speeds,
 )
 from dani_hil.errors import (
@@ -227,7 +227,7 @@ class Robot:
         if info.capabilities & Capability.PARAMS:
             with contextlib.suppress(DaniHilError):
                 limit = min(limit, self.get_param(ParamId.MAX_WHEEL_SPEED_MRAD_S) / 1000)
-        self._geometry = Geometry.from_info(info, limit)
+        self._geometry = DeviceDriveGeometry.from_info(info, limit)
 
     def close(self) -> None:
         """Stop the threads, close the port and the endpoint (stops a spawned mock)."""

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import (
@@ -334,12 +335,6 @@ def _pairs(sl: _Slices) -> tuple[IntArray, IntArray]:
     return np.repeat(sl.reading, length), _expand(sl.start, length)
 
 
-def _wrap(angle: FloatArray) -> FloatArray:
-    """Angles to [-π, π)."""
-    out: FloatArray = (angle + math.pi) % TWO_PI - math.pi
-    return out
-
-
 def integrate(
     grid: OccupancyGrid, readings: SonarReadings, params: SensorModelParams | None = None
 ) -> int:
@@ -387,7 +382,7 @@ def integrate(
     sd = sigma_d_m(z, p, res, readings.sigma_pose_m)
     k = p.bump_half_width_sigmas
     free_to = np.where(no_echo, p.no_echo_free_range_m, np.minimum(z - k * sd, radius))
-    yaw = _wrap(readings.yaw_rad)
+    yaw = wrap_angle_closed_low(readings.yaw_rad)
     lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
     w = readings.weight
 
@@ -481,7 +476,7 @@ def _fuse(
     dx = tab.dx_m[ei] + b.off_x[ri]
     dy = tab.dy_m[ei] + b.off_y[ri]
     r = np.hypot(dx, dy)
-    th = _wrap(np.arctan2(dy, dx) - b.yaw[ri])
+    th = wrap_angle_closed_low(np.arctan2(dy, dx) - b.yaw[ri])
     free = (r < b.free_to[ri]) & (np.abs(th) <= cone)
     acc.add(entry_off[ei[free]] + b.base[ri[free]], p.l_miss * b.w[ri[free]])
     # b.z_bump is +inf for no-echo readings, so they never get the bump.

@@ -13,11 +13,10 @@ history (the paper: the map needs sonar and location synchronised).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.integrate import SonarReadings
 from dani_hil.mapping.sensor_model import SensorModelParams, echo_flags, servo_window_weights
@@ -35,12 +34,6 @@ def homogeneous(x_m: ArrayLike, y_m: ArrayLike, yaw_rad: ArrayLike) -> FloatArra
     out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = cos, -sin, x
     out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = sin, cos, y
     out[..., 2, 2] = 1.0
-    return out
-
-
-def wrap_angle(angle_rad: ArrayLike) -> FloatArray:
-    """Angles to [-π, π)."""
-    out: FloatArray = (np.asarray(angle_rad, np.float64) + math.pi) % (2 * math.pi) - math.pi
     return out
 
 
@@ -64,7 +57,7 @@ def sensor_pose(
     cos, sin = np.cos(yaw), np.sin(yaw)
     sx = x + cos * mount_x_m - sin * mount_y_m
     sy = y + sin * mount_x_m + cos * mount_y_m
-    return sx, sy, wrap_angle(yaw + mount_yaw_rad + servo)
+    return sx, sy, wrap_angle_closed_low(yaw + mount_yaw_rad + servo)
 
 
 def interpolate_poses(times_s: ArrayLike, poses: ArrayLike, query_s: ArrayLike) -> FloatArray:
@@ -83,7 +76,7 @@ def interpolate_poses(times_s: ArrayLike, poses: ArrayLike, query_s: ArrayLike) 
     out = np.empty((q.size, 3))
     out[:, 0] = np.interp(q, t, pz[:, 0])
     out[:, 1] = np.interp(q, t, pz[:, 1])
-    out[:, 2] = wrap_angle(np.interp(q, t, yaw))
+    out[:, 2] = wrap_angle_closed_low(np.interp(q, t, yaw))
     return out
 
 

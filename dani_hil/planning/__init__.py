@@ -5,7 +5,7 @@ see ``navigator`` for the behaviour and ``README.md`` ("Navigation") for the use
 """
 
 from dani_hil.planning.choice import Choice, candidate_headings, choose_heading
-from dani_hil.planning.control import TwistLimits, command_for, heading_to_twist, wrap_angle
+from dani_hil.planning.control import TwistLimits, command_for, heading_to_twist
 from dani_hil.planning.fields import (
     NearestObstacles,
     attractive_force,
@@ -55,5 +55,4 @@ __all__ = [
     "safe_steps",
     "segment_clearance_m",
     "sonar_blocks_motion",
-    "wrap_angle",
 ]

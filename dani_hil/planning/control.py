@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.errors import ConfigError
 from dani_hil.planning.navigator import Decision
 
@@ -40,11 +41,6 @@ class TwistLimits:
             )
 
 
-def wrap_angle(angle_rad: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (angle_rad + math.pi) % (2 * math.pi) - math.pi
-
-
 def heading_to_twist(
     yaw_rad: float, heading_rad: float, distance_m: float, limits: TwistLimits
 ) -> tuple[float, float]:
@@ -55,7 +51,7 @@ def heading_to_twist(
     of ``distance_m``. Both outputs are within the limits, and so are the wheel speeds when the
     geometry is given.
     """
-    error = wrap_angle(heading_rad - yaw_rad)
+    error = wrap_angle_closed_low(heading_rad - yaw_rad)
     omega = max(-limits.max_turn_rate_rad_s,
                 min(limits.max_turn_rate_rad_s, limits.heading_gain_1_s * error))  # fmt: skip
     v = limits.max_speed_m_s * math.cos(error) if abs(error) < math.pi / 2 else 0.0

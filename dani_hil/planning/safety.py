@@ -15,6 +15,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.planning.fields import NearestObstacles
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
 from dani_hil.planning.params import PlannerParams
@@ -63,7 +64,7 @@ def sonar_blocks_motion(
     straight ahead). Pass only readings with an echo; no-echo readings never block."""
     if not math.isfinite(range_m) or range_m < 0:
         return False
-    off_axis = (beam_rad - motion_rad + math.pi) % (2 * math.pi) - math.pi
+    off_axis = wrap_angle_closed_low(beam_rad - motion_rad)
     return range_m < stop_distance_m and abs(off_axis) <= half_cone_rad
 
 

@@ -2,7 +2,8 @@
 
 Conventions: the pose is of the reference point P (centre of the wheel axis) in the world frame,
 x forward at yaw 0, y to the left, yaw counter-clockwise. Yaw is kept continuous (not wrapped), so
-it can be differenced and interpolated; ``wrap_angle`` maps it into (-pi, pi].
+it can be differenced and interpolated; ``dani_hil.angles.wrap_angle_closed_high`` maps it
+into (-pi, pi].
 
 Per encoder step (replacing the paper's unusable Eq. 1, see SEED-NOTES §3):
 ``ds_L = 2 pi r_L dticks_L / ticks_per_rev`` (same for R), ``ds = (ds_R + ds_L) / 2``,
@@ -41,13 +42,6 @@ class Pose2D(NamedTuple):
 
 
 ORIGIN = Pose2D(0.0, 0.0, 0.0)
-
-
-def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
-    """Angles mapped into (-pi, pi] (vectorised)."""
-    a = np.asarray(angle_rad, dtype=np.float64)
-    wrapped = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
 def tick_delta(new_ticks: int, old_ticks: int) -> int:

@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dani_hil.angles import wrap_angle_closed_high
 from dani_hil.errors import LocalError, PoseUnavailable
 from dani_hil.robot.config import RobotConfig
-from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta, wrap_angle
+from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta
 
 Mean = NDArray[np.float64]  # shape (3,) or (N, 3): x_m, y_m, yaw_rad
 Covariance = NDArray[np.float64]  # shape (3, 3) or (N, 3, 3)
@@ -134,7 +135,7 @@ class PoseHistory:
             i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, n - 2)
             w = (t - times[i]) / (times[i + 1] - times[i])
             step = means[i + 1] - means[i]
-            step[:, 2] = wrap_angle(step[:, 2])
+            step[:, 2] = wrap_angle_closed_high(step[:, 2])
             mean = means[i] + w[:, None] * step
             wc = np.minimum(w, 1.0)[:, None, None]
             cov = (1.0 - wc) * covs[i] + wc * covs[i + 1]
@@ -280,7 +281,7 @@ class PoseFilter:
 
         def residual(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
             r = a - b
-            r[2, 0] = float(wrap_angle(r[2, 0]))
+            r[2, 0] = float(wrap_angle_closed_high(r[2, 0]))
             return r
 
         self._ekf.update(z, lambda _x: np.eye(3), lambda x: x, R=R, residual=residual)

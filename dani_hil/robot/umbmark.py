@@ -41,9 +41,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dani_hil.angles import wrap_angle_closed_high
 from dani_hil.errors import LocalError
 from dani_hil.robot.config import Geometry, RobotConfig
-from dani_hil.robot.odometry import Pose2D, step_pose, wrap_angle
+from dani_hil.robot.odometry import Pose2D, step_pose
 
 Direction = Literal["cw", "ccw"]
 
@@ -224,9 +225,13 @@ def turn_errors_rad(
 ) -> NDArray[np.float64]:
     """Per turn: true heading change minus the odometry's (what a turn driven by encoder counts
     to 90 deg really turns, minus 90 deg)."""
-    true_turn = wrap_angle(np.asarray(true_yaw_after) - np.asarray(true_yaw_before))
-    odo_turn = wrap_angle(np.asarray(odo_yaw_after) - np.asarray(odo_yaw_before))
-    return wrap_angle(true_turn - odo_turn)
+    true_turn: NDArray[np.float64] = wrap_angle_closed_high(
+        np.asarray(true_yaw_after) - np.asarray(true_yaw_before)
+    )
+    odo_turn: NDArray[np.float64] = wrap_angle_closed_high(
+        np.asarray(odo_yaw_after) - np.asarray(odo_yaw_before)
+    )
+    return wrap_angle_closed_high(true_turn - odo_turn)
 
 
 # -- the square path, by encoder counts ----------------------------------------------------

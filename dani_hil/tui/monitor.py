@@ -34,7 +34,7 @@ from dani_hil.driver import (
     wheel_speeds,
 )
 from dani_hil.errors import DaniHilError
-from dani_hil.protocol.messages import LogSeverity, SonarStatus
+from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D, step_pose, tick_delta
 from dani_hil.tui.controller import (
@@ -51,7 +51,7 @@ from dani_hil.tui.controller import (
     StopMotors,
 )
 from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
-from dani_hil.tui.telemetry import TelemetryState
+from dani_hil.tui.telemetry import LOG_LEVELS, TelemetryState
 
 if TYPE_CHECKING:
     from dani_hil.tui.live_map import LiveMap, MapThread
@@ -62,12 +62,6 @@ LOOP_S = 0.02
 # The heartbeat stops this long after the loop last ran (a hung loop: the failsafe brakes).
 HEARTBEAT_LEASE_S = 0.5
 EVENTS_PER_LOOP = 5000
-_LEVELS = {
-    LogSeverity.DEBUG: "debug",
-    LogSeverity.INFO: "info",
-    LogSeverity.WARNING: "warning",
-    LogSeverity.ERROR: "error",
-}
 
 
 def config_for(robot: Robot) -> RobotConfig:
@@ -329,7 +323,7 @@ class MonitorController:
         elif isinstance(event, StatusReport):
             self.state.on_status(event.battery_v, int(event.flags))
         elif isinstance(event, DeviceLog):
-            self._log(_LEVELS.get(event.severity, "info"), f"device: {event.text}")
+            self._log(LOG_LEVELS.get(event.severity, "info"), f"device: {event.text}")
         elif isinstance(event, CommandRefused):
             self._log("warning", f"device refused {event.command}: {event.error.name}")
         elif isinstance(event, Connected):

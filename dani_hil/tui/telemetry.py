@@ -39,7 +39,8 @@ from dani_hil.tui.model import (
 TRAJECTORY_STEP_M = 0.02  # a new trajectory point once the robot moved this far
 TRAJECTORY_POINTS = 5000
 
-_LEVELS = {
+# the log line level of a device log's severity (the monitor's log uses it too)
+LOG_LEVELS = {
     LogSeverity.DEBUG: "debug",
     LogSeverity.INFO: "info",
     LogSeverity.WARNING: "warning",
@@ -91,7 +92,7 @@ class TelemetryState:
                 echo=message.status == SonarStatus.OK,
             )
         elif isinstance(message, Log):
-            level = _LEVELS.get(LogSeverity(message.severity), "info")
+            level = LOG_LEVELS.get(LogSeverity(message.severity), "info")
             text = message.text.decode("utf-8", "replace")
             return LogLine(host_t_s, level, f"device: {text}")
         elif isinstance(message, Nack):
