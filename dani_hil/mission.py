@@ -61,6 +61,7 @@ from dani_hil.driver import (
     open_robot,
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, LocalError, PoseUnavailable
+from dani_hil.mapping.echoes import confirmed_echoes
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
 from dani_hil.mapping.poses import sensor_pose
@@ -82,6 +83,7 @@ from dani_hil.robot.pose_filter import PoseFilter
 log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int_]
 
 
 class MissionState(Enum):
@@ -143,6 +145,17 @@ class MissionSettings:
     # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
     out_of_range_free_m: float = 2.5
     no_echo_free_range_m: float = 0.6
+    # The share of the pose filter's position sigma that widens each occupied bump. That sigma
+    # is the uncertainty of the absolute pose, growing without bound on odometry alone; readings
+    # that see one wall seconds apart share nearly all of it, so it does not blur the map
+    # locally, and widening every bump by it smears walls over several cells.
+    map_pose_sigma_scale: float = 0.0
+    # An echo is mapped only when the ping before or after it echoed at the same range, within
+    # this many sigmas of the difference of two readings' range noise plus echo_confirm_m
+    # (robot motion between pings: 0.2 m/s x 80 ms): dani_hil.mapping.echoes, a lone echo is a
+    # mirror bounce. None maps every echo. The front-stop check always sees every echo.
+    echo_confirm_sigmas: float | None = 2.0
+    echo_confirm_m: float = 0.02
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
     unreachable_confirm_s: float = 5.0
@@ -158,6 +171,20 @@ class MissionSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
+        if self.echo_confirm_sigmas is not None and not self.echo_confirm_sigmas > 0:
+            raise LocalError(
+                f"MissionSettings.echo_confirm_sigmas must be positive or None, got "
+                f"{self.echo_confirm_sigmas!r}"
+            )
+        if not self.echo_confirm_m >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
+            )
+        if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
+            raise LocalError(
+                f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "
+                f"{self.map_pose_sigma_scale!r}"
+            )
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
 
@@ -362,6 +389,7 @@ class Mission:
         self._t0_us: int | None = None
         self._t_now_s = 0.0
         self._pending_sonar: list[SonarReading] = []
+        self._sonar_before: SonarReading | None = None  # the last reading mapped
         self._front_echoes: list[tuple[float, float, float]] = []  # (t_s, x_m, y_m) world
         self._trajectory: list[TrajectoryRow] = []
         self._truth: list[TrajectoryRow] = []
@@ -537,6 +565,7 @@ class Mission:
 
     def integrate_static_sweep(self, readings: list[SonarReading]) -> None:
         self._pending_sonar.clear()
+        self._sonar_before = None
         self._integrate(readings, static_pose=True)
 
     def integrate_covered(self) -> None:
@@ -767,9 +796,13 @@ class Mission:
         rng = np.array([r.range_m for r in readings])
         status = np.array([int(r.status) for r in readings])
         no_echo = status != SonarStatus.OK
+        mapped = self._mapped_status(readings, static_pose)
+        if not static_pose:
+            self._sonar_before = readings[-1]
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
+        sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
         sx, sy, syaw = fuse_sonar(
-            self.grid, means, sigma_pose, servo, rng, status, self.config, self._model,
+            self.grid, means, sigma_pose, servo, rng, mapped, self.config, self._model,
             self._no_echo_model,
         )  # fmt: skip
         # echoes for the front-stop check, in the world frame
@@ -802,8 +835,31 @@ class Mission:
                     ready.append(reading)
             else:
                 waiting.append(reading)
+        if ready and not waiting and self.settings.echo_confirm_sigmas is not None:
+            waiting.append(ready.pop())  # its confirmation needs the ping after it
         self._pending_sonar = waiting
         return ready
+
+    def _mapped_status(self, readings: list[SonarReading], static: bool) -> IntArray:
+        """The readings' statuses as the mapper takes them: an echo no neighbouring ping
+        confirms reads as NO_ECHO (the last reading mapped and the next one pending count as
+        neighbours while moving)."""
+        status = np.array([int(r.status) for r in readings])
+        sigmas = self.settings.echo_confirm_sigmas
+        if sigmas is None:
+            return status
+        assert self._model is not None
+        before = [] if static or self._sonar_before is None else [self._sonar_before]
+        after = [] if static or not self._pending_sonar else self._pending_sonar[:1]
+        seq = [*before, *readings, *after]
+        echo = np.array([r.status == SonarStatus.OK for r in seq])
+        z = np.array([r.range_m for r in seq])
+        noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
+        tolerance = sigmas * math.sqrt(2.0) * noise + self.settings.echo_confirm_m
+        kept = confirmed_echoes(z, echo, tolerance)
+        kept = kept[len(before) : len(before) + len(readings)]
+        return np.where(echo[len(before) : len(before) + len(readings)] & ~kept,
+                        int(SonarStatus.NO_ECHO), status)  # fmt: skip
 
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
