@@ -7,7 +7,8 @@ One loop for every URL (mock, serial port, ...)::
     -> every control period of DEVICE time:
          telemetry (encoders -> PoseFilter; sonar readings buffered)
          -> pose at each reading's own timestamp (pose history), mount + servo angle (Eq. 8)
-         -> map update (one batch per period)
+         -> map update (one batch per period; an echo only once the next ping confirms it,
+            ``mission_mapping``)
          -> plan (Navigator.step) -> safety checks -> wheel command (within the limits)
     until REACHED, UNREACHABLE, STUCK, --max-time (device seconds), an error or Ctrl-C.
 
@@ -28,7 +29,8 @@ Observers: ``Mission(..., on_progress=callback)`` calls ``callback(MissionProgre
 immutable snapshot: state, exit reason, latest decision, pose and covariance, trajectory, map)
 from the mission's thread after the sweep and after every control step; ``Mission.progress()``
 returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
-are thread-safe. No printing here: the CLI prints, this module logs.
+are thread-safe. No printing here: the CLI prints, this module logs. The settings, states,
+progress and result types live in ``dani_hil.mission_settings`` (re-exported here).
 """
 
 from __future__ import annotations
@@ -40,8 +42,6 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from enum import Enum, StrEnum
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -60,251 +60,49 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, DaniHilError, LocalError, PoseUnavailable
+from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
 from dani_hil.mapping.echoes import confirmed_echoes
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mapping.integrate import SonarReadings, integrate
-from dani_hil.mapping.poses import sensor_pose
-from dani_hil.mapping.sensor_model import SensorModelParams, servo_window_weights
+from dani_hil.mapping.sensor_model import SensorModelParams
+from dani_hil.mission_mapping import fuse_sonar, sensor_model_params
+from dani_hil.mission_settings import (
+    ExitReason,
+    MissionProgress,
+    MissionResult,
+    MissionSettings,
+    MissionState,
+    TrajectoryRow,
+    replace_settings,
+)
 from dani_hil.planning import (
     Decision,
     Navigator,
     NavStatus,
-    PlannerParams,
     TwistLimits,
     heading_to_twist,
     motion_is_safe,
 )
 from dani_hil.protocol.messages import SonarStatus, StatusFlag
 from dani_hil.robot.config import RobotConfig, robot_config_for
-from dani_hil.robot.odometry import ORIGIN, Pose2D
+from dani_hil.robot.odometry import Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
+
+__all__ = [
+    "ExitReason",
+    "Mission",
+    "MissionProgress",
+    "MissionRecorder",
+    "MissionResult",
+    "MissionSettings",
+    "MissionState",
+    "TrajectoryRow",
+    "replace_settings",
+]
 
 log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
-
-
-class MissionState(Enum):
-    CONNECTING = "connecting"
-    SWEEPING = "sweeping"  # the static sweep (§4.1)
-    NAVIGATING = "navigating"
-    PAUSED = "paused"
-    STOPPING = "stopping"
-    DONE = "done"
-
-
-class ExitReason(StrEnum):
-    """Why the mission ended (``summary.json``'s ``exit_reason`` is the value)."""
-
-    REACHED = "reached"
-    UNREACHABLE = "unreachable"
-    STUCK = "stuck"
-    MAX_TIME = "max_time"
-    INTERRUPTED = "interrupted"
-    ESTOP = "estop"
-    LINK_LOST = "link_lost"
-    ERROR = "error"
-
-
-@dataclass(frozen=True)
-class MissionSettings:
-    """What the mission is asked to do and its knobs (SI units, device seconds)."""
-
-    goal_xy_m: tuple[float, float]
-    start_pose: Pose2D = ORIGIN
-    max_time_s: float | None = None
-    control_period_s: float = 0.1
-    max_speed_m_s: float = 0.2
-    # Safety: no forward motion while an echo within this range lies in the front sector.
-    stop_distance_m: float = 0.3
-    front_half_angle_rad: float = math.radians(20.0)
-    front_memory_s: float = 3.0  # echoes older than this (device time) no longer block
-    lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
-    resolution_m: float = 0.1
-    map_margin_m: float = 1.5  # initial grid covers start and goal with this margin
-    sweep_min_rad: float = math.radians(-90.0)
-    sweep_max_rad: float = math.radians(90.0)
-    sweep_step_rad: float = math.radians(3.0)
-    sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
-    # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
-    outside_window: str = "downweight"
-    outside_window_weight: float = 1.0
-    # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
-    # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
-    # specular angle inside it never echoes: claiming the whole cone free up to the range erases
-    # such faces (measured on the mock: README, "Running a mission").
-    cone_half_width_rad: float = math.radians(5.0)
-    # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
-    # (most of a sweep misses them at a specular incidence), so each hit must count more.
-    # Measured with scripts/bench_mission.py (README, "Running a mission").
-    p_hit: float = 0.9
-    # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
-    # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
-    # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
-    out_of_range_free_m: float = 2.5
-    no_echo_free_range_m: float = 0.6
-    # The share of the pose filter's position sigma that widens each occupied bump. That sigma
-    # is the uncertainty of the absolute pose, growing without bound on odometry alone; readings
-    # that see one wall seconds apart share nearly all of it, so it does not blur the map
-    # locally, and widening every bump by it smears walls over several cells.
-    map_pose_sigma_scale: float = 0.0
-    # An echo is mapped only when the ping before or after it echoed at the same range, within
-    # this many sigmas of the difference of two readings' range noise plus echo_confirm_m
-    # (robot motion between pings: 0.2 m/s x 80 ms): dani_hil.mapping.echoes, a lone echo is a
-    # mirror bounce. None maps every echo. The front-stop check always sees every echo.
-    echo_confirm_sigmas: float | None = 2.0
-    echo_confirm_m: float = 0.02
-    telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
-    # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
-    unreachable_confirm_s: float = 5.0
-    wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
-    # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
-    known_space_only: bool = True
-    # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
-    # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
-    planner: PlannerParams = field(default_factory=lambda: PlannerParams(safety_margin_m=0.12))
-
-    def __post_init__(self) -> None:
-        for name in ("control_period_s", "max_speed_m_s", "resolution_m", "sweep_step_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
-        if self.echo_confirm_sigmas is not None and not self.echo_confirm_sigmas > 0:
-            raise LocalError(
-                f"MissionSettings.echo_confirm_sigmas must be positive or None, got "
-                f"{self.echo_confirm_sigmas!r}"
-            )
-        if not self.echo_confirm_m >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
-            )
-        if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
-            raise LocalError(
-                f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "
-                f"{self.map_pose_sigma_scale!r}"
-            )
-        if self.max_time_s is not None and not self.max_time_s > 0:
-            raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
-
-
-@dataclass(frozen=True)
-class TrajectoryRow:
-    t_s: float  # device seconds since the mission's first encoder sample
-    x_m: float
-    y_m: float
-    yaw_rad: float
-
-
-@dataclass(frozen=True)
-class MissionProgress:
-    """An immutable snapshot for observers (TUI, logs)."""
-
-    state: MissionState
-    exit_reason: str  # "" while running
-    detail: str  # one line: the latest decision's reason, or the error
-    t_s: float  # device seconds since the start
-    pose: Pose2D | None
-    pose_cov: FloatArray | None  # 3x3, order x, y, yaw
-    truth: Pose2D | None
-    goal_xy_m: tuple[float, float]
-    decision: Decision | None
-    trajectory_xy_m: FloatArray  # (N, 2), estimated
-    map_probability: FloatArray | None
-    map_resolution_m: float
-    map_origin_xy_m: tuple[float, float]
-    map_revision: int
-    readings: int
-    collisions: int
-    wheel_cmd_rad_s: tuple[float, float]
-    status_flags: int
-    battery_v: float
-    last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None  # start, end, echo
-
-
-@dataclass
-class MissionResult:
-    """Everything the CLI needs to report and write once the motors are stopped."""
-
-    reached_goal: bool
-    exit_reason: str
-    detail: str
-    collisions: int
-    sim_time_s: float
-    wall_time_s: float
-    path_length_m: float
-    readings: int
-    grid: OccupancyGrid | None
-    trajectory: list[TrajectoryRow]
-    truth: list[TrajectoryRow]  # true poses (simulator only), same time base
-    final_pose: Pose2D | None
-    goal_xy_m: tuple[float, float]
-    config: RobotConfig | None
-    motors_stopped: bool
-    sim_truth: bool  # the device reported true poses (a simulator)
-    error: BaseException | None = None
-
-
-def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> SensorModelParams:
-    """The mapper's sensor model from the robot configuration (its [sonar_model] table).
-
-    The config's range noise is ``sigma_d_m + growth * (r - 1 m)``; the mapper's is
-    ``sigma_d0 + per_m * r``: the same line written from r = 0."""
-    model = config.sonar_model
-    lo_deg, hi_deg = model.stable_window_deg
-    return SensorModelParams(
-        max_range_m=model.max_range_m,
-        cone_half_width_rad=min(0.5 * model.beam_width_rad, settings.cone_half_width_rad),
-        sigma_theta_rad=model.sigma_theta_rad,
-        sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
-        sigma_d_per_m=model.sigma_d_growth_m_per_m,
-        no_echo_free_range_m=min(settings.out_of_range_free_m, model.max_range_m),
-        servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
-        outside_window="downweight" if settings.outside_window == "downweight" else "drop",
-        outside_window_weight=settings.outside_window_weight,
-        p_hit=settings.p_hit,
-    )
-
-
-def fuse_sonar(
-    grid: OccupancyGrid,
-    poses: FloatArray,
-    sigma_pose_m: FloatArray,
-    servo_rad: FloatArray,
-    range_m: FloatArray,
-    status: npt.NDArray[np.int_],
-    config: RobotConfig,
-    echo_model: SensorModelParams,
-    no_echo_model: SensorModelParams | None = None,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Fuse sonar readings taken at robot ``poses`` (N, 3) into ``grid``; returns the sensor
-    poses (x, y, yaw arrays, Eq. 8 with the config's mount).
-
-    OK and OUT_OF_RANGE readings are one batch under ``echo_model`` (OUT_OF_RANGE as a free
-    cone to its ``no_echo_free_range_m``); NO_ECHO readings a second batch under
-    ``no_echo_model`` (skipped when None or its free range is 0)."""
-    mount = config.sonar_mount
-    sx, sy, syaw = sensor_pose(
-        poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
-        mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
-    )  # fmt: skip
-    weight = servo_window_weights(servo_rad + mount.sonar_yaw_offset_rad, echo_model)
-    silent = status == SonarStatus.NO_ECHO
-    echo = ~silent
-    if echo.any():
-        far = status[echo] != SonarStatus.OK
-        batch = SonarReadings.from_arrays(
-            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo]
-        )
-        integrate(grid, batch, echo_model)
-    if silent.any() and no_echo_model is not None and no_echo_model.no_echo_free_range_m > 0:
-        batch = SonarReadings.from_arrays(
-            sx[silent], sy[silent], syaw[silent], range_m[silent], True,
-            sigma_pose_m[silent], weight[silent],
-        )  # fmt: skip
-        integrate(grid, batch, no_echo_model)
-    return sx, sy, syaw
 
 
 _EVENT_TYPES = (
@@ -1150,8 +948,3 @@ class Mission:
             sim_truth=sim_truth,
             error=error,
         )
-
-
-def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:
-    """A copy of ``settings`` with some fields replaced (validated again)."""
-    return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]

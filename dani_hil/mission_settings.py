@@ -1,0 +1,188 @@
+"""What a mission is asked to do and what it reports: settings, states, progress, result.
+
+Plain data (frozen dataclasses and enums, SI units, device seconds), shared by the mission loop
+(``dani_hil.mission``), its replay (``dani_hil.recording.session``), the CLI and the TUI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from enum import Enum, StrEnum
+
+import numpy as np
+import numpy.typing as npt
+
+from dani_hil.errors import LocalError
+from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.planning import Decision, PlannerParams
+from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.odometry import ORIGIN, Pose2D
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class MissionState(Enum):
+    CONNECTING = "connecting"
+    SWEEPING = "sweeping"  # the static sweep (§4.1)
+    NAVIGATING = "navigating"
+    PAUSED = "paused"
+    STOPPING = "stopping"
+    DONE = "done"
+
+
+class ExitReason(StrEnum):
+    """Why the mission ended (``summary.json``'s ``exit_reason`` is the value)."""
+
+    REACHED = "reached"
+    UNREACHABLE = "unreachable"
+    STUCK = "stuck"
+    MAX_TIME = "max_time"
+    INTERRUPTED = "interrupted"
+    ESTOP = "estop"
+    LINK_LOST = "link_lost"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """What the mission is asked to do and its knobs (SI units, device seconds)."""
+
+    goal_xy_m: tuple[float, float]
+    start_pose: Pose2D = ORIGIN
+    max_time_s: float | None = None
+    control_period_s: float = 0.1
+    max_speed_m_s: float = 0.2
+    # Safety: no forward motion while an echo within this range lies in the front sector.
+    stop_distance_m: float = 0.3
+    front_half_angle_rad: float = math.radians(20.0)
+    front_memory_s: float = 3.0  # echoes older than this (device time) no longer block
+    lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
+    resolution_m: float = 0.1
+    map_margin_m: float = 1.5  # initial grid covers start and goal with this margin
+    sweep_min_rad: float = math.radians(-90.0)
+    sweep_max_rad: float = math.radians(90.0)
+    sweep_step_rad: float = math.radians(3.0)
+    sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
+    # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
+    outside_window: str = "downweight"
+    outside_window_weight: float = 1.0
+    # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
+    # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
+    # specular angle inside it never echoes: claiming the whole cone free up to the range erases
+    # such faces (measured on the mock: README, "Running a mission").
+    cone_half_width_rad: float = math.radians(5.0)
+    # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
+    # (most of a sweep misses them at a specular incidence), so each hit must count more.
+    # Measured with scripts/bench_mission.py (README, "Running a mission").
+    p_hit: float = 0.9
+    # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
+    # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
+    # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
+    out_of_range_free_m: float = 2.5
+    no_echo_free_range_m: float = 0.6
+    # The share of the pose filter's position sigma that widens each occupied bump. That sigma
+    # is the uncertainty of the absolute pose, growing without bound on odometry alone; readings
+    # that see one wall seconds apart share nearly all of it, so it does not blur the map
+    # locally, and widening every bump by it smears walls over several cells.
+    map_pose_sigma_scale: float = 0.0
+    # An echo is mapped only when the ping before or after it echoed at the same range, within
+    # this many sigmas of the difference of two readings' range noise plus echo_confirm_m
+    # (robot motion between pings: 0.2 m/s x 80 ms): dani_hil.mapping.echoes, a lone echo is a
+    # mirror bounce. None maps every echo. The front-stop check always sees every echo.
+    echo_confirm_sigmas: float | None = 2.0
+    echo_confirm_m: float = 0.02
+    telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
+    # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
+    unreachable_confirm_s: float = 5.0
+    wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
+    # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
+    known_space_only: bool = True
+    # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
+    # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
+    planner: PlannerParams = field(default_factory=lambda: PlannerParams(safety_margin_m=0.12))
+
+    def __post_init__(self) -> None:
+        for name in ("control_period_s", "max_speed_m_s", "resolution_m", "sweep_step_rad"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
+        if self.echo_confirm_sigmas is not None and not self.echo_confirm_sigmas > 0:
+            raise LocalError(
+                f"MissionSettings.echo_confirm_sigmas must be positive or None, got "
+                f"{self.echo_confirm_sigmas!r}"
+            )
+        if not self.echo_confirm_m >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
+            )
+        if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
+            raise LocalError(
+                f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "
+                f"{self.map_pose_sigma_scale!r}"
+            )
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
+
+
+@dataclass(frozen=True)
+class TrajectoryRow:
+    t_s: float  # device seconds since the mission's first encoder sample
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class MissionProgress:
+    """An immutable snapshot for observers (TUI, logs)."""
+
+    state: MissionState
+    exit_reason: str  # "" while running
+    detail: str  # one line: the latest decision's reason, or the error
+    t_s: float  # device seconds since the start
+    pose: Pose2D | None
+    pose_cov: FloatArray | None  # 3x3, order x, y, yaw
+    truth: Pose2D | None
+    goal_xy_m: tuple[float, float]
+    decision: Decision | None
+    trajectory_xy_m: FloatArray  # (N, 2), estimated
+    map_probability: FloatArray | None
+    map_resolution_m: float
+    map_origin_xy_m: tuple[float, float]
+    map_revision: int
+    readings: int
+    collisions: int
+    wheel_cmd_rad_s: tuple[float, float]
+    status_flags: int
+    battery_v: float
+    last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None  # start, end, echo
+
+
+@dataclass
+class MissionResult:
+    """Everything the CLI needs to report and write once the motors are stopped."""
+
+    reached_goal: bool
+    exit_reason: str
+    detail: str
+    collisions: int
+    sim_time_s: float
+    wall_time_s: float
+    path_length_m: float
+    readings: int
+    grid: OccupancyGrid | None
+    trajectory: list[TrajectoryRow]
+    truth: list[TrajectoryRow]  # true poses (simulator only), same time base
+    final_pose: Pose2D | None
+    goal_xy_m: tuple[float, float]
+    config: RobotConfig | None
+    motors_stopped: bool
+    sim_truth: bool  # the device reported true poses (a simulator)
+    error: BaseException | None = None
+
+
+def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:
+    """A copy of ``settings`` with some fields replaced (validated again)."""
+    return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
