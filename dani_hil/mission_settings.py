@@ -1,6 +1,6 @@
 """What a mission is asked to do and what it reports: settings, states, progress, result.
 
-Plain data (frozen dataclasses and enums, SI units, device seconds), shared by the mission loop
+Plain data (dataclasses and enums, SI units, device seconds), shared by the mission loop
 (``dani_hil.mission``), its replay (``dani_hil.recording.session``), the CLI and the TUI.
 """
 
