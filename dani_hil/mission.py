@@ -594,7 +594,7 @@ class Mission:
         rng = np.array([r.range_m for r in readings])
         status = np.array([int(r.status) for r in readings])
         no_echo = status != SonarStatus.OK
-        mapped = self._mapped_status(readings, static_pose)
+        mapped = self._mapped_status(readings, status, static_pose)
         if not static_pose:
             self._sonar_before = readings[-1]
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
@@ -638,11 +638,12 @@ class Mission:
         self._pending_sonar = waiting
         return ready
 
-    def _mapped_status(self, readings: list[SonarReading], static: bool) -> IntArray:
-        """The readings' statuses as the mapper takes them: an echo no neighbouring ping
+    def _mapped_status(
+        self, readings: list[SonarReading], status: IntArray, static: bool
+    ) -> IntArray:
+        """``status`` (the readings') as the mapper takes it: an echo no neighbouring ping
         confirms reads as NO_ECHO (the last reading mapped and the next one pending count as
         neighbours while moving)."""
-        status = np.array([int(r.status) for r in readings])
         sigmas = self.settings.echo_confirm_sigmas
         if sigmas is None:
             return status
@@ -654,10 +655,9 @@ class Mission:
         z = np.array([r.range_m for r in seq])
         noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
         tolerance = sigmas * math.sqrt(2.0) * noise + self.settings.echo_confirm_m
-        kept = confirmed_echoes(z, echo, tolerance)
-        kept = kept[len(before) : len(before) + len(readings)]
-        return np.where(echo[len(before) : len(before) + len(readings)] & ~kept,
-                        int(SonarStatus.NO_ECHO), status)  # fmt: skip
+        lone = echo & ~confirmed_echoes(z, echo, tolerance)
+        ours = slice(len(before), len(before) + len(readings))
+        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status)
 
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:

@@ -168,11 +168,8 @@ class Navigator:
         return self._navfn
 
     def restart_progress(self) -> None:
-        """Start the no-progress window again: the robot was held by something other than the
-        plan (the device's failsafe braked it), which is not the plan failing to progress."""
-        self._restart_progress()
-
-    def _restart_progress(self) -> None:
+        """Start the no-progress window again: on a change of mode, or when the robot was held
+        by something other than the plan (the device's failsafe braked it)."""
         self._progress = _Progress()
         self._progress_navfn = None
 
@@ -239,7 +236,7 @@ class Navigator:
             field = self._field_potential(scene)
             if field is not None and float(field[0](here[None, :])[0]) < self._escape_exit_u:
                 self._mode = "field"
-                self._restart_progress()
+                self.restart_progress()
             else:
                 return self._escape_step(scene, moved, "escaping")
         return self._field_step(scene, moved)
@@ -298,7 +295,7 @@ class Navigator:
         self._mode = "escape"
         self._escapes += 1
         self._escape_exit_u = self._best_field_u - p.escape_exit_margin
-        self._restart_progress()
+        self.restart_progress()
         return self._escape_step(s, 0.0, f"{why}: escaping along the navigation function")
 
     def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
