@@ -62,6 +62,7 @@ from dani_hil.driver import (
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
 from dani_hil.mapping.echoes import confirmed_echoes
+from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission_mapping import fuse_sonar, sensor_model_params
@@ -929,6 +930,9 @@ class Mission:
         if self._filter is not None and self._filter.t_s is not None:
             final = self._filter.pose
         sim_truth = bool(self._truth)
+        grid = self.grid
+        if grid is not None and self.settings.trim_free_frontier:
+            grid = trim_free_frontier(grid)
         return MissionResult(
             reached_goal=reason is ExitReason.REACHED,
             exit_reason=reason.value,
@@ -938,7 +942,7 @@ class Mission:
             wall_time_s=time.monotonic() - wall_start,
             path_length_m=path,
             readings=self._readings,
-            grid=self.grid,
+            grid=grid,
             trajectory=list(self._trajectory),
             truth=list(self._truth),
             final_pose=final,

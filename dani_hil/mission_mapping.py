@@ -37,6 +37,7 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
         outside_window="downweight" if settings.outside_window == "downweight" else "drop",
         outside_window_weight=settings.outside_window_weight,
         p_hit=settings.p_hit,
+        p_miss=settings.p_miss,
     )
 
 

@@ -77,6 +77,10 @@ class MissionSettings:
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
     p_hit: float = 0.9
+    # Free evidence of one reading (the mapper's default is 0.4, four readings make a cell free):
+    # three readings make it free, so the free space the planner may drive into fills in a
+    # sweep sooner. The reported map drops its free frontier (trim_free_frontier below).
+    p_miss: float = 0.35
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
     # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
@@ -93,6 +97,9 @@ class MissionSettings:
     # mirror bounce. None maps every echo. The front-stop check always sees every echo.
     echo_confirm_sigmas: float | None = 2.0
     echo_confirm_m: float = 0.02
+    # The reported map (summary scores, --out files) keeps a free cell only when all its
+    # neighbours are known: dani_hil.mapping.frontier. The live grid keeps every cell.
+    trim_free_frontier: bool = True
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
     unreachable_confirm_s: float = 5.0
