@@ -12,6 +12,7 @@ mission"). The live grid, which the planner reads, keeps every cell.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dani_hil.mapping.evaluate import dilate
 from dani_hil.mapping.files import FREE, FREE_THRESH, OCCUPIED_THRESH, UNKNOWN, classify
@@ -22,11 +23,12 @@ def free_frontier(
     grid: OccupancyGrid,
     occupied_thresh: float = OCCUPIED_THRESH,
     free_thresh: float = FREE_THRESH,
-) -> np.ndarray:
+) -> NDArray[np.bool_]:
     """Mask of the free cells with an unknown cell (or the grid's edge) among their neighbours."""
     classes = classify(grid, occupied_thresh, free_thresh)
     unknown = np.pad(classes == UNKNOWN, 1, constant_values=True)
-    return (classes == FREE) & dilate(unknown)[1:-1, 1:-1]
+    frontier: NDArray[np.bool_] = (classes == FREE) & dilate(unknown)[1:-1, 1:-1]
+    return frontier
 
 
 def trim_free_frontier(
