@@ -97,8 +97,9 @@ class MissionSettings:
     # mirror bounce. None maps every echo. The front-stop check always sees every echo.
     echo_confirm_sigmas: float | None = 2.0
     echo_confirm_m: float = 0.02
-    # The reported map (summary scores, --out files) keeps a free cell only when all its
-    # neighbours are known: dani_hil.mapping.frontier. The live grid keeps every cell.
+    # The reported map (summary scores, --out files) drops the free cells on the frontier of the
+    # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
+    # which the planner reads, keeps every cell.
     trim_free_frontier: bool = True
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.

@@ -1,12 +1,14 @@
-"""The reported map's free-space frontier: a free cell stays free only when its eight neighbours
-are all known (free or occupied).
+"""The reported map's free-space frontier: a free cell with two or more unknown cells among its
+eight neighbours (cells beyond the grid's edge count as unknown) is unknown again.
 
 Why: a smooth face that the sonar only ever met at a shallow incidence never echoes (specular),
 so the free cones that passed along it leave free cells against it while the face itself stays
-unknown. Those free cells lie on the frontier of the free region. Dropping that one ring keeps a
-saved map from claiming free space right against a wall it never saw, at the price of one cell
-of known area along every frontier (measured with scripts/bench_mission.py: README, "Running a
-mission"). The live grid, which the planner reads, keeps every cell.
+unknown. Those free cells lie on the frontier of the free region (a straight frontier cell has
+three unknown neighbours). Dropping them keeps a saved map from claiming free space right
+against a wall it never saw. A free cell with a single unknown neighbour stays: that is a
+pinhole between two sonar rays inside the free region, not its edge. Measured with
+scripts/bench_mission.py (README, "Running a mission"). The live grid, which the planner reads,
+keeps every cell.
 """
 
 from __future__ import annotations
@@ -14,20 +16,34 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from dani_hil.mapping.evaluate import dilate
 from dani_hil.mapping.files import FREE, FREE_THRESH, OCCUPIED_THRESH, UNKNOWN, classify
 from dani_hil.mapping.grid import OccupancyGrid
+
+#: A free cell with at least this many unknown neighbours is on the frontier.
+FRONTIER_UNKNOWN_NEIGHBOURS = 2
+
+
+def unknown_neighbours(classes: NDArray[np.int8]) -> NDArray[np.int64]:
+    """Per cell: how many of its eight neighbours are unknown (beyond the edge counts)."""
+    unknown = np.pad(classes == UNKNOWN, 1, constant_values=True).astype(np.int64)
+    rows, cols = classes.shape
+    count = np.zeros((rows, cols), np.int64)
+    for dr in range(3):
+        for dc in range(3):
+            if dr != 1 or dc != 1:
+                count += unknown[dr : dr + rows, dc : dc + cols]
+    return count
 
 
 def free_frontier(
     grid: OccupancyGrid,
     occupied_thresh: float = OCCUPIED_THRESH,
     free_thresh: float = FREE_THRESH,
+    min_unknown: int = FRONTIER_UNKNOWN_NEIGHBOURS,
 ) -> NDArray[np.bool_]:
-    """Mask of the free cells with an unknown cell (or the grid's edge) among their neighbours."""
+    """Mask of the free cells with at least ``min_unknown`` unknown neighbours."""
     classes = classify(grid, occupied_thresh, free_thresh)
-    unknown = np.pad(classes == UNKNOWN, 1, constant_values=True)
-    frontier: NDArray[np.bool_] = (classes == FREE) & dilate(unknown)[1:-1, 1:-1]
+    frontier: NDArray[np.bool_] = (classes == FREE) & (unknown_neighbours(classes) >= min_unknown)
     return frontier
 
 
@@ -35,8 +51,9 @@ def trim_free_frontier(
     grid: OccupancyGrid,
     occupied_thresh: float = OCCUPIED_THRESH,
     free_thresh: float = FREE_THRESH,
+    min_unknown: int = FRONTIER_UNKNOWN_NEIGHBOURS,
 ) -> OccupancyGrid:
     """A copy of ``grid`` whose frontier free cells are unknown again (log-odds 0)."""
     out = grid.copy()
-    out.log_odds[free_frontier(grid, occupied_thresh, free_thresh)] = 0.0
+    out.log_odds[free_frontier(grid, occupied_thresh, free_thresh, min_unknown)] = 0.0
     return out
