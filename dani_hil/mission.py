@@ -474,7 +474,7 @@ class Mission:
             self._last_handled_us["sonar"] = event.device_time_us
             self._pending_sonar.append(event)
             if self._final_sweep_since_s is not None:
-                self._final_sweep_ends.add(self._sweep_end(event.angle_rad) or "")
+                self._note_sweep_end(event.angle_rad)
         elif isinstance(event, TruthPoseReport):
             if self._t0_us is None:
                 return
@@ -527,17 +527,6 @@ class Mission:
             log.warning("re-arm failed: %s", exc)
 
     # -- static sweep ------------------------------------------------------------------------
-    def _sweep_end(self, angle_rad: float) -> str | None:
-        """Which end of the configured sweep a reading at ``angle_rad`` is at: "min", "max" or
-        None."""
-        s = self.settings
-        half_step = 0.5 * s.sweep_step_rad + 1e-3
-        if angle_rad <= s.sweep_min_rad + half_step:
-            return "min"
-        if angle_rad >= s.sweep_max_rad - half_step:
-            return "max"
-        return None
-
     def _static_sweep(self, robot: Robot, events: queue.Queue[object]) -> None:
         """One full servo pass with the robot stopped (§4.1), fused in one batch at the start
         pose: the readings from one end of the sweep to the other, taken after SWEEP_CONFIG
@@ -547,6 +536,7 @@ class Mission:
         s = self.settings
         self._state = MissionState.SWEEPING
         self._publish("")
+        half_step = 0.5 * s.sweep_step_rad + 1e-3
         collected: list[SonarReading] = []
         first_end: list[str] = []
 
@@ -555,7 +545,11 @@ class Mission:
                 return
             if event.device_time_us < self._sweep_after_us:
                 return
-            end = self._sweep_end(event.angle_rad)
+            end = None
+            if event.angle_rad <= s.sweep_min_rad + half_step:
+                end = "min"
+            elif event.angle_rad >= s.sweep_max_rad - half_step:
+                end = "max"
             if not first_end:
                 if end is None:
                     return
@@ -702,6 +696,13 @@ class Mission:
         while True:
             self._drain(robot, events, 0.05, after)
 
+    def _note_sweep_end(self, angle_rad: float) -> None:
+        half_step = 0.5 * self.settings.sweep_step_rad + 1e-3
+        if angle_rad <= self.settings.sweep_min_rad + half_step:
+            self._final_sweep_ends.add("min")
+        elif angle_rad >= self.settings.sweep_max_rad - half_step:
+            self._final_sweep_ends.add("max")
+
     def _final_sweep_step(self, robot: Robot) -> None:
         """At the goal: stand still until the servo has reached both ends of its sweep since
         the goal was reached (or the sweep timeout), mapping as every period does; then end."""
@@ -709,7 +710,7 @@ class Mission:
         self._state = MissionState.SWEEPING
         self._command(robot, 0.0, 0.0)
         waited = self._t_now_s - self._final_sweep_since_s
-        if {"min", "max"} <= self._final_sweep_ends or waited > self.settings.sweep_timeout_s:
+        if len(self._final_sweep_ends) == 2 or waited > self.settings.sweep_timeout_s:
             raise _Stop(ExitReason.REACHED, self._final_sweep_reason)
         self._publish("")
 
