@@ -208,10 +208,6 @@ class Mission:
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
         self._unreachable_since_s: float | None = None
-        # The final sweep at the goal: when it began (device s), the sweep ends seen since.
-        self._final_sweep_since_s: float | None = None
-        self._final_sweep_ends: set[str] = set()
-        self._final_sweep_reason = ""
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -473,8 +469,6 @@ class Mission:
             self._readings += 1
             self._last_handled_us["sonar"] = event.device_time_us
             self._pending_sonar.append(event)
-            if self._final_sweep_since_s is not None:
-                self._note_sweep_end(event.angle_rad)
         elif isinstance(event, TruthPoseReport):
             if self._t0_us is None:
                 return
@@ -679,8 +673,6 @@ class Mission:
             if not isinstance(event, EncoderReading):
                 return
             if s.max_time_s is not None and self._t_now_s >= s.max_time_s:
-                if self._final_sweep_since_s is not None:  # the goal was reached already
-                    raise _Stop(ExitReason.REACHED, self._final_sweep_reason)
                 raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.max_time_s:g} s reached")
             if self._t_now_s < next_control_s:
                 return
@@ -696,24 +688,6 @@ class Mission:
         while True:
             self._drain(robot, events, 0.05, after)
 
-    def _note_sweep_end(self, angle_rad: float) -> None:
-        half_step = 0.5 * self.settings.sweep_step_rad + 1e-3
-        if angle_rad <= self.settings.sweep_min_rad + half_step:
-            self._final_sweep_ends.add("min")
-        elif angle_rad >= self.settings.sweep_max_rad - half_step:
-            self._final_sweep_ends.add("max")
-
-    def _final_sweep_step(self, robot: Robot) -> None:
-        """At the goal: stand still until the servo has reached both ends of its sweep since
-        the goal was reached (or the sweep timeout), mapping as every period does; then end."""
-        assert self._final_sweep_since_s is not None
-        self._state = MissionState.SWEEPING
-        self._command(robot, 0.0, 0.0)
-        waited = self._t_now_s - self._final_sweep_since_s
-        if len(self._final_sweep_ends) == 2 or waited > self.settings.sweep_timeout_s:
-            raise _Stop(ExitReason.REACHED, self._final_sweep_reason)
-        self._publish("")
-
     def _control_step(self, robot: Robot) -> None:
         assert self._filter is not None and self.grid is not None
         self.integrate_covered()
@@ -723,9 +697,6 @@ class Mission:
             self._state = MissionState.PAUSED
             self._command(robot, 0.0, 0.0)
             self._publish("")
-            return
-        if self._final_sweep_since_s is not None:
-            self._final_sweep_step(robot)
             return
         self._state = MissionState.NAVIGATING
         pose = self._filter.pose
@@ -742,12 +713,7 @@ class Mission:
         self._detail = decision.reason
         if decision.status is NavStatus.REACHED:
             self._command(robot, 0.0, 0.0)
-            if not self.settings.final_sweep:
-                raise _Stop(ExitReason.REACHED, decision.reason)
-            self._final_sweep_since_s = self._t_now_s
-            self._final_sweep_reason = decision.reason
-            self._publish("")
-            return
+            raise _Stop(ExitReason.REACHED, decision.reason)
         if decision.status is NavStatus.UNREACHABLE:
             # One noisy reading can close a gap for a moment: stand still and keep mapping for
             # a full sweep; only a verdict that lasts that long ends the mission.

@@ -65,9 +65,6 @@ class MissionSettings:
     sweep_max_rad: float = math.radians(90.0)
     sweep_step_rad: float = math.radians(3.0)
     sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
-    # At the goal the robot stands still for one more servo pass before the mission ends, so
-    # the walls around the goal, which the sweep may have passed while driving, get mapped.
-    final_sweep: bool = True
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
     outside_window: str = "downweight"
     outside_window_weight: float = 1.0

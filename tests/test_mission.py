@@ -122,14 +122,6 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     rows = [line.split(",") for line in lines[1:]]
     assert min(math.dist(map(float, r[1:3]), PAPER_1_GOAL) for r in rows) <= 0.1 + 1e-6
     assert math.dist(map(float, last[1:3]), PAPER_1_GOAL) <= 0.15
-    # then it stood still for the final sweep: the servo travels from one end to the other
-    # (4.8 s at 3 deg per 80 ms) before the mission ends
-    reached_t = next(
-        float(r[0]) for r in rows if math.dist(map(float, r[1:3]), PAPER_1_GOAL) <= 0.1 + 1e-6
-    )
-    assert float(last[0]) - reached_t >= 4.0
-    standing = [r for r in rows if float(r[0]) >= reached_t + 1.0]
-    assert max(math.dist(map(float, r[1:3]), map(float, last[1:3])) for r in standing) < 0.02
 
 
 # -- every exit path stops the motors ----------------------------------------------------------
