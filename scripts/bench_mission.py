@@ -28,15 +28,13 @@ DEFAULT_SCENES = ["paper-1", "paper-2", "paper-3", *(f"random:{i}" for i in rang
 
 def known_area_m2(out_dir: Path) -> float | None:
     """Area of the cells the map knows (free or occupied), from map.npz."""
-    from dani_hil.mapping.files import FREE, OCCUPIED, classify, load_npz
+    from dani_hil.mapping.evaluate import known_area_m2 as area_of
+    from dani_hil.mapping.files import load_npz
 
     path = out_dir / "map.npz"
     if not path.exists():
         return None
-    grid, _ = load_npz(path)
-    classes = classify(grid)
-    known = int(((classes == FREE) | (classes == OCCUPIED)).sum())
-    return round(known * grid.resolution_m**2, 3)
+    return area_of(load_npz(path)[0])
 
 
 def run_scene(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any]:

@@ -20,8 +20,6 @@ from pathlib import Path
 import pytest
 
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
-from dani_hil.mapping.files import load_npz
-from dani_hil.mapping.frontier import free_frontier
 from dani_hil.mission import ExitReason, Mission, MissionSettings, MissionState
 from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
@@ -108,9 +106,6 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     for key in MAP_KEYS:
         assert summary["map"][key] == scores[key], key
     assert summary["map"]["occupied_f1"] >= 0.8
-    # the saved map is the reported one: no free cell borders unknown space
-    grid, _params = load_npz(out / "map.npz")
-    assert (grid.log_odds < -2.0).any() and not free_frontier(grid).any()
     # trajectory: estimated and true pose (simulator), device time from 0
     lines = (out / "trajectory.csv").read_text().splitlines()
     assert lines[0] == "t_s,x_m,y_m,yaw_rad,true_x_m,true_y_m,true_yaw_rad"

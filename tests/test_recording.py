@@ -16,6 +16,8 @@ import pytest
 from dani_hil.driver import RawBytes, SonarReading
 from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError, ReplayReadOnly
+from dani_hil.mapping.files import load_npz
+from dani_hil.mapping.frontier import free_frontier, trim_free_frontier
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.messages import Heartbeat
 from dani_hil.recording import channels as ch
@@ -59,11 +61,18 @@ def noisy_recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dic
 # ---- record -> replay -------------------------------------------------------------------------
 
 
-def test_run_then_replay_gives_a_bit_identical_map(tmp_path: Path) -> None:
-    run_dir, replay_dir = tmp_path / "run", tmp_path / "replay"
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The --out directory of a short `dani-hil run` on the mock (with its session.mcap)."""
+    run_dir = tmp_path_factory.mktemp("run")
     url = "mock:paper-1?seed=1&rtf=20"
     run = _cli("run", "--port", url, "--headless", "--out", str(run_dir), "--max-time", "12")
     assert run.returncode in (0, 1), run.stderr
+    return run_dir
+
+
+def test_run_then_replay_gives_a_bit_identical_map(recorded_run: Path, tmp_path: Path) -> None:
+    run_dir, replay_dir = recorded_run, tmp_path / "replay"
     session = run_dir / "session.mcap"
     recording = read_recording(session)
     assert recording.complete
@@ -84,6 +93,26 @@ def test_run_then_replay_gives_a_bit_identical_map(tmp_path: Path) -> None:
     for summary in summaries:
         del summary["wall_time_s"]
     assert summaries[0] == summaries[1]
+
+
+def test_replay_set_rebuilds_the_map_with_other_settings(recorded_run: Path, tmp_path: Path):
+    session = recorded_run / "session.mcap"
+    untrimmed = tmp_path / "untrimmed"
+    done = _cli("replay", str(session), "--out", str(untrimmed), "--set=trim_free_frontier=false")
+    assert done.returncode == 0, done.stderr
+    live, _ = load_npz(recorded_run / "map.npz")
+    grid, _ = load_npz(untrimmed / "map.npz")
+    # the run reported the map without its free frontier; the rebuild keeps the frontier
+    assert free_frontier(grid).sum() > 10
+    assert np.array_equal(trim_free_frontier(grid).log_odds, live.log_odds)
+    for bad, message in (
+        (["--out", str(tmp_path / "x"), "--set", "no_such_setting=1"], "unknown mission setting"),
+        (["--out", str(tmp_path / "x"), "--set", "p_miss"], "expected NAME=VALUE"),
+        (["--set", "p_miss=0.4"], "--set needs --out"),
+    ):
+        done = _cli("replay", str(session), *bad)
+        assert done.returncode == 2 and message in done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
 
 
 def test_replayed_readings_equal_the_recorded_ones(noisy_recording: tuple[Path, dict[str, int]]):

@@ -1,12 +1,15 @@
 """`dani-hil replay`: look at a recording again.
 
-dani-hil replay FILE.mcap [--speed X|max] [--out DIR]
+dani-hil replay FILE.mcap [--speed X|max] [--out DIR [--set NAME=VALUE ...]]
 dani-hil replay --info FILE.mcap
 
 Replay opens ``replay:FILE.mcap`` like any robot URL (the recorded received bytes go through
 the same decoder, link and driver), prints one JSON line with the link counters at the end
 (frames, bad frames by reason, readings), and with ``--out DIR`` rebuilds the map with the
-mission's own pipeline and writes the same files as ``dani-hil run --out DIR``.
+mission's own pipeline and writes the same files as ``dani-hil run --out DIR``; ``--set NAME=VALUE``
+(repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission_settings``;
+VALUE is JSON: ``--set p_miss=0.4 --set trim_free_frontier=false``), so a mapper change can be
+measured on the very runs it is meant to improve.
 ``--info`` prints the header metadata, the channels and their message counts.
 Exit code: 0, 1 when the recording cannot be replayed, 2 for bad arguments or an unreadable file.
 """
@@ -17,6 +20,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from dani_hil.cli.common import OneLineParser, fail
 from dani_hil.errors import ConfigError, DaniHilError
@@ -30,7 +34,28 @@ def build_parser() -> OneLineParser:
     p.add_argument("--info", action="store_true", help="print header, channels, message counts")
     p.add_argument("--speed", default="max", metavar="X|max", help="replay speed (default max)")
     p.add_argument("--out", type=Path, metavar="DIR", help="rebuild the map and write run files")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --out: replace a recorded mission setting (VALUE is JSON)",
+    )
     return p
+
+
+def parse_settings(items: Sequence[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` pairs to a dict, VALUE read as JSON (a bare word stays a string)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--set {item!r}: expected NAME=VALUE")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
 
 
 def info_text(path: Path) -> str:
@@ -65,9 +90,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.out is not None and args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} exists and is not a directory")
+        overrides = parse_settings(args.set)
+        if overrides and args.out is None:
+            raise ConfigError("--set needs --out (it changes how the map is rebuilt)")
         from dani_hil.recording.session import replay_session
 
-        report = replay_session(args.file, speed=speed, out=args.out)
+        report = replay_session(args.file, speed=speed, out=args.out, settings=overrides)
     except ConfigError as exc:
         return fail(PROG, str(exc), 2)
     except (DaniHilError, OSError) as exc:

@@ -157,6 +157,15 @@ def evaluate_classes(map_common: ClassArray, truth_common: ClassArray) -> MapSco
     )
 
 
+def known_area_m2(
+    grid: OccupancyGrid, occupied_thresh: float = OCCUPIED_THRESH, free_thresh: float = FREE_THRESH
+) -> float:
+    """Area of the cells the map knows (free or occupied), m²."""
+    classes = classify(grid, occupied_thresh, free_thresh)
+    known = int(((classes == FREE) | (classes == OCCUPIED)).sum())
+    return round(known * grid.resolution_m**2, 3)
+
+
 def evaluate_map(
     map_grid: OccupancyGrid,
     truth: OccupancyGrid,

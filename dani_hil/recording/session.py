@@ -18,6 +18,7 @@ import logging
 import math
 import queue
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,20 +79,30 @@ class MissionPlan:
 class MissionReplay:
     """Feeds telemetry events (in arrival order) to an offline Mission by the recorded plan."""
 
-    def __init__(self, plan: MissionPlan, url: str) -> None:
+    def __init__(
+        self, plan: MissionPlan, url: str, overrides: Mapping[str, Any] | None = None
+    ) -> None:
         from dani_hil.mission import Mission, MissionSettings
 
         s = plan.settings
         names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
+        changes = dict(overrides or {})
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ConfigError(f"unknown mission setting(s) {', '.join(unknown)}")
         start = s["start_pose"]
-        settings = MissionSettings(
-            goal_xy_m=(s["goal_xy_m"][0], s["goal_xy_m"][1]),
-            start_pose=Pose2D(start[0], start[1], start[2]),
-            **{k: v for k, v in s.items() if k in names},
-        )
+        recorded = {k: v for k, v in s.items() if k in names}
+        try:
+            settings = MissionSettings(
+                goal_xy_m=(s["goal_xy_m"][0], s["goal_xy_m"][1]),
+                start_pose=Pose2D(start[0], start[1], start[2]),
+                **{**recorded, **changes},
+            )
+            self.mission = Mission(url, settings)
+            self.mission.prepare_offline(RobotConfig.from_toml_dict(s["robot_config"]))
+        except (TypeError, ValueError) as exc:  # an override of the wrong type
+            raise ConfigError(f"mission settings: {exc}") from None
         self.plan = plan
-        self.mission = Mission(url, settings)
-        self.mission.prepare_offline(RobotConfig.from_toml_dict(s["robot_config"]))
         self._started = False
         self._swept = plan.sweep_last_us is None  # nothing to sweep-fuse if it never finished
         self._sweep: list[SonarReading] = []
@@ -128,9 +139,14 @@ class MissionReplay:
 
 
 def replay_session(
-    path: str | Path, *, speed: float = math.inf, out: Path | None = None
+    path: str | Path,
+    *,
+    speed: float = math.inf,
+    out: Path | None = None,
+    settings: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Replay ``path``; with ``out`` rebuild the mission's map and write the run's files.
+    """Replay ``path``; with ``out`` rebuild the mission's map and write the run's files, with
+    the recorded mission settings except those in ``settings`` (name -> value).
     Returns a JSON-able report (link counters, readings, steps)."""
     wall_start = time.monotonic()
     recording = read_recording(path)
@@ -148,7 +164,7 @@ def replay_session(
     robot = robot_for_endpoint(endpoint)
     events: queue.Queue[Any] = robot.events((*TELEMETRY, BadFrameSeen), maxsize=0)
     endpoint.hold = lambda: events.qsize() > 5000
-    replay = MissionReplay(plan, url) if plan is not None and out is not None else None
+    replay = MissionReplay(plan, url, settings) if plan is not None and out is not None else None
     counts = {"sonar": 0, "encoders": 0, "bad_frames": 0}
 
     def drain(block_s: float) -> None:

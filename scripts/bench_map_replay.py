@@ -1,0 +1,100 @@
+#!/usr/bin/env python3
+"""Rebuild the maps of recorded missions with other mapper settings and score them, one JSON
+line last.
+
+    scripts/bench_map_replay.py RUNS [RUNS ...] [--set NAME=VALUE ...] [--jobs 2]
+
+RUNS is a ``scripts/bench_mission.py --out`` directory (one sub-directory per scene, each with
+its ``session.mcap``). Every recording is replayed (``dani-hil replay FILE --out D --set ...``:
+the same telemetry, pose filter and map update as the mission, the recorded trajectory), and
+its map scored against the mock scene's truth. The trajectories stay the recorded ones, so this
+measures a mapper change on fixed paths in seconds; ``bench_mission.py`` then measures it with
+the paths it causes. Per run: occupied_f1, precision, recall, known area; the last line is
+``{"settings": {...}, "runs": {name: {...}}, "summary": {...}}`` (paper known areas per RUNS).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+
+def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    from dani_hil.mapping.evaluate import known_area_m2
+    from dani_hil.mapping.files import load_npz
+    from dani_hil.recording.session import replay_session
+
+    with tempfile.TemporaryDirectory(prefix="map-replay-") as tmp:
+        out = Path(tmp)
+        replay_session(mcap, out=out, settings=settings)
+        summary = json.loads((out / "summary.json").read_text())
+        scores = summary.get("map") or {}
+        return {
+            "occupied_f1": scores.get("occupied_f1"),
+            "occupied_precision": scores.get("occupied_precision"),
+            "occupied_recall": scores.get("occupied_recall"),
+            "known_area_m2": known_area_m2(load_npz(out / "map.npz")[0]),
+        }
+
+
+def main() -> int:
+    from dani_hil.cli.replay import parse_settings
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUNS")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--jobs", type=int, default=2, help="replays in parallel (processes)")
+    args = p.parse_args()
+    settings = parse_settings(args.set)
+    recordings = {
+        f"{runs.name}/{d.name}": d / "session.mcap"
+        for runs in args.runs
+        for d in sorted(runs.iterdir())
+        if (d / "session.mcap").exists()
+    }
+    if not recordings:
+        p.error("no <run>/session.mcap under " + ", ".join(map(str, args.runs)))
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = {n: pool.submit(replay_one, mcap, settings) for n, mcap in recordings.items()}
+        results: dict[str, dict[str, Any]] = {}
+        for name, future in futures.items():
+            results[name] = future.result()
+            print(name, json.dumps(results[name]), flush=True)
+    f1s = [r["occupied_f1"] for r in results.values() if r["occupied_f1"] is not None]
+    summary: dict[str, Any] = {
+        "runs": len(results),
+        "f1_mean": round(sum(f1s) / len(f1s), 4) if f1s else None,
+        "f1_min": min(f1s) if f1s else None,
+        "f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
+        "precision_mean": mean_of(results, "occupied_precision"),
+        "recall_mean": mean_of(results, "occupied_recall"),
+    }
+    known: dict[str, dict[str, float]] = {}
+    for runs in args.runs:
+        areas = {s: results.get(f"{runs.name}/{s}", {}).get("known_area_m2") for s in PAPER}
+        if all(a is not None for a in areas.values()):
+            known[runs.name] = {s: float(a) for s, a in areas.items() if a is not None}
+    if known:
+        summary["paper_known_area_m2"] = known
+        summary["paper_2_3_smaller_than_1"] = {
+            name: a["paper-2"] < a["paper-1"] and a["paper-3"] < a["paper-1"]
+            for name, a in known.items()
+        }
+    print(json.dumps({"settings": settings, "runs": results, "summary": summary}))
+    return 0
+
+
+PAPER = ("paper-1", "paper-2", "paper-3")
+
+
+def mean_of(results: dict[str, dict[str, Any]], key: str) -> float | None:
+    values = [r[key] for r in results.values() if r[key] is not None]
+    return round(sum(values) / len(values), 4) if values else None
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
