@@ -77,9 +77,10 @@ class MissionSettings:
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
     p_hit: float = 0.9
-    # Free evidence of one reading (the mapper's default is 0.4, four readings make a cell free):
-    # three readings make it free, so the free space the planner may drive into fills in a
-    # sweep sooner. The reported map drops its free frontier (trim_free_frontier below).
+    # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
+    # With three, free space fills in sooner, for the planner and in the reported map, which
+    # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
+    # knew less of the room than paper-2's on most runs (README, "Running a mission").
     p_miss: float = 0.35
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
