@@ -85,7 +85,9 @@ class MissionSettings:
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
     # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
-    out_of_range_free_m: float = 2.5
+    # OUT_OF_RANGE is weak too: a mirror bounce off a wall met at a shallow incidence comes
+    # back longer than that wall, often past max range, and a far clear erases the wall.
+    out_of_range_free_m: float = 1.5
     no_echo_free_range_m: float = 0.6
     # The share of the pose filter's position sigma that widens each occupied bump. That sigma
     # is the uncertainty of the absolute pose, growing without bound on odometry alone; readings
