@@ -80,7 +80,7 @@ class MissionSettings:
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
-    # knew less of the room than paper-2's on most runs (README, "Running a mission").
+    # knew less of the room than paper-2's on 2 of 3 sets of runs (README, "Running a mission").
     p_miss: float = 0.35
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
