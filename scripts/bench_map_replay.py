@@ -22,6 +22,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+PAPER = ("paper-1", "paper-2", "paper-3")
+
 
 def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
     from dani_hil.mapping.evaluate import known_area_m2
@@ -67,7 +69,7 @@ def main() -> int:
     f1s = [r["occupied_f1"] for r in results.values() if r["occupied_f1"] is not None]
     summary: dict[str, Any] = {
         "runs": len(results),
-        "f1_mean": round(sum(f1s) / len(f1s), 4) if f1s else None,
+        "f1_mean": mean_of(results, "occupied_f1"),
         "f1_min": min(f1s) if f1s else None,
         "f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
         "precision_mean": mean_of(results, "occupied_precision"),
@@ -86,9 +88,6 @@ def main() -> int:
         }
     print(json.dumps({"settings": settings, "runs": results, "summary": summary}))
     return 0
-
-
-PAPER = ("paper-1", "paper-2", "paper-3")
 
 
 def mean_of(results: dict[str, dict[str, Any]], key: str) -> float | None:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from dani_hil.mapping.files import FREE, FREE_THRESH, OCCUPIED_THRESH, UNKNOWN, classify
+from dani_hil.mapping.files import FREE, UNKNOWN, classify
 from dani_hil.mapping.grid import OccupancyGrid
 
 #: A free cell with at least this many unknown neighbours is on the frontier.
@@ -35,25 +35,17 @@ def unknown_neighbours(classes: NDArray[np.int8]) -> NDArray[np.int64]:
     return count
 
 
-def free_frontier(
-    grid: OccupancyGrid,
-    occupied_thresh: float = OCCUPIED_THRESH,
-    free_thresh: float = FREE_THRESH,
-    min_unknown: int = FRONTIER_UNKNOWN_NEIGHBOURS,
-) -> NDArray[np.bool_]:
-    """Mask of the free cells with at least ``min_unknown`` unknown neighbours."""
-    classes = classify(grid, occupied_thresh, free_thresh)
-    frontier: NDArray[np.bool_] = (classes == FREE) & (unknown_neighbours(classes) >= min_unknown)
+def free_frontier(grid: OccupancyGrid) -> NDArray[np.bool_]:
+    """Mask of the free cells (the map files' thresholds) with at least
+    ``FRONTIER_UNKNOWN_NEIGHBOURS`` unknown neighbours."""
+    classes = classify(grid)
+    frontier: NDArray[np.bool_] = classes == FREE
+    frontier &= unknown_neighbours(classes) >= FRONTIER_UNKNOWN_NEIGHBOURS
     return frontier
 
 
-def trim_free_frontier(
-    grid: OccupancyGrid,
-    occupied_thresh: float = OCCUPIED_THRESH,
-    free_thresh: float = FREE_THRESH,
-    min_unknown: int = FRONTIER_UNKNOWN_NEIGHBOURS,
-) -> OccupancyGrid:
+def trim_free_frontier(grid: OccupancyGrid) -> OccupancyGrid:
     """A copy of ``grid`` whose frontier free cells are unknown again (log-odds 0)."""
     out = grid.copy()
-    out.log_odds[free_frontier(grid, occupied_thresh, free_thresh, min_unknown)] = 0.0
+    out.log_odds[free_frontier(grid)] = 0.0
     return out
