@@ -65,7 +65,7 @@ from dani_hil.mapping.echoes import confirmed_echoes
 from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission_mapping import fuse_sonar, sensor_model_params
+from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
 from dani_hil.mission_settings import (
     ExitReason,
     MissionProgress,
@@ -188,6 +188,7 @@ class Mission:
         self._t0_us: int | None = None
         self._t_now_s = 0.0
         self._pending_sonar: list[SonarReading] = []
+        self._fused = ReportedMap()  # every batch fused, for the reported map
         self._sonar_before: SonarReading | None = None  # the last reading mapped
         self._front_echoes: list[tuple[float, float, float]] = []  # (t_s, x_m, y_m) world
         self._trajectory: list[TrajectoryRow] = []
@@ -604,6 +605,7 @@ class Mission:
             self.grid, means, sigma_pose, servo, rng, mapped, self.config, self._model,
             self._no_echo_model,
         )  # fmt: skip
+        self._fused.add(FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw))
         # echoes for the front-stop check, in the world frame
         front = (np.abs(servo) <= self.settings.front_half_angle_rad) & ~no_echo
         for i in np.flatnonzero(front):
@@ -916,6 +918,22 @@ class Mission:
             except Exception:  # an observer must never stop the robot loop
                 log.exception("progress observer raised")
 
+    def _reported_grid(self) -> OccupancyGrid | None:
+        """The map the run reports: rebuilt without the readings that looked through walls,
+        its free frontier trimmed (each as the settings ask)."""
+        s = self.settings
+        grid = self.grid
+        if grid is None:
+            return None
+        if s.occluded_wall_log_odds is not None and self.config and self._model is not None:
+            grid, dropped = self._fused.rebuild(
+                grid, self.config, self._model, self._no_echo_model, s.occluded_wall_log_odds
+            )
+            log.info("reported map: %d readings that looked through walls left out", dropped)
+        if s.trim_free_frontier:
+            grid = trim_free_frontier(grid)
+        return grid
+
     def _result(
         self,
         reason: ExitReason,
@@ -930,9 +948,7 @@ class Mission:
         if self._filter is not None and self._filter.t_s is not None:
             final = self._filter.pose
         sim_truth = bool(self._truth)
-        grid = self.grid
-        if grid is not None and self.settings.trim_free_frontier:
-            grid = trim_free_frontier(grid)
+        grid = self._reported_grid()
         return MissionResult(
             reached_goal=reason is ExitReason.REACHED,
             exit_reason=reason.value,

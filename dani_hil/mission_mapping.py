@@ -1,17 +1,20 @@
-"""The mission's map update: its sensor model from the robot configuration, and one batch of
-sonar readings placed at their poses (Eq. 8) and fused into the grid."""
+"""The mission's map update: its sensor model from the robot configuration, one batch of sonar
+readings placed at their poses (Eq. 8) and fused into the grid, and the reported map rebuilt at
+the end without the readings that looked through walls."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
+from dani_hil.mapping.occlusion import looks_through_walls
 from dani_hil.mapping.poses import sensor_pose
-from dani_hil.mapping.sensor_model import SensorModelParams, servo_window_weights
+from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
 from dani_hil.mission_settings import MissionSettings
 from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig
@@ -79,3 +82,65 @@ def fuse_sonar(
         )  # fmt: skip
         integrate(grid, batch, no_echo_model)
     return sx, sy, syaw
+
+
+@dataclass(frozen=True)
+class FusedBatch:
+    """One ``fuse_sonar`` call's inputs (the status as mapped) and the sensor poses it placed."""
+
+    poses: FloatArray
+    sigma_pose_m: FloatArray
+    servo_rad: FloatArray
+    range_m: FloatArray
+    status: npt.NDArray[np.int_]
+    sensor_x_m: FloatArray
+    sensor_y_m: FloatArray
+    sensor_yaw_rad: FloatArray
+
+
+class ReportedMap:
+    """Every batch the mission fused, to rebuild the reported map once the run is over.
+
+    The live grid is built as the robot goes, and the planner needs it then; a mirror bounce
+    or a grazing cone that erased a wall before the robot had seen that wall stays erased in
+    it. At the end the run's own map knows those walls: the rebuild fuses the same batches
+    again, in the same order, without the readings whose free part crosses a cell the live
+    grid holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``). With no reading
+    dropped it is the live grid, cell for cell."""
+
+    def __init__(self) -> None:
+        self.batches: list[FusedBatch] = []
+
+    def add(self, batch: FusedBatch) -> None:
+        self.batches.append(batch)
+
+    def rebuild(
+        self,
+        live: OccupancyGrid,
+        config: RobotConfig,
+        echo_model: SensorModelParams,
+        no_echo_model: SensorModelParams | None,
+        min_log_odds: float,
+    ) -> tuple[OccupancyGrid, int]:
+        """The grid rebuilt on ``live``'s lattice and the number of readings left out."""
+        grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
+        res = live.resolution_m
+        # The cone's edges and its axis: a wall anywhere across the cone counts.
+        half = echo_model.cone_half_width_rad
+        offsets = np.array([-half, 0.0, half])
+        silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
+        dropped = 0
+        for b in self.batches:
+            silent = b.status == SonarStatus.NO_ECHO
+            far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
+            free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
+            free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
+            through = looks_through_walls(
+                live, b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad, free_to, offsets, min_log_odds
+            )
+            dropped += int(through.sum())
+            fuse_sonar(
+                grid, b.poses, b.sigma_pose_m, b.servo_rad, np.where(through, np.nan, b.range_m),
+                b.status, config, echo_model, no_echo_model,
+            )  # fmt: skip
+        return grid, dropped

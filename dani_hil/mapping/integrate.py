@@ -42,6 +42,7 @@ from dani_hil.mapping.sensor_model import (
     SensorModelParams,
     apply_increments,
     bump_increments,
+    free_part_end_m,
     lateral_variance_m2,
     sigma_d_m,
 )
@@ -380,8 +381,7 @@ def integrate(
     no_echo = readings.no_echo | (readings.range_m >= p.max_range_m)
     z = readings.range_m
     sd = sigma_d_m(z, p, res, readings.sigma_pose_m)
-    k = p.bump_half_width_sigmas
-    free_to = np.where(no_echo, p.no_echo_free_range_m, np.minimum(z - k * sd, radius))
+    free_to = np.minimum(free_part_end_m(z, no_echo, p, res, readings.sigma_pose_m), radius)
     yaw = wrap_angle_closed_low(readings.yaw_rad)
     lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
     w = readings.weight

@@ -151,6 +151,22 @@ def sigma_d_m(
     return out
 
 
+def free_part_end_m(
+    range_m: ArrayLike,
+    no_echo: ArrayLike,
+    params: SensorModelParams,
+    resolution_m: float,
+    sigma_pose_m: ArrayLike = 0.0,
+) -> FloatArray:
+    """Where each reading's free part ends: ``k σd`` before the echo, or at
+    ``no_echo_free_range_m`` without one (the profile of the module docstring)."""
+    z = np.asarray(range_m, np.float64)
+    sd = sigma_d_m(z, params, resolution_m, sigma_pose_m)
+    end = z - params.bump_half_width_sigmas * sd
+    out: FloatArray = np.where(np.asarray(no_echo, np.bool_), params.no_echo_free_range_m, end)
+    return out
+
+
 def lateral_variance_m2(
     params: SensorModelParams, resolution_m: float, sigma_pose_m: ArrayLike
 ) -> FloatArray:
