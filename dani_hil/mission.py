@@ -925,11 +925,15 @@ class Mission:
         grid = self.grid
         if grid is None:
             return None
-        if s.occluded_wall_log_odds is not None and self.config and self._model is not None:
-            grid, dropped = self._fused.rebuild(
-                grid, self.config, self._model, self._no_echo_model, s.occluded_wall_log_odds
-            )
-            log.info("reported map: %d readings that looked through walls left out", dropped)
+        model, config = self._model, self.config
+        if s.occluded_wall_log_odds is not None and model is not None and config is not None:
+            try:
+                grid, dropped = self._fused.rebuild(
+                    grid, config, model, self._no_echo_model, s.occluded_wall_log_odds
+                )
+                log.info("reported map: %d readings that looked through walls left out", dropped)
+            except Exception:  # the run's map must still be written: report the live grid
+                log.exception("reported map: rebuild failed, the live grid is reported")
         if s.trim_free_frontier:
             grid = trim_free_frontier(grid)
         return grid

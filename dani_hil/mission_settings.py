@@ -133,6 +133,11 @@ class MissionSettings:
             raise LocalError(
                 f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
             )
+        wall = self.occluded_wall_log_odds
+        if wall is not None and not (math.isfinite(wall) and wall > 0):
+            raise LocalError(
+                f"MissionSettings.occluded_wall_log_odds must be positive or None, got {wall!r}"
+            )
         if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
             raise LocalError(
                 f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "

@@ -1,0 +1,106 @@
+"""Readings that look through a known wall, and the reported map rebuilt without them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dani_hil.errors import LocalError
+from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.occlusion import looks_through_walls
+from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
+from dani_hil.mission_settings import MissionSettings
+from dani_hil.protocol import SonarStatus
+from dani_hil.robot.config import RobotConfig
+
+RES = 0.1
+
+
+def wall_grid(x_m: float, y_lo_m: float, y_hi_m: float, log_odds: float = 3.0) -> OccupancyGrid:
+    """A 4 x 4 m grid around the origin with one column of cells at ``x_m`` over a y span."""
+    grid = OccupancyGrid(np.zeros((40, 40), np.float32), RES, (-2.0, -2.0))
+    col = int((x_m + 2.0) / RES)
+    rows = slice(int((y_lo_m + 2.0) / RES), int((y_hi_m + 2.0) / RES))
+    grid.log_odds[rows, col] = log_odds
+    return grid
+
+
+def test_a_ray_through_a_wall_before_the_free_part_ends_looks_through_it() -> None:
+    grid = wall_grid(1.0, -1.0, 1.0)
+    got = looks_through_walls(
+        grid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, math.pi], [2.0, 0.8, 2.0], [0.0], 2.0
+    )
+    # through the wall; stops short of it; looks the other way
+    assert got.tolist() == [True, False, False]
+
+
+def test_the_cone_edge_sees_a_wall_the_axis_misses() -> None:
+    grid = wall_grid(1.5, -0.35, -0.15)  # below the axis: the -8 deg edge crosses it at y=-0.21
+    edges = np.radians([-8.0, 0.0, 8.0])
+    assert not looks_through_walls(grid, [0.0], [0.0], [0.0], [2.5], [0.0], 2.0)[0]
+    assert looks_through_walls(grid, [0.0], [0.0], [0.0], [2.5], edges, 2.0)[0]
+
+
+def test_a_weak_cell_is_not_a_wall_and_outside_the_grid_is_unknown() -> None:
+    weak = wall_grid(1.0, -1.0, 1.0, log_odds=1.5)  # one echo, not two
+    assert not looks_through_walls(weak, [0.0], [0.0], [0.0], [2.0], [0.0], 2.0)[0]
+    assert not looks_through_walls(weak, [5.0], [5.0], [0.0], [2.9], [0.0], 2.0)[0]
+
+
+def _fuse(grid: OccupancyGrid, log: ReportedMap, ranges: list[float], yaw: float = 0.0) -> None:
+    """Readings from the origin on the beam axis ``yaw`` (the servo at 0), one batch."""
+    config = RobotConfig()
+    model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
+    n = len(ranges)
+    poses = np.tile([0.0, 0.0, yaw], (n, 1))
+    sigma, servo = np.zeros(n), np.zeros(n)
+    rng = np.array(ranges)
+    status = np.full(n, int(SonarStatus.OK))
+    sx, sy, syaw = fuse_sonar(grid, poses, sigma, servo, rng, status, config, model, None)
+    log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
+
+
+def _rebuild(live: OccupancyGrid, log: ReportedMap) -> tuple[OccupancyGrid, int]:
+    config = RobotConfig()
+    model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
+    return log.rebuild(live, config, model, None, 2.0)
+
+
+def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
+    live = OccupancyGrid.centered((0.0, 0.0), 1.0, RES)
+    log = ReportedMap()
+    _fuse(live, log, [1.0, 1.02])
+    _fuse(live, log, [1.5], yaw=math.pi / 2)
+    _fuse(live, log, [0.98, 1.01, 1.0])
+    rebuilt, dropped = _rebuild(live, log)
+    assert dropped == 0
+    assert rebuilt.origin_xy_m == live.origin_xy_m
+    np.testing.assert_array_equal(rebuilt.log_odds, live.log_odds)
+
+
+def test_a_ghost_through_a_wall_is_left_out_of_the_reported_map() -> None:
+    live = OccupancyGrid.centered((0.0, 0.0), 1.0, RES)
+    log = ReportedMap()
+    probe = OccupancyGrid.centered((0.0, 0.0), 1.0, RES)
+    _fuse(probe, ReportedMap(), [1.0])
+    row, col = np.unravel_index(np.argmax(probe.log_odds), probe.shape)  # the echo's cell
+    _fuse(live, log, [1.0] * 6)  # a wall about 1 m ahead
+    _fuse(live, log, [2.0] * 3)  # mirror bounces from beyond it
+    _fuse(live, log, [1.0] * 6)  # the wall seen again
+    wall = (np.array([row]), np.array([col]))
+    behind = live.world_to_grid(1.6, 0.0)
+    assert live.log_odds[behind] < 0  # the ghosts cleared the room behind the wall
+    rebuilt, dropped = _rebuild(live, log)
+    assert dropped == 3
+    assert rebuilt.log_odds[wall] >= live.log_odds[wall] > 2.0
+    assert rebuilt.log_odds[behind] == 0.0  # unknown again
+    assert rebuilt.log_odds[live.world_to_grid(0.5, 0.0)] < 0  # the room before it stays free
+
+
+def test_the_setting_is_a_positive_log_odds_or_none() -> None:
+    assert MissionSettings(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=None)
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(LocalError, match="occluded_wall_log_odds"):
+            MissionSettings(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=bad)
