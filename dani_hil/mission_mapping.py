@@ -84,6 +84,12 @@ def fuse_sonar(
     return sx, sy, syaw
 
 
+#: A wall the beam's edges meet this close to the end of its free part is most often the
+#: other side of the concave corner the echo came from, not a wall it looked through: those
+#: readings stay. Measured on recorded runs (README, "Running a mission").
+CORNER_MARGIN_M = 0.4
+
+
 @dataclass(frozen=True)
 class FusedBatch:
     """One ``fuse_sonar`` call's inputs (the status as mapped) and the sensor poses it placed."""
@@ -104,9 +110,12 @@ class ReportedMap:
     The live grid is built as the robot goes, and the planner needs it then; a mirror bounce
     or a grazing cone that erased a wall before the robot had seen that wall stays erased in
     it. At the end the run's own map knows those walls: the rebuild fuses the same batches
-    again, in the same order, without the readings whose free part crosses a cell the live
-    grid holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``). With no reading
-    dropped it is the live grid, cell for cell."""
+    again, in the same order, without the readings that look through a cell the live grid
+    holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``): along the beam's axis
+    up to half a cell before its free part ends, or along either edge of the beam (the sonar's
+    full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
+    ``CORNER_MARGIN_M`` before that end. With no reading left out it is the live grid, cell
+    for cell."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -125,9 +134,7 @@ class ReportedMap:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out."""
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         res = live.resolution_m
-        # The cone's edges and its axis: a wall anywhere across the cone counts.
-        half = echo_model.cone_half_width_rad
-        offsets = np.array([-half, 0.0, half])
+        edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
         dropped = 0
         for b in self.batches:
@@ -135,8 +142,10 @@ class ReportedMap:
             far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
             free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
             free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
-            through = looks_through_walls(
-                live, b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad, free_to, offsets, min_log_odds
+            x, y, yaw = b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad
+            through = looks_through_walls(live, x, y, yaw, free_to, [0.0], min_log_odds)
+            through |= looks_through_walls(
+                live, x, y, yaw, free_to - CORNER_MARGIN_M, edges, min_log_odds
             )
             dropped += int(through.sum())
             fuse_sonar(

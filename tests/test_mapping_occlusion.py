@@ -62,6 +62,25 @@ def _fuse(grid: OccupancyGrid, log: ReportedMap, ranges: list[float], yaw: float
     log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
 
 
+def cells(x_lo_m: float, x_hi_m: float, y_lo_m: float, y_hi_m: float) -> OccupancyGrid:
+    """A 4 x 4 m reference around the origin holding a wall (log-odds 3) over a rectangle."""
+    grid = OccupancyGrid(np.zeros((40, 40), np.float32), RES, (-2.0, -2.0))
+    rows = slice(round((y_lo_m + 2.0) / RES), round((y_hi_m + 2.0) / RES))
+    cols = slice(round((x_lo_m + 2.0) / RES), round((x_hi_m + 2.0) / RES))
+    grid.log_odds[rows, cols] = 3.0
+    return grid
+
+
+def test_the_beam_edge_near_the_echo_is_a_corner_well_before_it_a_wall_looked_through() -> None:
+    log = ReportedMap()
+    _fuse(OccupancyGrid.centered((0.0, 0.0), 1.0, RES), log, [1.5])
+    # the 7.5 deg edge meets y = 0.15 at x = 1.14: within CORNER_MARGIN_M of the free end
+    _, dropped = _rebuild(cells(1.0, 1.4, 0.1, 0.3), log)
+    assert dropped == 0
+    _, dropped = _rebuild(cells(0.4, 0.9, 0.1, 0.2), log)  # off the axis, 0.6 m before the end
+    assert dropped == 1
+
+
 def _rebuild(live: OccupancyGrid, log: ReportedMap) -> tuple[OccupancyGrid, int]:
     config = RobotConfig()
     model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))

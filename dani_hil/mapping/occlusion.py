@@ -23,6 +23,37 @@ BoolArray = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]
 
 
+def first_wall_m(
+    reference: OccupancyGrid,
+    x_m: ArrayLike,
+    y_m: ArrayLike,
+    yaw_rad: ArrayLike,
+    max_range_m: float,
+    min_log_odds: float,
+) -> FloatArray:
+    """Per ray from ``(x, y)`` along ``yaw``: the distance to the first cell of ``reference``
+    with log-odds >= ``min_log_odds``, sampled every quarter cell up to ``max_range_m`` (inf
+    when there is none). Cells outside the reference are unknown; the sensor's own half cell is
+    not looked at (a robot beside a wall stands in its bump)."""
+    x = np.asarray(x_m, np.float64).reshape(-1)
+    y = np.asarray(y_m, np.float64).reshape(-1)
+    yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
+    res = reference.resolution_m
+    steps = np.arange(0.5 * res, max_range_m, 0.25 * res)
+    out = np.full(x.shape, np.inf)
+    if steps.size == 0 or x.size == 0:
+        return out
+    px = x[:, None] + steps[None, :] * np.cos(yaw)[:, None]
+    py = y[:, None] + steps[None, :] * np.sin(yaw)[:, None]
+    rows, cols = reference.world_to_grid(px, py)
+    inside = reference.contains(rows, cols)
+    wall = np.zeros(px.shape, np.bool_)
+    wall[inside] = reference.log_odds[rows[inside], cols[inside]] >= min_log_odds
+    hit = wall.any(axis=1)
+    out[hit] = steps[np.argmax(wall[hit], axis=1)]
+    return out
+
+
 def looks_through_walls(
     reference: OccupancyGrid,
     x_m: ArrayLike,
@@ -33,28 +64,13 @@ def looks_through_walls(
     min_log_odds: float,
 ) -> BoolArray:
     """Per reading (sensor at ``x, y`` looking along ``yaw``): does a ray at ``yaw + offset``
-    for any offset pass a cell of ``reference`` with log-odds >= ``min_log_odds`` closer than
-    ``free_to_m`` (the end of the reading's free part)? Cells outside the reference are unknown;
-    the sensor's own half cell is not looked at (a robot beside a wall stands in its bump)."""
+    for any offset meet a wall of ``reference`` (``first_wall_m``) closer than ``free_to_m``
+    (the end of the reading's free part)?"""
     x = np.asarray(x_m, np.float64).reshape(-1)
-    y = np.asarray(y_m, np.float64).reshape(-1)
     yaw = np.asarray(yaw_rad, np.float64).reshape(-1)
     reach = np.broadcast_to(np.asarray(free_to_m, np.float64), x.shape)
-    offsets = np.asarray(ray_offsets_rad, np.float64).reshape(-1)
-    out = np.zeros(x.shape, np.bool_)
     longest = float(np.max(reach, initial=0.0))
-    res = reference.resolution_m
-    steps = np.arange(0.5 * res, longest, 0.25 * res)
-    if steps.size == 0 or offsets.size == 0:
-        return out
-    before_end = steps[None, :] < reach[:, None]
-    for offset in offsets:
-        angle = yaw + offset
-        px = x[:, None] + steps[None, :] * np.cos(angle)[:, None]
-        py = y[:, None] + steps[None, :] * np.sin(angle)[:, None]
-        rows, cols = reference.world_to_grid(px, py)
-        inside = reference.contains(rows, cols) & before_end
-        wall = np.zeros(px.shape, np.bool_)
-        wall[inside] = reference.log_odds[rows[inside], cols[inside]] >= min_log_odds
-        out |= wall.any(axis=1)
+    out = np.zeros(x.shape, np.bool_)
+    for offset in np.asarray(ray_offsets_rad, np.float64).reshape(-1):
+        out |= first_wall_m(reference, x, y_m, yaw + offset, longest, min_log_odds) < reach
     return out
