@@ -8,7 +8,7 @@ the beam at a specular angle, or a cone whose edge grazed a wall that never echo
 reading is what erases walls and leaves free cells behind them, so the mission's reported map is
 rebuilt without it (``dani_hil.mission_mapping.ReportedMap``).
 
-The test is geometric: rays at a few bearings across the cone, sampled every quarter cell, each
+The test is geometric: rays at a few bearings across the beam, sampled every quarter cell, each
 looked up in the reference grid.
 """
 
