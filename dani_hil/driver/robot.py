@@ -296,20 +296,23 @@ class Robot:
         return q
 
     def _emit(self, event: Event) -> None:
+        # The subscribers at emit time go with the event: one that subscribes later (after
+        # open_robot returned, say) does not get what happened before it subscribed.
         try:
-            self._events.put_nowait(event)
+            self._events.put_nowait((event, self._subs))
         except queue.Full:
             self.events_dropped += 1
 
     def _dispatch_loop(self) -> None:
         while True:
-            event = self._events.get()
-            if event is _STOP:
+            item = self._events.get()
+            if item is _STOP:
                 return
-            self._deliver(event)
+            event, subs = item
+            self._deliver(event, subs)
 
-    def _deliver(self, event: Any) -> None:
-        for sub in self._subs:
+    def _deliver(self, event: Any, subs: list[_Subscription]) -> None:
+        for sub in subs:
             if sub.types is None:
                 if isinstance(event, OPT_IN_EVENTS):
                     continue
@@ -321,7 +324,7 @@ class Robot:
                 self.listener_errors += 1
                 log.exception("listener %r raised on %s", sub.callback, type(event).__name__)
                 if not isinstance(event, ListenerError):  # no error storms
-                    self._deliver(ListenerError(self.clock(), repr(sub.callback), event, exc))
+                    self._deliver(ListenerError(self.clock(), repr(sub.callback), event, exc), subs)
 
     # ---- latest state ---------------------------------------------------------------------
 
