@@ -104,9 +104,9 @@ class MissionSettings:
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
     trim_free_frontier: bool = True
-    # The reported map is rebuilt from the run's batches without the readings whose free part
-    # crosses a cell the live grid ends up holding at this log-odds or more (about two echoes;
-    # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing cones that erased a
+    # The reported map is rebuilt from the run's batches without the readings whose beam looks
+    # through a cell the live grid ends up holding at this log-odds or more (about two echoes;
+    # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing beams that erased a
     # wall before the robot had seen it. None reports the live grid.
     occluded_wall_log_odds: float | None = 2.0
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
