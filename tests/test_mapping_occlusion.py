@@ -74,10 +74,12 @@ def cells(x_lo_m: float, x_hi_m: float, y_lo_m: float, y_hi_m: float) -> Occupan
 def test_the_beam_edge_near_the_echo_is_a_corner_well_before_it_a_wall_looked_through() -> None:
     log = ReportedMap()
     _fuse(OccupancyGrid.centered((0.0, 0.0), 1.0, RES), log, [1.5])
-    # the 7.5 deg edge meets y = 0.15 at x = 1.14: within CORNER_MARGIN_M of the free end
+    # The free part ends about 1.35 m out. The 7.5 deg edge enters these cells at 1.01 m, within
+    # CORNER_MARGIN_M of that end: the corner the echo came from.
     _, dropped = _rebuild(cells(1.0, 1.4, 0.1, 0.3), log)
     assert dropped == 0
-    _, dropped = _rebuild(cells(0.4, 0.9, 0.1, 0.2), log)  # off the axis, 0.6 m before the end
+    # It enters these at 0.77 m, well before the end (the axis passes both below them).
+    _, dropped = _rebuild(cells(0.4, 0.9, 0.1, 0.2), log)
     assert dropped == 1
 
 
