@@ -18,17 +18,19 @@ from dani_hil.robot.config import RobotConfig
 RES = 0.1
 
 
-def wall_grid(x_m: float, y_lo_m: float, y_hi_m: float, log_odds: float = 3.0) -> OccupancyGrid:
-    """A 4 x 4 m grid around the origin with one column of cells at ``x_m`` over a y span."""
+def cells(
+    x_lo_m: float, x_hi_m: float, y_lo_m: float, y_hi_m: float, log_odds: float = 3.0
+) -> OccupancyGrid:
+    """A 4 x 4 m reference around the origin holding a wall over a rectangle of cells."""
     grid = OccupancyGrid(np.zeros((40, 40), np.float32), RES, (-2.0, -2.0))
-    col = int((x_m + 2.0) / RES)
-    rows = slice(int((y_lo_m + 2.0) / RES), int((y_hi_m + 2.0) / RES))
-    grid.log_odds[rows, col] = log_odds
+    rows = slice(round((y_lo_m + 2.0) / RES), round((y_hi_m + 2.0) / RES))
+    cols = slice(round((x_lo_m + 2.0) / RES), round((x_hi_m + 2.0) / RES))
+    grid.log_odds[rows, cols] = log_odds
     return grid
 
 
 def test_a_ray_through_a_wall_before_the_free_part_ends_looks_through_it() -> None:
-    grid = wall_grid(1.0, -1.0, 1.0)
+    grid = cells(1.0, 1.1, -1.0, 1.0)  # a wall column 1 m ahead
     got = looks_through_walls(
         grid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, math.pi], [2.0, 0.8, 2.0], [0.0], 2.0
     )
@@ -37,14 +39,14 @@ def test_a_ray_through_a_wall_before_the_free_part_ends_looks_through_it() -> No
 
 
 def test_the_cone_edge_sees_a_wall_the_axis_misses() -> None:
-    grid = wall_grid(1.5, -0.35, -0.15)  # below the axis: the -8 deg edge crosses it at y=-0.21
+    grid = cells(1.5, 1.6, -0.4, -0.2)  # below the axis: the -8 deg edge crosses it at y=-0.21
     edges = np.radians([-8.0, 0.0, 8.0])
     assert not looks_through_walls(grid, [0.0], [0.0], [0.0], [2.5], [0.0], 2.0)[0]
     assert looks_through_walls(grid, [0.0], [0.0], [0.0], [2.5], edges, 2.0)[0]
 
 
 def test_a_weak_cell_is_not_a_wall_and_outside_the_grid_is_unknown() -> None:
-    weak = wall_grid(1.0, -1.0, 1.0, log_odds=1.5)  # one echo, not two
+    weak = cells(1.0, 1.1, -1.0, 1.0, log_odds=1.5)  # one echo, not two
     assert not looks_through_walls(weak, [0.0], [0.0], [0.0], [2.0], [0.0], 2.0)[0]
     assert not looks_through_walls(weak, [5.0], [5.0], [0.0], [2.9], [0.0], 2.0)[0]
 
@@ -60,15 +62,6 @@ def _fuse(grid: OccupancyGrid, log: ReportedMap, ranges: list[float], yaw: float
     status = np.full(n, int(SonarStatus.OK))
     sx, sy, syaw = fuse_sonar(grid, poses, sigma, servo, rng, status, config, model, None)
     log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
-
-
-def cells(x_lo_m: float, x_hi_m: float, y_lo_m: float, y_hi_m: float) -> OccupancyGrid:
-    """A 4 x 4 m reference around the origin holding a wall (log-odds 3) over a rectangle."""
-    grid = OccupancyGrid(np.zeros((40, 40), np.float32), RES, (-2.0, -2.0))
-    rows = slice(round((y_lo_m + 2.0) / RES), round((y_hi_m + 2.0) / RES))
-    cols = slice(round((x_lo_m + 2.0) / RES), round((x_hi_m + 2.0) / RES))
-    grid.log_odds[rows, cols] = 3.0
-    return grid
 
 
 def test_the_beam_edge_near_the_echo_is_a_corner_well_before_it_a_wall_looked_through() -> None:
