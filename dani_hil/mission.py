@@ -209,6 +209,8 @@ class Mission:
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
         self._unreachable_since_s: float | None = None
+        self._lagged_steps = 0  # control steps braked because the host was behind
+        self._lag_warned_s = -math.inf
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -300,6 +302,7 @@ class Mission:
         self._state = MissionState.DONE
         self._detail = detail
         log.info("mission ended: %s (%s)", reason.value, detail)
+
         result = self._result(reason, detail, error, motors_stopped, wall_start)
         self.result = result
         if self.recorder is not None:
@@ -684,11 +687,30 @@ class Mission:
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
-            self._control_step(robot)
+            lag = robot.device_lag_s(event.device_time_us)
+            if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
+                self._lagging_step(robot, lag)
+            else:
+                self._control_step(robot)
             log.debug("control step took %.1f ms", 1000 * (time.monotonic() - began))
 
         while True:
             self._drain(robot, events, 0.05, after)
+
+    def _lagging_step(self, robot: Robot, lag_s: float) -> None:
+        """A control step the host reached too late: fuse its readings (the map stays what a
+        replay rebuilds), brake, and skip the planner so that the host catches up."""
+        self.integrate_covered()
+        if self._lagged_steps == 0 or self._t_now_s - self._lag_warned_s >= 10.0:
+            log.warning(
+                "host %.2f s behind the robot (max_step_lag_s %g): braking until it catches up",
+                lag_s, self.settings.max_step_lag_s,
+            )  # fmt: skip
+            self._lag_warned_s = self._t_now_s
+        self._lagged_steps += 1
+        self._detail = f"host {lag_s:.2f} s behind the robot: braking until it catches up"
+        self._command(robot, 0.0, 0.0)
+        self._publish("")
 
     def _control_step(self, robot: Robot) -> None:
         assert self._filter is not None and self.grid is not None
@@ -971,4 +993,5 @@ class Mission:
             motors_stopped=motors_stopped,
             sim_truth=sim_truth,
             error=error,
+            lagged_steps=self._lagged_steps,
         )

@@ -110,6 +110,12 @@ class MissionSettings:
     # wall before the robot had seen it. None reports the live grid.
     occluded_wall_log_odds: float | None = 2.0
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
+    # A control step whose encoder sample is older than this (device seconds, by the time sync)
+    # when the host gets to it brakes instead of planning: a host that fell behind (a loaded
+    # machine, or an rtf it cannot keep up with) must not drive on where the robot was. It still
+    # fuses its readings (the map is the same), and skipping the planner lets it catch up.
+    # None disables.
+    max_step_lag_s: float | None = 0.3
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
     unreachable_confirm_s: float = 5.0
     wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
@@ -142,6 +148,11 @@ class MissionSettings:
             raise LocalError(
                 f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "
                 f"{self.map_pose_sigma_scale!r}"
+            )
+        lag = self.max_step_lag_s
+        if lag is not None and not (math.isfinite(lag) and lag > 0):
+            raise LocalError(
+                f"MissionSettings.max_step_lag_s must be positive or None, got {lag!r}"
             )
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
@@ -202,6 +213,7 @@ class MissionResult:
     motors_stopped: bool
     sim_truth: bool  # the device reported true poses (a simulator)
     error: BaseException | None = None
+    lagged_steps: int = 0  # control steps braked because the host was behind (max_step_lag_s)
 
 
 def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:

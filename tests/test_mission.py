@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
-from dani_hil.mission import ExitReason, Mission, MissionSettings, MissionState
+from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettings, MissionState
 from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.odometry import Pose2D
@@ -30,8 +30,8 @@ SCENES = HERE / "scenes"
 CALIBRATED = SCENES / "mock-true-geometry.toml"
 DIVIDED = SCENES / "divided.toml"
 RTF = 10  # tests of how a mission ends: a late command now and then does not matter
-# The whole mission: at rtf 5 the failsafe's 150 ms of slack after a 100 ms control period is
-# 30 ms of real time, which a loaded 2-core machine keeps (README, "Running a mission").
+# The whole mission: at rtf 5 the 100 ms control period is 20 ms of real time; a host that
+# falls behind brakes (max_step_lag_s) and catches up (README, "Running a mission").
 MISSION_RTF = 5
 PAPER_1_START = Pose2D(0.5, 2.0, 0.0)
 PAPER_1_GOAL = (5.5, 2.0)
@@ -153,6 +153,38 @@ def test_max_time_stops_the_motors() -> None:
         assert 9.0 <= result.sim_time_s < 12.0
         assert result.path_length_m > 0.1  # it was driving when the time ran out
         assert_stays_still(robot)
+
+
+def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
+    """The mission thread stalls for 0.6 s of real time (3 s of device time) while driving: the
+    steps it then reaches late brake instead of steering on stale poses, and once it has
+    caught up it drives on to the goal."""
+    seen: list[tuple[str, tuple[float, float]]] = []
+    stalled = threading.Event()
+
+    def on_progress(progress: object) -> None:
+        assert isinstance(progress, MissionProgress)
+        seen.append((progress.detail, progress.wheel_cmd_rad_s))
+        driving = progress.state is MissionState.NAVIGATING and any(progress.wheel_cmd_rad_s)
+        if driving and progress.t_s > 5.0 and not stalled.is_set():
+            stalled.set()
+            time.sleep(0.6)  # in the mission's own thread: the host falls behind
+
+    with open_robot(f"mock:paper-1?rtf={MISSION_RTF}") as robot:
+        settings = paper1_settings(max_time_s=120.0)
+        url = robot.endpoint.description
+        mission = Mission(url, settings, robot=robot, on_progress=on_progress)
+        result = mission.run()
+    assert stalled.is_set()
+    assert settings.max_step_lag_s is not None
+    late = [i for i, (detail, _) in enumerate(seen) if "behind the robot" in detail]
+    assert len(late) == result.lagged_steps and all(seen[i][1] == (0.0, 0.0) for i in late)
+    # the stall's own run of late steps: about (3 s - max lag) / control period of them
+    first = late[0]
+    end = next(i for i in range(first, len(seen)) if "behind the robot" not in seen[i][0])
+    assert end - first >= 15
+    assert any(any(cmd) for _, cmd in seen[end:])  # driving again once caught up
+    assert result.reached_goal and result.collisions == 0
 
 
 def test_ctrl_c_stops_the_motors() -> None:

@@ -167,6 +167,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")
+    if result.lagged_steps:
+        sys.stderr.write(
+            f"{PROG}: warning: {result.lagged_steps} control steps braked because this host fell"
+            " behind the robot (a loaded machine, or an rtf too high for it)\n"
+        )
     if interrupted:
         return 130
     return 0 if result.reached_goal else 1

@@ -367,6 +367,17 @@ class Robot:
         with self._lock:
             return self.link.timesync.device_unwrapped_to_host(device_time_us)
 
+    def device_lag_s(self, device_time_us: int) -> float | None:
+        """Device seconds since the device stamped ``device_time_us`` (unwrapped), by the
+        time-sync fit at this host moment: how stale a reading is when it is handled (None
+        before the first time sync)."""
+        with self._lock:
+            fit = self.link.timesync.fit
+            now = self.clock()
+        if fit is None:
+            return None
+        return (fit.host_to_device_us(now) - device_time_us) * 1e-6
+
     def wait_linked(self, timeout_s: float) -> bool:
         return self._linked.wait(timeout_s)
 
