@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import ndimage
@@ -44,28 +45,50 @@ def free_space(mask: BoolArray, frame: GridFrame, keep_out_m: float) -> BoolArra
     return clearance_m > keep_out_m  # type: ignore[no-any-return]
 
 
+# Every edge in both directions (the graph is searched as directed, which spares csgraph the
+# symmetrising of an undirected one), with the cells each one passes through.
+_BOTH_WAYS = _EDGES + tuple(
+    (-dr, -dc, tuple((vr - dr, vc - dc) for vr, vc in via)) for dr, dc, via in _EDGES
+)
+_EDGE_CELLS = np.array([math.hypot(dr, dc) for dr, dc, _ in _BOTH_WAYS])
+
+
+@lru_cache(maxsize=4)
+def _lattice(h: int, w: int) -> IntArray:
+    """The destination of each cell's edges in ``_BOTH_WAYS`` order, flattened (n * 16): the
+    graph's CSR column indices, the same for every map of this shape. An edge that would leave
+    the grid points back at its own cell (its length is inf, see ``_grid_graph``)."""
+    rows, cols = np.divmod(np.arange(h * w, dtype=np.intp), w)
+    dst = np.empty((h * w, len(_BOTH_WAYS)), dtype=np.intp)
+    for k, (dr, dc, _) in enumerate(_BOTH_WAYS):
+        r, c = rows + dr, cols + dc
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        dst[:, k] = np.where(inside, r * w + c, rows * w + cols)
+    dst.setflags(write=False)
+    return dst.reshape(-1)
+
+
 def _grid_graph(free: BoolArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
-    """Edges between free cells (lengths in cells), plus a virtual source node ``h * w``
-    joined to the ``seeds`` (flat cell indices) by edges of length ``seed_cells``."""
+    """Edges between free cells (lengths in cells; inf = no edge), plus a virtual source node
+    ``h * w`` with edges of length ``seed_cells`` to the ``seeds`` (flat cell indices). Every
+    cell has the same 16 slots, so the CSR arrays are built directly (no COO sort)."""
     h, w = free.shape
-    n = h * w
-    index = np.arange(n, dtype=np.intp).reshape(h, w)
-    src, dst, length = [np.full(seeds.size, n, dtype=np.intp)], [seeds], [seed_cells]
-    for dr, dc, via in _EDGES:
-        c0, c1 = max(0, -dc), w - max(0, dc)
+    n, k = h * w, len(_BOTH_WAYS)
+    pad = np.pad(free, 2)  # wider than any edge: a neighbour off the grid is not free
 
-        def shifted(vr: int, vc: int) -> tuple[slice, slice]:
-            return slice(vr, h - dr + vr), slice(c0 + vc, c1 + vc)  # noqa: B023
+    def at(dr: int, dc: int) -> BoolArray:
+        return pad[2 + dr : 2 + dr + h, 2 + dc : 2 + dc + w]
 
-        ok = free[shifted(0, 0)] & free[shifted(dr, dc)]
+    length = np.empty((h, w, k))
+    for i, (dr, dc, via) in enumerate(_BOTH_WAYS):
+        ok = free & at(dr, dc)
         for vr, vc in via:
-            ok &= free[shifted(vr, vc)]
-        src.append(index[shifted(0, 0)][ok])
-        dst.append(index[shifted(dr, dc)][ok])
-        length.append(np.full(int(ok.sum()), math.hypot(dr, dc)))
-    return csr_matrix(
-        (np.concatenate(length), (np.concatenate(src), np.concatenate(dst))), shape=(n + 1, n + 1)
-    )
+            ok &= at(vr, vc)
+        length[:, :, i] = np.where(ok, _EDGE_CELLS[i], np.inf)
+    indptr = np.append(np.arange(0, n * k + 1, k, dtype=np.intp), n * k + seeds.size)
+    data = np.concatenate([length.reshape(-1), seed_cells])
+    indices = np.concatenate([_lattice(h, w), seeds])
+    return csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
 
 
 @dataclass(frozen=True)
@@ -103,7 +126,7 @@ class NavigationFunction:
         seeds = (rows[near] * w + cols[near]).astype(np.intp)
         # tiny floor: csgraph drops explicit zeros, a seed at the goal itself keeps its edge
         graph = _grid_graph(free, seeds, np.maximum(to_goal_m[near] / res, 1e-9))
-        cells = dijkstra(graph, directed=False, indices=h * w)
+        cells = dijkstra(graph, directed=True, indices=h * w)
         distance = cells[:-1].reshape(h, w) * res
         distance[~free] = np.inf
         return cls(frame, free, distance)
