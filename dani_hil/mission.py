@@ -192,6 +192,9 @@ class Mission:
         self._sonar_before: SonarReading | None = None  # the last reading mapped
         self._front_echoes: list[tuple[float, float, float]] = []  # (t_s, x_m, y_m) world
         self._trajectory: list[TrajectoryRow] = []
+        self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
+        self._trail_len = 0
+        self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
         self._truth: list[TrajectoryRow] = []
         self._readings = 0
         self._collisions = 0
@@ -467,6 +470,8 @@ class Mission:
             self._t_now_s = max(self._t_now_s, t)
             self._last_handled_us["encoders"] = event.device_time_us
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
+            if len(self._trajectory) % 5 == 1:
+                self._add_to_trail(pose.x_m, pose.y_m)
         elif isinstance(event, SonarReading):
             if self._t0_us is None:
                 return  # no time base yet: readings before the first encoder sample
@@ -725,7 +730,7 @@ class Mission:
         self._state = MissionState.NAVIGATING
         pose = self._filter.pose
         goal = self.goal_xy_m
-        prob = self.grid.probability()
+        prob = self._grid_probability(self.grid)
         decision = self._navigator.step(
             prob,
             self.grid.resolution_m,
@@ -901,6 +906,23 @@ class Mission:
             self._next_map_record_s = self._t_now_s + 2.0  # device seconds
             recorder.record_map(t_host, self.grid)
 
+    def _add_to_trail(self, x_m: float, y_m: float) -> None:
+        if self._trail_len == len(self._trail):
+            self._trail = np.concatenate([self._trail, np.empty_like(self._trail)])
+        self._trail[self._trail_len] = (x_m, y_m)
+        self._trail_len += 1
+
+    def _grid_probability(self, grid: OccupancyGrid) -> FloatArray:
+        """``grid.probability()``, computed once per map revision (the control step and the
+        progress snapshot share it; read-only, since observers in other threads hold it)."""
+        cached = self._probability
+        if cached is not None and cached[0] is grid and cached[1] == grid.revision:
+            return cached[2]
+        prob = grid.probability()
+        prob.setflags(write=False)
+        self._probability = (grid, grid.revision, prob)
+        return prob
+
     def _publish(self, exit_reason: str) -> None:
         grid = self.grid
         pose_cov = None
@@ -909,7 +931,7 @@ class Mission:
             pose, pose_cov = self._filter.pose, self._filter.cov
         self._record_progress(pose, pose_cov)
         truth = self._truth[-1] if self._truth else None
-        traj = np.array([(r.x_m, r.y_m) for r in self._trajectory[::5]], dtype=np.float64)
+        traj = self._trail[: self._trail_len].copy()
         progress = MissionProgress(
             state=self._state,
             exit_reason=exit_reason,
@@ -921,7 +943,7 @@ class Mission:
             goal_xy_m=self.goal_xy_m,
             decision=self._decision,
             trajectory_xy_m=traj.reshape(-1, 2),
-            map_probability=None if grid is None else grid.probability(),
+            map_probability=None if grid is None else self._grid_probability(grid),
             map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
             map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
             map_revision=0 if grid is None else grid.revision,
