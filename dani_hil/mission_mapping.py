@@ -12,7 +12,7 @@ import numpy.typing as npt
 
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
-from dani_hil.mapping.occlusion import looks_through_walls
+from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
 from dani_hil.mapping.poses import sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
 from dani_hil.mission_settings import MissionSettings
@@ -114,8 +114,9 @@ class ReportedMap:
     holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``): along the beam's axis
     up to half a cell before its free part ends, or along either edge of the beam (the sonar's
     full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
-    ``CORNER_MARGIN_M`` before that end. With no reading left out it is the live grid, cell
-    for cell."""
+    ``CORNER_MARGIN_M`` before that end, or whose axis crosses the continuation of a straight
+    piece of such wall at a shallow incidence (``occlusion.grazes_extensions``). With no
+    reading left out it is the live grid, cell for cell."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -130,9 +131,16 @@ class ReportedMap:
         echo_model: SensorModelParams,
         no_echo_model: SensorModelParams | None,
         min_log_odds: float,
+        extension_m: float | None = None,
+        extension_incidence_rad: float = math.radians(40.0),
     ) -> tuple[OccupancyGrid, int]:
-        """The grid rebuilt on ``live``'s lattice and the number of readings left out."""
+        """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
+        ``extension_m``, also without the readings whose axis crosses a wall's continuation
+        (``occlusion.wall_extensions``) at an incidence above ``extension_incidence_rad``."""
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
+        extensions = None
+        if extension_m is not None:
+            extensions = wall_extensions(live, min_log_odds, extension_m)
         res = live.resolution_m
         edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
@@ -147,6 +155,10 @@ class ReportedMap:
             through |= looks_through_walls(
                 live, x, y, yaw, free_to - CORNER_MARGIN_M, edges, min_log_odds
             )
+            if extensions is not None:
+                through |= grazes_extensions(
+                    live, extensions, x, y, yaw, free_to, extension_incidence_rad
+                )
             dropped += int(through.sum())
             fuse_sonar(
                 grid, b.poses, b.sigma_pose_m, b.servo_rad, np.where(through, np.nan, b.range_m),

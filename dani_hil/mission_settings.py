@@ -109,6 +109,13 @@ class MissionSettings:
     # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing beams that erased a
     # wall before the robot had seen it. None reports the live grid.
     occluded_wall_log_odds: float | None = 2.0
+    # The rebuild also leaves out the readings whose axis crosses the continuation of a straight
+    # piece of those walls (up to this far along its line) at an incidence above
+    # wall_extension_incidence_rad: a smooth wall met that shallow never echoes, so their free
+    # cone is no evidence that the wall ends (dani_hil.mapping.occlusion.wall_extensions).
+    # Measured on recorded runs (README, "Running a mission"). None: no continuation.
+    wall_extension_m: float | None = 1.1
+    wall_extension_incidence_rad: float = math.radians(40.0)
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # A control step whose encoder sample is older than this (device seconds, by the time sync)
     # when the host gets to it brakes instead of planning: a host that fell behind (a loaded
@@ -143,6 +150,16 @@ class MissionSettings:
         if wall is not None and not (math.isfinite(wall) and wall > 0):
             raise LocalError(
                 f"MissionSettings.occluded_wall_log_odds must be positive or None, got {wall!r}"
+            )
+        ext = self.wall_extension_m
+        if ext is not None and not (math.isfinite(ext) and ext > 0):
+            raise LocalError(
+                f"MissionSettings.wall_extension_m must be positive or None, got {ext!r}"
+            )
+        if not 0.0 < self.wall_extension_incidence_rad < 0.5 * math.pi:
+            raise LocalError(
+                "MissionSettings.wall_extension_incidence_rad must be in (0, pi/2), got "
+                f"{self.wall_extension_incidence_rad!r}"
             )
         if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
             raise LocalError(

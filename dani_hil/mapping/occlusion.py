@@ -10,12 +10,24 @@ rebuilt without it (``dani_hil.mission_mapping.ReportedMap``).
 
 The test is geometric: rays at a few bearings across the beam, sampled every quarter cell, each
 looked up in the reference grid.
+
+A wall is often seen head-on along part of its length only; further along, the robot meets it
+at a shallow incidence, where a smooth face never echoes, and the beams that cross it there
+clear it (and the space behind it) although it is there. ``wall_extensions`` continues every
+straight piece of known wall along its own line, and ``grazes_extensions`` picks the readings
+whose axis crosses such a continuation at an incidence too shallow to have echoed from it: their
+free cone is no evidence that the wall ends. A reading that crosses the continuation head-on
+would have echoed from a wall there, so it stays (that is how a wall's real end is mapped).
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from dani_hil.mapping.grid import OccupancyGrid
 
@@ -73,4 +85,103 @@ def looks_through_walls(
     out = np.zeros(x.shape, np.bool_)
     for offset in np.asarray(ray_offsets_rad, np.float64).reshape(-1):
         out |= first_wall_m(reference, x, y_m, yaw + offset, longest, min_log_odds) < reach
+    return out
+
+
+#: Half-width (cells) of the window whose wall cells give a wall cell its direction.
+_LINE_WINDOW_CELLS = 2
+#: A wall cell is part of a straight piece when its window's wall cells spread at least this
+#: many times more along the line than across it (variance ratio), and there are at least
+#: as many of them as the window is wide.
+_MIN_ELONGATION = 6.0
+
+
+@dataclass(frozen=True)
+class WallExtensions:
+    """Cells on the continuation of straight pieces of known wall, and the line's direction
+    there (rad, world frame, mod pi)."""
+
+    mask: BoolArray
+    direction_rad: FloatArray
+
+
+def wall_extensions(
+    reference: OccupancyGrid, min_log_odds: float, length_m: float
+) -> WallExtensions:
+    """Continue each straight piece of the walls of ``reference`` (cells at ``min_log_odds`` or
+    more) by ``length_m`` along its line, both ways. A wall cell's direction is the main axis of
+    the wall cells in the 5 x 5 cells around it (second moments); cells in a blob or at a
+    corner have none and are not continued. Wall cells themselves are not extension cells."""
+    wall = reference.log_odds >= min_log_odds
+    mask = np.zeros(wall.shape, np.bool_)
+    direction = np.zeros(wall.shape)
+    steps = round(length_m / reference.resolution_m)
+    if steps <= 0 or not wall.any():
+        return WallExtensions(mask, direction)
+    size = 2 * _LINE_WINDOW_CELLS + 1
+    rows, cols = np.indices(wall.shape, dtype=np.float64)
+    w = wall.astype(np.float64)
+
+    def mean(a: FloatArray) -> FloatArray:
+        out: FloatArray = ndimage.uniform_filter(a, size, mode="constant")
+        return out
+
+    count = mean(w)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx, cy = mean(w * cols) / count, mean(w * rows) / count
+        vxx = mean(w * cols * cols) / count - cx * cx
+        vyy = mean(w * rows * rows) / count - cy * cy
+        vxy = mean(w * cols * rows) / count - cx * cy
+    half_trace = 0.5 * (vxx + vyy)
+    spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
+    along, across = half_trace + spread, np.maximum(half_trace - spread, 1e-9)
+    straight = wall & (count * size * size >= size - 0.5)
+    straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
+    r0, c0 = np.nonzero(straight)
+    theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
+    h, w_cols = wall.shape
+    for k in range(1, steps + 1):
+        for sign in (-1.0, 1.0):
+            r = np.rint(r0 + sign * k * np.sin(theta)).astype(np.intp)
+            c = np.rint(c0 + sign * k * np.cos(theta)).astype(np.intp)
+            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w_cols)
+            r, c, t = r[ok], c[ok], theta[ok]
+            free = ~wall[r, c]
+            mask[r[free], c[free]] = True
+            direction[r[free], c[free]] = t[free]
+    return WallExtensions(mask, direction)
+
+
+def grazes_extensions(
+    reference: OccupancyGrid,
+    extensions: WallExtensions,
+    x_m: ArrayLike,
+    y_m: ArrayLike,
+    yaw_rad: ArrayLike,
+    free_to_m: ArrayLike,
+    min_incidence_rad: float,
+) -> BoolArray:
+    """Per reading: does its axis (from ``(x, y)`` along ``yaw``, sampled every quarter cell
+    up to ``free_to_m``) cross an extension cell at an incidence (angle from the line's normal)
+    above ``min_incidence_rad``?"""
+    x = np.asarray(x_m, np.float64).reshape(-1)
+    y = np.asarray(y_m, np.float64).reshape(-1)
+    yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
+    reach = np.broadcast_to(np.asarray(free_to_m, np.float64), x.shape)
+    res = reference.resolution_m
+    steps = np.arange(0.5 * res, float(np.max(reach, initial=0.0)), 0.25 * res)
+    if steps.size == 0 or not extensions.mask.any():
+        return np.zeros(x.shape, np.bool_)
+    px = x[:, None] + steps[None, :] * np.cos(yaw)[:, None]
+    py = y[:, None] + steps[None, :] * np.sin(yaw)[:, None]
+    rows, cols = reference.world_to_grid(px, py)
+    inside = reference.contains(rows, cols) & (steps[None, :] < reach[:, None])
+    crossing = np.zeros(px.shape, np.bool_)
+    crossing[inside] = extensions.mask[rows[inside], cols[inside]]
+    line = np.zeros(px.shape)
+    line[inside] = extensions.direction_rad[rows[inside], cols[inside]]
+    # the beam's angle to the line, 0..pi/2; the incidence is its complement
+    to_line = np.abs(np.mod(yaw[:, None] - line + 0.5 * math.pi, math.pi) - 0.5 * math.pi)
+    shallow: BoolArray = 0.5 * math.pi - to_line > min_incidence_rad
+    out: BoolArray = np.any(crossing & shallow, axis=1)
     return out
