@@ -9,7 +9,7 @@ import pytest
 
 from dani_hil.errors import LocalError
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mapping.occlusion import looks_through_walls
+from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
 from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
 from dani_hil.mission_settings import MissionSettings
 from dani_hil.protocol import SonarStatus
@@ -51,12 +51,18 @@ def test_a_weak_cell_is_not_a_wall_and_outside_the_grid_is_unknown() -> None:
     assert not looks_through_walls(weak, [5.0], [5.0], [0.0], [2.9], [0.0], 2.0)[0]
 
 
-def _fuse(grid: OccupancyGrid, log: ReportedMap, ranges: list[float], yaw: float = 0.0) -> None:
-    """Readings from the origin on the beam axis ``yaw`` (the servo at 0), one batch."""
+def _fuse(
+    grid: OccupancyGrid,
+    log: ReportedMap,
+    ranges: list[float],
+    yaw: float = 0.0,
+    at: tuple[float, float] = (0.0, 0.0),
+) -> None:
+    """Readings from ``at`` on the beam axis ``yaw`` (the servo at 0), one batch."""
     config = RobotConfig()
     model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
     n = len(ranges)
-    poses = np.tile([0.0, 0.0, yaw], (n, 1))
+    poses = np.tile([at[0], at[1], yaw], (n, 1))
     sigma, servo = np.zeros(n), np.zeros(n)
     rng = np.array(ranges)
     status = np.full(n, int(SonarStatus.OK))
@@ -76,10 +82,12 @@ def test_the_beam_edge_near_the_echo_is_a_corner_well_before_it_a_wall_looked_th
     assert dropped == 1
 
 
-def _rebuild(live: OccupancyGrid, log: ReportedMap) -> tuple[OccupancyGrid, int]:
+def _rebuild(
+    live: OccupancyGrid, log: ReportedMap, extension_m: float | None = None
+) -> tuple[OccupancyGrid, int]:
     config = RobotConfig()
     model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
-    return log.rebuild(live, config, model, None, 2.0)
+    return log.rebuild(live, config, model, None, 2.0, extension_m, math.radians(40.0))
 
 
 def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
@@ -111,6 +119,70 @@ def test_a_ghost_through_a_wall_is_left_out_of_the_reported_map() -> None:
     assert rebuilt.log_odds[wall] >= live.log_odds[wall] > 2.0
     assert rebuilt.log_odds[behind] == 0.0  # unknown again
     assert rebuilt.log_odds[live.world_to_grid(0.5, 0.0)] < 0  # the room before it stays free
+
+
+def _centres(grid: OccupancyGrid, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = np.nonzero(mask)
+    x = grid.origin_xy_m[0] + (cols + 0.5) * grid.resolution_m
+    y = grid.origin_xy_m[1] + (rows + 0.5) * grid.resolution_m
+    return np.round(x, 2), np.round(y, 2)
+
+
+WALL_ROW = (-1.5, 0.0, 0.5, 0.6)  # one row of cells along y = 0.55, from x = -1.5 to 0
+
+
+def test_a_straight_wall_is_continued_along_its_own_line() -> None:
+    live = cells(*WALL_ROW)
+    ext = wall_extensions(live, 2.0, 0.5)
+    x, y = _centres(live, ext.mask)
+    assert set(y.tolist()) == {0.55}  # on the wall's line, never beside it
+    past_end = x > 0.0
+    # past the open end by up to 0.5 m (from the last cells that have a direction), and past
+    # the other end toward the grid's edge
+    assert past_end.any() and x.max() <= 0.5 and (x < -1.5).any()
+    assert not ((x > -1.5) & (x < 0.0)).any()  # the wall's own cells are not extensions
+    along = np.mod(ext.direction_rad[ext.mask], math.pi)
+    assert np.all(np.minimum(along, math.pi - along) < 1e-9)  # the line runs along x
+
+
+def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
+    assert not wall_extensions(cells(0.0, 0.5, 0.0, 0.5), 2.0, 1.0).mask.any()
+    assert not wall_extensions(cells(*WALL_ROW, log_odds=1.5), 2.0, 1.0).mask.any()
+    assert not wall_extensions(cells(*WALL_ROW), 2.0, 0.0).mask.any()
+
+
+def test_a_beam_that_crosses_the_continuation_at_a_shallow_incidence_grazes_it() -> None:
+    live = cells(*WALL_ROW)
+    ext = wall_extensions(live, 2.0, 0.5)
+    # from (-0.4, 0) at 45 deg the axis crosses y = 0.55 at x = 0.15, 0.78 m out: 45 deg of
+    # incidence; from (0.15, 0) straight up it meets the same cell head-on
+    x, y = [-0.4, 0.15, -0.4], [0.0, 0.0, 0.0]
+    yaw = [math.pi / 4, math.pi / 2, math.pi / 4]
+    got = grazes_extensions(live, ext, x, y, yaw, [1.5, 1.5, 0.6], math.radians(40.0))
+    # grazing; head-on (a wall there would have echoed); its free part ends before the line
+    assert got.tolist() == [True, False, False]
+
+
+def test_the_rebuild_leaves_out_a_beam_that_grazed_a_walls_continuation() -> None:
+    live = cells(*WALL_ROW)
+    log = ReportedMap()
+    probe = OccupancyGrid.centered((0.0, 0.0), 1.0, RES)
+    # the axis crosses the wall's line at x = 0.55, past its end; the beam's edges miss it too
+    _fuse(probe, log, [1.5, 1.5], yaw=math.pi / 4, at=(0.0, 0.0))
+    assert _rebuild(live, log)[1] == 0
+    rebuilt, dropped = _rebuild(live, log, extension_m=1.0)
+    assert dropped == 2
+    assert not rebuilt.log_odds.any()  # nothing else was fused
+
+
+def test_the_extension_settings_are_validated() -> None:
+    assert MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_m=None)
+    for bad in (0.0, -1.0, math.inf):
+        with pytest.raises(LocalError, match="wall_extension_m"):
+            MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_m=bad)
+    for bad_rad in (0.0, math.pi / 2, math.nan):
+        with pytest.raises(LocalError, match="wall_extension_incidence_rad"):
+            MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_incidence_rad=bad_rad)
 
 
 def test_the_setting_is_a_positive_log_odds_or_none() -> None:
