@@ -305,7 +305,6 @@ class Mission:
         self._state = MissionState.DONE
         self._detail = detail
         log.info("mission ended: %s (%s)", reason.value, detail)
-
         result = self._result(reason, detail, error, motors_stopped, wall_start)
         self.result = result
         if self.recorder is not None:
