@@ -31,7 +31,7 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import DeviceNack, LocalError
+from dani_hil.errors import ConnectionError_, DeviceNack, LocalError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
 from dani_hil.transport.mock import MockEndpoint
@@ -70,20 +70,17 @@ def socat_bridge(pty_path: str) -> Iterator[str]:
         stderr=subprocess.DEVNULL,
     )
     try:
-
-        def listening() -> bool:
-            with socket.socket() as s:
-                return s.connect_ex(("127.0.0.1", port)) == 0 or proc.poll() is not None
-
         # A probe connection would be the one socat serves: wait for the listening socket via
-        # /proc instead of connecting.
+        # /proc instead of connecting (local address 127.0.0.1:port, state 0A = LISTEN).
+        local = f"0100007F:{port:04X}"
+
         def bound() -> bool:
             with open("/proc/net/tcp") as f:
-                return any(f":{port:04X} " in line and " 0A " in line for line in f)
+                rows = (line.split() for line in f)
+                return any(len(r) > 3 and r[1] == local and r[3] == "0A" for r in rows)
 
         wait_for(lambda: bound() or proc.poll() is not None, 5.0, "socat to listen")
         assert proc.poll() is None, "socat exited"
-        del listening
         yield f"socket://127.0.0.1:{port}"
     finally:
         proc.terminate()
@@ -98,10 +95,24 @@ def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
         return
     mock = MockEndpoint(MOCK_URL)
     try:
-        with socat_bridge(mock.link_path) as url, open_robot(url) as r:
+        with socat_bridge(mock.link_path) as url, open_bridged(url) as r:
             yield r
     finally:
         mock.close()
+
+
+def open_bridged(url: str) -> Robot:
+    """``open_robot`` through the bridge, tried three times: on a fresh machine CI once saw
+    the first connection to a just-listening socat refused (the tests are about the driver
+    over a TCP bridge, not about socat's start-up)."""
+    for attempt in range(3):
+        try:
+            return open_robot(url)
+        except ConnectionError_:
+            if attempt == 2:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
 
 
 class Collector:
