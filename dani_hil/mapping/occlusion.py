@@ -48,22 +48,31 @@ def first_wall_m(
     when there is none). Cells outside the reference are unknown; the sensor's own half cell is
     not looked at (a robot beside a wall stands in its bump)."""
     x = np.asarray(x_m, np.float64).reshape(-1)
-    y = np.asarray(y_m, np.float64).reshape(-1)
-    yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
-    res = reference.resolution_m
-    steps = np.arange(0.5 * res, max_range_m, 0.25 * res)
     out = np.full(x.shape, np.inf)
+    steps, rows, cols, inside = _ray_cells(reference, x, y_m, yaw_rad, max_range_m)
     if steps.size == 0 or x.size == 0:
         return out
-    px = x[:, None] + steps[None, :] * np.cos(yaw)[:, None]
-    py = y[:, None] + steps[None, :] * np.sin(yaw)[:, None]
-    rows, cols = reference.world_to_grid(px, py)
-    inside = reference.contains(rows, cols)
-    wall = np.zeros(px.shape, np.bool_)
+    wall = np.zeros(inside.shape, np.bool_)
     wall[inside] = reference.log_odds[rows[inside], cols[inside]] >= min_log_odds
     hit = wall.any(axis=1)
     out[hit] = steps[np.argmax(wall[hit], axis=1)]
     return out
+
+
+def _ray_cells(
+    reference: OccupancyGrid, x_m: ArrayLike, y_m: ArrayLike, yaw_rad: ArrayLike, max_range_m: float
+) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64], BoolArray]:
+    """The cells of rays from ``(x, y)`` along ``yaw`` sampled every quarter cell from half a
+    cell out to ``max_range_m``: ``(steps, rows, cols, inside)``, the last three (rays, steps)."""
+    x = np.asarray(x_m, np.float64).reshape(-1)
+    y = np.asarray(y_m, np.float64).reshape(-1)
+    yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
+    res = reference.resolution_m
+    steps = np.arange(0.5 * res, max_range_m, 0.25 * res)
+    px = x[:, None] + steps[None, :] * np.cos(yaw)[:, None]
+    py = y[:, None] + steps[None, :] * np.sin(yaw)[:, None]
+    rows, cols = reference.world_to_grid(px, py)
+    return steps, rows, cols, reference.contains(rows, cols)
 
 
 def looks_through_walls(
@@ -165,20 +174,16 @@ def grazes_extensions(
     up to ``free_to_m``) cross an extension cell at an incidence (angle from the line's normal)
     above ``min_incidence_rad``?"""
     x = np.asarray(x_m, np.float64).reshape(-1)
-    y = np.asarray(y_m, np.float64).reshape(-1)
     yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
     reach = np.broadcast_to(np.asarray(free_to_m, np.float64), x.shape)
-    res = reference.resolution_m
-    steps = np.arange(0.5 * res, float(np.max(reach, initial=0.0)), 0.25 * res)
+    longest = float(np.max(reach, initial=0.0))
+    steps, rows, cols, inside = _ray_cells(reference, x, y_m, yaw, longest)
     if steps.size == 0 or not extensions.mask.any():
         return np.zeros(x.shape, np.bool_)
-    px = x[:, None] + steps[None, :] * np.cos(yaw)[:, None]
-    py = y[:, None] + steps[None, :] * np.sin(yaw)[:, None]
-    rows, cols = reference.world_to_grid(px, py)
-    inside = reference.contains(rows, cols) & (steps[None, :] < reach[:, None])
-    crossing = np.zeros(px.shape, np.bool_)
+    inside &= steps[None, :] < reach[:, None]
+    crossing = np.zeros(inside.shape, np.bool_)
     crossing[inside] = extensions.mask[rows[inside], cols[inside]]
-    line = np.zeros(px.shape)
+    line = np.zeros(inside.shape)
     line[inside] = extensions.direction_rad[rows[inside], cols[inside]]
     # the beam's angle to the line, 0..pi/2; the incidence is its complement
     to_line = np.abs(np.mod(yaw[:, None] - line + 0.5 * math.pi, math.pi) - 0.5 * math.pi)
