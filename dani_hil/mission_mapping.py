@@ -131,8 +131,8 @@ class ReportedMap:
         echo_model: SensorModelParams,
         no_echo_model: SensorModelParams | None,
         min_log_odds: float,
-        extension_m: float | None = None,
-        extension_incidence_rad: float = math.radians(40.0),
+        extension_m: float | None,
+        extension_incidence_rad: float,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
         ``extension_m``, also without the readings whose axis crosses a wall's continuation

@@ -144,7 +144,7 @@ def wall_extensions(
     half_trace = 0.5 * (vxx + vyy)
     spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
     along, across = half_trace + spread, np.maximum(half_trace - spread, 1e-9)
-    straight = wall & (count * size * size >= size - 0.5)
+    straight = wall & (np.rint(count * size * size) >= size)  # wall cells in the window
     straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
     r0, c0 = np.nonzero(straight)
     theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
