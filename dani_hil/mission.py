@@ -79,6 +79,7 @@ from dani_hil.planning import (
     Decision,
     Navigator,
     NavStatus,
+    PlannerParams,
     TwistLimits,
     heading_to_twist,
     motion_is_safe,
@@ -760,7 +761,11 @@ class Mission:
         v, omega = heading_to_twist(
             pose.yaw_rad, decision.heading_rad, decision.distance_to_goal_m, self._twist_limits()
         )
-        v = self._safe_speed(prob, pose, v)
+        checked = self.settings.planner
+        if decision.passage:  # the navigator found the way through a narrower passage
+            checked = checked.through_passages()
+            v = min(v, self.settings.passage_speed_m_s)
+        v = self._safe_speed(prob, pose, v, checked)
         left, right = self._wheels(v, omega)
         log.debug(
             "t %.2f pose (%.2f, %.2f, %.0f deg) %s heading %.0f deg v %.2f w %.2f: %s",
@@ -789,8 +794,11 @@ class Mission:
             self.config.limits.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s
         )
 
-    def _safe_speed(self, prob: FloatArray, pose: Pose2D, v: float) -> float:
-        """Forward speed after the two safety checks (map look-ahead, sonar front stop)."""
+    def _safe_speed(
+        self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams
+    ) -> float:
+        """Forward speed after the safety checks (map look-ahead with the keep-out of
+        ``checked``, unknown space ahead, sonar front stop)."""
         if v <= 0.0:
             return v
         assert self.grid is not None
@@ -798,10 +806,10 @@ class Mission:
         ahead = v * s.control_period_s + s.lookahead_stop_m
         xy = (pose.x_m, pose.y_m)
         res, origin = self.grid.resolution_m, self.grid.origin_xy_m
-        if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, s.planner):
+        if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, checked):
             self._detail = "forward motion blocked by the map: turning only"
             return 0.0
-        if s.known_space_only and self._unknown_ahead(prob, pose, ahead):
+        if s.known_space_only and self._unknown_ahead(prob, pose, ahead, checked):
             # The planner treats unknown cells as free (it must, to leave the first sweep's
             # fan); the wheels only drive where the sonar has seen free space: a wall that was
             # never echoed (specular, or not yet swept) is never driven into.
@@ -812,13 +820,14 @@ class Mission:
             return 0.0
         return v
 
-    def _unknown_ahead(self, prob: FloatArray, pose: Pose2D, ahead_m: float) -> bool:
+    def _unknown_ahead(
+        self, prob: FloatArray, pose: Pose2D, ahead_m: float, planner: PlannerParams
+    ) -> bool:
         """True when a cell the body would drive into is still unknown: cells within radius +
         margin of the look-ahead point and ahead of the body's centre line (forward offset >=
         half the radius; what is beside or behind the robot it has already passed or stands on).
         """
         assert self.grid is not None
-        planner = self.settings.planner
         res = self.grid.resolution_m
         keep_out = planner.keep_out_m
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)

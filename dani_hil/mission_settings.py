@@ -130,10 +130,22 @@ class MissionSettings:
     known_space_only: bool = True
     # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
     # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
-    planner: PlannerParams = field(default_factory=lambda: PlannerParams(safety_margin_m=0.12))
+    # A passage narrower than that, when it is the only way to the goal (a door about 0.9 m wide,
+    # see dani_hil.planning.navigator), is driven with half a cell's diagonal as the margin,
+    # slowly; the wheels still drive only into space seen free (known_space_only).
+    planner: PlannerParams = field(
+        default_factory=lambda: PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07)
+    )
+    passage_speed_m_s: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("control_period_s", "max_speed_m_s", "resolution_m", "sweep_step_rad"):
+        for name in (
+            "control_period_s",
+            "max_speed_m_s",
+            "passage_speed_m_s",
+            "resolution_m",
+            "sweep_step_rad",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")

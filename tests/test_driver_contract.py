@@ -153,6 +153,7 @@ def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
 
 def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collector) -> None:
     wait_for(lambda: events.of(SonarReading) and events.of(StatusReport), 5, "sonar and status")
+    wait_for(lambda: len(events.of(EncoderReading)) >= 3, 5, "three encoder readings")
     best_rtt_s = robot.health().link.sync_rtt_best_s
     assert best_rtt_s is not None
     for kind in (EncoderReading, SonarReading, StatusReport, TruthPoseReport):

@@ -7,6 +7,7 @@ the CLI tests run ``dani-hil run`` as a subprocess like a user would.
 from __future__ import annotations
 
 import _thread
+import csv
 import json
 import math
 import os
@@ -29,6 +30,7 @@ HERE = Path(__file__).parent
 SCENES = HERE / "scenes"
 CALIBRATED = SCENES / "mock-true-geometry.toml"
 DIVIDED = SCENES / "divided.toml"
+DOORWAY = SCENES / "doorway.toml"
 RTF = 10  # tests of how a mission ends: a late command now and then does not matter
 # The whole mission: at rtf 5 the 100 ms control period is 20 ms of real time; a host that
 # falls behind brakes (max_step_lag_s) and catches up (README, "Running a mission").
@@ -232,6 +234,22 @@ def test_sigint_on_the_cli_writes_the_summary_and_exits_130(tmp_path: Path) -> N
     summary = last_json(out)
     assert summary["exit_reason"] == "interrupted" and summary["reached_goal"] is False
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+def test_a_door_the_keep_out_refuses_is_driven_through_slowly(tmp_path: Path) -> None:
+    # A 0.95 m door: its mapped edges leave the cell centres in it 0.30 m of clearance, less
+    # than the keep-out (0.32 m); without passages three runs out of three ended "unreachable".
+    # rtf 3, not 5: the door leaves centimetres; at rtf 5 one run in the whole suite stopped
+    # short of the goal (six alone reached it), and a lagging host changes what gets mapped.
+    url = f"mock:{DOORWAY}?seed=1&rtf=3"
+    done = run_cli("--port", url, "--headless", "--config", str(CALIBRATED), "--max-time", "150",
+                   "--out", str(tmp_path))  # fmt: skip
+    summary = last_json(done.stdout)
+    assert done.returncode == 0, summary
+    assert summary["reached_goal"] is True and summary["collisions"] == 0
+    with (tmp_path / "trajectory.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert max(float(r["true_x_m"]) for r in rows) > 2.6  # past the wall, through the door
 
 
 # -- unreachable goal, bad arguments, no device --------------------------------------------------

@@ -259,3 +259,50 @@ def test_a_wall_discovered_ahead_is_not_mistaken_for_a_lack_of_progress() -> Non
         d = nav.step(grid, RES, (0.0, 0.0), (1.0 + 0.1 * k, 2.0, 0.0), (5.0, 2.0))
         modes.append((d.status, d.mode))
     assert modes == [(NavStatus.MOVING, "field")] * 8
+
+
+def doorway(door_cells: int) -> np.ndarray:
+    """A wall across the room at x = 3.05 with a door of ``door_cells`` free cells about y = 2."""
+    grid = room()
+    grid[:, 30] = 0.95
+    lo = 20 - door_cells // 2
+    grid[lo : lo + door_cells, 30] = 0.1
+    return grid
+
+
+PASSAGES = PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07)  # the mission's
+
+
+def test_a_door_narrower_than_the_keep_out_is_driven_through_with_the_passage_margin() -> None:
+    # 5 free cells: the obstacle centres either side are 0.3 m from the door's middle, less
+    # than the keep-out (0.32 m), more than the passage keep-out (0.27 m)
+    grid = doorway(5)
+    decisions, _ = drive(Navigator(PlannerParams(safety_margin_m=0.12)), grid, (1.0, 2.0),
+                         (5.0, 2.0))  # fmt: skip
+    assert decisions[-1].status is NavStatus.UNREACHABLE  # without passages
+    decisions, path = drive(Navigator(PASSAGES), grid, (1.0, 2.0), (5.0, 2.0))
+    assert decisions[-1].status is NavStatus.REACHED
+    assert any(d.passage for d in decisions)
+    through = [d for d in decisions if d.passage]
+    assert all("narrower than the keep-out" in d.reason for d in through)
+    # in open space again the usual keep-out is back
+    assert not decisions[-2].passage
+    # the passage margin is respected all along: centre >= 0.27 m from every obstacle cell
+    frame = GridFrame.of(grid, RES, (0, 0))
+    obstacles = NearestObstacles.around(
+        obstacle_mask(grid, PASSAGES), frame, np.array([3.0, 2.0]), 5.0
+    )
+    dist, _ = obstacles.query(np.array(path))
+    assert float(dist.min()) > PASSAGES.through_passages().keep_out_m
+
+
+def test_a_door_wide_enough_for_the_keep_out_needs_no_passage() -> None:
+    decisions, _ = drive(Navigator(PASSAGES), doorway(8), (1.0, 2.0), (5.0, 2.0))
+    assert decisions[-1].status is NavStatus.REACHED
+    assert not any(d.passage for d in decisions)
+
+
+def test_passage_margin_must_be_non_negative() -> None:
+    with pytest.raises(ConfigError, match="passage_margin_m"):
+        PlannerParams(passage_margin_m=-0.01)
+    assert PlannerParams(passage_margin_m=0.2).through_passages().safety_margin_m == 0.05

@@ -106,13 +106,19 @@ class NavigationFunction:
         keep_out_m: float,
         goal_reach_m: float,
     ) -> NavigationFunction:
-        """Distances to ``goal_xy_m`` from every free cell.
+        """Distances to ``goal_xy_m`` from every cell of ``free_space(mask, ...)``."""
+        return cls.over(free_space(mask, frame, keep_out_m), frame, goal_xy_m, goal_reach_m)
+
+    @classmethod
+    def over(
+        cls, free: BoolArray, frame: GridFrame, goal_xy_m: FloatArray, goal_reach_m: float
+    ) -> NavigationFunction:
+        """Distances to ``goal_xy_m`` from every cell of ``free`` (where the centre may be).
 
         The search starts from every free cell whose centre lies within ``goal_reach_m`` (at
         least one cell) of the goal, each at its own straight-line distance, through one virtual
         source node, so a goal that is not at a cell centre is measured exactly.
         """
-        free = free_space(mask, frame, keep_out_m)
         h, w = free.shape
         res = frame.resolution_m
         goal = np.asarray(goal_xy_m, dtype=np.float64)

@@ -19,6 +19,13 @@ before the trap; then the mode returns to "field". Each later trap thus has a lo
 the one before, so the robot cannot cycle between traps. A goal the navigation function cannot
 reach from the robot is reported UNREACHABLE: the mission stops the motors, reports, exits
 non-zero.
+
+Passages (``params.passage_margin_m``): when the keep-out leaves no way from the robot to the
+goal, the navigation function is rebuilt with the smaller passage margin and the plan's steps
+are checked with it (``Decision.passage``); only when that has no way either is the goal
+unreachable. Free space is sampled at cell centres: a door whose middle falls on a cell boundary
+offers its centre cells half a cell less clearance than it has, which the usual keep-out refuses
+for a door about 0.9 m wide at 0.1 m cells.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_points, obstacle_mask
-from dani_hil.planning.navfn import NavigationFunction
+from dani_hil.planning.navfn import NavigationFunction, free_space
 from dani_hil.planning.params import Attraction, PlannerParams
 
 
@@ -65,6 +72,7 @@ class Decision:
     candidate_headings_rad: tuple[float, ...] = ()
     candidate_potentials: tuple[float, ...] = ()  # inf = unsafe step
     escapes: int = 0  # escapes started so far
+    passage: bool = False  # checked with the passage margin (PlannerParams.through_passages)
 
     @property
     def terminal(self) -> bool:
@@ -120,6 +128,16 @@ class _Scene:
     clearance_m: float
 
 
+@dataclass(frozen=True)
+class _Route:
+    """The navigation function one plan follows, and the parameters its steps are checked with."""
+
+    navfn: NavigationFunction
+    params: PlannerParams
+    reach_cells: int
+    passage: bool  # params are the passage ones
+
+
 class Navigator:
     """Call :meth:`step` each control period with the latest map, pose and goal.
 
@@ -148,24 +166,49 @@ class Navigator:
         self._last_xy: tuple[float, float] | None = None
         self._progress = _Progress()
         self._progress_navfn: NavigationFunction | None = None
-        self._navfn_key: tuple[object, ...] | None = None
-        self._navfn: NavigationFunction | None = None
+        self._navfn: NavigationFunction | None = None  # the last one followed
+        self._built: dict[bool, tuple[tuple[object, ...], NavigationFunction]] = {}
+        self._route_of: tuple[_Scene, _Route] | None = None
 
     @property
     def mode(self) -> str:
         return self._mode
 
-    def navigation_function(
-        self, mask: BoolArray, frame: GridFrame, goal_xy_m: FloatArray
+    def _navigation_function(
+        self, free: BoolArray, frame: GridFrame, goal_xy_m: FloatArray, passage: bool
     ) -> NavigationFunction:
-        """The navigation function of this obstacle mask and goal, rebuilt only when they change."""
-        key = (frame, mask.shape, hash(mask.tobytes()), float(goal_xy_m[0]), float(goal_xy_m[1]))
-        if self._navfn is None or key != self._navfn_key:
-            self._navfn = NavigationFunction.build(
-                mask, frame, goal_xy_m, self.params.keep_out_m, self.params.goal_tolerance_m
-            )
-            self._navfn_key = key
-        return self._navfn
+        """The navigation function over this free space and goal, rebuilt only when they change
+        (a new obstacle cell deep inside a wall changes the mask, not the free space)."""
+        key = (frame, free.shape, hash(free.tobytes()), float(goal_xy_m[0]), float(goal_xy_m[1]))
+        built = self._built.get(passage)
+        if built is not None and built[0] == key:
+            return built[1]
+        navfn = NavigationFunction.over(free, frame, goal_xy_m, self.params.goal_tolerance_m)
+        self._built[passage] = (key, navfn)
+        return navfn
+
+    def _route(self, s: _Scene) -> _Route:
+        """This plan's navigation function: over the usual free space, or, when that has no
+        way from the robot to the goal and passages are allowed, over the free space of the
+        passage keep-out, with the steps checked with the passage margin."""
+        if self._route_of is not None and self._route_of[0] is s:
+            return self._route_of[1]
+        p = self.params
+        free = free_space(s.mask, s.frame, p.keep_out_m)
+        route = _Route(self._navigation_function(free, s.frame, s.goal, False), p,
+                       self._reach_cells(s, p), passage=False)  # fmt: skip
+        narrow = p.through_passages()
+        if narrow is not p and not math.isfinite(self._value(route, s.here)):
+            free = free_space(s.mask, s.frame, narrow.keep_out_m)
+            route = _Route(self._navigation_function(free, s.frame, s.goal, True), narrow,
+                           self._reach_cells(s, narrow), passage=True)  # fmt: skip
+        self._navfn = route.navfn
+        self._route_of = (s, route)
+        return route
+
+    @staticmethod
+    def _value(route: _Route, here: FloatArray) -> float:
+        return float(route.navfn.value(here[None, :], reach_cells=route.reach_cells)[0])
 
     def restart_progress(self) -> None:
         """Start the no-progress window again: on a change of mode, or when the robot was held
@@ -246,8 +289,8 @@ class Navigator:
         the navigation function (geodesic attraction) cannot reach the goal from the robot."""
         p = self.params
         if p.attraction is Attraction.GEODESIC:
-            navfn = self.navigation_function(s.mask, s.frame, s.goal)
-            reach = self._reach_cells(s)
+            route = self._route(s)
+            navfn, reach = route.navfn, route.reach_cells
             d_here = self._follow(navfn, s.here, reach)
             if not math.isfinite(d_here):
                 return None
@@ -268,11 +311,11 @@ class Navigator:
 
         return potential, d_here
 
-    def _reach_cells(self, s: _Scene) -> int:
+    @staticmethod
+    def _reach_cells(s: _Scene, p: PlannerParams) -> int:
         """How far (cells) to look for the navigation function's free space around a point:
         one cell normally, the whole keep-out distance when the robot stands inside it (after a
         map update or drift), so it is led out instead of being declared cut off."""
-        p = self.params
         if s.clearance_m + p.robot_radius_m > p.keep_out_m:
             return 1
         return math.ceil(p.keep_out_m / s.frame.resolution_m) + 1
@@ -284,7 +327,8 @@ class Navigator:
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         u, d_here = field
         headings = candidate_headings(s.yaw_rad, p.candidate_count, p.fov_rad)
-        choice = choose_heading(u, s.obstacles, s.here, headings, s.step_m, p)
+        checked = self._route(s).params if p.attraction is Attraction.GEODESIC else p
+        choice = choose_heading(u, s.obstacles, s.here, headings, s.step_m, checked)
         self._best_field_u = min(self._best_field_u, choice.current_potential)
         stalled = self._progress.update(d_here, moved, p)
         if choice.lowers_potential and not stalled:
@@ -300,8 +344,8 @@ class Navigator:
 
     def _escape_step(self, s: _Scene, moved: float, reason: str) -> Decision:
         p = self.params
-        navfn = self.navigation_function(s.mask, s.frame, s.goal)
-        reach = self._reach_cells(s)
+        route = self._route(s)
+        navfn, reach = route.navfn, route.reach_cells
         d_here = self._follow(navfn, s.here, reach)
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
@@ -312,7 +356,7 @@ class Navigator:
         def distance(points: FloatArray) -> FloatArray:
             return navfn.value(points, reach_cells=reach)
 
-        choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, p)
+        choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, route.params)
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)
@@ -326,6 +370,10 @@ class Navigator:
     def _move(self, s: _Scene, status: NavStatus, choice: Choice, reason: str) -> Decision:
         assert choice.best is not None
         target = choice.targets_xy_m[choice.best]
+        route = self._route_of
+        passage = route is not None and route[0] is s and route[1].passage
+        if passage:
+            reason += " (through a passage narrower than the keep-out)"
         return Decision(
             status=status,
             heading_rad=float(choice.headings_rad[choice.best]),
@@ -338,4 +386,5 @@ class Navigator:
             candidate_headings_rad=tuple(float(h) for h in choice.headings_rad),
             candidate_potentials=tuple(float(v) for v in choice.potentials),
             escapes=self._escapes,
+            passage=passage,
         )

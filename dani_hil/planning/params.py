@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Any
 
@@ -52,6 +52,9 @@ class PlannerParams:
     # Robot and safety.
     robot_radius_m: float = 0.2
     safety_margin_m: float = 0.05  # also covers the cell quantisation of obstacle positions
+    # When the keep-out above leaves no way to the goal: the smaller margin a passage may have
+    # (None: no such passages).
+    passage_margin_m: float | None = None
     sonar_stop_distance_m: float = 0.25  # a valid echo this close in the motion's cone: stop
     sonar_stop_half_angle_rad: float = math.radians(30.0)
     # Occupancy interpretation.
@@ -92,6 +95,9 @@ class PlannerParams:
         for name, value in non_negative.items():
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"PlannerParams.{name} must be >= 0, got {value!r}")
+        passage = self.passage_margin_m
+        if passage is not None and not (math.isfinite(passage) and passage >= 0):
+            raise ConfigError(f"PlannerParams.passage_margin_m must be >= 0, got {passage!r}")
         if self.fov_rad > 2 * math.pi:
             raise ConfigError(f"PlannerParams.fov_rad must be <= 2 pi, got {self.fov_rad!r}")
         if not 0.5 < self.occupied_threshold < 1.0:
@@ -123,3 +129,11 @@ class PlannerParams:
     def keep_out_m(self) -> float:
         """Centre-to-obstacle distance below which a robot position is refused."""
         return self.robot_radius_m + self.safety_margin_m
+
+    def through_passages(self) -> PlannerParams:
+        """These parameters with the passage margin as the safety margin (itself when there is
+        none, or when it is not smaller)."""
+        passage = self.passage_margin_m
+        if passage is None or passage >= self.safety_margin_m:
+            return self
+        return replace(self, safety_margin_m=passage)
