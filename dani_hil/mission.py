@@ -61,7 +61,7 @@ from dani_hil.driver import (
     open_robot,
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
-from dani_hil.mapping.echoes import confirmed_echoes
+from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets
 from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
@@ -604,16 +604,18 @@ class Mission:
         rng = np.array([r.range_m for r in readings])
         status = np.array([int(r.status) for r in readings])
         no_echo = status != SonarStatus.OK
-        mapped = self._mapped_status(readings, status, static_pose)
+        mapped, bump_offset = self._mapped_status(readings, status, static_pose)
         if not static_pose:
             self._sonar_before = readings[-1]
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
         sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
         sx, sy, syaw = fuse_sonar(
             self.grid, means, sigma_pose, servo, rng, mapped, self.config, self._model,
-            self._no_echo_model,
+            self._no_echo_model, bump_offset,
         )  # fmt: skip
-        self._fused.add(FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw))
+        self._fused.add(
+            FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
+        )
         # echoes for the front-stop check, in the world frame
         front = (np.abs(servo) <= self.settings.front_half_angle_rad) & ~no_echo
         for i in np.flatnonzero(front):
@@ -651,13 +653,16 @@ class Mission:
 
     def _mapped_status(
         self, readings: list[SonarReading], status: IntArray, static: bool
-    ) -> IntArray:
-        """``status`` (the readings') as the mapper takes it: an echo no neighbouring ping
-        confirms reads as NO_ECHO (the last reading mapped and the next one pending count as
-        neighbours while moving)."""
-        sigmas = self.settings.echo_confirm_sigmas
-        if sigmas is None:
-            return status
+    ) -> tuple[IntArray, FloatArray]:
+        """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
+        off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
+        edge is placed toward the ping that agrees with it (``edge_offsets``). The last reading
+        mapped and the next one pending count as neighbours while moving."""
+        s = self.settings
+        sigmas = s.echo_confirm_sigmas
+        offsets = np.zeros(len(readings))
+        if sigmas is None and s.echo_edge_offset_rad is None:
+            return status, offsets
         assert self._model is not None
         before = [] if static or self._sonar_before is None else [self._sonar_before]
         after = [] if static or not self._pending_sonar else self._pending_sonar[:1]
@@ -665,10 +670,17 @@ class Mission:
         echo = np.array([r.status == SonarStatus.OK for r in seq])
         z = np.array([r.range_m for r in seq])
         noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
-        tolerance = sigmas * math.sqrt(2.0) * noise + self.settings.echo_confirm_m
-        lone = echo & ~confirmed_echoes(z, echo, tolerance)
+        tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
+        tolerance = tolerance + s.echo_confirm_m
         ours = slice(len(before), len(before) + len(readings))
-        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status)
+        if s.echo_edge_offset_rad is not None:
+            angles = np.array([r.angle_rad for r in seq])
+            offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
+                                   s.echo_edge_offset_rad)[ours]  # fmt: skip
+        if sigmas is None:
+            return status, offsets
+        lone = echo & ~confirmed_echoes(z, echo, tolerance)
+        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status), offsets
 
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:

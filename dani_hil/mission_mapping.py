@@ -54,9 +54,11 @@ def fuse_sonar(
     config: RobotConfig,
     echo_model: SensorModelParams,
     no_echo_model: SensorModelParams | None = None,
+    bump_offset_rad: FloatArray | float = 0.0,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Fuse sonar readings taken at robot ``poses`` (N, 3) into ``grid``; returns the sensor
-    poses (x, y, yaw arrays, Eq. 8 with the config's mount).
+    poses (x, y, yaw arrays, Eq. 8 with the config's mount). ``bump_offset_rad``: where each
+    echo's bump lies off its axis (``dani_hil.mapping.echoes.edge_offsets``).
 
     OK and OUT_OF_RANGE readings are one batch under ``echo_model`` (OUT_OF_RANGE as a free
     cone to its ``no_echo_free_range_m``); NO_ECHO readings a second batch under
@@ -71,9 +73,11 @@ def fuse_sonar(
     echo = ~silent
     if echo.any():
         far = status[echo] != SonarStatus.OK
+        offset = np.broadcast_to(np.asarray(bump_offset_rad, np.float64), status.shape)[echo]
         batch = SonarReadings.from_arrays(
-            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo]
-        )
+            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo],
+            offset,
+        )  # fmt: skip
         integrate(grid, batch, echo_model)
     if silent.any() and no_echo_model is not None and no_echo_model.no_echo_free_range_m > 0:
         batch = SonarReadings.from_arrays(
@@ -102,6 +106,7 @@ class FusedBatch:
     sensor_x_m: FloatArray
     sensor_y_m: FloatArray
     sensor_yaw_rad: FloatArray
+    bump_offset_rad: FloatArray | float = 0.0
 
 
 class ReportedMap:
@@ -162,6 +167,6 @@ class ReportedMap:
             dropped += int(through.sum())
             fuse_sonar(
                 grid, b.poses, b.sigma_pose_m, b.servo_rad, np.where(through, np.nan, b.range_m),
-                b.status, config, echo_model, no_echo_model,
+                b.status, config, echo_model, no_echo_model, b.bump_offset_rad,
             )  # fmt: skip
         return grid, dropped

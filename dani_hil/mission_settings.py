@@ -100,6 +100,12 @@ class MissionSettings:
     # mirror bounce. None maps every echo. The front-stop check always sees every echo.
     echo_confirm_sigmas: float | None = 2.0
     echo_confirm_m: float = 0.02
+    # An echo at a depth edge (one neighbouring ping agrees, the other sees past it by more
+    # than echo_edge_jump_m) came from near its cone's edge on the agreeing side: its bump is
+    # placed this far off the axis that way (dani_hil.mapping.echoes.edge_offsets; None: on
+    # the axis). On the axis, corners reach a cell or more into the gaps beside them.
+    echo_edge_offset_rad: float | None = math.radians(4.0)
+    echo_edge_jump_m: float = 0.2
     # The reported map (summary scores, --out files) drops the free cells on the frontier of the
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.

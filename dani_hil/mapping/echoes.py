@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 BoolArray = NDArray[np.bool_]
+FloatArray = NDArray[np.float64]
 
 
 def confirmed_echoes(range_m: ArrayLike, echo: ArrayLike, tolerance_m: ArrayLike) -> BoolArray:
@@ -27,4 +28,41 @@ def confirmed_echoes(range_m: ArrayLike, echo: ArrayLike, tolerance_m: ArrayLike
     with_prev = np.concatenate([[False], agree])
     with_next = np.concatenate([agree, [False]])
     out: BoolArray = e & (with_prev | with_next)
+    return out
+
+
+def edge_offsets(
+    range_m: ArrayLike,
+    echo: ArrayLike,
+    tolerance_m: ArrayLike,
+    angle_rad: ArrayLike,
+    jump_m: float,
+    offset_rad: float,
+) -> FloatArray:
+    """Per reading of a sequence in sweep order: how far off its axis its echo came from.
+
+    An echo at a depth edge, with the ping on one side an echo within ``tolerance_m`` of its
+    range and the ping on the other side no echo or farther by more than ``jump_m``, looks past
+    the reflector with its axis: what echoed (a convex corner, the end of a face) lies toward
+    the agreeing ping, near the cone's edge. Placed on the axis, a corner is drawn as an arc
+    that reaches into the gap beside it, a cell or more at 1-2 m. Such an echo gets
+    ``offset_rad`` toward the agreeing ping's ``angle_rad``; every other reading 0."""
+    z = np.asarray(range_m, np.float64)
+    e = np.asarray(echo, np.bool_)
+    a = np.asarray(angle_rad, np.float64)
+    tol = np.broadcast_to(np.asarray(tolerance_m, np.float64), z.shape)
+    out = np.zeros(z.shape)
+    if z.size < 2:
+        return out
+    dz = z[1:] - z[:-1]  # pair (i, i + 1)
+    agree = e[1:] & e[:-1] & (np.abs(dz) <= np.maximum(tol[1:], tol[:-1]))
+    none = [False]
+    agree_prev, agree_next = np.concatenate([none, agree]), np.concatenate([agree, none])
+    next_past = np.concatenate([~e[1:] | (dz > jump_m), none])
+    prev_past = np.concatenate([none, ~e[:-1] | (-dz > jump_m)])
+    toward_prev = e & agree_prev & ~agree_next & next_past
+    toward_next = e & agree_next & ~agree_prev & prev_past
+    step = np.diff(a)  # angle of i + 1 minus angle of i
+    out[toward_prev] = -np.sign(np.concatenate([[0.0], step]))[toward_prev] * offset_rad
+    out[toward_next] = np.sign(np.concatenate([step, [0.0]]))[toward_next] * offset_rad
     return out

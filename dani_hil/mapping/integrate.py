@@ -70,7 +70,9 @@ class SonarReadings:
     ``x_m, y_m, yaw_rad``: sensor position and beam direction; ``range_m``: measured range;
     ``no_echo``: True where the sonar reported no echo / out of range (also implied by
     ``range_m >= max_range_m``); ``sigma_pose_m``: pose uncertainty (scalar or per reading);
-    ``weight``: per-reading weight (servo window), 1 when omitted."""
+    ``weight``: per-reading weight (servo window), 1 when omitted; ``bump_offset_rad``: where
+    the occupied bump lies off the beam axis (an echo known to come from one side of the cone,
+    ``dani_hil.mapping.echoes.edge_offsets``), 0 when omitted."""
 
     x_m: FloatArray
     y_m: FloatArray
@@ -79,6 +81,7 @@ class SonarReadings:
     no_echo: BoolArray
     sigma_pose_m: FloatArray
     weight: FloatArray
+    bump_offset_rad: FloatArray
 
     @classmethod
     def from_arrays(
@@ -90,8 +93,9 @@ class SonarReadings:
         no_echo: ArrayLike | None = None,
         sigma_pose_m: ArrayLike = 0.0,
         weight: ArrayLike = 1.0,
+        bump_offset_rad: ArrayLike = 0.0,
     ) -> SonarReadings:
-        inputs = [x_m, y_m, yaw_rad, range_m, sigma_pose_m, weight]
+        inputs = [x_m, y_m, yaw_rad, range_m, sigma_pose_m, weight, bump_offset_rad]
         if no_echo is not None:
             inputs.append(no_echo)
         try:
@@ -115,6 +119,7 @@ class SonarReadings:
             no_echo=np.ascontiguousarray(flags, np.bool_),
             sigma_pose_m=vec(sigma_pose_m),
             weight=vec(weight),
+            bump_offset_rad=vec(bump_offset_rad),
         )
 
     def __len__(self) -> int:
@@ -129,6 +134,7 @@ class SonarReadings:
             self.no_echo[mask],
             self.sigma_pose_m[mask],
             self.weight[mask],
+            self.bump_offset_rad[mask],
         )
 
 
@@ -387,7 +393,8 @@ def integrate(
     w = readings.weight
 
     z_bump = np.where(no_echo, np.inf, z)
-    batch = _Batch(base, off_x, off_y, no_echo, z_bump, sd, free_to, yaw, lat_var, w)
+    bump_off = readings.bump_offset_rad
+    batch = _Batch(base, off_x, off_y, no_echo, z_bump, sd, free_to, yaw, lat_var, w, bump_off)
     acc = _Accumulator()
     distinct = bucket[:1] if bucket.min() == bucket.max() else np.unique(bucket)
     if distinct.size <= FEW_BUCKETS:
@@ -429,6 +436,7 @@ class _Batch:
     yaw: FloatArray
     lat_var: FloatArray
     w: FloatArray
+    bump_off: FloatArray
 
     def take(self, idx: IntArray) -> _Batch:
         return _Batch(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
@@ -480,7 +488,9 @@ def _fuse(
     free = (r < b.free_to[ri]) & (np.abs(th) <= cone)
     acc.add(entry_off[ei[free]] + b.base[ri[free]], p.l_miss * b.w[ri[free]])
     # b.z_bump is +inf for no-echo readings, so they never get the bump.
-    inside, inc = bump_increments(r, th, b.z_bump[ri], b.sd[ri], b.lat_var[ri], p)
+    # an offset bump still ends at the cone's edge (inf: outside any bump)
+    bump_th = np.where(np.abs(th) <= cone, th - b.bump_off[ri], np.inf)
+    inside, inc = bump_increments(r, bump_th, b.z_bump[ri], b.sd[ri], b.lat_var[ri], p)
     acc.add(entry_off[ei[inside]] + b.base[ri[inside]], inc * b.w[ri[inside]])
 
 

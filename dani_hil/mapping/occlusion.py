@@ -141,8 +141,8 @@ def wall_extensions(
         vxx = mean(w * cols * cols) / count - cx * cx
         vyy = mean(w * rows * rows) / count - cy * cy
         vxy = mean(w * cols * rows) / count - cx * cy
-    half_trace = 0.5 * (vxx + vyy)
-    spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
+        half_trace = 0.5 * (vxx + vyy)  # nan where the window holds no wall cell
+        spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
     along, across = half_trace + spread, np.maximum(half_trace - spread, 1e-9)
     straight = wall & (np.rint(count * size * size) >= size)  # wall cells in the window
     straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
