@@ -164,6 +164,15 @@ class MissionSettings:
             raise LocalError(
                 f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
             )
+        edge = self.echo_edge_offset_rad
+        if edge is not None and not (math.isfinite(edge) and 0 <= edge < 0.5 * math.pi):
+            raise LocalError(
+                f"MissionSettings.echo_edge_offset_rad must be in [0, pi/2) or None, got {edge!r}"
+            )
+        if not self.echo_edge_jump_m >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_edge_jump_m must be >= 0, got {self.echo_edge_jump_m!r}"
+            )
         wall = self.occluded_wall_log_odds
         if wall is not None and not (math.isfinite(wall) and wall > 0):
             raise LocalError(

@@ -114,7 +114,8 @@ def main() -> int:
         "sim_time_s": round(sum(r["sim_time_s"] for r in ok), 2),
         "wall_time_s": round(total_wall, 2),
     }
-    known = {s: results[s].get("known_area_m2") for s in ("paper-1", "paper-2", "paper-3")}
+    # the paper's ordering, when the run holds its three scenes (--scenes may leave them out)
+    known = {s: results.get(s, {}).get("known_area_m2") for s in ("paper-1", "paper-2", "paper-3")}
     if all(v is not None for v in known.values()):
         summary["paper_known_area_m2"] = known
         summary["paper_2_3_smaller_than_1"] = bool(

@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
+from dani_hil.errors import DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettings, MissionState
 from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
@@ -291,3 +292,31 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "dani-hil run: error:" in lines[0], done.stderr
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"echo_edge_offset_rad": -0.01}, "echo_edge_offset_rad"),
+        ({"echo_edge_jump_m": -0.1}, "echo_edge_jump_m"),
+        ({"passage_speed_m_s": 0.0}, "passage_speed_m_s"),
+    ],
+)
+def test_bad_mission_settings_are_refused_by_name(change: dict[str, float], needle: str) -> None:
+    with pytest.raises(DaniHilError, match=needle):
+        MissionSettings(goal_xy_m=(1.0, 1.0), **change)  # type: ignore[arg-type]
+
+
+def test_bench_mission_summarises_a_scene_list_without_the_paper_scenes(tmp_path: Path) -> None:
+    # a custom --scenes list has no paper-1..3: the summary leaves their ordering out
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_mission.py"
+    done = subprocess.run(
+        [sys.executable, str(script), "--scenes", f"{DOORWAY}", "--rtf", "10", "--max-time", "5",
+         "--config", str(CALIBRATED), "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = last_json(done.stdout)["summary"]
+    assert isinstance(summary, dict)
+    assert summary["runs"] == 1 and summary["reached"] == 0  # 5 s is too short to get there
+    assert "paper_2_3_smaller_than_1" not in summary
