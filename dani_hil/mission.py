@@ -670,7 +670,6 @@ class Mission:
         echo = np.array([r.status == SonarStatus.OK for r in seq])
         z = np.array([r.range_m for r in seq])
         noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
-        # two pings "agree" within this (the confirmation's 2 sigmas when it is switched off)
         tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
         tolerance = tolerance + s.echo_confirm_m
         ours = slice(len(before), len(before) + len(readings))
@@ -996,7 +995,6 @@ class Mission:
                 grid, dropped = self._fused.rebuild(
                     grid, config, model, self._no_echo_model, s.occluded_wall_log_odds,
                     s.wall_extension_m, s.wall_extension_incidence_rad,
-                    s.planner.robot_radius_m - s.resolution_m,  # well inside: pose error
                 )  # fmt: skip
                 log.info("reported map: %d readings that looked through walls left out", dropped)
             except Exception:  # the run's map must still be written: report the live grid

@@ -12,12 +12,7 @@ import numpy.typing as npt
 
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
-from dani_hil.mapping.occlusion import (
-    grazes_extensions,
-    looks_through_walls,
-    swept_cells,
-    wall_extensions,
-)
+from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
 from dani_hil.mapping.poses import sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
 from dani_hil.mission_settings import MissionSettings
@@ -125,8 +120,7 @@ class ReportedMap:
     up to half a cell before its free part ends, or along either edge of the beam (the sonar's
     full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
     ``CORNER_MARGIN_M`` before that end, or whose axis crosses the continuation of a straight
-    piece of such wall at a shallow incidence (``occlusion.grazes_extensions``; a continuation
-    ends where the robot's body of ``body_radius_m`` has been). With no
+    piece of such wall at a shallow incidence (``occlusion.grazes_extensions``). With no
     reading left out it is the live grid, cell for cell."""
 
     def __init__(self) -> None:
@@ -144,7 +138,6 @@ class ReportedMap:
         min_log_odds: float,
         extension_m: float | None,
         extension_incidence_rad: float,
-        body_radius_m: float,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
         ``extension_m``, also without the readings whose axis crosses a wall's continuation
@@ -152,9 +145,7 @@ class ReportedMap:
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = None
         if extension_m is not None:
-            driven = [b.poses[:, :2] for b in self.batches]
-            stop = swept_cells(live, np.concatenate(driven), body_radius_m) if driven else None
-            extensions = wall_extensions(live, min_log_odds, extension_m, stop)
+            extensions = wall_extensions(live, min_log_odds, extension_m)
         res = live.resolution_m
         edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m

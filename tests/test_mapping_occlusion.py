@@ -9,12 +9,7 @@ import pytest
 
 from dani_hil.errors import LocalError
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mapping.occlusion import (
-    grazes_extensions,
-    looks_through_walls,
-    swept_cells,
-    wall_extensions,
-)
+from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
 from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
 from dani_hil.mission_settings import MissionSettings
 from dani_hil.protocol import SonarStatus
@@ -92,7 +87,7 @@ def _rebuild(
 ) -> tuple[OccupancyGrid, int]:
     config = RobotConfig()
     model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
-    return log.rebuild(live, config, model, None, 2.0, extension_m, math.radians(40.0), 0.15)
+    return log.rebuild(live, config, model, None, 2.0, extension_m, math.radians(40.0))
 
 
 def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
@@ -150,12 +145,6 @@ def test_a_straight_wall_is_continued_along_its_own_line() -> None:
     assert np.all(np.minimum(along, math.pi - along) < 1e-9)  # the line runs along x
 
 
-def test_the_face_of_a_box_is_not_continued_past_its_corners() -> None:
-    assert not wall_extensions(cells(-0.8, 0.0, 0.5, 0.6), 2.0, 1.0).mask.any()  # 0.8 m
-    x, _ = _centres(cells(*WALL_ROW), wall_extensions(cells(*WALL_ROW), 2.0, 1.0).mask)
-    assert (x > 0.0).any()  # a 1.5 m piece is
-
-
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
     assert not wall_extensions(cells(0.0, 0.5, 0.0, 0.5), 2.0, 1.0).mask.any()
     assert not wall_extensions(cells(*WALL_ROW, log_odds=1.5), 2.0, 1.0).mask.any()
@@ -184,28 +173,6 @@ def test_the_rebuild_leaves_out_a_beam_that_grazed_a_walls_continuation() -> Non
     rebuilt, dropped = _rebuild(live, log, extension_m=1.0)
     assert dropped == 2
     assert not rebuilt.log_odds.any()  # nothing else was fused
-
-
-def test_a_continuation_ends_where_the_robot_has_been() -> None:
-    live = cells(*WALL_ROW)
-    driven = swept_cells(live, np.array([[0.35, 0.55], [0.35, 0.05]]), 0.15)
-    x, y = _centres(live, driven)
-    # measured from the centre of each point's cell (here the points themselves)
-    assert np.all(np.hypot(x - 0.35, np.minimum(np.abs(y - 0.55), np.abs(y - 0.05))) <= 0.15001)
-    assert driven.sum() == 2 * 9  # 3 x 3 cells around each
-    ext = wall_extensions(live, 2.0, 1.0, stop=driven)
-    x, _ = _centres(live, ext.mask)
-    assert (x > 0.0).any() and x.max() < 0.2  # up to the robot's body, not through or past it
-    assert (x < -1.5).any()  # the other end goes on
-
-
-def test_the_rebuild_keeps_a_beam_across_a_continuation_the_robot_drove_through() -> None:
-    live = cells(*WALL_ROW)
-    log = ReportedMap()
-    probe = OccupancyGrid.centered((0.0, 0.0), 1.0, RES)
-    _fuse(probe, log, [1.5, 1.5], yaw=math.pi / 4, at=(0.0, 0.0))  # grazes it (test above)
-    _fuse(probe, log, [1.5], yaw=0.0, at=(0.3, 0.55))  # ... where the robot stood
-    assert _rebuild(live, log, extension_m=1.0)[1] == 0
 
 
 def test_the_extension_settings_are_validated() -> None:

@@ -103,11 +103,6 @@ _LINE_WINDOW_CELLS = 2
 #: many times more along the line than across it (variance ratio), and there are at least
 #: as many of them as the window is wide.
 _MIN_ELONGATION = 6.0
-#: A piece is continued past a cell only when the wall runs back from that cell along its line
-#: this far (three quarters of the cells there are wall): a room's wall goes on past what was
-#: mapped of it, the face of a box (up to about a metre) ends at the box's corner.
-MIN_PIECE_M = 1.2
-_MIN_PIECE_FILL = 0.75
 
 
 @dataclass(frozen=True)
@@ -119,34 +114,13 @@ class WallExtensions:
     direction_rad: FloatArray
 
 
-def swept_cells(grid: OccupancyGrid, xy_m: FloatArray, radius_m: float) -> BoolArray:
-    """Cells of ``grid`` whose centre lies within ``radius_m`` of one of the points (N, 2)
-    (measured between cell centres): where a robot of that radius has been, no wall can be."""
-    out = np.zeros(grid.log_odds.shape, np.bool_)
-    pts = np.asarray(xy_m, np.float64).reshape(-1, 2)
-    rows, cols = grid.world_to_grid(pts[:, 0], pts[:, 1])
-    inside = grid.contains(rows, cols)
-    if not inside.any():
-        return out
-    out[rows[inside], cols[inside]] = True
-    dist = ndimage.distance_transform_edt(~out) * grid.resolution_m
-    swept: BoolArray = dist <= radius_m
-    return swept
-
-
 def wall_extensions(
-    reference: OccupancyGrid,
-    min_log_odds: float,
-    length_m: float,
-    stop: BoolArray | None = None,
+    reference: OccupancyGrid, min_log_odds: float, length_m: float
 ) -> WallExtensions:
     """Continue each straight piece of the walls of ``reference`` (cells at ``min_log_odds`` or
     more) by ``length_m`` along its line, both ways. A wall cell's direction is the main axis of
     the wall cells in the 5 x 5 cells around it (second moments); cells in a blob or at a
-    corner have none and are not continued, and a piece is continued past a cell only where it
-    runs back from it for ``MIN_PIECE_M``. Wall cells themselves are not extension cells. A
-    continuation ends at the first cell of ``stop`` (``swept_cells``: where the robot's body
-    has been, a box's face does not go on)."""
+    corner have none and are not continued. Wall cells themselves are not extension cells."""
     wall = reference.log_odds >= min_log_odds
     mask = np.zeros(wall.shape, np.bool_)
     direction = np.zeros(wall.shape)
@@ -175,28 +149,15 @@ def wall_extensions(
     r0, c0 = np.nonzero(straight)
     theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
     h, w_cols = wall.shape
-    back = round(MIN_PIECE_M / reference.resolution_m)
-
-    def cells_at(k: float) -> tuple[NDArray[np.intp], NDArray[np.intp], BoolArray]:
-        r = np.rint(r0 + k * np.sin(theta)).astype(np.intp)
-        c = np.rint(c0 + k * np.cos(theta)).astype(np.intp)
-        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w_cols)
-        return np.where(inside, r, 0), np.where(inside, c, 0), inside
-
-    for sign in (-1.0, 1.0):
-        behind = np.zeros(theta.shape, np.int64)
-        for k in range(back + 1):
-            r, c, inside = cells_at(-sign * k)
-            behind += inside & wall[r, c]
-        going = behind >= _MIN_PIECE_FILL * (back + 1)
-        for k in range(1, steps + 1):
-            rr, cc, inside = cells_at(sign * k)
-            going &= inside
-            if stop is not None:
-                going &= ~stop[rr, cc]
-            put = going & ~wall[rr, cc]
-            mask[rr[put], cc[put]] = True
-            direction[rr[put], cc[put]] = theta[put]
+    for k in range(1, steps + 1):
+        for sign in (-1.0, 1.0):
+            r = np.rint(r0 + sign * k * np.sin(theta)).astype(np.intp)
+            c = np.rint(c0 + sign * k * np.cos(theta)).astype(np.intp)
+            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w_cols)
+            r, c, t = r[ok], c[ok], theta[ok]
+            free = ~wall[r, c]
+            mask[r[free], c[free]] = True
+            direction[r[free], c[free]] = t[free]
     return WallExtensions(mask, direction)
 
 
