@@ -168,6 +168,7 @@ class Navigator:
         self._progress_navfn: NavigationFunction | None = None
         self._navfn: NavigationFunction | None = None  # the last one followed
         self._built: dict[bool, tuple[tuple[object, ...], NavigationFunction]] = {}
+        self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
 
     @property
@@ -187,6 +188,16 @@ class Navigator:
         self._built[passage] = (key, navfn)
         return navfn
 
+    def _free_space(self, s: _Scene, keep_out_m: float) -> BoolArray:
+        """``free_space`` of this plan's mask, computed again only when the mask changed (the
+        distance transform takes about 2 ms on a 150 x 150 map, every plan otherwise)."""
+        key = hash((s.frame, s.mask.tobytes()))
+        got = self._free.get(keep_out_m)
+        if got is None or got[0] != key:
+            got = (key, free_space(s.mask, s.frame, keep_out_m))
+            self._free[keep_out_m] = got
+        return got[1]
+
     def _route(self, s: _Scene) -> _Route:
         """This plan's navigation function: over the usual free space, or, when that has no
         way from the robot to the goal and passages are allowed, over the free space of the
@@ -194,12 +205,12 @@ class Navigator:
         if self._route_of is not None and self._route_of[0] is s:
             return self._route_of[1]
         p = self.params
-        free = free_space(s.mask, s.frame, p.keep_out_m)
+        free = self._free_space(s, p.keep_out_m)
         route = _Route(self._navigation_function(free, s.frame, s.goal, False), p,
                        self._reach_cells(s, p), passage=False)  # fmt: skip
         narrow = p.through_passages()
         if narrow is not p and not math.isfinite(self._value(route, s.here)):
-            free = free_space(s.mask, s.frame, narrow.keep_out_m)
+            free = self._free_space(s, narrow.keep_out_m)
             route = _Route(self._navigation_function(free, s.frame, s.goal, True), narrow,
                            self._reach_cells(s, narrow), passage=True)  # fmt: skip
         self._navfn = route.navfn
