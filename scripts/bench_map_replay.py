@@ -9,7 +9,8 @@ its ``session.mcap``). Every recording is replayed (``dani-hil replay FILE --out
 the same telemetry, pose filter and map update as the mission, the recorded trajectory), and
 its map scored against the mock scene's truth. The trajectories stay the recorded ones, so this
 measures a mapper change on fixed paths in seconds; ``bench_mission.py`` then measures it with
-the paths it causes. Per run: occupied_f1, precision, recall, known area; the last line is
+the paths it causes. Per run: occupied_f1, precision, recall, coverage, known area, and the
+true wall cells the map holds as free (``free_on_walls``); the last line is
 ``{"settings": {...}, "runs": {name: {...}}, "summary": {...}}`` (paper known areas per RUNS).
 """
 
@@ -26,21 +27,31 @@ PAPER = ("paper-1", "paper-2", "paper-3")
 
 
 def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
-    from dani_hil.mapping.evaluate import known_area_m2
+    from dani_hil.mapping.evaluate import evaluate_map, known_area_m2
     from dani_hil.mapping.files import load_npz
+    from dani_hil.recording.reader import read_recording
     from dani_hil.recording.session import replay_session
+    from dani_hil.sim_scene import mock_scene_of, truth_map
 
     with tempfile.TemporaryDirectory(prefix="map-replay-") as tmp:
         out = Path(tmp)
         replay_session(mcap, out=out, settings=settings)
         summary = json.loads((out / "summary.json").read_text())
         scores = summary.get("map") or {}
-        return {
+        grid = load_npz(out / "map.npz")[0]
+        row = {
             "occupied_f1": scores.get("occupied_f1"),
             "occupied_precision": scores.get("occupied_precision"),
             "occupied_recall": scores.get("occupied_recall"),
-            "known_area_m2": known_area_m2(load_npz(out / "map.npz")[0]),
+            "coverage": scores.get("coverage"),
+            "known_area_m2": known_area_m2(grid),
         }
+        # wall cells the map holds as free: what the robot's own known-space check trusts
+        scene = mock_scene_of(read_recording(mcap, topics=set()).header.get("url", ""))
+        if scene is not None:
+            counts = evaluate_map(grid, truth_map(scene, grid.resolution_m)).counts
+            row["free_on_walls"] = counts["free_on_true_occupied"]
+        return row
 
 
 def main() -> int:
@@ -74,6 +85,9 @@ def main() -> int:
         "f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
         "precision_mean": mean_of(results, "occupied_precision"),
         "recall_mean": mean_of(results, "occupied_recall"),
+        "coverage_mean": mean_of(results, "coverage"),
+        "known_area_mean_m2": mean_of(results, "known_area_m2"),
+        "free_on_walls_total": sum(r.get("free_on_walls", 0) for r in results.values()),
     }
     known: dict[str, dict[str, float]] = {}
     for runs in args.runs:
@@ -91,7 +105,7 @@ def main() -> int:
 
 
 def mean_of(results: dict[str, dict[str, Any]], key: str) -> float | None:
-    values = [r[key] for r in results.values() if r[key] is not None]
+    values = [r[key] for r in results.values() if r.get(key) is not None]
     return round(sum(values) / len(values), 4) if values else None
 
 
