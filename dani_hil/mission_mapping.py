@@ -29,9 +29,13 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
     ``sigma_d0 + per_m * r``: the same line written from r = 0."""
     model = config.sonar_model
     lo_deg, hi_deg = model.stable_window_deg
+    cone = min(0.5 * model.beam_width_rad, settings.cone_half_width_rad)
+    free = settings.free_cone_half_width_rad
     return SensorModelParams(
         max_range_m=model.max_range_m,
-        cone_half_width_rad=min(0.5 * model.beam_width_rad, settings.cone_half_width_rad),
+        cone_half_width_rad=cone,
+        free_half_width_rad=None if free is None else min(free, cone),
+        free_edge_weight=settings.free_edge_weight,
         sigma_theta_rad=model.sigma_theta_rad,
         sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
         sigma_d_per_m=model.sigma_d_growth_m_per_m,

@@ -73,6 +73,14 @@ class MissionSettings:
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
     # such faces (measured on the mock: README, "Running a mission").
     cone_half_width_rad: float = math.radians(5.0)
+    # A miss counting fully only within this half-width of the cone's axis, and
+    # free_edge_weight of that between it and the cone's edge (None: fully over the whole
+    # cone). A wall met at a grazing incidence lies inside the cone closer than the echo and
+    # never echoes, and the cone's edges claim it free; but narrower free cones leave gaps
+    # between the sweep's rays on a straight path: measured, not the default (README,
+    # "Running a mission").
+    free_cone_half_width_rad: float | None = None
+    free_edge_weight: float = 0.5
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
@@ -163,6 +171,16 @@ class MissionSettings:
         if not self.echo_confirm_m >= 0:
             raise LocalError(
                 f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
+            )
+        free = self.free_cone_half_width_rad
+        if free is not None and not (math.isfinite(free) and 0 < free <= self.cone_half_width_rad):
+            raise LocalError(
+                "MissionSettings.free_cone_half_width_rad must be in (0, cone_half_width_rad] or "
+                f"None, got {free!r}"
+            )
+        if not 0.0 <= self.free_edge_weight <= 1.0:
+            raise LocalError(
+                f"MissionSettings.free_edge_weight must be in [0, 1], got {self.free_edge_weight!r}"
             )
         edge = self.echo_edge_offset_rad
         if edge is not None and not (math.isfinite(edge) and 0 <= edge < 0.5 * math.pi):

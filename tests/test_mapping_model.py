@@ -293,3 +293,49 @@ def test_warm_up_builds_the_tables_integrate_uses() -> None:
     grid = OccupancyGrid.centered((0, 0), 2.0, 0.2)
     integrate(grid, SonarReadings.from_arrays([0.01, 0.13], [0.02, 0.17], [0.0, 1.0], 0.8), params)
     assert polar_table.cache_info().misses == before
+
+
+def test_a_narrower_free_cone_frees_only_about_the_axis_and_keeps_the_bump_arc() -> None:
+    s = bucket_centre(RES)
+    yaw, z = 0.3, 2.0
+    params = SensorModelParams(free_half_width_rad=math.radians(3.0))
+    grid = OccupancyGrid.centered((0, 0), 4.0, RES)
+    integrate(grid, one(s, s, yaw, z), params)
+    r, th = cell_polar(grid, s, s, yaw)
+    expected = inverse_sensor_log_odds(r, th, z, False, params, RES)
+    got = grid.log_odds.astype(np.float64)
+    edge = np.abs(th)
+    away = np.minimum(np.abs(edge - math.radians(3.0)), np.abs(edge - math.radians(7.5)))
+    assert np.allclose(got[away > 0.003], expected[away > 0.003], atol=1e-5)
+    free = got < 0
+    assert free.any() and np.all(np.abs(th[free]) <= math.radians(3.2))
+    # between the free cone and the cone's edge: untouched before the bump
+    band = (np.abs(th) > math.radians(3.2)) & (np.abs(th) < math.radians(7.3)) & (r < 1.5)
+    assert band.any() and np.all(got[band] == 0.0)
+    # the bump is the whole cone's: the same as without the narrower free cone
+    wide = OccupancyGrid.centered((0, 0), 4.0, RES)
+    integrate(wide, one(s, s, yaw, z), SensorModelParams())
+    assert np.array_equal(grid.log_odds > 0, wide.log_odds > 0)
+    # no echo: the same free cone
+    grid = OccupancyGrid.centered((0, 0), 4.0, RES)
+    integrate(grid, one(s, s, yaw, 3.0, no_echo=True), params)
+    assert np.all(np.abs(th[grid.log_odds < 0]) <= math.radians(3.2))
+    # a soft edge: the band gets that share of a miss, for a sweep from one cell too
+    soft = SensorModelParams(free_half_width_rad=math.radians(3.0), free_edge_weight=0.5)
+    yaws = np.radians(np.arange(-30.0, 31.0, 3.0))
+    at = np.full(yaws.size, s)
+    no_echo = np.zeros(yaws.size, bool)
+    sweep = SonarReadings.from_arrays(at, at, yaws, np.full(yaws.size, 2.0), no_echo)
+    for readings in (one(s, s, yaw, z), sweep, sweep.select(np.arange(yaws.size) % 2 == 0)):
+        grid = OccupancyGrid.centered((0, 0), 4.0, RES)
+        integrate(grid, readings, soft)
+        expected = np.zeros(grid.shape)
+        for i in range(len(readings)):
+            r, th = cell_polar(grid, s, s, float(readings.yaw_rad[i]))
+            expected += inverse_sensor_log_odds(r, th, 2.0, False, soft, RES)
+        # cone edges are rounded to the 0.2° look-up step
+        wrong = np.count_nonzero(~np.isclose(grid.log_odds, expected, atol=1e-4))
+        assert wrong <= len(readings) + 2
+        assert np.any(np.isclose(grid.log_odds, 0.5 * soft.l_miss, atol=1e-5))
+    with pytest.raises(ConfigError, match="free_half_width_rad"):
+        SensorModelParams(free_half_width_rad=math.radians(8.0))

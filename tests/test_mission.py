@@ -300,6 +300,9 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
         ({"echo_edge_offset_rad": -0.01}, "echo_edge_offset_rad"),
         ({"echo_edge_jump_m": -0.1}, "echo_edge_jump_m"),
         ({"passage_speed_m_s": 0.0}, "passage_speed_m_s"),
+        ({"free_cone_half_width_rad": 0.2}, "free_cone_half_width_rad"),
+        ({"free_cone_half_width_rad": 0.0}, "free_cone_half_width_rad"),
+        ({"free_edge_weight": 1.5}, "free_edge_weight"),
     ],
 )
 def test_bad_mission_settings_are_refused_by_name(change: dict[str, float], needle: str) -> None:

@@ -462,16 +462,25 @@ def _fuse(
     k = p.bump_half_width_sigmas
     cone = p.cone_half_width_rad
     ring_w = tab.ring_width_m
+    free_cone = p.free_cone_rad
     j_lo, j_hi = _bearing_steps(tab.lut_cols, b.yaw - cone, b.yaw + cone)
 
-    # Rings that end below free_to: wholly free.
+    # Rings that end below free_to: wholly free. The cone's edge misses count l_miss_edge: the
+    # whole cone at that, plus the free cone at the rest of l_miss.
     n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
-    full = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, 0 * n_full, n_full, j_lo, j_hi)
-    if single is not None and b.base.min() == b.base.max():
-        _free_by_difference_array(acc, single, ncols, int(b.base[0]), full, b.w * p.l_miss)
-    else:
-        ri, ei = _pairs(full)
-        acc.add(entry_off[ei] + b.base[ri], p.l_miss * b.w[ri])
+    parts = [(j_lo, j_hi, p.l_miss_edge)]
+    if free_cone < cone:
+        f_lo, f_hi = _bearing_steps(tab.lut_cols, b.yaw - free_cone, b.yaw + free_cone)
+        parts.append((f_lo, f_hi, p.l_miss - p.l_miss_edge))
+    for lo, hi, miss in parts:
+        if miss == 0.0:
+            continue
+        full = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, 0 * n_full, n_full, lo, hi)
+        if single is not None and b.base.min() == b.base.max():
+            _free_by_difference_array(acc, single, ncols, int(b.base[0]), full, b.w * miss)
+        else:
+            ri, ei = _pairs(full)
+            acc.add(entry_off[ei] + b.base[ri], miss * b.w[ri])
 
     # Near zone: the ring where the free part ends, up to the bump's last ring (echoes only).
     bump_end = np.where(b.no_echo, 0.0, b.z_bump + k * b.sd + res)
@@ -486,7 +495,8 @@ def _fuse(
     r = np.hypot(dx, dy)
     th = wrap_angle_closed_low(np.arctan2(dy, dx) - b.yaw[ri])
     free = (r < b.free_to[ri]) & (np.abs(th) <= cone)
-    acc.add(entry_off[ei[free]] + b.base[ri[free]], p.l_miss * b.w[ri[free]])
+    near_miss = np.where(np.abs(th[free]) <= free_cone, p.l_miss, p.l_miss_edge)
+    acc.add(entry_off[ei[free]] + b.base[ri[free]], near_miss * b.w[ri[free]])
     # b.z_bump is +inf for no-echo readings, so they never get the bump.
     # an offset bump still ends at the cone's edge (inf: outside any bump)
     bump_th = np.where(np.abs(th) <= cone, th - b.bump_off[ri], np.inf)

@@ -13,14 +13,15 @@ gets the log-odds increment ``l_sensor(r, θ)`` (``l0 = 0``, the prior being p =
   always gets a sizeable share even when σd or r·σθ is much smaller than a cell.
 - Outside the cone (``|θ| > cone_half_width_rad``): 0 (untouched).
 - Free before the echo (``r < z - k σd``, ``k = bump_half_width_sigmas``):
-  ``l_miss = logit(p_miss)`` (p = 0.4 by default).
+  ``l_miss = logit(p_miss)`` (p = 0.4 by default); when ``free_half_width_rad`` is set, only
+  within it, and ``free_edge_weight * l_miss`` between it and the cone's edge.
 - The occupied bump (``|r - z| <= k σd``, and for the 2-D model also ``|θ| <= k σθ(r)``):
   ``p = 0.5 + (p_hit - 0.5) * confidence * G`` with
   ``G = exp(-(r - z)² / (2 σd²) - θ² / (2 σθ(r)²))`` (Eq. 5, its θ term read with the factor 2;
   the 1-D model of Eq. 6 drops the θ term, so the whole arc of the cone at range z is raised).
   On the axis at ``r = z`` this is ``0.5 + 0.2 * 0.8 = 0.66`` by default (l ≈ 0.66).
 - Behind the bump (``r > z + k σd``): 0 (unknown stays unknown).
-- No echo / out of range: free (``l_miss``) over the cone up to ``no_echo_free_range_m``,
+- No echo / out of range: free (the same) over the cone up to ``no_echo_free_range_m``,
   never occupied.
 - A reading's weight ``w`` (1, or ``outside_window_weight`` for servo angles outside the stable
   window when ``outside_window == "downweight"``) multiplies its increments.
@@ -51,6 +52,11 @@ class SensorModelParams:
     max_range_m: float = 3.0
     #: Half-width of the cone the sonar reports echoes from (the mock models a 15° full width).
     cone_half_width_rad: float = math.radians(7.5)
+    #: Half-width of the cone's full free part (None: the whole cone). A smooth wall met at a
+    #: grazing incidence inside the cone never echoes, so the cone's edges are the weakest free
+    #: evidence: between this and the cone's edge a miss counts ``free_edge_weight`` of l_miss.
+    free_half_width_rad: float | None = None
+    free_edge_weight: float = 0.0
     #: Angular σ of the echo direction (Eq. 5); the paper measured 0.7° at 1 m, which a 0.1 m
     #: cell cannot resolve; the cell-footprint term in σθ(r) takes over there.
     sigma_theta_rad: float = math.radians(1.0)
@@ -78,6 +84,11 @@ class SensorModelParams:
             raise bad(f"max_range_m must be > 0, got {self.max_range_m}")
         if not 0 < self.cone_half_width_rad < math.pi / 2:
             raise bad("cone_half_width_rad must be in (0, pi/2)")
+        free = self.free_half_width_rad
+        if free is not None and not 0 < free <= self.cone_half_width_rad:
+            raise bad("free_half_width_rad must be in (0, cone_half_width_rad] or None")
+        if not 0 <= self.free_edge_weight <= 1:
+            raise bad("free_edge_weight must be in [0, 1]")
         if not self.sigma_theta_rad > 0:
             raise bad("sigma_theta_rad must be > 0")
         if self.angular_model not in ("gaussian_2d", "range_1d"):
@@ -106,8 +117,20 @@ class SensorModelParams:
 
     # -- derived constants --------------------------------------------------------------------
     @property
+    def free_cone_rad(self) -> float:
+        """Half-width of the free part of the cone."""
+        free = self.free_half_width_rad
+        return self.cone_half_width_rad if free is None else free
+
+    @property
     def l_miss(self) -> float:
         return math.log(self.p_miss / (1.0 - self.p_miss))
+
+    @property
+    def l_miss_edge(self) -> float:
+        """A miss between the free cone and the cone's edge."""
+        weight = 1.0 if self.free_half_width_rad is None else self.free_edge_weight
+        return weight * self.l_miss
 
     @property
     def bump_amplitude(self) -> float:
@@ -220,16 +243,18 @@ def inverse_sensor_log_odds(
     th = np.asarray(dtheta_rad, np.float64)
     r, th = np.broadcast_arrays(r, th)
     in_cone = np.abs(th) <= params.cone_half_width_rad
+    miss = np.where(np.abs(th) <= params.free_cone_rad, params.l_miss, params.l_miss_edge)
     out = np.zeros(r.shape, np.float64)
     if no_echo or range_m >= params.max_range_m:
-        out[in_cone & (r < params.no_echo_free_range_m)] = params.l_miss
+        near = in_cone & (r < params.no_echo_free_range_m)
+        out[near] = miss[near]
         return out
     sd = sigma_d_m(range_m, params, resolution_m, sigma_pose_m)
     z = np.full(r.shape, float(range_m))
     sdv = np.full(r.shape, float(sd))
     lat = np.full(r.shape, float(lateral_variance_m2(params, resolution_m, sigma_pose_m)))
     free = in_cone & (r < range_m - params.bump_half_width_sigmas * float(sd))
-    out[free] = params.l_miss
+    out[free] = miss[free]
     bump, values = bump_increments(r, th, z, sdv, lat, params)
     out[bump] = values
     return out
