@@ -46,7 +46,7 @@ def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
             "coverage": scores.get("coverage"),
             "known_area_m2": known_area_m2(grid),
         }
-        # wall cells the map holds as free: what the robot's own known-space check trusts
+        # true wall cells the map holds as free: walls erased by grazing or mirrored beams
         scene = mock_scene_of(read_recording(mcap, topics=set()).header.get("url", ""))
         if scene is not None:
             counts = evaluate_map(grid, truth_map(scene, grid.resolution_m)).counts
