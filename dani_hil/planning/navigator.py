@@ -21,9 +21,12 @@ reach from the robot is reported UNREACHABLE: the mission stops the motors, repo
 non-zero.
 
 Passages (``params.passage_margin_m``): when the keep-out leaves no way from the robot to the
-goal, the navigation function is rebuilt with the smaller passage margin and the plan's steps
-are checked with it (``Decision.passage``); only when that has no way either is the goal
-unreachable. Free space is sampled at cell centres: a door whose middle falls on a cell boundary
+goal, or only one longer by ``params.passage_saving_m`` than the robot's straight-line distance
+and than the way through passages, the navigation function is rebuilt with the smaller passage
+margin and the plan's steps are checked with it (``Decision.passage``); only when that has no
+way either is the goal unreachable. (The long way round, through unknown space, typically
+leaves the room by a corner whose walls the sonar only met at a grazing incidence, and ends
+blocked there.) Free space is sampled at cell centres: a door whose middle falls on a cell boundary
 offers its centre cells half a cell less clearance than it has, which the usual keep-out refuses
 for a door about 0.9 m wide at 0.1 m cells.
 """
@@ -199,8 +202,9 @@ class Navigator:
         return got[1]
 
     def _route(self, s: _Scene) -> _Route:
-        """This plan's navigation function: over the usual free space, or, when that has no
-        way from the robot to the goal and passages are allowed, over the free space of the
+        """This plan's navigation function: over the usual free space, or, when passages are
+        allowed and that has no way from the robot to the goal (or one longer by
+        ``passage_saving_m`` than the way through passages), over the free space of the
         passage keep-out, with the steps checked with the passage margin."""
         if self._route_of is not None and self._route_of[0] is s:
             return self._route_of[1]
@@ -209,10 +213,15 @@ class Navigator:
         route = _Route(self._navigation_function(free, s.frame, s.goal, False), p,
                        self._reach_cells(s, p), passage=False)  # fmt: skip
         narrow = p.through_passages()
-        if narrow is not p and not math.isfinite(self._value(route, s.here)):
+        usual = self._value(route, s.here)
+        # no passage can shorten a way within passage_saving_m of the straight line
+        if narrow is not p and not usual <= s.to_goal_m + p.passage_saving_m:
             free = self._free_space(s, narrow.keep_out_m)
-            route = _Route(self._navigation_function(free, s.frame, s.goal, True), narrow,
-                           self._reach_cells(s, narrow), passage=True)  # fmt: skip
+            through = _Route(self._navigation_function(free, s.frame, s.goal, True), narrow,
+                             self._reach_cells(s, narrow), passage=True)  # fmt: skip
+            shorter = self._value(through, s.here) + p.passage_saving_m < usual
+            if shorter or not math.isfinite(usual):
+                route = through
         self._navfn = route.navfn
         self._route_of = (s, route)
         return route

@@ -55,6 +55,9 @@ class PlannerParams:
     # When the keep-out above leaves no way to the goal: the smaller margin a passage may have
     # (None: no such passages).
     passage_margin_m: float | None = None
+    # A passage is also taken when the way that keeps the usual keep-out is longer by more than
+    # this: that way often leaves the known map through a gap of unknown cells in a corner.
+    passage_saving_m: float = 2.0
     sonar_stop_distance_m: float = 0.25  # a valid echo this close in the motion's cone: stop
     sonar_stop_half_angle_rad: float = math.radians(30.0)
     # Occupancy interpretation.
@@ -90,6 +93,7 @@ class PlannerParams:
             "robot_radius_m": self.robot_radius_m,
             "safety_margin_m": self.safety_margin_m,
             "stuck_min_progress_m": self.stuck_min_progress_m,
+            "passage_saving_m": self.passage_saving_m,
             "escape_exit_margin": self.escape_exit_margin,
         }
         for name, value in non_negative.items():
