@@ -24,11 +24,11 @@ Passages (``params.passage_margin_m``): when the keep-out leaves no way from the
 goal, or only one longer by ``params.passage_saving_m`` than the robot's straight-line distance
 and than the way through passages, the navigation function is rebuilt with the smaller passage
 margin and the plan's steps are checked with it (``Decision.passage``); only when that has no
-way either is the goal unreachable. (The long way round, through unknown space, typically
-leaves the room by a corner whose walls the sonar only met at a grazing incidence, and ends
-blocked there.) Free space is sampled at cell centres: a door whose middle falls on a cell boundary
-offers its centre cells half a cell less clearance than it has, which the usual keep-out refuses
-for a door about 0.9 m wide at 0.1 m cells.
+way either is the goal unreachable. (The long way round, through unknown space, can leave the
+room by a corner whose walls the sonar only met at a grazing incidence, and end blocked there:
+tests/scenes/doorway.toml.) Free space is sampled at cell centres: a door whose middle falls
+on a cell boundary offers its centre cells half a cell less clearance than it has, which the
+usual keep-out refuses for a door about 0.9 m wide at 0.1 m cells.
 """
 
 from __future__ import annotations
