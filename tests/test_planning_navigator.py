@@ -309,29 +309,29 @@ def test_passage_margin_must_be_non_negative() -> None:
 
 
 def door_and_far_gap(gap_rows: slice) -> np.ndarray:
-    """A 6 m tall room split at x = 3.05 by a wall with a 5-cell door about y = 3 (narrower
+    """A 6 m tall room split at x = 3.05 by a wall with a 5-cell door about y = 4 (narrower
     than the keep-out) and a gap wide enough for the keep-out at ``gap_rows``."""
     grid = room(rows=60, cols=60)
     grid[:, 30] = 0.95
-    grid[28:33, 30] = 0.1
+    grid[38:43, 30] = 0.1
     grid[gap_rows, 30] = 0.1
     return grid
 
 
 def test_a_passage_is_taken_when_the_way_round_is_much_longer() -> None:
-    # the wide gap at the bottom: 6.4 m round against 4 m through the door
-    decisions, path = drive(Navigator(PASSAGES), door_and_far_gap(slice(1, 11)), (1.0, 3.0),
-                            (5.0, 3.0))  # fmt: skip
+    # the wide gap at the bottom: about 7.7 m round against 4 m through the door
+    start, goal = (1.0, 4.0), (5.0, 4.0)
+    decisions, path = drive(Navigator(PASSAGES), door_and_far_gap(slice(1, 11)), start, goal)
     assert decisions[-1].status is NavStatus.REACHED
     assert any(d.passage for d in decisions)
-    assert min(y for _, y in path) > 2.0  # through the door, not round by the gap
-    # without passages, or when the gap is close enough to the door, the usual keep-out
+    assert min(y for _, y in path) > 3.0  # through the door, not round by the gap
+    # without passages, or with the gap 0.4 m farther round than the door, the usual keep-out
     for params, gap in ((PlannerParams(safety_margin_m=0.12), slice(1, 11)),
-                        (PASSAGES, slice(18, 27))):  # fmt: skip
-        decisions, path = drive(Navigator(params), door_and_far_gap(gap), (1.0, 3.0), (5.0, 3.0))
+                        (PASSAGES, slice(28, 37))):  # fmt: skip
+        decisions, path = drive(Navigator(params), door_and_far_gap(gap), start, goal)
         assert decisions[-1].status is NavStatus.REACHED
         assert not any(d.passage for d in decisions)
-        assert min(y for _, y in path) < 2.7
+        assert min(y for _, y in path) < 3.6
 
 
 def test_passage_saving_must_be_non_negative() -> None:
