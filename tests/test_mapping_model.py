@@ -339,3 +339,17 @@ def test_a_narrower_free_cone_frees_only_about_the_axis_and_keeps_the_bump_arc()
         assert np.any(np.isclose(grid.log_odds, 0.5 * soft.l_miss, atol=1e-5))
     with pytest.raises(ConfigError, match="free_half_width_rad"):
         SensorModelParams(free_half_width_rad=math.radians(8.0))
+
+
+def test_a_free_cone_as_wide_as_the_cone_is_the_plain_model() -> None:
+    # no band between the free cone and the cone's edge: the edge weight must not apply
+    s = bucket_centre(RES)
+    same = SensorModelParams(free_half_width_rad=math.radians(7.5), free_edge_weight=0.5)
+    for readings in (one(s, s, 0.3, 2.0), one(0.37, -0.21, 1.1, 1.4)):
+        grid, plain = (
+            OccupancyGrid.centered((0, 0), 4.0, RES),
+            OccupancyGrid.centered((0, 0), 4.0, RES),
+        )
+        integrate(grid, readings, same)
+        integrate(plain, readings, SensorModelParams())
+        assert np.array_equal(grid.log_odds, plain.log_odds)

@@ -128,9 +128,10 @@ class SensorModelParams:
 
     @property
     def l_miss_edge(self) -> float:
-        """A miss between the free cone and the cone's edge."""
-        weight = 1.0 if self.free_half_width_rad is None else self.free_edge_weight
-        return weight * self.l_miss
+        """A miss between the free cone and the cone's edge (a full miss when there is no such
+        band: a free cone as wide as the cone)."""
+        band = self.free_cone_rad < self.cone_half_width_rad
+        return (self.free_edge_weight if band else 1.0) * self.l_miss
 
     @property
     def bump_amplitude(self) -> float:
