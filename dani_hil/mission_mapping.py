@@ -123,9 +123,11 @@ class ReportedMap:
     holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``): along the beam's axis
     up to half a cell before its free part ends, or along either edge of the beam (the sonar's
     full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
-    ``CORNER_MARGIN_M`` before that end, or whose axis crosses the continuation of a straight
-    piece of such wall at a shallow incidence (``occlusion.grazes_extensions``). With no
-    reading left out it is the live grid, cell for cell."""
+    ``CORNER_MARGIN_M`` before that end, or whose axis or either edge crosses the continuation
+    of a straight piece of such wall at a shallow incidence before that end
+    (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
+    the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
+    incidence). With no reading left out it is the live grid, cell for cell."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -144,14 +146,16 @@ class ReportedMap:
         extension_incidence_rad: float,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
-        ``extension_m``, also without the readings whose axis crosses a wall's continuation
-        (``occlusion.wall_extensions``) at an incidence above ``extension_incidence_rad``."""
+        ``extension_m``, also without the readings whose axis or beam edge crosses a wall's
+        continuation (``occlusion.wall_extensions``) at an incidence above
+        ``extension_incidence_rad``."""
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = None
         if extension_m is not None:
             extensions = wall_extensions(live, min_log_odds, extension_m)
         res = live.resolution_m
         edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
+        rays = np.array([edges[0], 0.0, edges[1]])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
         dropped = 0
         for b in self.batches:
@@ -166,7 +170,7 @@ class ReportedMap:
             )
             if extensions is not None:
                 through |= grazes_extensions(
-                    live, extensions, x, y, yaw, free_to, extension_incidence_rad
+                    live, extensions, x, y, yaw, free_to, extension_incidence_rad, rays
                 )
             dropped += int(through.sum())
             fuse_sonar(

@@ -123,8 +123,8 @@ class MissionSettings:
     # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing beams that erased a
     # wall before the robot had seen it. None reports the live grid.
     occluded_wall_log_odds: float | None = 2.0
-    # The rebuild also leaves out the readings whose axis crosses the continuation of a straight
-    # piece of those walls (up to this far along its line) at an incidence above
+    # The rebuild also leaves out the readings whose axis or beam edge crosses the continuation
+    # of a straight piece of those walls (up to this far along its line) at an incidence above
     # wall_extension_incidence_rad: a smooth wall met that shallow never echoes, so their free
     # cone is no evidence that the wall ends (dani_hil.mapping.occlusion.wall_extensions).
     # Measured on recorded runs (README, "Running a mission"). None: no continuation.

@@ -163,6 +163,25 @@ def test_a_beam_that_crosses_the_continuation_at_a_shallow_incidence_grazes_it()
     assert got.tolist() == [True, False, False]
 
 
+def test_an_edge_of_the_beam_that_grazes_the_continuation_counts_too() -> None:
+    live = cells(*WALL_ROW)
+    ext = wall_extensions(live, 2.0, 0.5)
+    # from (-1, 0) at 15 deg the axis crosses y = 0.55 at x = 1.05, past the continuation; the
+    # edge at +7.5 deg crosses it at x = 0.33, 1.44 m out, at 67.5 deg of incidence
+    x, y, yaw = [-1.0, -1.0], [0.0, 0.0], math.radians(15.0)
+    edges = np.radians([-7.5, 0.0, 7.5])
+    shallow = math.radians(40.0)
+    assert grazes_extensions(live, ext, x, y, yaw, [2.0, 1.2], shallow).tolist() == [False] * 2
+    # with the edges: the free part that reaches the crossing grazes, the shorter one does not
+    got = grazes_extensions(live, ext, x, y, yaw, [2.0, 1.2], shallow, edges)
+    assert got.tolist() == [True, False]
+    # the reported map tests the sonar's beam edges (7.5 deg) as well as its axis
+    log = ReportedMap()
+    _fuse(OccupancyGrid.centered((0.0, 0.0), 2.0, RES), log, [2.2], yaw=yaw, at=(-1.0, 0.0))
+    assert _rebuild(live, log)[1] == 0
+    assert _rebuild(live, log, extension_m=0.5)[1] == 1
+
+
 def test_the_rebuild_leaves_out_a_beam_that_grazed_a_walls_continuation() -> None:
     live = cells(*WALL_ROW)
     log = ReportedMap()

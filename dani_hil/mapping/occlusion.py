@@ -15,9 +15,10 @@ A wall is often seen head-on along part of its length only; further along, the r
 at a shallow incidence, where a smooth face never echoes, and the beams that cross it there
 clear it (and the space behind it) although it is there. ``wall_extensions`` continues every
 straight piece of known wall along its own line, and ``grazes_extensions`` picks the readings
-whose axis crosses such a continuation at an incidence too shallow to have echoed from it: their
-free cone is no evidence that the wall ends. A reading that crosses the continuation head-on
-would have echoed from a wall there, so it stays (that is how a wall's real end is mapped).
+with a ray (the axis, or an edge of the beam) that crosses such a continuation at an incidence
+too shallow to have echoed from it: their free cone is no evidence that the wall ends. A reading
+that crosses the continuation head-on would have echoed from a wall there, so it stays (that is
+how a wall's real end is mapped).
 """
 
 from __future__ import annotations
@@ -169,16 +170,37 @@ def grazes_extensions(
     yaw_rad: ArrayLike,
     free_to_m: ArrayLike,
     min_incidence_rad: float,
+    ray_offsets_rad: ArrayLike = 0.0,
 ) -> BoolArray:
-    """Per reading: does its axis (from ``(x, y)`` along ``yaw``, sampled every quarter cell
-    up to ``free_to_m``) cross an extension cell at an incidence (angle from the line's normal)
-    above ``min_incidence_rad``?"""
+    """Per reading: does a ray at ``yaw + offset`` for any offset (from ``(x, y)``, sampled
+    every quarter cell up to ``free_to_m``) cross an extension cell at an incidence (the ray's
+    angle from the line's normal) above ``min_incidence_rad``?"""
     x = np.asarray(x_m, np.float64).reshape(-1)
     yaw = np.broadcast_to(np.asarray(yaw_rad, np.float64), x.shape)
+    out = np.zeros(x.shape, np.bool_)
+    if not extensions.mask.any():
+        return out
+    for offset in np.asarray(ray_offsets_rad, np.float64).reshape(-1):
+        out |= _ray_grazes(
+            reference, extensions, x, y_m, yaw + offset, free_to_m, min_incidence_rad
+        )
+    return out
+
+
+def _ray_grazes(
+    reference: OccupancyGrid,
+    extensions: WallExtensions,
+    x: FloatArray,
+    y_m: ArrayLike,
+    yaw: FloatArray,
+    free_to_m: ArrayLike,
+    min_incidence_rad: float,
+) -> BoolArray:
+    """``grazes_extensions`` for one ray per reading."""
     reach = np.broadcast_to(np.asarray(free_to_m, np.float64), x.shape)
     longest = float(np.max(reach, initial=0.0))
     steps, rows, cols, inside = _ray_cells(reference, x, y_m, yaw, longest)
-    if steps.size == 0 or not extensions.mask.any():
+    if steps.size == 0:
         return np.zeros(x.shape, np.bool_)
     inside &= steps[None, :] < reach[:, None]
     crossing = np.zeros(inside.shape, np.bool_)
