@@ -166,3 +166,17 @@ def test_cover_points_pads_with_unknown_and_keeps_cells_in_place() -> None:
     assert moved.origin_y_m + moved.rows * RES >= 3.75 - 1e-9
     r, c = moved.cells_of(np.array([1.45, 2.35]))  # the occupied cell's centre
     assert padded[r, c] == 0.9 and padded[0, 0] == 0.5
+
+
+def test_a_point_inside_the_keep_out_is_not_led_through_the_wall_beside_it() -> None:
+    grid = np.zeros((40, 40))
+    grid[:, 20] = 1.0  # a closed wall at x = 2.05, the goal beyond it
+    frame = GridFrame.of(grid, RES, (0.0, 0.0))
+    mask = obstacle_mask(grid, PlannerParams())
+    navfn = NavigationFunction.build(mask, frame, np.array([3.0, 2.0]), 0.15, 0.1)
+    pressed = np.array([1.93, 2.0])  # 0.12 m from the wall: inside the keep-out
+    # the free cells within 3 cells that the point can see are all on its side, cut off
+    assert np.isinf(navfn.value(pressed, reach_cells=3))
+    # without the obstacle cells the hop reaches the free space beyond the wall
+    blind = NavigationFunction.over(navfn.free, frame, np.array([3.0, 2.0]), 0.1)
+    assert blind.blocked is None and np.isfinite(blind.value(pressed, reach_cells=3))

@@ -215,6 +215,23 @@ def test_robot_inside_the_keep_out_zone_is_led_out_not_declared_cut_off() -> Non
         assert d.target_xy_m is not None and d.target_xy_m[0] < 1.93  # away from the wall
 
 
+def test_a_robot_pressed_against_a_wall_is_led_round_it_not_through_it() -> None:
+    grid = room()
+    for col in range(1, 23):  # a diagonal wall, two cells thick, from the left wall up to
+        grid[6 + col : 8 + col, col] = 0.95  # (2.25, 2.95); the way round is past its end
+    goal = (1.0, 3.0)  # above it
+    # 0.33 m below the wall's line at 45 deg: inside the keep-out (0.32 m from the nearest
+    # wall cell's centre); the free cells in reach on the wall's far side are nearer the goal
+    start = (1.5 + 0.33 / math.sqrt(2), 2.15 - 0.33 / math.sqrt(2))
+    nav = Navigator(PlannerParams(safety_margin_m=0.12))
+    decisions, path = drive(nav, grid, start, goal)
+    assert decisions[-1].status is NavStatus.REACHED  # before: stuck, "no safe step descends"
+    side = [y - x > 0.65 for x, y in path]  # above the wall's line
+    steps = zip(path, path[1:], side, side[1:], strict=False)
+    crossed = [(a, b) for a, b, sa, sb in steps if sa != sb]
+    assert crossed and all(min(a[0], b[0]) > 2.3 for a, b in crossed)  # past its end only
+
+
 def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> None:
     stop = 0.3
     p = PlannerParams()

@@ -11,7 +11,7 @@ is detected.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -96,6 +96,8 @@ class NavigationFunction:
     frame: GridFrame
     free: BoolArray
     distance_m: FloatArray  # per cell, +inf where not free or not connected to the goal
+    # Obstacle cells a point's hop to a free cell may not cross (see ``value``); None: no test.
+    blocked: BoolArray | None = None
 
     @classmethod
     def build(
@@ -106,8 +108,10 @@ class NavigationFunction:
         keep_out_m: float,
         goal_reach_m: float,
     ) -> NavigationFunction:
-        """Distances to ``goal_xy_m`` from every cell of ``free_space(mask, ...)``."""
-        return cls.over(free_space(mask, frame, keep_out_m), frame, goal_xy_m, goal_reach_m)
+        """Distances to ``goal_xy_m`` from every cell of ``free_space(mask, ...)``; hops
+        may not cross the ``mask``'s cells."""
+        free = free_space(mask, frame, keep_out_m)
+        return replace(cls.over(free, frame, goal_xy_m, goal_reach_m), blocked=mask)
 
     @classmethod
     def over(
@@ -142,7 +146,9 @@ class NavigationFunction:
 
         Bilinear between the four surrounding cell centres where all four are free, so the
         descent direction varies smoothly; elsewhere (next to the inflated obstacles) the best
-        D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell.
+        D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell
+        whose straight line from the point crosses no ``blocked`` cell (a robot pressed against
+        a thin wall must not be led toward the free space on its far side).
         """
         xy = np.asarray(xy_m, dtype=np.float64)
         return np.where(np.isfinite(b := self._bilinear(xy)), b, self._hop(xy, reach_cells))
@@ -178,7 +184,25 @@ class NavigationFunction:
         centres = self.frame.centres_of(rr, cc)
         hop = np.hypot(centres[..., 0] - xy[..., None, 0], centres[..., 1] - xy[..., None, 1])
         total = np.where(inside, self.distance_m[rr, cc] + hop, np.inf)
+        if self.blocked is not None:
+            total = np.where(self._in_sight(xy, centres, reach_cells), total, np.inf)
         return total.min(axis=-1)  # type: ignore[no-any-return]
+
+    def _in_sight(self, xy: FloatArray, centres: FloatArray, reach_cells: int) -> BoolArray:
+        """Per point (..., 2) and cell centre (..., K, 2): no ``blocked`` cell on the straight
+        line between them, sampled every quarter cell (the point's own cell is not looked at:
+        a map update can mark the cell the robot stands in)."""
+        assert self.blocked is not None
+        f = self.frame
+        t = np.linspace(0.0, 1.0, 4 * (2 * reach_cells + 1) + 1)
+        start = xy[..., None, None, :]
+        along = start + t[:, None] * (centres[..., None, :] - start)  # (..., K, T, 2)
+        row, col = f.cells_of(along)
+        own_row, own_col = f.cells_of(xy)
+        own = (row == own_row[..., None, None]) & (col == own_col[..., None, None])
+        inside = f.inside(row, col)
+        hit = self.blocked[np.clip(row, 0, f.rows - 1), np.clip(col, 0, f.cols - 1)]
+        return ~np.any(hit & inside & ~own, axis=-1)  # type: ignore[no-any-return]
 
     def path_from(self, xy_m: FloatArray, max_cells: int = 100_000) -> FloatArray:
         """The steepest-descent cell path from a point to the goal (for display and the bench):

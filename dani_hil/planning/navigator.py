@@ -34,7 +34,7 @@ usual keep-out refuses for a door about 0.9 m wide at 0.1 m cells.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -178,18 +178,20 @@ class Navigator:
     def mode(self) -> str:
         return self._mode
 
-    def _navigation_function(
-        self, free: BoolArray, frame: GridFrame, goal_xy_m: FloatArray, passage: bool
-    ) -> NavigationFunction:
+    def _navigation_function(self, s: _Scene, free: BoolArray, passage: bool) -> NavigationFunction:
         """The navigation function over this free space and goal, rebuilt only when they change
-        (a new obstacle cell deep inside a wall changes the mask, not the free space)."""
-        key = (frame, free.shape, hash(free.tobytes()), float(goal_xy_m[0]), float(goal_xy_m[1]))
+        (a new obstacle cell deep inside a wall changes the mask, not the free space); its
+        hops are checked against this plan's obstacle mask."""
+        goal = s.goal
+        key = (s.frame, free.shape, hash(free.tobytes()), float(goal[0]), float(goal[1]))
         built = self._built.get(passage)
-        if built is not None and built[0] == key:
-            return built[1]
-        navfn = NavigationFunction.over(free, frame, goal_xy_m, self.params.goal_tolerance_m)
-        self._built[passage] = (key, navfn)
-        return navfn
+        if built is None or built[0] != key:
+            navfn = NavigationFunction.over(free, s.frame, goal, self.params.goal_tolerance_m)
+            built = (key, navfn)
+        if built[1].blocked is not s.mask:
+            built = (key, replace(built[1], blocked=s.mask))
+        self._built[passage] = built
+        return built[1]
 
     def _free_space(self, s: _Scene, keep_out_m: float) -> BoolArray:
         """``free_space`` of this plan's mask, computed again only when the mask changed (the
@@ -210,14 +212,14 @@ class Navigator:
             return self._route_of[1]
         p = self.params
         free = self._free_space(s, p.keep_out_m)
-        route = _Route(self._navigation_function(free, s.frame, s.goal, False), p,
+        route = _Route(self._navigation_function(s, free, False), p,
                        self._reach_cells(s, p), passage=False)  # fmt: skip
         narrow = p.through_passages()
         usual = self._value(route, s.here)
         # no passage can shorten a way within passage_saving_m of the straight line
         if narrow is not p and not usual <= s.to_goal_m + p.passage_saving_m:
             free = self._free_space(s, narrow.keep_out_m)
-            through = _Route(self._navigation_function(free, s.frame, s.goal, True), narrow,
+            through = _Route(self._navigation_function(s, free, True), narrow,
                              self._reach_cells(s, narrow), passage=True)  # fmt: skip
             shorter = self._value(through, s.here) + p.passage_saving_m < usual
             if shorter or not math.isfinite(usual):
