@@ -151,7 +151,11 @@ class NavigationFunction:
         a thin wall must not be led toward the free space on its far side).
         """
         xy = np.asarray(xy_m, dtype=np.float64)
-        return np.where(np.isfinite(b := self._bilinear(xy)), b, self._hop(xy, reach_cells))
+        value = self._bilinear(xy)
+        near = ~np.isfinite(value)
+        if near.any():  # the hop, with its sight test, only where it is needed
+            value[near] = self._hop(xy[near], reach_cells)
+        return value
 
     def _bilinear(self, xy: FloatArray) -> FloatArray:
         f = self.frame
