@@ -5,14 +5,19 @@ the end without the readings that looked through walls."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
-from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
+from dani_hil.mapping.occlusion import (
+    first_wall_m,
+    grazes_extensions,
+    looks_through_walls,
+    wall_extensions,
+)
 from dani_hil.mapping.poses import sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
 from dani_hil.mission_settings import MissionSettings
@@ -144,11 +149,14 @@ class ReportedMap:
         min_log_odds: float,
         extension_m: float | None,
         extension_incidence_rad: float,
+        explained_silence_margin_m: float | None = None,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
         ``extension_m``, also without the readings whose axis or beam edge crosses a wall's
         continuation (``occlusion.wall_extensions``) at an incidence above
-        ``extension_incidence_rad``."""
+        ``extension_incidence_rad``. With ``explained_silence_margin_m`` (and a
+        ``no_echo_model``), a NO_ECHO reading whose axis meets a wall of ``live`` clears its
+        cone up to that far before the wall, when the longer cone passes the same tests."""
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = None
         if extension_m is not None:
@@ -157,7 +165,9 @@ class ReportedMap:
         edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
         rays = np.array([edges[0], 0.0, edges[1]])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
+        explain = no_echo_model is not None and explained_silence_margin_m is not None
         dropped = 0
+        explained: list[_ExplainedSilence] = []
         for b in self.batches:
             silent = b.status == SonarStatus.NO_ECHO
             far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
@@ -173,8 +183,70 @@ class ReportedMap:
                     live, extensions, x, y, yaw, free_to, extension_incidence_rad, rays
                 )
             dropped += int(through.sum())
+            range_m = np.where(through, np.nan, b.range_m)
+            if explain:
+                assert explained_silence_margin_m is not None
+                # the wall a silent axis meets, and the longer cone tested as any other
+                cand = np.nonzero(silent & ~through)[0]
+                wall_m = first_wall_m(
+                    live, x[cand], y[cand], yaw[cand], echo_model.max_range_m, min_log_odds
+                )
+                reach = wall_m - explained_silence_margin_m
+                longer = np.isfinite(reach) & (reach >= silent_range + res)
+                cand, reach = cand[longer], reach[longer]
+                xc, yc, yawc = x[cand], y[cand], yaw[cand]
+                bad = looks_through_walls(
+                    live, xc, yc, yawc, reach - CORNER_MARGIN_M, edges, min_log_odds
+                )
+                if extensions is not None:
+                    bad |= grazes_extensions(
+                        live, extensions, xc, yc, yawc, reach, extension_incidence_rad, rays
+                    )
+                cand, reach = cand[~bad], reach[~bad]
+                range_m[cand] = np.nan  # fused below with its longer cone
+                weight = servo_window_weights(
+                    b.servo_rad[cand] + config.sonar_mount.sonar_yaw_offset_rad, echo_model
+                )
+                explained.append(
+                    _ExplainedSilence(x[cand], y[cand], yaw[cand], reach, b.sigma_pose_m[cand],
+                                      weight)
+                )  # fmt: skip
             fuse_sonar(
-                grid, b.poses, b.sigma_pose_m, b.servo_rad, np.where(through, np.nan, b.range_m),
+                grid, b.poses, b.sigma_pose_m, b.servo_rad, range_m,
                 b.status, config, echo_model, no_echo_model, b.bump_offset_rad,
             )  # fmt: skip
+        if explained and no_echo_model is not None:
+            _fuse_explained_silences(grid, explained, no_echo_model)
         return grid, dropped
+
+
+@dataclass(frozen=True)
+class _ExplainedSilence:
+    """NO_ECHO readings of one batch (sensor poses) and how far each clears its cone."""
+
+    x_m: FloatArray
+    y_m: FloatArray
+    yaw_rad: FloatArray
+    free_to_m: FloatArray
+    sigma_pose_m: FloatArray
+    weight: FloatArray
+
+
+def _fuse_explained_silences(
+    grid: OccupancyGrid, explained: list[_ExplainedSilence], no_echo_model: SensorModelParams
+) -> None:
+    """Fuse free cones of per-reading lengths: the sensor model clears a NO_ECHO reading's cone
+    to one ``no_echo_free_range_m``, so the readings go in groups of one cell of length each."""
+    res = grid.resolution_m
+    x, y, yaw, free_to, sigma, weight = (
+        np.concatenate([getattr(e, f.name) for e in explained]) for f in fields(_ExplainedSilence)
+    )
+    cells = np.floor(free_to / res).astype(np.int64)
+    for n in np.unique(cells):
+        group = cells == n
+        model = replace(no_echo_model, no_echo_free_range_m=float(n) * res)
+        batch = SonarReadings.from_arrays(
+            x[group], y[group], yaw[group], no_echo_model.max_range_m, True, sigma[group],
+            weight[group],
+        )  # fmt: skip
+        integrate(grid, batch, model)

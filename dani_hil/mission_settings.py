@@ -130,6 +130,12 @@ class MissionSettings:
     # Measured on recorded runs (README, "Running a mission"). None: no continuation.
     wall_extension_m: float | None = 1.1
     wall_extension_incidence_rad: float = math.radians(40.0)
+    # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
+    # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
+    # this far before that wall instead of no_echo_free_range_m, unless it looks through a
+    # wall or grazes a continuation on the way (ReportedMap). None: NO_ECHO clears only that
+    # near range. Measured on recorded runs (README, "Running a mission").
+    explained_silence_margin_m: float | None = 0.3
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # A control step whose encoder sample is older than this (device seconds, by the time sync)
     # when the host gets to it brakes instead of planning: a host that fell behind (a loaded
@@ -200,6 +206,11 @@ class MissionSettings:
         if ext is not None and not (math.isfinite(ext) and ext > 0):
             raise LocalError(
                 f"MissionSettings.wall_extension_m must be positive or None, got {ext!r}"
+            )
+        quiet = self.explained_silence_margin_m
+        if quiet is not None and not (math.isfinite(quiet) and quiet >= 0):
+            raise LocalError(
+                f"MissionSettings.explained_silence_margin_m must be >= 0 or None, got {quiet!r}"
             )
         if not 0.0 < self.wall_extension_incidence_rad < 0.5 * math.pi:
             raise LocalError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -194,6 +195,52 @@ def test_the_rebuild_leaves_out_a_beam_that_grazed_a_walls_continuation() -> Non
     assert not rebuilt.log_odds.any()  # nothing else was fused
 
 
+def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> OccupancyGrid:
+    """One NO_ECHO reading from (0, 0.05) (a row of cell centres) along ``yaw``, fused and
+    rebuilt on ``live``."""
+    config = RobotConfig()
+    settings = MissionSettings(goal_xy_m=(1.0, 0.0))
+    model = sensor_model_params(config, settings)
+    quiet = replace(model, no_echo_free_range_m=settings.no_echo_free_range_m)
+    log = ReportedMap()
+    poses, sigma, servo = np.array([[0.0, 0.05, yaw]]), np.zeros(1), np.zeros(1)
+    rng, status = np.array([model.max_range_m]), np.array([int(SonarStatus.NO_ECHO)])
+    probe = OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
+    sx, sy, syaw = fuse_sonar(probe, poses, sigma, servo, rng, status, config, model, quiet)
+    log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
+    rebuilt, _ = log.rebuild(live, config, model, quiet, 2.0, 1.1, math.radians(40.0), margin_m)
+    return rebuilt
+
+
+def test_a_silence_explained_by_a_wall_on_its_axis_clears_up_to_that_wall() -> None:
+    live = cells(1.5, 1.6, -1.0, 1.0)  # a wall across the axis, 1.5 m out
+
+    def at(grid: OccupancyGrid, x_m: float) -> float:
+        return float(grid.log_odds[grid.world_to_grid(x_m, 0.05)])
+
+    plain = _rebuild_silent(live, 0.0, None)
+    assert at(plain, 0.3) < 0 and at(plain, 0.9) == 0  # the near range, 0.6 m
+    explained = _rebuild_silent(live, 0.0, 0.3)
+    assert at(explained, 0.3) == at(plain, 0.3)
+    assert at(explained, 0.9) < 0 and at(explained, 1.15) < 0  # up to 0.3 m before the wall
+    assert at(explained, 1.35) == 0 and at(explained, 1.55) == 0
+    # no wall on the axis (it points away from the wall): the near range only
+    away = _rebuild_silent(live, math.pi, 0.3)
+    assert (away.log_odds < 0).sum() == (plain.log_odds < 0).sum()
+    assert at(away, -0.3) < 0 and at(away, -0.9) == 0
+
+
+def test_a_silence_whose_longer_cone_grazes_a_continuation_keeps_its_near_range() -> None:
+    live = cells(*WALL_ROW)  # y = 0.55, x -1.5 .. 0; continued 1.1 m to x = 1.1
+    live.log_odds[cells(1.5, 1.6, -1.0, 1.5).log_odds > 0] = 3.0  # and a wall at x = 1.55
+    # the axis meets the far wall at y = 0.6; the beam's upper edge (27.5 deg) crosses the
+    # continuation at x = 0.96, 62.5 deg from its normal: the longer cone is not believed
+    yaw = math.radians(20.0)
+    plain, explained = _rebuild_silent(live, yaw, None), _rebuild_silent(live, yaw, 0.3)
+    np.testing.assert_array_equal(explained.log_odds, plain.log_odds)
+    assert (_rebuild_silent(live, 0.0, 0.3).log_odds < 0).sum() > (plain.log_odds < 0).sum()
+
+
 def test_the_extension_settings_are_validated() -> None:
     assert MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_m=None)
     for bad in (0.0, -1.0, math.inf):
@@ -202,6 +249,10 @@ def test_the_extension_settings_are_validated() -> None:
     for bad_rad in (0.0, math.pi / 2, math.nan):
         with pytest.raises(LocalError, match="wall_extension_incidence_rad"):
             MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_incidence_rad=bad_rad)
+    assert MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(LocalError, match="explained_silence_margin_m"):
+            MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=bad)
 
 
 def test_the_setting_is_a_positive_log_odds_or_none() -> None:
