@@ -13,6 +13,7 @@ import numpy.typing as npt
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
 from dani_hil.mapping.occlusion import (
+    WallExtensions,
     first_wall_m,
     grazes_extensions,
     looks_through_walls,
@@ -132,7 +133,10 @@ class ReportedMap:
     of a straight piece of such wall at a shallow incidence before that end
     (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
     the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
-    incidence). With no reading left out it is the live grid, cell for cell."""
+    incidence). With no reading left out it is the live grid, cell for cell. A NO_ECHO reading
+    whose axis meets a wall of the live grid is explained by that wall (met at a specular
+    incidence): it may clear its cone nearly up to it, when that longer cone passes the same
+    tests (``rebuild``'s ``explained_silence_margin_m``)."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -161,11 +165,10 @@ class ReportedMap:
         extensions = None
         if extension_m is not None:
             extensions = wall_extensions(live, min_log_odds, extension_m)
+        tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
+                           extensions, extension_incidence_rad)  # fmt: skip
         res = live.resolution_m
-        edges = 0.5 * config.sonar_model.beam_width_rad * np.array([-1.0, 1.0])
-        rays = np.array([edges[0], 0.0, edges[1]])
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
-        explain = no_echo_model is not None and explained_silence_margin_m is not None
         dropped = 0
         explained: list[_ExplainedSilence] = []
         for b in self.batches:
@@ -174,43 +177,24 @@ class ReportedMap:
             free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
             free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
             x, y, yaw = b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad
-            through = looks_through_walls(live, x, y, yaw, free_to, [0.0], min_log_odds)
-            through |= looks_through_walls(
-                live, x, y, yaw, free_to - CORNER_MARGIN_M, edges, min_log_odds
-            )
-            if extensions is not None:
-                through |= grazes_extensions(
-                    live, extensions, x, y, yaw, free_to, extension_incidence_rad, rays
-                )
+            through = tests.refute(x, y, yaw, free_to)
             dropped += int(through.sum())
             range_m = np.where(through, np.nan, b.range_m)
-            if explain:
-                assert explained_silence_margin_m is not None
+            if no_echo_model is not None and explained_silence_margin_m is not None:
                 # the wall a silent axis meets, and the longer cone tested as any other
-                cand = np.nonzero(silent & ~through)[0]
-                wall_m = first_wall_m(
-                    live, x[cand], y[cand], yaw[cand], echo_model.max_range_m, min_log_odds
-                )
-                reach = wall_m - explained_silence_margin_m
+                idx = np.nonzero(silent & ~through)[0]
+                reach = first_wall_m(live, x[idx], y[idx], yaw[idx], echo_model.max_range_m,
+                                     min_log_odds) - explained_silence_margin_m  # fmt: skip
                 longer = np.isfinite(reach) & (reach >= silent_range + res)
-                cand, reach = cand[longer], reach[longer]
-                xc, yc, yawc = x[cand], y[cand], yaw[cand]
-                bad = looks_through_walls(
-                    live, xc, yc, yawc, reach - CORNER_MARGIN_M, edges, min_log_odds
-                )
-                if extensions is not None:
-                    bad |= grazes_extensions(
-                        live, extensions, xc, yc, yawc, reach, extension_incidence_rad, rays
-                    )
-                cand, reach = cand[~bad], reach[~bad]
-                range_m[cand] = np.nan  # fused below with its longer cone
+                idx, reach = idx[longer], reach[longer]
+                kept = ~tests.refute(x[idx], y[idx], yaw[idx], reach)
+                idx, reach = idx[kept], reach[kept]
+                range_m[idx] = np.nan  # fused below with its longer cone
                 weight = servo_window_weights(
-                    b.servo_rad[cand] + config.sonar_mount.sonar_yaw_offset_rad, echo_model
+                    b.servo_rad[idx] + config.sonar_mount.sonar_yaw_offset_rad, echo_model
                 )
-                explained.append(
-                    _ExplainedSilence(x[cand], y[cand], yaw[cand], reach, b.sigma_pose_m[cand],
-                                      weight)
-                )  # fmt: skip
+                explained.append(_ExplainedSilence(x[idx], y[idx], yaw[idx], reach,
+                                                   b.sigma_pose_m[idx], weight))  # fmt: skip
             fuse_sonar(
                 grid, b.poses, b.sigma_pose_m, b.servo_rad, range_m,
                 b.status, config, echo_model, no_echo_model, b.bump_offset_rad,
@@ -218,6 +202,33 @@ class ReportedMap:
         if explained and no_echo_model is not None:
             _fuse_explained_silences(grid, explained, no_echo_model)
         return grid, dropped
+
+
+@dataclass(frozen=True)
+class _WallTests:
+    """The rebuild's test of a reading's free cone against the walls of the live grid."""
+
+    live: OccupancyGrid
+    min_log_odds: float
+    half_beam_rad: float  # the sonar's full width: the echo is the nearest surface in it
+    extensions: WallExtensions | None
+    extension_incidence_rad: float
+
+    def refute(
+        self, x: FloatArray, y: FloatArray, yaw: FloatArray, free_to_m: FloatArray
+    ) -> npt.NDArray[np.bool_]:
+        """Cones (sensor at ``x, y`` along ``yaw``, free to ``free_to_m``) whose axis meets a
+        wall before that end, whose edges meet one ``CORNER_MARGIN_M`` before it, or one of
+        whose rays grazes a wall's continuation before it."""
+        live, lo = self.live, self.min_log_odds
+        edges = self.half_beam_rad * np.array([-1.0, 1.0])
+        out = looks_through_walls(live, x, y, yaw, free_to_m, [0.0], lo)
+        out |= looks_through_walls(live, x, y, yaw, free_to_m - CORNER_MARGIN_M, edges, lo)
+        if self.extensions is not None:
+            rays = np.array([edges[0], 0.0, edges[1]])
+            out |= grazes_extensions(live, self.extensions, x, y, yaw, free_to_m,
+                                     self.extension_incidence_rad, rays)  # fmt: skip
+        return out
 
 
 @dataclass(frozen=True)
