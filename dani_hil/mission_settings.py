@@ -128,7 +128,7 @@ class MissionSettings:
     # wall_extension_incidence_rad: a smooth wall met that shallow never echoes, so their free
     # cone is no evidence that the wall ends (dani_hil.mapping.occlusion.wall_extensions).
     # Measured on recorded runs (README, "Running a mission"). None: no continuation.
-    wall_extension_m: float | None = 1.1
+    wall_extension_m: float | None = 1.5
     wall_extension_incidence_rad: float = math.radians(40.0)
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
