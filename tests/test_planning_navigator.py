@@ -220,8 +220,8 @@ def test_a_robot_pressed_against_a_wall_is_led_round_it_not_through_it() -> None
     for col in range(1, 23):  # a diagonal wall, two cells thick, from the left wall up to
         grid[6 + col : 8 + col, col] = 0.95  # (2.25, 2.95); the way round is past its end
     goal = (1.0, 3.0)  # above it
-    # 0.33 m below the wall's line at 45 deg: inside the keep-out (0.32 m from the nearest
-    # wall cell's centre); the free cells in reach on the wall's far side are nearer the goal
+    # below the wall, 0.30 m from the nearest wall cell's centre: inside the keep-out (0.32 m);
+    # the free cells in reach on the wall's far side are nearer the goal
     start = (1.5 + 0.33 / math.sqrt(2), 2.15 - 0.33 / math.sqrt(2))
     nav = Navigator(PlannerParams(safety_margin_m=0.12))
     decisions, path = drive(nav, grid, start, goal)
