@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -302,7 +303,7 @@ def _bearing_steps(
     return j_lo, j_hi
 
 
-def _expand(start: IntArray, length: IntArray) -> IntArray:
+def _expand(start: NDArray[np.integer[Any]], length: IntArray) -> IntArray:
     """Concatenation of ``arange(start[i], start[i] + length[i])`` over i, without a loop."""
     total = int(length.sum())
     first = np.cumsum(length) - length
@@ -316,8 +317,8 @@ class _Slices:
     steps ``[j_lo, j_hi)``; expanded to slices ``start, stop`` of table entries."""
 
     reading: IntArray  # reading of each slice
-    start: IntArray
-    stop: IntArray
+    start: NDArray[np.int32]  # table entries, as the LUT holds them
+    stop: NDArray[np.int32]
 
 
 def _slices(

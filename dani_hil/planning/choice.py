@@ -24,7 +24,8 @@ def candidate_headings(yaw_rad: float, count: int, fov_rad: float) -> FloatArray
         offsets = np.arange(count) * (2 * math.pi / count)
     else:
         offsets = np.linspace(-fov_rad / 2, fov_rad / 2, count)
-    return np.mod(yaw_rad + offsets + math.pi, 2 * math.pi) - math.pi  # type: ignore[no-any-return]
+    out: FloatArray = np.mod(yaw_rad + offsets + math.pi, 2 * math.pi) - math.pi
+    return out
 
 
 @dataclass(frozen=True)

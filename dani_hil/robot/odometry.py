@@ -52,7 +52,8 @@ def tick_delta(new_ticks: int, old_ticks: int) -> int:
 def tick_deltas(ticks: ArrayLike) -> NDArray[np.int64]:
     """Signed changes between consecutive samples of a wrapping count series (length N-1)."""
     t = np.asarray(ticks, dtype=np.int64)
-    return ((np.diff(t) + _HALF_MODULUS) % TICK_MODULUS) - _HALF_MODULUS
+    out: NDArray[np.int64] = ((np.diff(t) + _HALF_MODULUS) % TICK_MODULUS) - _HALF_MODULUS
+    return out
 
 
 def unwrap_ticks(ticks: ArrayLike) -> NDArray[np.int64]:
