@@ -9,6 +9,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
@@ -133,7 +134,9 @@ class ReportedMap:
     of a straight piece of such wall at a shallow incidence before that end
     (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
     the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
-    incidence). With no reading left out it is the live grid, cell for cell. A NO_ECHO reading
+    incidence). A continuation ends where the robot drove, and reaches on to a wall across its
+    line (a room's corner) when there is one within ``wall_corner_reach_m``. With no reading
+    left out it is the live grid, cell for cell. A NO_ECHO reading
     whose axis meets a wall of the live grid is explained by that wall (met at a specular
     incidence): it may clear its cone nearly up to it, when that longer cone passes the same
     tests (``rebuild``'s ``explained_silence_margin_m``)."""
@@ -151,20 +154,27 @@ class ReportedMap:
         echo_model: SensorModelParams,
         no_echo_model: SensorModelParams | None,
         min_log_odds: float,
-        extension_m: float | None,
-        extension_incidence_rad: float,
-        explained_silence_margin_m: float | None = None,
+        settings: MissionSettings,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
-        ``extension_m``, also without the readings whose axis or beam edge crosses a wall's
-        continuation (``occlusion.wall_extensions``) at an incidence above
-        ``extension_incidence_rad``. With ``explained_silence_margin_m`` (and a
-        ``no_echo_model``), a NO_ECHO reading whose axis meets a wall of ``live`` clears its
-        cone up to that far before the wall, when the longer cone passes the same tests."""
+        ``settings.wall_extension_m``, also without the readings whose axis or beam edge
+        crosses a wall's continuation (``occlusion.wall_extensions``; ended where the robot
+        drove, and reaching ``settings.wall_corner_reach_m`` to another wall) at an incidence
+        above ``settings.wall_extension_incidence_rad``. With
+        ``settings.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
+        whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
+        when the longer cone passes the same tests."""
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = None
-        if extension_m is not None:
-            extensions = wall_extensions(live, min_log_odds, extension_m)
+        if settings.wall_extension_m is not None:
+            passed = None
+            if settings.wall_extension_ends_on_path:
+                passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
+            extensions = wall_extensions(
+                live, min_log_odds, settings.wall_extension_m, passed, settings.wall_corner_reach_m
+            )
+        explained_silence_margin_m = settings.explained_silence_margin_m
+        extension_incidence_rad = settings.wall_extension_incidence_rad
         tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
                            extensions, extension_incidence_rad)  # fmt: skip
         res = live.resolution_m
@@ -202,6 +212,21 @@ class ReportedMap:
         if explained and no_echo_model is not None:
             _fuse_explained_silences(grid, explained, no_echo_model)
         return grid, dropped
+
+    def passed_cells(self, grid: OccupancyGrid, radius_m: float) -> npt.NDArray[np.bool_]:
+        """Cells of ``grid`` within ``radius_m`` of a pose the robot took a reading at."""
+        passed = np.zeros(grid.log_odds.shape, np.bool_)
+        if not self.batches:
+            return passed
+        xy = np.concatenate([b.poses[:, :2] for b in self.batches])
+        rows, cols = grid.world_to_grid(xy[:, 0], xy[:, 1])
+        inside = grid.contains(rows, cols)
+        passed[rows[inside], cols[inside]] = True
+        r = round(radius_m / grid.resolution_m)
+        if r > 0:
+            dr, dc = np.mgrid[-r : r + 1, -r : r + 1]
+            passed = ndimage.binary_dilation(passed, dr * dr + dc * dc <= r * r)
+        return passed
 
 
 @dataclass(frozen=True)

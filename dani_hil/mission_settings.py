@@ -130,6 +130,14 @@ class MissionSettings:
     # Measured on recorded runs (README, "Running a mission"). None: no continuation.
     wall_extension_m: float | None = 1.5
     wall_extension_incidence_rad: float = math.radians(40.0)
+    # A continuation ends where the robot drove (half its radius round each reading's pose):
+    # no wall stands there.
+    wall_extension_ends_on_path: bool = True
+    # A continuation goes on past wall_extension_m, up to this far, when it then meets a wall
+    # across its line (or that wall's continuation): a room's corner (a wall beside one is often
+    # never echoed near it, while the cones that sweep it echo from the corner). Measured on
+    # recorded runs (README, "Running a mission"). None: no reach past wall_extension_m.
+    wall_corner_reach_m: float | None = 4.0
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a
@@ -206,6 +214,11 @@ class MissionSettings:
         if ext is not None and not (math.isfinite(ext) and ext > 0):
             raise LocalError(
                 f"MissionSettings.wall_extension_m must be positive or None, got {ext!r}"
+            )
+        reach = self.wall_corner_reach_m
+        if reach is not None and not (math.isfinite(reach) and reach > 0):
+            raise LocalError(
+                f"MissionSettings.wall_corner_reach_m must be positive or None, got {reach!r}"
             )
         quiet = self.explained_silence_margin_m
         if quiet is not None and not (math.isfinite(quiet) and quiet >= 0):

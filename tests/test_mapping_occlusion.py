@@ -87,8 +87,11 @@ def _rebuild(
     live: OccupancyGrid, log: ReportedMap, extension_m: float | None = None
 ) -> tuple[OccupancyGrid, int]:
     config = RobotConfig()
-    model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
-    return log.rebuild(live, config, model, None, 2.0, extension_m, math.radians(40.0))
+    settings = MissionSettings(
+        goal_xy_m=(1.0, 0.0), wall_extension_m=extension_m, explained_silence_margin_m=None
+    )
+    model = sensor_model_params(config, settings)
+    return log.rebuild(live, config, model, None, 2.0, settings)
 
 
 def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
@@ -144,6 +147,37 @@ def test_a_straight_wall_is_continued_along_its_own_line() -> None:
     assert not ((x > -1.5) & (x < 0.0)).any()  # the wall's own cells are not extensions
     along = np.mod(ext.direction_rad[ext.mask], math.pi)
     assert np.all(np.minimum(along, math.pi - along) < 1e-9)  # the line runs along x
+
+
+def test_a_continuation_ends_where_the_robot_drove() -> None:
+    live = cells(*WALL_ROW)
+    passed = np.zeros(live.log_odds.shape, np.bool_)
+    passed[live.world_to_grid(0.25, 0.55)] = True  # the robot crossed the line at x = 0.25
+    x, _ = _centres(live, wall_extensions(live, 2.0, 1.0, passed).mask)
+    past_end = x[x > 0.0]
+    assert past_end.size and past_end.max() < 0.25  # not on the path, nor beyond it
+    x_free, _ = _centres(live, wall_extensions(live, 2.0, 1.0).mask)
+    assert x_free.max() > 0.7  # no path: a metre from the last cells that have a direction
+
+
+def test_a_continuation_reaches_a_wall_across_its_line_as_a_corner() -> None:
+    live = cells(*WALL_ROW)
+    cross_y = np.linspace(0.85, 1.55, 8)  # a cross wall at x = 1.85 that ends 0.3 m short of
+    live.log_odds[live.world_to_grid(np.full(8, 1.85), cross_y)] = 3.0  # the line, y = 0.55
+    live.log_odds[live.world_to_grid(np.array([0.95, 1.05]), np.full(2, 0.55))] = 3.0  # a stub
+    ext = wall_extensions(live, 2.0, 0.5, corner_reach_m=2.5)
+    x, y = _centres(live, ext.mask)
+    on_line = y == 0.55
+    # past the stub, up to the cross wall's own continuation (x = 1.85, in it), no further
+    reached = set(np.round(x[on_line & (x > 0.5)], 2).tolist())
+    assert reached == set(np.round(np.arange(0.55, 1.9, 0.1), 2).tolist()) - {0.95, 1.05}
+    # a reach shorter than the gap: the line ends at its own 0.5 m
+    x_short, y_short = _centres(live, wall_extensions(live, 2.0, 0.5, corner_reach_m=1.5).mask)
+    assert x_short[(y_short == 0.55) & (x_short < 1.8)].max() <= 0.5
+    # with nothing across the line within reach, the continuation ends at its own 0.5 m too
+    alone = cells(*WALL_ROW)
+    x_alone, _ = _centres(alone, wall_extensions(alone, 2.0, 0.5, corner_reach_m=2.5).mask)
+    assert x_alone.max() <= 0.5
 
 
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
@@ -208,7 +242,8 @@ def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> 
     probe = OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
     sx, sy, syaw = fuse_sonar(probe, poses, sigma, servo, rng, status, config, model, quiet)
     log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
-    rebuilt, _ = log.rebuild(live, config, model, quiet, 2.0, 1.1, math.radians(40.0), margin_m)
+    s = replace(settings, wall_extension_m=1.1, explained_silence_margin_m=margin_m)
+    rebuilt, _ = log.rebuild(live, config, model, quiet, 2.0, s)
     return rebuilt
 
 
@@ -253,6 +288,10 @@ def test_the_extension_settings_are_validated() -> None:
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(LocalError, match="explained_silence_margin_m"):
             MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=bad)
+    assert MissionSettings(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=None)
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(LocalError, match="wall_corner_reach_m"):
+            MissionSettings(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=bad)
 
 
 def test_the_setting_is_a_positive_log_odds_or_none() -> None:

@@ -18,7 +18,9 @@ straight piece of known wall along its own line, and ``grazes_extensions`` picks
 with a ray (the axis, or an edge of the beam) that crosses such a continuation at an incidence
 too shallow to have echoed from it: their free cone is no evidence that the wall ends. A reading
 that crosses the continuation head-on would have echoed from a wall there, so it stays (that is
-how a wall's real end is mapped).
+how a wall's real end is mapped). A continuation ends where the robot drove (no wall stands
+there), and may reach on to a wall across its line: beside a concave corner the near wall is
+often never echoed for metres while the cones that sweep it echo from the corner's far wall.
 """
 
 from __future__ import annotations
@@ -116,18 +118,109 @@ class WallExtensions:
 
 
 def wall_extensions(
-    reference: OccupancyGrid, min_log_odds: float, length_m: float
+    reference: OccupancyGrid,
+    min_log_odds: float,
+    length_m: float,
+    passed: BoolArray | None = None,
+    corner_reach_m: float | None = None,
 ) -> WallExtensions:
     """Continue each straight piece of the walls of ``reference`` (cells at ``min_log_odds`` or
     more) by ``length_m`` along its line, both ways. A wall cell's direction is the main axis of
     the wall cells in the 5 x 5 cells around it (second moments); cells in a blob or at a
-    corner have none and are not continued. Wall cells themselves are not extension cells."""
+    corner have none and are not continued. Wall cells themselves are not extension cells.
+
+    ``passed`` (cells the robot's body went through: no wall there) ends a continuation where
+    it meets one. With ``corner_reach_m`` a continuation goes on past ``length_m``, up to that
+    far, when it then meets a wall across its line (a straight wall cell, or another wall's
+    continuation, more than 45 deg off it): the room's corner the two walls most often make.
+    One that meets none by then ends at ``length_m``; one that met a wall across its line
+    within ``length_m`` ends there too."""
     wall = reference.log_odds >= min_log_odds
     mask = np.zeros(wall.shape, np.bool_)
     direction = np.zeros(wall.shape)
     steps = round(length_m / reference.resolution_m)
     if steps <= 0 or not wall.any():
         return WallExtensions(mask, direction)
+    reach = steps
+    if corner_reach_m is not None:
+        reach = max(steps, round(corner_reach_m / reference.resolution_m))
+    r0, c0, theta = _straight_wall_cells(wall)
+    line = np.full(wall.shape, np.nan)  # direction of the straight wall cells
+    line[r0, c0] = theta
+    rays = _Rays(r0, c0, theta, wall.shape, passed)
+    for k in range(1, steps + 1):
+        ray, r, c = rays.step(k)
+        rays.met[ray[_across(line[r, c], rays.theta[ray])]] = True
+        free = ~wall[r, c]
+        mask[r[free], c[free]] = True
+        direction[r[free], c[free]] = rays.theta[ray[free]]
+    if reach == steps:
+        return WallExtensions(mask, direction)
+    line[mask] = direction[mask]  # a continuation across the line makes a corner too
+    rays.alive &= ~rays.met
+    rays.met[:] = False
+    beyond: list[tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]] = []
+    for k in range(steps + 1, reach + 1):
+        ray, r, c = rays.step(k)
+        corner = _across(line[r, c], rays.theta[ray])
+        rays.met[ray[corner]] = True
+        rays.alive[ray[corner]] = False
+        on = ~corner & ~wall[r, c]
+        beyond.append((ray[on], r[on], c[on]))
+    for ray, r, c in beyond:  # the cells up to a wall across the line are continuation too
+        kept = rays.met[ray]
+        mask[r[kept], c[kept]] = True
+        direction[r[kept], c[kept]] = rays.theta[ray[kept]]
+    return WallExtensions(mask, direction)
+
+
+#: A line more than this far off a continuation's own (rad, mod pi) is a wall across it.
+_ACROSS_RAD = math.radians(45.0)
+
+
+def _across(cell_direction_rad: FloatArray, ray_direction_rad: FloatArray) -> BoolArray:
+    """Cells whose line (nan: none) runs across the ray's line."""
+    diff = np.abs(np.mod(cell_direction_rad - ray_direction_rad + 0.5 * math.pi, math.pi))
+    with np.errstate(invalid="ignore"):
+        out: BoolArray = np.abs(diff - 0.5 * math.pi) > _ACROSS_RAD
+    return out
+
+
+class _Rays:
+    """The continuations of the straight wall cells, one way along their line then the other,
+    as rays stepped a cell at a time; a ray ends off the grid or on a ``passed`` cell."""
+
+    def __init__(
+        self,
+        r0: NDArray[np.intp],
+        c0: NDArray[np.intp],
+        theta: FloatArray,
+        shape: tuple[int, ...],
+        passed: BoolArray | None,
+    ) -> None:
+        # each straight cell twice: along its direction and against it
+        self.r0, self.c0 = np.concatenate([r0, r0]), np.concatenate([c0, c0])
+        self.theta = np.concatenate([theta, theta + math.pi])
+        self.shape = shape
+        self.passed = np.zeros(shape, np.bool_) if passed is None else passed
+        self.alive = np.ones(self.r0.shape, np.bool_)
+        self.met = np.zeros(self.r0.shape, np.bool_)
+
+    def step(self, k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+        """The live rays' cells ``k`` steps out: ``(ray, rows, cols)``."""
+        h, w = self.shape
+        r = np.rint(self.r0 + k * np.sin(self.theta)).astype(np.intp)
+        c = np.rint(self.c0 + k * np.cos(self.theta)).astype(np.intp)
+        self.alive &= (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        self.alive[self.alive] = ~self.passed[r[self.alive], c[self.alive]]
+        ray = np.flatnonzero(self.alive)
+        return ray, r[ray], c[ray]
+
+
+def _straight_wall_cells(
+    wall: BoolArray,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
+    """Rows, columns and line directions (rad, mod pi) of the wall cells on a straight piece."""
     size = 2 * _LINE_WINDOW_CELLS + 1
     rows, cols = np.indices(wall.shape, dtype=np.float64)
     w = wall.astype(np.float64)
@@ -149,17 +242,7 @@ def wall_extensions(
     straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
     r0, c0 = np.nonzero(straight)
     theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
-    h, w_cols = wall.shape
-    for k in range(1, steps + 1):
-        for sign in (-1.0, 1.0):
-            r = np.rint(r0 + sign * k * np.sin(theta)).astype(np.intp)
-            c = np.rint(c0 + sign * k * np.cos(theta)).astype(np.intp)
-            ok = (r >= 0) & (r < h) & (c >= 0) & (c < w_cols)
-            r, c, t = r[ok], c[ok], theta[ok]
-            free = ~wall[r, c]
-            mask[r[free], c[free]] = True
-            direction[r[free], c[free]] = t[free]
-    return WallExtensions(mask, direction)
+    return r0, c0, theta
 
 
 def grazes_extensions(
