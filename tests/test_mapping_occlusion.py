@@ -180,6 +180,13 @@ def test_a_continuation_reaches_a_wall_across_its_line_as_a_corner() -> None:
     assert x_alone.max() <= 0.5
 
 
+def test_a_stub_of_four_cells_is_continued_and_of_three_is_not() -> None:
+    four = wall_extensions(cells(0.0, 0.1, 0.0, 0.4), 2.0, 0.5)  # a column of 4 cells
+    _, y = _centres(cells(0.0, 0.1, 0.0, 0.4), four.mask)
+    assert y.max() > 0.6 and y.min() < -0.2  # up and down its own line
+    assert not wall_extensions(cells(0.0, 0.1, 0.0, 0.3), 2.0, 0.5).mask.any()
+
+
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
     assert not wall_extensions(cells(0.0, 0.5, 0.0, 0.5), 2.0, 1.0).mask.any()
     assert not wall_extensions(cells(*WALL_ROW, log_odds=1.5), 2.0, 1.0).mask.any()

@@ -104,8 +104,12 @@ def looks_through_walls(
 _LINE_WINDOW_CELLS = 2
 #: A wall cell is part of a straight piece when its window's wall cells spread at least this
 #: many times more along the line than across it (variance ratio), and there are at least
-#: as many of them as the window is wide.
+#: ``_MIN_PIECE_CELLS`` of them.
 _MIN_ELONGATION = 6.0
+#: Four, one fewer than the window is wide: a wall seen mostly at a shallow incidence keeps
+#: only a stub of four cells or so where it was met head-on, and that stub is all there is to
+#: continue (README, "Running a mission").
+_MIN_PIECE_CELLS = 2 * _LINE_WINDOW_CELLS
 
 
 @dataclass(frozen=True)
@@ -238,7 +242,7 @@ def _straight_wall_cells(
         half_trace = 0.5 * (vxx + vyy)  # nan where the window holds no wall cell
         spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
     along, across = half_trace + spread, np.maximum(half_trace - spread, 1e-9)
-    straight = wall & (np.rint(count * size * size) >= size)  # wall cells in the window
+    straight = wall & (np.rint(count * size * size) >= _MIN_PIECE_CELLS)  # in the window
     straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
     r0, c0 = np.nonzero(straight)
     theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
