@@ -137,8 +137,8 @@ def wall_extensions(
     it meets one. With ``corner_reach_m`` a continuation goes on past ``length_m``, up to that
     far, when it then meets a wall across its line (a straight wall cell, or another wall's
     continuation, more than 45 deg off it): the room's corner the two walls most often make.
-    One that meets none by then ends at ``length_m``; one that met a wall across its line
-    within ``length_m`` ends there too."""
+    One that meets none by then ends at ``length_m``, and so does one that met a wall across
+    its line within ``length_m`` (it went through that corner already)."""
     wall = reference.log_odds >= min_log_odds
     mask = np.zeros(wall.shape, np.bool_)
     direction = np.zeros(wall.shape)
