@@ -187,6 +187,22 @@ def test_a_stub_of_four_cells_is_continued_and_of_three_is_not() -> None:
     assert not wall_extensions(cells(0.0, 0.1, 0.0, 0.3), 2.0, 0.5).mask.any()
 
 
+def test_the_rebuild_keeps_a_grazing_reading_past_where_the_robot_crossed_the_line() -> None:
+    live = cells(*WALL_ROW)
+    log, probe = ReportedMap(), OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
+    # from (-0.2, 0) at 45 deg the axis crosses the wall's line (y = 0.55) at x = 0.35, at 45
+    # deg of incidence (its edges pass the wall's end); later the robot stands on that line at
+    # x = 0.05, looking up it
+    _fuse(probe, log, [1.5], yaw=math.pi / 4, at=(-0.2, 0.0))
+    _fuse(probe, log, [0.3], yaw=math.pi / 2, at=(0.05, 0.55))
+    config = RobotConfig()
+    settings = MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+    model = sensor_model_params(config, settings)
+    no_path = replace(settings, wall_extension_ends_on_path=False)
+    assert log.rebuild(live, config, model, None, 2.0, no_path)[1] == 1  # it grazes
+    assert log.rebuild(live, config, model, None, 2.0, settings)[1] == 0  # no wall past x = 0
+
+
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
     assert not wall_extensions(cells(0.0, 0.5, 0.0, 0.5), 2.0, 1.0).mask.any()
     assert not wall_extensions(cells(*WALL_ROW, log_odds=1.5), 2.0, 1.0).mask.any()
