@@ -139,7 +139,7 @@ class ReportedMap:
     left out it is the live grid, cell for cell. A NO_ECHO reading
     whose axis meets a wall of the live grid is explained by that wall (met at a specular
     incidence): it may clear its cone nearly up to it, when that longer cone passes the same
-    tests (``rebuild``'s ``explained_silence_margin_m``)."""
+    tests (``MissionSettings.explained_silence_margin_m``)."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -173,14 +173,13 @@ class ReportedMap:
             extensions = wall_extensions(
                 live, min_log_odds, settings.wall_extension_m, passed, settings.wall_corner_reach_m
             )
-        explained_silence_margin_m = settings.explained_silence_margin_m
-        extension_incidence_rad = settings.wall_extension_incidence_rad
         tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
-                           extensions, extension_incidence_rad)  # fmt: skip
+                           extensions, settings.wall_extension_incidence_rad)  # fmt: skip
         res = live.resolution_m
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
         dropped = 0
         explained: list[_ExplainedSilence] = []
+        margin_m = settings.explained_silence_margin_m
         for b in self.batches:
             silent = b.status == SonarStatus.NO_ECHO
             far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
@@ -190,11 +189,11 @@ class ReportedMap:
             through = tests.refute(x, y, yaw, free_to)
             dropped += int(through.sum())
             range_m = np.where(through, np.nan, b.range_m)
-            if no_echo_model is not None and explained_silence_margin_m is not None:
+            if no_echo_model is not None and margin_m is not None:
                 # the wall a silent axis meets, and the longer cone tested as any other
                 idx = np.nonzero(silent & ~through)[0]
                 reach = first_wall_m(live, x[idx], y[idx], yaw[idx], echo_model.max_range_m,
-                                     min_log_odds) - explained_silence_margin_m  # fmt: skip
+                                     min_log_odds) - margin_m  # fmt: skip
                 longer = np.isfinite(reach) & (reach >= silent_range + res)
                 idx, reach = idx[longer], reach[longer]
                 kept = ~tests.refute(x[idx], y[idx], yaw[idx], reach)
