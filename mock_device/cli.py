@@ -51,6 +51,12 @@ def serve_parser() -> _Parser:
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--rtf", type=float, default=1.0, help="real-time factor (default 1)")
     p.add_argument("--link", type=Path, help="also keep a symlink to the pty at this path")
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop when the process that started this one is gone (a host that starts the "
+        "mock for a mock: URL passes it)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     f = p.add_argument_group("faults (all off by default, seeded)")
     f.add_argument("--ber", type=float, default=0.0, help="bit-error rate, both directions")
@@ -335,6 +341,10 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    if args.exit_with_parent:
+        from mock_device.lifetime import exit_with_parent
+
+        exit_with_parent()
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 

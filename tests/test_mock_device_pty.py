@@ -7,6 +7,8 @@ import math
 import os
 import signal
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -289,6 +291,49 @@ def test_sigterm_exits_cleanly_and_removes_the_link(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
         proc.communicate(timeout=5)
+
+
+_HOST_THAT_DIES = """
+import subprocess, sys, time
+mock = subprocess.Popen(
+    [sys.executable, "-m", "mock_device", "paper-1", "--rtf", "5", "--exit-with-parent",
+     "--link", sys.argv[1]], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+mock.stdout.readline()  # PORT <path>: serving
+print(mock.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def _gone(pid: int) -> bool:
+    """The process has exited (gone, or a zombie nobody reaped yet)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def test_a_mock_whose_host_is_killed_outright_stops_and_removes_its_link(tmp_path: Path) -> None:
+    link_path = tmp_path / "dani"
+    host = subprocess.Popen(
+        [sys.executable, "-c", _HOST_THAT_DIES, str(link_path)],
+        stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    assert host.stdout is not None
+    mock_pid = int(host.stdout.readline())
+    try:
+        assert link_path.is_symlink() and not _gone(mock_pid)
+        host.kill()  # SIGKILL: the host cannot stop its mock
+        host.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while not _gone(mock_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _gone(mock_pid)
+        assert not link_path.exists() and not link_path.is_symlink()  # the clean exit's cleanup
+    finally:
+        if not _gone(mock_pid):
+            os.kill(mock_pid, signal.SIGKILL)
+        host.stdout.close()
 
 
 @pytest.mark.parametrize(

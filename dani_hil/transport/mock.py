@@ -65,6 +65,7 @@ class MockEndpoint:
     ):
         self.url = url
         self.argv = mock_command(url, "LINK", launcher)  # validates before anything starts
+        self.argv[-2:-2] = ["--exit-with-parent"]  # a host killed outright leaves no mock behind
         self._dir = tempfile.mkdtemp(prefix="dani-hil-mock-")
         self.link_path = os.path.join(self._dir, "link")
         self.argv[-1] = self.link_path
