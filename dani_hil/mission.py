@@ -992,9 +992,7 @@ class Mission:
         model, config = self._model, self.config
         if s.occluded_wall_log_odds is not None and model is not None and config is not None:
             try:
-                grid, dropped = self._fused.rebuild(
-                    grid, config, model, self._no_echo_model, s.occluded_wall_log_odds, s
-                )
+                grid, dropped = self._fused.rebuild(grid, config, model, self._no_echo_model, s)
                 log.info("reported map: %d readings that looked through walls left out", dropped)
             except Exception:  # the run's map must still be written: report the live grid
                 log.exception("reported map: rebuild failed, the live grid is reported")

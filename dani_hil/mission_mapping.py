@@ -153,10 +153,11 @@ class ReportedMap:
         config: RobotConfig,
         echo_model: SensorModelParams,
         no_echo_model: SensorModelParams | None,
-        min_log_odds: float,
         settings: MissionSettings,
     ) -> tuple[OccupancyGrid, int]:
-        """The grid rebuilt on ``live``'s lattice and the number of readings left out. With
+        """The grid rebuilt on ``live``'s lattice and the number of readings left out: without
+        the readings that look through a cell of ``live`` at ``settings.occluded_wall_log_odds``
+        or more (None: ``live`` itself, nothing left out). With
         ``settings.wall_extension_m``, also without the readings whose axis or beam edge
         crosses a wall's continuation (``occlusion.wall_extensions``; ended where the robot
         drove, and reaching ``settings.wall_corner_reach_m`` to another wall) at an incidence
@@ -164,6 +165,9 @@ class ReportedMap:
         ``settings.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
         whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
         when the longer cone passes the same tests."""
+        min_log_odds = settings.occluded_wall_log_odds
+        if min_log_odds is None:
+            return live, 0
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = None
         if settings.wall_extension_m is not None:

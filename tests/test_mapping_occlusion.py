@@ -91,7 +91,7 @@ def _rebuild(
         goal_xy_m=(1.0, 0.0), wall_extension_m=extension_m, explained_silence_margin_m=None
     )
     model = sensor_model_params(config, settings)
-    return log.rebuild(live, config, model, None, 2.0, settings)
+    return log.rebuild(live, config, model, None, settings)
 
 
 def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
@@ -199,8 +199,8 @@ def test_the_rebuild_keeps_a_grazing_reading_past_where_the_robot_crossed_the_li
     settings = MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
     model = sensor_model_params(config, settings)
     no_path = replace(settings, wall_extension_ends_on_path=False)
-    assert log.rebuild(live, config, model, None, 2.0, no_path)[1] == 1  # it grazes
-    assert log.rebuild(live, config, model, None, 2.0, settings)[1] == 0  # no wall past x = 0
+    assert log.rebuild(live, config, model, None, no_path)[1] == 1  # it grazes
+    assert log.rebuild(live, config, model, None, settings)[1] == 0  # no wall past x = 0
 
 
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
@@ -266,7 +266,7 @@ def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> 
     sx, sy, syaw = fuse_sonar(probe, poses, sigma, servo, rng, status, config, model, quiet)
     log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
     s = replace(settings, wall_extension_m=1.1, explained_silence_margin_m=margin_m)
-    rebuilt, _ = log.rebuild(live, config, model, quiet, 2.0, s)
+    rebuilt, _ = log.rebuild(live, config, model, quiet, s)
     return rebuilt
 
 
