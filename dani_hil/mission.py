@@ -228,6 +228,13 @@ class Mission:
             if self._stop_request is None:
                 self._stop_request = (reason, detail or "stop requested")
 
+    def interrupt(self, detail: str = "interrupted (Ctrl-C)") -> None:
+        """``request_stop(INTERRUPTED)`` for a signal handler: it takes no lock, because the
+        handler runs on the mission's own thread, which may be holding it. The loop sees it at
+        its next wait for telemetry (0.2 s at most)."""
+        if self._stop_request is None:
+            self._stop_request = (ExitReason.INTERRUPTED, detail)
+
     def set_goal(self, x_m: float, y_m: float) -> None:
         with self._lock:
             self._goal = (float(x_m), float(y_m))

@@ -213,7 +213,10 @@ def test_ctrl_c_stops_the_motors() -> None:
         assert_stays_still(robot)
 
 
-def test_sigint_on_the_cli_writes_the_summary_and_exits_130(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_on_the_cli_writes_the_summary_and_exits_130(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "dani_hil.cli.main", "run", "--port", f"mock:paper-1?rtf={RTF}",
          "--headless", "--out", str(tmp_path), "-v"],
@@ -226,8 +229,15 @@ def test_sigint_on_the_cli_writes_the_summary_and_exits_130(tmp_path: Path) -> N
             if "static sweep" in line or time.monotonic() > deadline:
                 break
         time.sleep(0.3)  # driving now
-        os.kill(proc.pid, signal.SIGINT)
-        out, _err = proc.communicate(timeout=60)
+        os.kill(proc.pid, sig)
+        try:
+            out, _err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGUSR1)  # the CLI's faulthandler: every thread's stack
+            time.sleep(1.0)
+            proc.kill()
+            _out, err = proc.communicate()
+            pytest.fail(f"no exit 60 s after {sig.name}; its threads:\n{err[-8000:]}")
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -6,7 +6,9 @@ it only when chosen keeps ``dani-hil --help`` fast (filterpy alone takes over a 
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -40,6 +42,9 @@ def build_parser() -> OneLineParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if argv is None and hasattr(signal, "SIGUSR1"):
+        # `kill -USR1 PID` prints every thread's stack to stderr: what a hung run waits for
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     args = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     if not args or args[0].startswith("-"):

@@ -88,8 +88,38 @@ def _settings(args: argparse.Namespace, url: str) -> tuple[MissionSettings, str 
     return settings, scene
 
 
+class _StopOnSignals:
+    """SIGINT and SIGTERM during a headless mission. Once connected, the first signal asks the
+    mission loop to stop (motors stopped, files written, exit 130); a second one raises
+    KeyboardInterrupt for a mission stuck while stopping. Not KeyboardInterrupt at once: Python
+    raises it between any two bytecodes of the main thread, which can leave a lock taken (a
+    queue's, the logging handler's) and hang the shutdown; CI saw a run hang after Ctrl-C."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.received = False
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> _StopOnSignals:
+        if sys.platform != "win32":
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)  # type: ignore[arg-type]
+
+    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
+        if self.received or self.mission.robot is None:  # again, or still connecting
+            self.received = True
+            raise KeyboardInterrupt
+        self.received = True
+        self.mission.interrupt()
+
+
 def _interrupt_on_sigterm() -> None:
-    """SIGTERM ends the mission like Ctrl-C (motors stopped, files written)."""
+    """SIGTERM ends a TUI mission like Ctrl-C (motors stopped, files written)."""
 
     def handler(_signum: int, _frame: FrameType | None) -> None:
         raise KeyboardInterrupt
@@ -141,15 +171,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         return fail(PROG, str(exc), 2)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
-    _interrupt_on_sigterm()
     interrupted = False
     try:
         if use_tui:
             from dani_hil.cli.run_tui import run_in_tui
 
+            _interrupt_on_sigterm()
             result = run_in_tui(mission)
         else:
-            result = mission.run()
+            with _StopOnSignals(mission) as signals:
+                result = mission.run()
+            interrupted = signals.received
     except KeyboardInterrupt:
         interrupted = True
         if mission.result is None:  # interrupted before the mission could report
