@@ -128,6 +128,12 @@ class Collector:
         return [e for e in self.events if isinstance(e, kind)]
 
 
+@pytest.fixture(scope="module")
+def rtf() -> float:
+    """The rtf the robot fixture's mock runs at (a module with another fixture overrides it)."""
+    return 5.0
+
+
 @pytest.fixture
 def events(robot: Robot) -> Iterator[Collector]:
     collector = Collector()
@@ -136,11 +142,11 @@ def events(robot: Robot) -> Iterator[Collector]:
     unsubscribe()
 
 
-def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
+def test_handshake_gives_device_info_and_geometry(robot: Robot, rtf: float) -> None:
     info = robot.info
     assert info is not None
     assert info.device_name.startswith("DaNI")
-    assert info.rtf == pytest.approx(5.0)
+    assert info.rtf == pytest.approx(rtf)
     assert info.wheel_radius_left_m == pytest.approx(0.116)
     assert info.half_wheelbase_m == pytest.approx(0.1778)
     assert robot.geometry.wheel_radius_right_m == pytest.approx(0.116)
@@ -151,7 +157,9 @@ def test_handshake_gives_device_info_and_geometry(robot: Robot) -> None:
     assert robot.connection is ConnectionState.LINKED
 
 
-def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collector) -> None:
+def test_telemetry_carries_host_time_of_the_reading(
+    robot: Robot, events: Collector, rtf: float
+) -> None:
     wait_for(lambda: events.of(SonarReading) and events.of(StatusReport), 5, "sonar and status")
     wait_for(lambda: len(events.of(EncoderReading)) >= 3, 5, "three encoder readings")
     best_rtt_s = robot.health().link.sync_rtt_best_s
@@ -170,7 +178,7 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
     # checked against the clock rate the sync fitted, and that rate against the nominal one.
     spacing = statistics.median(b - a for a, b in itertools.pairwise(times))
     rate = robot.health().link.clock_rate
-    assert rate is not None and rate == pytest.approx(5.0, rel=0.2)
+    assert rate is not None and rate == pytest.approx(rtf, rel=0.2)
     assert spacing == pytest.approx(0.020 / rate, rel=0.02)
     state = robot.state
     assert state.encoders is not None and state.sonar is not None and state.status is not None
@@ -178,34 +186,55 @@ def test_telemetry_carries_host_time_of_the_reading(robot: Robot, events: Collec
     assert math.radians(-91) <= state.sonar.angle_rad <= math.radians(91)
 
 
+def _encoders_after(robot: Robot, reading: EncoderReading, device_s: float) -> EncoderReading:
+    """The first encoder reading ``device_s`` of DEVICE time after ``reading``: a wait that
+    follows the robot's clock, so a host stalled by a loaded machine cannot make it short."""
+    wanted_us = reading.device_time_us + round(device_s * 1e6)
+
+    def newer() -> EncoderReading | None:
+        e = robot.state.encoders
+        return e if e is not None and e.device_time_us >= wanted_us else None
+
+    found: EncoderReading = wait_for(newer, 10.0, f"encoders {device_s:g} device-s later")
+    return found
+
+
 def test_arm_drive_stop_and_encoders_move(robot: Robot, events: Collector) -> None:
-    # 250 ms of device time is 50 ms real at rtf 5: too tight for a loaded 2-core machine
-    # behind socat. One device second (200 ms real) still tests that heartbeats feed it.
-    robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 1000)
+    # A 2.5 s failsafe (0.5 s real at rtf 5): the heartbeat thread of a host stalled by a
+    # loaded 2-core machine still makes it; the test waits two of them to see it feed it.
+    robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 2500)
     robot.arm()
     start = wait_for(lambda: robot.state.encoders, what="encoders")
     try:
         with robot.controlling():
             robot.drive(0.2, 0.0)
             # 0.2 m/s: ~400 ticks per device second (1440 ticks per 0.73 m of wheel).
-            wait_for(
+            turning = wait_for(
                 lambda: (
                     (e := robot.state.encoders)
                     and e.left_ticks - start.left_ticks > 100
                     and e.right_ticks - start.right_ticks > 100
+                    and e
                 ),
                 3.0,
                 "both wheels to turn",
             )
-            time.sleep(0.4)  # two failsafe periods with no command but the heartbeat
-            status = wait_for(lambda: robot.state.status, what="status")
+            # two failsafe periods with no command but the heartbeat
+            later = _encoders_after(robot, turning, 5.0)
+
+            def status_as_new() -> StatusReport | None:
+                s = robot.state.status
+                return s if s is not None and s.device_time_us >= later.device_time_us else None
+
+            status = wait_for(status_as_new, what="a status as new")
             assert not status.flags & StatusFlag.FAILSAFE  # the heartbeat kept it alive
             assert status.flags & StatusFlag.MOVING
-        time.sleep(0.1)
-        stopped = robot.state.encoders
-        time.sleep(0.1)
-        assert robot.state.encoders is not None and stopped is not None
-        assert abs(robot.state.encoders.left_ticks - stopped.left_ticks) <= 2
+            assert later.left_ticks - turning.left_ticks > 1000  # still driving
+        assert robot.state.encoders is not None  # STOP was acknowledged by now
+        stopped = _encoders_after(robot, robot.state.encoders, 0.3)  # braked within 0.3 s
+        still = _encoders_after(robot, stopped, 0.5)
+        assert abs(still.left_ticks - stopped.left_ticks) <= 2
+        assert abs(still.right_ticks - stopped.right_ticks) <= 2
     finally:
         robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 250)
 
@@ -282,7 +311,7 @@ def test_health_counts_traffic_and_device_counters(robot: Robot, events: Collect
     health = robot.health()
     link = health.link
     assert link.rx_frames > 100 and link.tx_frames > 0
-    assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf 5
+    assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf (3 or 5)
     assert link.bad_frames == {} and link.frames_lost == 0
     # Plausible, not fast: scripts/bench_link.py measures speed; this machine is shared.
     assert link.command_rtt_median_s is not None and 0 < link.command_rtt_median_s < 0.5

@@ -34,7 +34,9 @@ from dani_hil.transport import open_endpoint
 from dani_hil.transport.mock import MockEndpoint
 from dani_hil.transport.modbus import ModbusTransport, parse_modbus_url
 
-MOCK = "mock:paper-1?seed=1&rtf=5"
+# rtf 3, not 5: the telemetry rings hold 1.28 s of device time, 0.43 s of a host stalled by a
+# loaded machine at rtf 3 (0.26 s at rtf 5 lost records in CI: frames_lost 173).
+MOCK = "mock:paper-1?seed=1&rtf=3"
 CALIBRATED = Path(__file__).parent / "scenes" / "mock-true-geometry.toml"
 Collector = contract.Collector
 wait_for = contract.wait_for
@@ -59,6 +61,11 @@ def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
             yield r
     finally:
         mock.close()
+
+
+@pytest.fixture(scope="module")
+def rtf() -> float:
+    return 3.0  # MOCK's
 
 
 @pytest.fixture
@@ -156,7 +163,9 @@ def test_no_answer_from_another_unit_is_a_timeout() -> None:
 
 
 def test_port_vanishes_and_the_driver_reconnects() -> None:
-    mock, url = modbus_mock("rtu", "&disconnect_after=0.6&reconnect_delay=0.3")
+    # The pty closes every 2 s real: a reconnect (backoff, handshake over registers) must fit
+    # in one window; 0.6 s was too short on a loaded machine (every try cut before its HELLO).
+    mock, url = modbus_mock("rtu", "&disconnect_after=2.0&reconnect_delay=0.3")
     try:
         with open_robot(url) as r:
             seen: list[Connected] = []
