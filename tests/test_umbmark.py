@@ -39,7 +39,9 @@ class KinematicRobot:
     rng: np.random.Generator
     slip: float = 0.002
     lag_s: float = 0.0  # first-order motor response time constant
+    delay_samples: int = 0  # a command takes effect this many samples after it was sent
     pose: Pose2D = ORIGIN
+    pending: list[tuple[float, float]] = field(default_factory=list)
     wheel_rad: list[float] = field(default_factory=lambda: [0.0, 0.0])
     speed_rad_s: list[float] = field(default_factory=lambda: [0.0, 0.0])
 
@@ -48,6 +50,11 @@ class KinematicRobot:
         return math.floor(self.wheel_rad[0] * per_rad), math.floor(self.wheel_rad[1] * per_rad)
 
     def step(self, left_rad_s: float, right_rad_s: float) -> None:
+        self.pending.append((left_rad_s, right_rad_s))
+        if len(self.pending) <= self.delay_samples:
+            left_rad_s = right_rad_s = 0.0
+        else:
+            left_rad_s, right_rad_s = self.pending.pop(0)
         keep = math.exp(-DT_S / self.lag_s) if self.lag_s > 0 else 0.0
         for i, command in enumerate((left_rad_s, right_rad_s)):
             self.speed_rad_s[i] = keep * self.speed_rad_s[i] + (1.0 - keep) * command
@@ -108,6 +115,18 @@ def umbmark_runs(
         np.array([r.return_error_m for r in ccw]),
         turns,
     )
+
+
+@pytest.mark.parametrize("delay_samples", [10, 25])
+def test_squares_converge_when_every_command_arrives_late(delay_samples: int) -> None:
+    # 0.2 / 0.5 s of delay on top of the motor's lag: what a host falling behind an rtf-20 mock
+    # looks like. Without the overshoot slow-down the first straight overshot, drove back at
+    # cruise speed and overshot again until the sample budget ran out.
+    robot = KinematicRobot(
+        NOMINAL.geometry, np.random.default_rng(3), lag_s=0.08, delay_samples=delay_samples
+    )
+    run = drive_square(robot, NOMINAL, 1.0, "ccw")
+    assert np.all(np.abs(run.turn_errors_rad) < math.radians(1.0))
 
 
 @pytest.mark.parametrize("lag_s", [0.0, 0.08])

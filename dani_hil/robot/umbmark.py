@@ -284,6 +284,12 @@ class DriveParams:
     tolerance_ticks: int = 3
     sync_gain: float = 4.0
     settle_samples: int = 5
+    #: Each overshoot of a move's target scales its top and bottom speeds by this (down to
+    #: ``crawl_wheel_speed_rad_s``): a host or link whose commands arrive late (a loaded host
+    #: at a high real-time factor, a slow Modbus poll) would otherwise overshoot, drive back
+    #: at full speed and overshoot again forever.
+    overshoot_speed_factor: float = 0.5
+    crawl_wheel_speed_rad_s: float = 0.05
 
 
 DEFAULT_DRIVE = DriveParams()
@@ -307,7 +313,8 @@ class MoveExecutor:
     wheels follow one speed profile scaled by their share of the move, and the wheel that is ahead
     in progress is slowed (``sync_gain``), so straights stay straight and turns stay on the spot.
     A move ends when both wheels are within ``tolerance_ticks`` of their target and the counts
-    have not changed for ``settle_samples`` samples.
+    have not changed for ``settle_samples`` samples. Every overshoot (the leading wheel's
+    remaining count changes sign) slows the rest of the move, so it converges whatever the delay.
     """
 
     def __init__(
@@ -328,6 +335,8 @@ class MoveExecutor:
         self._origin: tuple[int, int] | None = None
         self._last: tuple[int, int] | None = None
         self._still = 0
+        self._speed_scale = 1.0  # of this move's speeds, after its overshoots
+        self._side = 0  # which side of the target the leading wheel is on: 1 short, -1 past
 
     @property
     def move_index(self) -> int:
@@ -350,22 +359,38 @@ class MoveExecutor:
         rem_l = move.left_ticks - (left_ticks - self._origin[0])
         rem_r = move.right_ticks - (right_ticks - self._origin[1])
         tol = self.params.tolerance_ticks
+        self._note_overshoot(move, rem_l, rem_r)
         if abs(rem_l) <= tol and abs(rem_r) <= tol:
             if self._still >= self.params.settle_samples:
                 finished = self._index
                 self._index += 1
                 self._origin = now
                 self._still = 0
+                self._speed_scale, self._side = 1.0, 0
                 return DriveStep(0.0, 0.0, finished, self.done)
             return DriveStep(0.0, 0.0, None, False)
         left, right = self._speeds(move, rem_l, rem_r)
         return DriveStep(left, right, None, False)
 
+    def _note_overshoot(self, move: WheelMove, rem_l: int, rem_r: int) -> None:
+        p = self.params
+        lead_left = abs(move.left_ticks) >= abs(move.right_ticks)
+        remaining, target = (rem_l, move.left_ticks) if lead_left else (rem_r, move.right_ticks)
+        if abs(remaining) <= p.tolerance_ticks or target == 0:
+            return
+        side = 1 if (remaining > 0) == (target > 0) else -1
+        if self._side and side != self._side:
+            floor = p.crawl_wheel_speed_rad_s / self._cruise
+            self._speed_scale = max(floor, self._speed_scale * p.overshoot_speed_factor)
+        self._side = side
+
     def _speeds(self, move: WheelMove, rem_l: int, rem_r: int) -> tuple[float, float]:
         p = self.params
         span = max(abs(move.left_ticks), abs(move.right_ticks), 1)
         rem = max(abs(rem_l), abs(rem_r))
-        base = max(self._min, self._cruise * min(1.0, rem / p.slow_down_ticks))
+        top = self._cruise * self._speed_scale
+        bottom = min(self._min, top)
+        base = max(bottom, top * min(1.0, rem / p.slow_down_ticks))
         frac_l = 1.0 - rem_l / move.left_ticks if move.left_ticks else 1.0
         frac_r = 1.0 - rem_r / move.right_ticks if move.right_ticks else 1.0
         lead = frac_l - frac_r  # > 0: the left wheel is ahead
@@ -379,6 +404,6 @@ class MoveExecutor:
                 continue
             share = max(abs(target) / span, 0.05)
             factor = min(1.5, max(0.2, 1.0 + p.sync_gain * trim))
-            speed = max(self._min, base * share * factor)
-            out.append(math.copysign(min(speed, self._cruise), remaining))
+            speed = max(bottom, base * share * factor)
+            out.append(math.copysign(min(speed, top), remaining))
         return out[0], out[1]
