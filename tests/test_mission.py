@@ -147,9 +147,16 @@ def paper1_settings(**changes: object) -> MissionSettings:
     return MissionSettings(goal_xy_m=PAPER_1_GOAL, start_pose=PAPER_1_START, **changes)  # type: ignore[arg-type]
 
 
+# Tests of how a mission ends need it driving at the end, not driving well: no braking for a
+# host behind the robot (at rtf 10 a host with its CPU stolen braked every step of a 9 s run).
+ENDING = {"max_step_lag_s": None}
+
+
 def test_max_time_stops_the_motors() -> None:
     with open_robot(f"mock:paper-1?rtf={RTF}") as robot:
-        mission = Mission(robot.endpoint.description, paper1_settings(max_time_s=9.0), robot=robot)
+        mission = Mission(
+            robot.endpoint.description, paper1_settings(max_time_s=9.0, **ENDING), robot=robot
+        )
         result = mission.run()
         assert result.exit_reason == ExitReason.MAX_TIME
         assert result.motors_stopped and not result.reached_goal
@@ -192,7 +199,8 @@ def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
 
 def test_ctrl_c_stops_the_motors() -> None:
     with open_robot(f"mock:paper-1?rtf={RTF}") as robot:
-        mission = Mission(robot.endpoint.description, paper1_settings(max_time_s=60.0), robot=robot)
+        settings = paper1_settings(max_time_s=60.0, **ENDING)
+        mission = Mission(robot.endpoint.description, settings, robot=robot)
 
         def interrupt_when_driving() -> None:
             deadline = time.monotonic() + 60
