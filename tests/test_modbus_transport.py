@@ -163,9 +163,11 @@ def test_no_answer_from_another_unit_is_a_timeout() -> None:
 
 
 def test_port_vanishes_and_the_driver_reconnects() -> None:
-    # The pty closes every 2 s real: a reconnect (backoff, handshake over registers) must fit
-    # in one window; 0.6 s was too short on a loaded machine (every try cut before its HELLO).
-    mock, url = modbus_mock("rtu", "&disconnect_after=2.0&reconnect_delay=0.3")
+    # The pty closes every 2 s real and stays away 1 s. A port back within the poll's timeout
+    # (0.5 s) is reopened by the transport in place: one failed poll, no reconnect event (with
+    # 0.3 s away, one run of six here saw no reconnect event in 9 s: the test timed out).
+    # 2 s connected: a reconnect (backoff, handshake over registers) fits in one window.
+    mock, url = modbus_mock("rtu", "&disconnect_after=2.0&reconnect_delay=1.0")
     try:
         with open_robot(url) as r:
             seen: list[Connected] = []
