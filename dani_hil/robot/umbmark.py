@@ -380,7 +380,7 @@ class MoveExecutor:
             return
         side = 1 if (remaining > 0) == (target > 0) else -1
         if self._side and side != self._side:
-            floor = p.crawl_wheel_speed_rad_s / self._cruise
+            floor = min(1.0, p.crawl_wheel_speed_rad_s / self._cruise)
             self._speed_scale = max(floor, self._speed_scale * p.overshoot_speed_factor)
         self._side = side
 
