@@ -223,17 +223,12 @@ class Mission:
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
-        """Ask the loop to stop the motors and end (from any thread)."""
-        with self._lock:
-            if self._stop_request is None:
-                self._stop_request = (reason, detail or "stop requested")
-
-    def interrupt(self, detail: str = "interrupted (Ctrl-C)") -> None:
-        """``request_stop(INTERRUPTED)`` for a signal handler: it takes no lock, because the
-        handler runs on the mission's own thread, which may be holding it. The loop sees it at
-        its next wait for telemetry (0.2 s at most)."""
+        """Ask the loop to stop the motors and end (from any thread, or a signal handler: it
+        takes no lock, since a handler runs on the mission's own thread, which may hold it; two
+        requests at once only race for which one is reported). The loop sees it at its next
+        wait for telemetry (0.2 s at most)."""
         if self._stop_request is None:
-            self._stop_request = (ExitReason.INTERRUPTED, detail)
+            self._stop_request = (reason, detail or "stop requested")
 
     def set_goal(self, x_m: float, y_m: float) -> None:
         with self._lock:

@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from dani_hil.cli.common import OneLineParser, fail
 from dani_hil.errors import ConfigError
@@ -98,7 +99,7 @@ class _StopOnSignals:
     def __init__(self, mission: Mission) -> None:
         self.mission = mission
         self.received = False
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Any] = {}  # what signal.signal returned: restored on exit
 
     def __enter__(self) -> _StopOnSignals:
         if sys.platform != "win32":
@@ -108,14 +109,14 @@ class _StopOnSignals:
 
     def __exit__(self, *exc: object) -> None:
         for sig, previous in self._previous.items():
-            signal.signal(sig, previous)  # type: ignore[arg-type]
+            signal.signal(sig, previous)
 
     def _handle(self, _signum: int, _frame: FrameType | None) -> None:
         if self.received or self.mission.robot is None:  # again, or still connecting
             self.received = True
             raise KeyboardInterrupt
         self.received = True
-        self.mission.interrupt()
+        self.mission.request_stop(ExitReason.INTERRUPTED, "interrupted (Ctrl-C)")
 
 
 def _interrupt_on_sigterm() -> None:
