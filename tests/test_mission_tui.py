@@ -1,13 +1,20 @@
-"""The mission inside the TUI: the real app (textual's run_test) over a Mission on the mock."""
+"""The mission inside the TUI: the real app (textual's run_test) over a Mission on the mock, and
+`dani-hil run` in a real terminal (a pty), ended by q or by SIGTERM."""
 
 from __future__ import annotations
 
 import asyncio
+import json
+import signal
+from pathlib import Path
+
+import pytest
 
 from dani_hil.cli.run_tui import MissionController
 from dani_hil.mission import ExitReason, Mission, MissionSettings, MissionState
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.tui.app import create_app
+from tests.terminal import Terminal
 
 SIZE = (140, 42)
 
@@ -43,3 +50,22 @@ async def test_the_tui_shows_the_mission_and_q_stops_the_motors() -> None:
     result = await asyncio.to_thread(lambda: controller.result)
     assert result is not None
     assert result.exit_reason == ExitReason.INTERRUPTED and result.motors_stopped
+
+
+@pytest.mark.parametrize(("how", "code"), [("q", 1), ("SIGTERM", 130)])
+def test_run_in_a_terminal_stops_the_motors_writes_the_files_and_prints_the_summary(
+    tmp_path: Path, how: str, code: int
+) -> None:
+    """q is the user leaving (the goal not reached: 1); SIGTERM is an interruption (130). Either
+    way the motors stop, the files are written and the summary is printed when the TUI closes."""
+    with Terminal("run", "--port", "mock:paper-1?seed=1&rtf=5", "--out", tmp_path) as term:
+        assert term.read_until(b"navigating", 60.0), term.seen[-2000:]
+        if how == "q":
+            term.type(b"q")
+        else:
+            term.proc.send_signal(signal.SIGTERM)
+        assert term.wait(30.0) == code, term.seen[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_reason"] == "interrupted" and summary["reached_goal"] is False
+    assert json.dumps(summary).encode() in term.seen  # printed once the screen is gone
+    assert (tmp_path / "map.pgm").exists() and (tmp_path / "trajectory.csv").exists()

@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from tests.terminal import Terminal
+
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
@@ -36,65 +38,11 @@ def test_without_a_terminal_it_says_so() -> None:
 
 def test_in_a_real_terminal_it_links_shows_and_q_exits(tmp_path) -> None:
     """The whole CLI on a pty (as in a terminal) against the mock: screen up, q leaves."""
-    import os
-    import select
-    import time
-
-    primary, secondary = os.openpty()
-    env = {
-        **os.environ,
-        "TERM": "xterm-256color",
-        "COLORTERM": "truecolor",
-        "COLUMNS": "120",
-        "LINES": "40",
-    }
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "dani_hil.cli.main",
-            "monitor",
-            "--port",
-            "mock:paper-1?seed=1&rtf=1",
-            "--out",
-            str(tmp_path),
-        ],
-        stdin=secondary,
-        stdout=secondary,
-        stderr=secondary,
-        env=env,
-        close_fds=True,
-    )
-    os.close(secondary)
-    seen = b""
-
-    def read_until(needle: bytes, timeout_s: float) -> bool:
-        nonlocal seen
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([primary], [], [], 0.2)
-            if ready:
-                try:
-                    seen += os.read(primary, 65536)
-                except OSError:  # EIO: the child closed the terminal
-                    return needle in seen
-            if needle in seen:
-                return True
-        return False
-
-    try:
-        assert read_until(b"connected", 30.0), seen[-2000:]
-        assert read_until(b"linked to", 10.0)
-        os.write(primary, b"q")
-        deadline = time.monotonic() + 15.0
-        while proc.poll() is None and time.monotonic() < deadline:
-            read_until(b"\0never", 0.2)  # keep draining: a full pty would block the app
-        assert proc.returncode == 0, seen[-2000:]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(primary)
+    with Terminal("monitor", "--port", "mock:paper-1?seed=1&rtf=1", "--out", tmp_path) as term:
+        assert term.read_until(b"connected", 30.0), term.seen[-2000:]
+        assert term.read_until(b"linked to", 10.0)
+        term.type(b"q")
+        assert term.wait(15.0) == 0, term.seen[-2000:]
 
 
 def test_config_file_is_laid_over_hello_ack_not_over_the_defaults(tmp_path, monkeypatch) -> None:
