@@ -11,6 +11,10 @@ class DaniHilError(Exception):
     """Base of every error raised by dani_hil."""
 
 
+class Interrupted(DaniHilError):
+    """The user asked to stop (Ctrl-C, SIGTERM) while a command drove the robot."""
+
+
 class LocalError(DaniHilError):
     """The caller misused an API (bad argument, out-of-range field, wrong state)."""
 

@@ -4,6 +4,8 @@ time), its config writing, Ctrl-C and its one-line errors."""
 from __future__ import annotations
 
 import json
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -12,6 +14,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+
+from dani_hil.recording import read_recording
+from tests.mock_link import MockLink
 
 CLI = [sys.executable, "-m", "dani_hil.cli.main", "calibrate"]
 
@@ -105,22 +110,27 @@ def test_sonar_calibration_on_the_mock(tmp_path: Path) -> None:
     assert data["geometry"]["half_wheelbase_m"] == 0.19  # kept
 
 
-def test_ctrl_c_stops_the_robot_and_exits_130(tmp_path: Path) -> None:
+def assert_stopped_last(recording: Path) -> None:
+    """The last wheel command of a recorded session is zero and a STOP follows it."""
+    commands = [m.json() for m in read_recording(recording, topics={"/commands"}).messages]
+    motor = [i for i, c in enumerate(commands) if c["name"] == "MOTOR_CMD"]
+    assert motor, "no MOTOR_CMD recorded: the robot never drove"
+    assert commands[motor[-1]]["fields"] == {"left_mrad_s": 0, "right_mrad_s": 0}
+    assert any(c["name"] == "STOP" for c in commands[motor[-1] :])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_while_driving_stops_the_robot_and_exits_130(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    record = tmp_path / "calibration.mcap"
     proc = subprocess.Popen(
-        [
-            *CLI,
-            "odometry",
-            "--port",
-            "mock:calib-square?rtf=2",
-            "--config",
-            str(tmp_path / "robot.toml"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+        [*CLI, "odometry", "--port", "mock:calib-square?rtf=2", "--config",
+         str(tmp_path / "robot.toml"), "--record", str(record)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
     time.sleep(4.0)  # linked and driving the first square by now
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     try:
         _, stderr = proc.communicate(timeout=20)
     finally:
@@ -128,6 +138,54 @@ def test_ctrl_c_stops_the_robot_and_exits_130(tmp_path: Path) -> None:
     assert proc.returncode == 130, stderr
     assert "interrupted: robot stopped" in stderr
     assert not (tmp_path / "robot.toml").exists()  # nothing half-calibrated was written
+    assert_stopped_last(record)
+
+
+def test_without_a_true_pose_it_asks_and_ctrl_c_works_at_a_prompt_and_while_driving(
+    tmp_path: Path,
+) -> None:
+    """A robot that reports no true pose (as a real one) over a real pty: the tool asks the
+    user to place it; Enter starts a square; Ctrl-C while it drives stops it (exit 130); and
+    Ctrl-C at the prompt ends the tool at once."""
+
+    def stderr_until(proc: subprocess.Popen[bytes], needle: bytes, timeout_s: float) -> bytes:
+        assert proc.stderr is not None
+        seen, deadline = b"", time.monotonic() + timeout_s
+        while needle not in seen and time.monotonic() < deadline and proc.poll() is None:
+            if select.select([proc.stderr], [], [], 0.2)[0]:
+                seen += os.read(proc.stderr.fileno(), 65536)
+        assert needle in seen, seen[-1000:]
+        return seen
+
+    prompt = b"put the robot on the start mark"
+    with MockLink("calib-square", "--no-truth", "--rtf", "2", open_port=False) as mock:
+        for case in ("driving", "prompt"):
+            record = tmp_path / f"{case}.mcap"
+            proc = subprocess.Popen(
+                [*CLI, "odometry", "--port", mock.port_path, "--config",
+                 str(tmp_path / "robot.toml"), "--record", str(record)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            )  # fmt: skip
+            try:
+                stderr_until(proc, prompt, 30.0)
+                if case == "driving":
+                    assert proc.stdin is not None
+                    proc.stdin.write(b"\n")
+                    proc.stdin.flush()
+                    time.sleep(2.0)  # driving the first leg
+                proc.send_signal(signal.SIGINT)
+                assert proc.wait(timeout=10) == 130
+                assert proc.stderr is not None
+                assert b"interrupted: robot stopped" in proc.stderr.read()
+            finally:
+                proc.kill()
+                proc.wait()
+                for stream in (proc.stdin, proc.stdout, proc.stderr):
+                    if stream is not None:
+                        stream.close()
+            if case == "driving":
+                assert_stopped_last(record)
+    assert not (tmp_path / "robot.toml").exists()
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,7 @@ from typing import Any
 
 from dani_hil.angles import wrap_angle_closed_high
 from dani_hil.driver import EncoderReading, Robot, TruthPoseReport
-from dani_hil.errors import DaniHilError, LinkTimeout, RemoteError
+from dani_hil.errors import DaniHilError, Interrupted, LinkTimeout, RemoteError
 from dani_hil.protocol.messages import PARAMS, Capability, ParamId, StatusFlag
 from dani_hil.robot.config import Geometry, RobotConfig
 from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta
@@ -26,6 +26,24 @@ from dani_hil.robot.umbmark import DEFAULT_DRIVE, DriveParams, MoveExecutor, Whe
 EVENT_TIMEOUT_S = 2.0  # real seconds without an encoder sample: the link is gone
 # Flags that mean the device has stopped the motors on its own: a calibration run is void.
 STOPPED_BY_DEVICE = StatusFlag.FAILSAFE | StatusFlag.ESTOP | StatusFlag.COLLISION
+
+
+class StopRequest:
+    """A stop asked from a signal handler, which the drive loops read at every encoder sample
+    (they then raise Interrupted; the caller's ``controlling()`` stops the motors). A plain
+    flag: the handler runs between two bytecodes of the main thread, maybe while that thread
+    holds the driver's or a queue's lock, so setting it must take none."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.prompting = False  # the user is being asked something: the robot stands still
+
+    def request(self) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise Interrupted("interrupted")
 
 
 class DeviceStopped(RemoteError):
@@ -82,10 +100,13 @@ class EncoderStream:
     """Subscribes to ENCODERS; ``next()`` is the newest sample (older ones are skipped for
     control, but every sample is integrated into ``odometry`` when a geometry is given)."""
 
-    def __init__(self, robot: Robot, geometry: Geometry | None = None) -> None:
+    def __init__(
+        self, robot: Robot, geometry: Geometry | None = None, stop: StopRequest | None = None
+    ) -> None:
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=10_000)
         self._robot = robot
         self._geometry = geometry
+        self._stop = stop
         self.unwrap = TickUnwrapper()
         self.odometry = ORIGIN
         self._unsubscribe = robot.subscribe(self._put, [EncoderReading])
@@ -95,6 +116,9 @@ class EncoderStream:
             self._queue.put_nowait(event)
 
     def next(self, timeout_s: float = EVENT_TIMEOUT_S) -> tuple[int, int]:
+        """The newest sample's cumulative ticks; raises Interrupted once a stop was asked."""
+        if self._stop is not None:
+            self._stop.check()
         try:
             event: EncoderReading = self._queue.get(timeout=timeout_s)
         except queue.Empty:
@@ -228,14 +252,16 @@ def drive_moves(
     params: DriveParams = DEFAULT_DRIVE,
     on_move_done: Callable[[int], None] | None = None,
     timeout_s: float = 600.0,
+    stop: StopRequest | None = None,
 ) -> list[MoveEnd]:
     """Drive ``moves`` by encoder counts with ``config``'s geometry. Returns the start and every
-    move's end (len(moves) + 1 entries). The caller holds ``robot.controlling()``."""
+    move's end (len(moves) + 1 entries). The caller holds ``robot.controlling()``, which stops
+    the motors when this raises (Interrupted once ``stop`` is requested)."""
     limit = min(config.limits.max_wheel_speed_rad_s, robot.geometry.max_wheel_speed_rad_s)
     executor = MoveExecutor(moves, config.geometry, limit, params)
     command = WheelCommander(robot, limit)
     deadline = time.monotonic() + timeout_s
-    with EncoderStream(robot, config.geometry) as stream:
+    with EncoderStream(robot, config.geometry, stop) as stream:
         ticks = stream.next()
         ends = [MoveEnd(*ticks, stream.odometry, truth_pose(robot))]
         while not executor.done:
@@ -261,6 +287,7 @@ def return_to_pose(
     position_tolerance_m: float = 0.005,
     yaw_tolerance_rad: float = math.radians(0.2),
     timeout_s: float = 120.0,
+    stop: StopRequest | None = None,
 ) -> Pose2D:
     """Simulator only: drive to ``target`` using the true pose (turn to face it, drive, turn to
     its heading), so every calibration run starts from the same place. Returns the true pose."""
@@ -268,7 +295,7 @@ def return_to_pose(
     limit = min(config.limits.max_wheel_speed_rad_s, robot.geometry.max_wheel_speed_rad_s, 3.0)
     deadline = time.monotonic() + timeout_s
     command = WheelCommander(robot, limit)
-    with EncoderStream(robot) as stream:
+    with EncoderStream(robot, stop=stop) as stream:
         phase = "face"
         still = 0
         while True:

@@ -21,6 +21,7 @@ import numpy as np
 from dani_hil.calibration.driving import (
     DeviceStopped,
     MoveEnd,
+    StopRequest,
     arm,
     drive_moves,
     return_to_pose,
@@ -118,6 +119,7 @@ def _drive_square(
     start_truth: Pose2D | None,
     prepare_run: PrepareRun | None,
     params: DriveParams,
+    stop: StopRequest | None,
 ) -> list[MoveEnd]:
     """One square; a run the failsafe cut short or the link stalled (the host or the device was
     late, e.g. on a loaded machine under a high real-time factor) is driven again after
@@ -126,11 +128,11 @@ def _drive_square(
         try:
             if start_truth is not None:
                 if index or attempt:
-                    return_to_pose(robot, start_truth, config)
+                    return_to_pose(robot, start_truth, config, stop=stop)
             elif prepare_run is not None:
                 prepare_run(direction, number)
             moves = square_path_moves(config.geometry, side_m, direction)
-            return drive_moves(robot, moves, config, params=params)
+            return drive_moves(robot, moves, config, params=params, stop=stop)
         except (DeviceStopped, LinkTimeout) as exc:
             stopped_for_good = isinstance(exc, DeviceStopped) and exc.flags & ~StatusFlag.FAILSAFE
             if stopped_for_good or attempt == FAILSAFE_RETRIES:
@@ -154,10 +156,11 @@ def run_umbmark(
     squares_done: int = 0,
     squares_total: int | None = None,
     params: DriveParams = DEFAULT_DRIVE,
+    stop: StopRequest | None = None,
 ) -> UmbmarkRuns:
     """Drive ``runs`` cw and ``runs`` ccw squares of ``side_m`` with ``config`` (alternating, so
     a person moves the robot less) and analyse them. The caller holds ``robot.controlling()``
-    and has armed the robot."""
+    and has armed the robot; once ``stop`` is requested this raises Interrupted."""
     if runs < 1:
         raise ValueError("need at least one run each way")
     total = squares_total if squares_total is not None else 2 * runs
@@ -170,7 +173,7 @@ def run_umbmark(
         if progress is not None:
             progress(f"{direction} square {number}/{runs}", squares_done + index, total)
         ends = _drive_square(
-            robot, config, side_m, direction, number, index, start_truth, prepare_run, params
+            robot, config, side_m, direction, number, index, start_truth, prepare_run, params, stop
         )
         measured = _run_errors(ends)
         if measured is not None:

@@ -20,8 +20,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, fail
-from dani_hil.errors import ConfigError, DaniHilError
+from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
+from dani_hil.errors import ConfigError, DaniHilError, Interrupted
 
 PROG = "dani-hil calibrate"
 
@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return fail(PROG, f"--runs must be >= 1, got {args.runs!r}")
             return _odometry(args, opener)
         return _sonar(args, opener)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         sys.stderr.write(f"{PROG}: interrupted: robot stopped\n")
         return 130
     except ConfigError as exc:
@@ -160,8 +160,13 @@ def progress_bar(total: int) -> Iterator[Any]:
         yield progress, task
 
 
-def ask_line(progress: Any, prompt: str) -> str:
-    """Read one line from the user with the progress bar paused; EOF aborts."""
+def ask_line(progress: Any, prompt: str, stop: Any = None) -> str:
+    """Read one line from the user with the progress bar paused; EOF aborts. With ``stop`` (a
+    ``StopRequest``): Interrupted if a stop was asked, and Ctrl-C raises at once while asking
+    (the robot stands still, and only a raise ends the wait for stdin)."""
+    if stop is not None:
+        stop.check()
+        stop.prompting = True
     progress.stop()
     try:
         sys.stderr.write(prompt)
@@ -171,6 +176,8 @@ def ask_line(progress: Any, prompt: str) -> str:
             raise ConfigError("no answer on stdin (EOF)")
         return line.strip()
     finally:
+        if stop is not None:
+            stop.prompting = False
         progress.start()
 
 
@@ -185,12 +192,17 @@ def _geometry_dict(config: Any) -> dict[str, float]:
 
 
 def _odometry(args: Any, open_robot: Any) -> int:
-    from dani_hil.calibration.driving import arm, simulator_failsafe_in_real_time
+    from dani_hil.calibration.driving import StopRequest, arm, simulator_failsafe_in_real_time
     from dani_hil.calibration.odometry_runs import run_umbmark
     from dani_hil.robot.umbmark import corrected_config
 
     squares = 2 * args.runs * (1 if args.no_verify else 2)
-    with open_robot(args.port) as robot, progress_bar(squares) as (progress, task):
+    stop = StopRequest()  # the first Ctrl-C/SIGTERM: the drive loop stops at its next sample
+    with (
+        open_robot(args.port) as robot,
+        progress_bar(squares) as (progress, task),
+        StopOnSignals(stop.request, raise_now=lambda: stop.prompting),
+    ):
         config = config_for(robot, args.config)
 
         def show(text: str, done: int, total: int) -> None:
@@ -201,6 +213,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
                 progress,
                 f"{direction} run {number}: put the robot on the start mark, facing along the "
                 "first leg, then press Enter ",
+                stop,
             )
 
         def ask_stop(direction: str, number: int, odo: tuple[float, float]) -> tuple[float, float]:
@@ -209,6 +222,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
                     progress,
                     f"{direction} run {number}: where did the robot stop, from the start mark "
                     f"(x forward, y left, m) [{odo[0]:.3f}, {odo[1]:.3f}]: ",
+                    stop,
                 )
                 if not text:
                     return odo
@@ -229,6 +243,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
                 prepare_run=prepare,
                 progress=lambda t, d, n: show(f"before: {t}", d, n),
                 squares_total=squares,
+                stop=stop,
             )
             calibrated = corrected_config(config, before.result)
             record: dict[str, Any] = {
@@ -252,6 +267,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
                     progress=lambda t, d, n: show(f"after: {t}", d, n),
                     squares_done=2 * args.runs,
                     squares_total=squares,
+                    stop=stop,
                 )
                 record["after"] = after.summary()
                 save_with_record(args.config, calibrated, "odometry", record)

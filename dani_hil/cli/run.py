@@ -21,9 +21,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
 from dani_hil.errors import ConfigError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
@@ -89,36 +88,6 @@ def _settings(args: argparse.Namespace, url: str) -> tuple[MissionSettings, str 
     return settings, scene
 
 
-class _StopOnSignals:
-    """SIGINT and SIGTERM during a headless mission. Once connected, the first signal asks the
-    mission loop to stop (motors stopped, files written, exit 130); a second one raises
-    KeyboardInterrupt for a mission stuck while stopping. Not KeyboardInterrupt at once: Python
-    raises it between any two bytecodes of the main thread, which can leave a lock taken (a
-    queue's, the logging handler's) and hang the shutdown; CI saw a run hang after Ctrl-C."""
-
-    def __init__(self, mission: Mission) -> None:
-        self.mission = mission
-        self.received = False
-        self._previous: dict[int, Any] = {}  # what signal.signal returned: restored on exit
-
-    def __enter__(self) -> _StopOnSignals:
-        if sys.platform != "win32":
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
-
-    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
-        if self.received or self.mission.robot is None:  # again, or still connecting
-            self.received = True
-            raise KeyboardInterrupt
-        self.received = True
-        self.mission.request_stop(ExitReason.INTERRUPTED, "interrupted (Ctrl-C)")
-
-
 def _interrupt_on_sigterm() -> None:
     """SIGTERM ends a TUI mission like Ctrl-C (motors stopped, files written)."""
 
@@ -180,7 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             _interrupt_on_sigterm()
             result = run_in_tui(mission)
         else:
-            with _StopOnSignals(mission) as signals:
+            # The first signal asks the loop to stop; before the link is up it raises at once.
+            def stop() -> None:
+                mission.request_stop(ExitReason.INTERRUPTED, "interrupted (Ctrl-C)")
+
+            with StopOnSignals(stop, raise_now=lambda: mission.robot is None) as signals:
                 result = mission.run()
             interrupted = signals.received
     except KeyboardInterrupt:
