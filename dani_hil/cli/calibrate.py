@@ -164,20 +164,22 @@ def ask_line(progress: Any, prompt: str, stop: Any = None) -> str:
     """Read one line from the user with the progress bar paused; EOF aborts. With ``stop`` (a
     ``StopRequest``): Interrupted if a stop was asked, and Ctrl-C raises at once while asking
     (the robot stands still, and only a raise ends the wait for stdin)."""
-    if stop is not None:
-        stop.check()
-        stop.prompting = True
     progress.stop()
     try:
-        sys.stderr.write(prompt)
-        sys.stderr.flush()
-        line = sys.stdin.readline()
+        if stop is not None:
+            stop.prompting = True  # from here a signal raises...
+            stop.check()  # ...and one that came before it is not lost
+        try:
+            sys.stderr.write(prompt)
+            sys.stderr.flush()
+            line = sys.stdin.readline()
+        finally:
+            if stop is not None:
+                stop.prompting = False
         if not line:
             raise ConfigError("no answer on stdin (EOF)")
         return line.strip()
     finally:
-        if stop is not None:
-            stop.prompting = False
         progress.start()
 
 
