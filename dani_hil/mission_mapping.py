@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from dani_hil.mapping.files import FREE_THRESH
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
 from dani_hil.mapping.occlusion import (
@@ -18,6 +19,8 @@ from dani_hil.mapping.occlusion import (
     first_wall_m,
     grazes_extensions,
     looks_through_walls,
+    merge_extensions,
+    wall_end_caps,
     wall_extensions,
 )
 from dani_hil.mapping.poses import sensor_pose
@@ -177,6 +180,12 @@ class ReportedMap:
             extensions = wall_extensions(
                 live, min_log_odds, settings.wall_extension_m, passed, settings.wall_corner_reach_m
             )
+            if settings.wall_end_cap_m is not None:
+                free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
+                caps = wall_end_caps(
+                    live, min_log_odds, free_log_odds, settings.wall_end_cap_m, passed
+                )
+                extensions = merge_extensions(extensions, caps)
         tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
                            extensions, settings.wall_extension_incidence_rad)  # fmt: skip
         res = live.resolution_m

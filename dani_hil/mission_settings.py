@@ -138,6 +138,10 @@ class MissionSettings:
     # never echoed near it, while the cones that sweep it echo from the corner). Measured on
     # recorded runs (README, "Running a mission"). None: no reach past wall_extension_m.
     wall_corner_reach_m: float | None = 4.0
+    # The rebuild also continues each end of a straight piece of those walls across it, this
+    # long, on the side the robot did not see it from (a box's hidden side face; the readings
+    # that graze it are left out as for a continuation: occlusion.wall_end_caps). None: no caps.
+    wall_end_cap_m: float | None = None
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a
@@ -210,16 +214,10 @@ class MissionSettings:
             raise LocalError(
                 f"MissionSettings.occluded_wall_log_odds must be positive or None, got {wall!r}"
             )
-        ext = self.wall_extension_m
-        if ext is not None and not (math.isfinite(ext) and ext > 0):
-            raise LocalError(
-                f"MissionSettings.wall_extension_m must be positive or None, got {ext!r}"
-            )
-        reach = self.wall_corner_reach_m
-        if reach is not None and not (math.isfinite(reach) and reach > 0):
-            raise LocalError(
-                f"MissionSettings.wall_corner_reach_m must be positive or None, got {reach!r}"
-            )
+        for name in ("wall_extension_m", "wall_corner_reach_m", "wall_end_cap_m"):
+            length = getattr(self, name)
+            if length is not None and not (math.isfinite(length) and length > 0):
+                raise LocalError(f"MissionSettings.{name} must be positive or None, got {length!r}")
         quiet = self.explained_silence_margin_m
         if quiet is not None and not (math.isfinite(quiet) and quiet >= 0):
             raise LocalError(

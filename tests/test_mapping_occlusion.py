@@ -10,7 +10,13 @@ import pytest
 
 from dani_hil.errors import LocalError
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mapping.occlusion import grazes_extensions, looks_through_walls, wall_extensions
+from dani_hil.mapping.occlusion import (
+    grazes_extensions,
+    looks_through_walls,
+    merge_extensions,
+    wall_end_caps,
+    wall_extensions,
+)
 from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
 from dani_hil.mission_settings import MissionSettings
 from dani_hil.protocol import SonarStatus
@@ -185,6 +191,59 @@ def test_a_stub_of_four_cells_is_continued_and_of_three_is_not() -> None:
     _, y = _centres(cells(0.0, 0.1, 0.0, 0.4), four.mask)
     assert y.max() > 0.6 and y.min() < -0.2  # up and down its own line
     assert not wall_extensions(cells(0.0, 0.1, 0.0, 0.3), 2.0, 0.5).mask.any()
+
+
+FREE_LOG_ODDS = -1.4  # p 0.196: the map files' free threshold
+
+
+def box_seen_from_above() -> OccupancyGrid:
+    """A box's top face (one row of five cells along y = 0.55, x = 0 .. 0.5) the robot saw from
+    above: free above it and beyond its ends, unknown below it (inside the box)."""
+    live = cells(-1.0, 1.5, 0.6, 1.5, log_odds=-2.0)  # seen free above the face
+    live.log_odds[live.world_to_grid(np.full(10, -0.55), np.linspace(-0.95, -0.05, 10))] = -2.0
+    live.log_odds[:, 30:] = -2.0  # and far right of the box, where the robot drove past
+    live.log_odds[slice(25, 26), slice(20, 25)] = 3.0  # the face: row y = 0.55, x = 0 .. 0.5
+    return live
+
+
+def test_a_face_seen_from_one_side_gets_caps_at_its_ends_on_the_hidden_side() -> None:
+    live = box_seen_from_above()
+    caps = wall_end_caps(live, 2.0, FREE_LOG_ODDS, 0.4)
+    x, y = _centres(live, caps.mask)
+    # two caps, down from both ends (x = 0.05 and 0.45) into the box, 0.4 m long
+    assert set(x.tolist()) == {0.05, 0.45}
+    assert set(y.tolist()) == {0.45, 0.35, 0.25, 0.15}
+    along = np.mod(caps.direction_rad[caps.mask], math.pi)
+    assert np.allclose(along, 0.5 * math.pi)  # the caps run along y
+    # a reading down the box's side at a shallow incidence grazes a cap, one across it does not
+    down = grazes_extensions(live, caps, [0.46, -0.5], [0.9, 0.3], [-math.pi / 2 - 0.05, 0.0],
+                             [1.2, 1.2], math.radians(40.0))  # fmt: skip
+    assert down.tolist() == [True, False]
+
+
+def test_a_wall_seen_from_both_sides_or_reaching_the_path_gets_no_cap_there() -> None:
+    both = box_seen_from_above()
+    both.log_odds[0:25, 0:30] = -2.0  # the space below the face is seen free too: a thin wall
+    assert not wall_end_caps(both, 2.0, FREE_LOG_ODDS, 0.4).mask.any()
+    live = box_seen_from_above()
+    passed = np.zeros(live.log_odds.shape, np.bool_)
+    passed[live.world_to_grid(0.45, 0.25)] = True  # the robot drove through (0.45, 0.25)
+    live.log_odds[live.world_to_grid(0.05, 0.25)] = 3.0  # and the box's far corner echoed
+    x, y = _centres(live, wall_end_caps(live, 2.0, FREE_LOG_ODDS, 0.4, passed).mask)
+    got = sorted(zip(x.tolist(), y.tolist(), strict=True))
+    assert got == [(0.05, 0.35), (0.05, 0.45), (0.45, 0.35), (0.45, 0.45)]
+
+
+def test_merged_extensions_keep_the_first_direction_where_both_hold_a_cell() -> None:
+    live = box_seen_from_above()
+    line = wall_extensions(live, 2.0, 0.5)
+    caps = wall_end_caps(live, 2.0, FREE_LOG_ODDS, 0.4)
+    both = merge_extensions(line, caps)
+    assert np.array_equal(both.mask, line.mask | caps.mask)
+    assert np.array_equal(both.direction_rad[line.mask], line.direction_rad[line.mask])
+    only_caps = caps.mask & ~line.mask
+    assert only_caps.any()
+    assert np.array_equal(both.direction_rad[only_caps], caps.direction_rad[only_caps])
 
 
 def test_the_rebuild_keeps_a_grazing_reading_past_where_the_robot_crossed_the_line() -> None:

@@ -178,6 +178,96 @@ def wall_extensions(
     return WallExtensions(mask, direction)
 
 
+#: Half-width (cells) of the window that tells which side of a wall end the robot saw it from.
+_SIDE_WINDOW_CELLS = 3
+#: The seen side must hold at least this many more free cells of that window than the other.
+_MIN_SIDE_MARGIN_CELLS = 3
+#: A box's face can be four cells long, with its corners' blobs beside it in the window.
+_MIN_CAP_PIECE_CELLS = 3
+
+
+def wall_end_caps(
+    reference: OccupancyGrid,
+    min_log_odds: float,
+    free_log_odds: float,
+    length_m: float,
+    passed: BoolArray | None = None,
+) -> WallExtensions:
+    """The hidden faces at the ends of straight pieces of wall: from each end, a line across
+    the piece, ``length_m`` long, on the side the robot did not see it from. A box seen from one
+    side shows one face; at its corners the faces beside it turn away from the sensor, which
+    then meets them only at a shallow incidence and never hears them (the cones that sweep them
+    echo from the box's far corner or from the wall behind). An end is a straight wall cell
+    (``wall_extensions``, three wall cells in its window being enough here) with no wall cell
+    one and two cells further along its line. The seen side is the one whose free cells
+    (log-odds at most ``free_log_odds``) in the 7 x 7 cells around the end, not beyond it,
+    outnumber the other's by ``_MIN_SIDE_MARGIN_CELLS``; an end seen from both sides (a thin
+    wall) or from neither gets no cap. A cap ends before a wall cell (the face reached the next
+    corner), where the robot drove (``passed``) or at the grid's edge."""
+    wall = reference.log_odds >= min_log_odds
+    free = reference.log_odds <= free_log_odds
+    mask = np.zeros(wall.shape, np.bool_)
+    direction = np.zeros(wall.shape)
+    steps = round(length_m / reference.resolution_m)
+    if steps <= 0 or not wall.any():
+        return WallExtensions(mask, direction)
+    r0, c0, theta = _straight_wall_cells(wall, _MIN_CAP_PIECE_CELLS)
+    # each straight cell twice, one way along its line and the other: an end that way?
+    r0, c0 = np.concatenate([r0, r0]), np.concatenate([c0, c0])
+    theta = np.concatenate([theta, theta + math.pi])
+    end = np.ones(r0.shape, np.bool_)
+    for k in (1, 2):
+        r, c, inside = _cells_along(r0, c0, theta, k, wall.shape)
+        end[inside] &= ~wall[r[inside], c[inside]]
+    r0, c0, theta = r0[end], c0[end], theta[end]
+    # the seen side: sign of the free cells' offsets across the line, +normal or -normal
+    normal = theta + 0.5 * math.pi
+    half = _SIDE_WINDOW_CELLS
+    dr, dc = (a.ravel() for a in np.mgrid[-half : half + 1, -half : half + 1])
+    r, c = r0[:, None] + dr[None, :], c0[:, None] + dc[None, :]
+    inside = (r >= 0) & (r < wall.shape[0]) & (c >= 0) & (c < wall.shape[1])
+    seen_free = np.zeros(r.shape, np.bool_)
+    seen_free[inside] = free[r[inside], c[inside]]
+    across = dc[None, :] * np.cos(normal)[:, None] + dr[None, :] * np.sin(normal)[:, None]
+    along = dc[None, :] * np.cos(theta)[:, None] + dr[None, :] * np.sin(theta)[:, None]
+    seen_free &= along < 0.5  # beside the wall, not beyond its end (seen from everywhere)
+    balance = (seen_free & (across > 0.5)).sum(axis=1) - (seen_free & (across < -0.5)).sum(axis=1)
+    capped = np.abs(balance) >= _MIN_SIDE_MARGIN_CELLS
+    r0, c0 = r0[capped], c0[capped]
+    away = np.where(balance[capped] > 0, normal[capped] + math.pi, normal[capped])
+    alive = np.ones(r0.shape, np.bool_)
+    for k in range(1, steps + 1):
+        r, c, inside = _cells_along(r0, c0, away, k, wall.shape)
+        alive &= inside
+        ok = np.flatnonzero(alive)
+        alive[ok] = ~wall[r[ok], c[ok]]
+        if passed is not None:
+            ok = np.flatnonzero(alive)
+            alive[ok] = ~passed[r[ok], c[ok]]
+        ok = np.flatnonzero(alive)
+        mask[r[ok], c[ok]] = True
+        direction[r[ok], c[ok]] = np.mod(away[ok], math.pi)
+    return WallExtensions(mask, direction)
+
+
+def _cells_along(
+    r0: NDArray[np.intp], c0: NDArray[np.intp], theta: FloatArray, k: int, shape: tuple[int, ...]
+) -> tuple[NDArray[np.intp], NDArray[np.intp], BoolArray]:
+    """The cells ``k`` steps from ``(r0, c0)`` along ``theta`` and whether each is on the grid."""
+    r = np.rint(r0 + k * np.sin(theta)).astype(np.intp)
+    c = np.rint(c0 + k * np.cos(theta)).astype(np.intp)
+    inside: BoolArray = (r >= 0) & (r < shape[0]) & (c >= 0) & (c < shape[1])
+    return r, c, inside
+
+
+def merge_extensions(first: WallExtensions, second: WallExtensions) -> WallExtensions:
+    """Both sets of cells; where both hold a cell, ``first``'s direction."""
+    only_second = second.mask & ~first.mask
+    return WallExtensions(
+        first.mask | second.mask, np.where(only_second, second.direction_rad, first.direction_rad)
+    )
+
+
 #: A line more than this far off a continuation's own (rad, mod pi) is a wall across it.
 _ACROSS_RAD = math.radians(45.0)
 
@@ -222,9 +312,10 @@ class _Rays:
 
 
 def _straight_wall_cells(
-    wall: BoolArray,
+    wall: BoolArray, min_cells: int = _MIN_PIECE_CELLS
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
-    """Rows, columns and line directions (rad, mod pi) of the wall cells on a straight piece."""
+    """Rows, columns and line directions (rad, mod pi) of the wall cells on a straight piece
+    (at least ``min_cells`` wall cells in the window)."""
     size = 2 * _LINE_WINDOW_CELLS + 1
     rows, cols = np.indices(wall.shape, dtype=np.float64)
     w = wall.astype(np.float64)
@@ -242,7 +333,7 @@ def _straight_wall_cells(
         half_trace = 0.5 * (vxx + vyy)  # nan where the window holds no wall cell
         spread = np.sqrt(np.maximum(half_trace**2 - (vxx * vyy - vxy * vxy), 0.0))
     along, across = half_trace + spread, np.maximum(half_trace - spread, 1e-9)
-    straight = wall & (np.rint(count * size * size) >= _MIN_PIECE_CELLS)  # in the window
+    straight = wall & (np.rint(count * size * size) >= min_cells)  # in the window
     straight &= np.nan_to_num(along / across) >= _MIN_ELONGATION
     r0, c0 = np.nonzero(straight)
     theta = 0.5 * np.arctan2(2.0 * vxy[r0, c0], vxx[r0, c0] - vyy[r0, c0])
