@@ -138,7 +138,9 @@ class ReportedMap:
     (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
     the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
     incidence). A continuation ends where the robot drove, and reaches on to a wall across its
-    line (a room's corner) when there is one within ``wall_corner_reach_m``. With no reading
+    line (a room's corner) when there is one within ``wall_corner_reach_m``. A cap across a
+    wall's end, on the side the robot did not see (a box's side face, which turns away from
+    the sensor at the box's corner), counts as a continuation (``wall_end_cap_m``). With no reading
     left out it is the live grid, cell for cell. A NO_ECHO reading
     whose axis meets a wall of the live grid is explained by that wall (met at a specular
     incidence): it may clear its cone nearly up to it, when that longer cone passes the same
@@ -161,10 +163,11 @@ class ReportedMap:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out: without
         the readings that look through a cell of ``live`` at ``settings.occluded_wall_log_odds``
         or more (None: ``live`` itself, nothing left out). With
-        ``settings.wall_extension_m``, also without the readings whose axis or beam edge
-        crosses a wall's continuation (``occlusion.wall_extensions``; ended where the robot
-        drove, and reaching ``settings.wall_corner_reach_m`` to another wall) at an incidence
-        above ``settings.wall_extension_incidence_rad``. With
+        ``settings.wall_extension_m`` (or ``wall_end_cap_m``), also without the readings whose
+        axis or beam edge crosses a wall's continuation (``occlusion.wall_extensions``; ended
+        where the robot drove, and reaching ``settings.wall_corner_reach_m`` to another wall)
+        or a cap across a wall's end (``occlusion.wall_end_caps``) at an incidence above
+        ``settings.wall_extension_incidence_rad`` (``unheard_walls``). With
         ``settings.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
         whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
         when the longer cone passes the same tests."""
@@ -172,20 +175,7 @@ class ReportedMap:
         if min_log_odds is None:
             return live, 0
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
-        extensions = None
-        if settings.wall_extension_m is not None:
-            passed = None
-            if settings.wall_extension_ends_on_path:
-                passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
-            extensions = wall_extensions(
-                live, min_log_odds, settings.wall_extension_m, passed, settings.wall_corner_reach_m
-            )
-            if settings.wall_end_cap_m is not None:
-                free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
-                caps = wall_end_caps(
-                    live, min_log_odds, free_log_odds, settings.wall_end_cap_m, passed
-                )
-                extensions = merge_extensions(extensions, caps)
+        extensions = self.unheard_walls(live, min_log_odds, settings)
         tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
                            extensions, settings.wall_extension_incidence_rad)  # fmt: skip
         res = live.resolution_m
@@ -224,6 +214,29 @@ class ReportedMap:
         if explained and no_echo_model is not None:
             _fuse_explained_silences(grid, explained, no_echo_model)
         return grid, dropped
+
+    def unheard_walls(
+        self, live: OccupancyGrid, min_log_odds: float, settings: MissionSettings
+    ) -> WallExtensions | None:
+        """Where the rebuild supposes walls that ``live`` lacks, as the sonar would not have
+        heard them at a shallow incidence: the continuations of its straight pieces of wall
+        (``settings.wall_extension_m``) and the caps across their ends
+        (``settings.wall_end_cap_m``), both ended where the robot drove
+        (``settings.wall_extension_ends_on_path``). None when both are off."""
+        if settings.wall_extension_m is None and settings.wall_end_cap_m is None:
+            return None
+        passed = None
+        if settings.wall_extension_ends_on_path:
+            passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
+        parts = []
+        if settings.wall_extension_m is not None:
+            parts.append(wall_extensions(live, min_log_odds, settings.wall_extension_m, passed,
+                                         settings.wall_corner_reach_m))  # fmt: skip
+        if settings.wall_end_cap_m is not None:
+            free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
+            parts.append(wall_end_caps(live, min_log_odds, free_log_odds,
+                                       settings.wall_end_cap_m, passed))  # fmt: skip
+        return parts[0] if len(parts) == 1 else merge_extensions(*parts)
 
     def passed_cells(self, grid: OccupancyGrid, radius_m: float) -> npt.NDArray[np.bool_]:
         """Cells of ``grid`` within ``radius_m`` of a pose the robot took a reading at."""

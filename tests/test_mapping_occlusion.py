@@ -311,6 +311,24 @@ def test_the_rebuild_leaves_out_a_beam_that_grazed_a_walls_continuation() -> Non
     assert not rebuilt.log_odds.any()  # nothing else was fused
 
 
+def test_the_rebuild_leaves_out_a_beam_down_a_box_side_it_never_heard() -> None:
+    live = box_seen_from_above()
+    log = ReportedMap()
+    probe = OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
+    # from above right of the box, down past its right end into its side (x = 0.5): the axis
+    # meets the side at y = 0.17 at 73 deg of incidence and the beam's far edge at y = 0.44,
+    # while the near edge passes the face's end cell; the echo comes from below the box
+    _fuse(probe, log, [1.4], yaw=math.atan2(-1.0, -0.3), at=(0.75, 1.0))
+    config = RobotConfig()
+    settings = MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+    model = sensor_model_params(config, settings)
+    assert log.rebuild(live, config, model, None, settings)[1] == 0
+    capped = replace(settings, wall_end_cap_m=0.5)
+    rebuilt, dropped = log.rebuild(live, config, model, None, capped)
+    assert dropped == 1
+    assert not rebuilt.log_odds.any()
+
+
 def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> OccupancyGrid:
     """One NO_ECHO reading from (0, 0.05) (a row of cell centres) along ``yaw``, fused and
     rebuilt on ``live``."""
