@@ -140,8 +140,9 @@ class MissionSettings:
     wall_corner_reach_m: float | None = 4.0
     # The rebuild also continues each end of a straight piece of those walls across it, this
     # long, on the side the robot did not see it from (a box's hidden side face; the readings
-    # that graze it are left out as for a continuation: occlusion.wall_end_caps). None: no caps.
-    wall_end_cap_m: float | None = None
+    # that graze it are left out as for a continuation: occlusion.wall_end_caps). Measured on
+    # recorded runs, 0.5 against 1.0 m (README, "Running a mission"). None: no caps.
+    wall_end_cap_m: float | None = 0.5
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a

@@ -234,6 +234,15 @@ def test_a_wall_seen_from_both_sides_or_reaching_the_path_gets_no_cap_there() ->
     assert got == [(0.05, 0.35), (0.05, 0.45), (0.45, 0.35), (0.45, 0.45)]
 
 
+def test_caps_on_an_empty_map_a_blob_and_a_wall_on_the_grids_edge() -> None:
+    assert not wall_end_caps(cells(0.0, 0.0, 0.0, 0.0), 2.0, FREE_LOG_ODDS, 0.5).mask.any()
+    assert not wall_end_caps(cells(0.0, 0.5, 0.0, 0.5), 2.0, FREE_LOG_ODDS, 0.5).mask.any()
+    edge = cells(-2.0, -1.5, -2.0, 1.9, log_odds=-2.0)  # free along the left edge ...
+    edge.log_odds[0, 0:5] = 3.0  # ... and a wall on the bottom row, seen from above
+    caps = wall_end_caps(edge, 2.0, FREE_LOG_ODDS, 0.5)
+    assert not caps.mask.any()  # its hidden side is off the grid
+
+
 def test_merged_extensions_keep_the_first_direction_where_both_hold_a_cell() -> None:
     live = box_seen_from_above()
     line = wall_extensions(live, 2.0, 0.5)
@@ -320,10 +329,12 @@ def test_the_rebuild_leaves_out_a_beam_down_a_box_side_it_never_heard() -> None:
     # while the near edge passes the face's end cell; the echo comes from below the box
     _fuse(probe, log, [1.4], yaw=math.atan2(-1.0, -0.3), at=(0.75, 1.0))
     config = RobotConfig()
-    settings = MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+    settings = MissionSettings(
+        goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None, wall_end_cap_m=None
+    )
     model = sensor_model_params(config, settings)
     assert log.rebuild(live, config, model, None, settings)[1] == 0
-    capped = replace(settings, wall_end_cap_m=0.5)
+    capped = replace(settings, wall_end_cap_m=0.5)  # the default
     rebuilt, dropped = log.rebuild(live, config, model, None, capped)
     assert dropped == 1
     assert not rebuilt.log_odds.any()
