@@ -21,6 +21,8 @@ that crosses the continuation head-on would have echoed from a wall there, so it
 how a wall's real end is mapped). A continuation ends where the robot drove (no wall stands
 there), and may reach on to a wall across its line: beside a concave corner the near wall is
 often never echoed for metres while the cones that sweep it echo from the corner's far wall.
+``wall_end_caps`` adds, at each end of a straight piece, a line across it on the side the robot
+did not see: a box's side face, which turns away from the sensor at the box's corner.
 """
 
 from __future__ import annotations
@@ -302,10 +304,8 @@ class _Rays:
 
     def step(self, k: int) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
         """The live rays' cells ``k`` steps out: ``(ray, rows, cols)``."""
-        h, w = self.shape
-        r = np.rint(self.r0 + k * np.sin(self.theta)).astype(np.intp)
-        c = np.rint(self.c0 + k * np.cos(self.theta)).astype(np.intp)
-        self.alive &= (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        r, c, inside = _cells_along(self.r0, self.c0, self.theta, k, self.shape)
+        self.alive &= inside
         self.alive[self.alive] = ~self.passed[r[self.alive], c[self.alive]]
         ray = np.flatnonzero(self.alive)
         return ray, r[ray], c[ray]
