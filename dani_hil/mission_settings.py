@@ -130,8 +130,8 @@ class MissionSettings:
     # Measured on recorded runs (README, "Running a mission"). None: no continuation.
     wall_extension_m: float | None = 1.5
     wall_extension_incidence_rad: float = math.radians(40.0)
-    # A continuation ends where the robot drove (half its radius round each reading's pose):
-    # no wall stands there.
+    # A continuation (and a cap, below) ends where the robot drove (half its radius round each
+    # reading's pose): no wall stands there.
     wall_extension_ends_on_path: bool = True
     # A continuation goes on past wall_extension_m, up to this far, when it then meets a wall
     # across its line (or that wall's continuation): a room's corner (a wall beside one is often

@@ -1,4 +1,5 @@
-"""Argument helpers shared by every sub-command."""
+"""Helpers shared by the sub-commands: one-line argument errors, and how the commands that
+drive the robot take SIGINT and SIGTERM."""
 
 from __future__ import annotations
 
