@@ -132,6 +132,8 @@ class MissionRecorder(Protocol):
 
     def record_step(self, device_time_us: int) -> None: ...
 
+    def record_decision(self, device_time_us: int, decision: dict[str, Any]) -> None: ...
+
 
 class _SweepDone(Exception):
     """Internal: the reading that completes the static sweep was handled."""
@@ -185,6 +187,7 @@ class Mission:
         self._navigator = Navigator(settings.planner)
         self._state = MissionState.CONNECTING
         self._decision: Decision | None = None
+        self._step_decision: Decision | None = None  # the current control step's, if it planned
         self._detail = ""
         self._t0_us: int | None = None
         self._t_now_s = 0.0
@@ -707,10 +710,15 @@ class Mission:
                 self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
             lag = robot.device_lag_s(event.device_time_us)
-            if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
-                self._lagging_step(robot, lag)
-            else:
-                self._control_step(robot)
+            self._step_decision = None
+            try:
+                if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
+                    self._lagging_step(robot, lag)
+                else:
+                    self._control_step(robot)
+            finally:
+                if self.recorder is not None:
+                    self.recorder.record_decision(event.device_time_us, self._decision_record())
             log.debug("control step took %.1f ms", 1000 * (time.monotonic() - began))
 
         while True:
@@ -752,7 +760,7 @@ class Mission:
             (pose.x_m, pose.y_m, pose.yaw_rad),
             goal,
         )
-        self._decision = decision
+        self._decision = self._step_decision = decision
         self._detail = decision.reason
         if decision.status is NavStatus.REACHED:
             self._command(robot, 0.0, 0.0)
@@ -902,6 +910,21 @@ class Mission:
         self._wheel_cmd = (left, right)
 
     # -- reporting ---------------------------------------------------------------------------
+    def _decision_record(self) -> dict[str, Any]:
+        """The last control step for the recording: state, reason, the planner's verdict when
+        it ran (null when the step braked or paused), the wheel speeds it left commanded."""
+        d = self._step_decision
+        left, right = self._wheel_cmd
+        return {
+            "state": self._state.value,
+            "detail": self._detail,
+            "status": None if d is None else d.status.value,
+            "mode": None if d is None else d.mode,
+            "heading_rad": None if d is None or d.heading_rad is None else float(d.heading_rad),
+            "left_rad_s": float(left),
+            "right_rad_s": float(right),
+        }
+
     def _recorded_settings(self) -> dict[str, object]:
         """What a replay needs to rebuild this mission's pose and map (JSON values): every
         plain setting, the goal and start pose, and the robot configuration in force."""

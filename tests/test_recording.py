@@ -78,6 +78,15 @@ def test_run_then_replay_gives_a_bit_identical_map(recorded_run: Path, tmp_path:
     assert recording.complete
     counts = recording.counts()
     assert counts[ch.STEPS] > 20 and counts[ch.POSE] > 20 and counts[ch.MAP] >= 1
+    # every control step's decision, after the encoder sample its step record names
+    decisions = [m.json() for m in recording.topic(ch.DECISIONS)]
+    steps = [m.json()["device_time_us"] for m in recording.topic(ch.STEPS)]
+    assert [d["device_time_us"] for d in decisions] == steps
+    statuses = {d["status"] for d in decisions}
+    assert statuses <= {"moving", "escaping", "reached", "stuck", "unreachable", None}
+    driving = [d for d in decisions if d["status"] == "moving"]
+    assert driving and all(d["mode"] == "field" and d["heading_rad"] is not None for d in driving)
+    assert any(d["left_rad_s"] != 0.0 for d in driving) and all(d["detail"] for d in decisions)
     replay = _cli("replay", str(session), "--out", str(replay_dir))
     assert replay.returncode == 0, replay.stderr
     report = json.loads(replay.stdout.strip().splitlines()[-1])

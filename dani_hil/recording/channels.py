@@ -29,6 +29,7 @@ LINK_HEALTH = "/link_health"
 POSE = "/pose"  # the mission's estimate, with covariance
 MAP = "/map"  # low-rate snapshots of the occupancy grid
 STEPS = "/mission/steps"  # the encoder sample after which each control step fused readings
+DECISIONS = "/mission/decisions"  # what each control step decided, why, and the wheels it set
 
 HEADER_METADATA = "dani-hil"  # tool/protocol/schema versions, time base, URL, robot config
 DEVICE_METADATA = "device"  # HELLO_ACK of the first link
@@ -98,6 +99,19 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         }
     ),
     STEPS: _object({"t_s": _NUM, "device_time_us": _INT}),
+    DECISIONS: _object(
+        {
+            "t_s": _NUM,
+            "device_time_us": _INT,
+            "state": _STR,  # MissionState
+            "detail": _STR,  # the step's one-line reason (the TUI's note)
+            "status": {"type": ["string", "null"]},  # NavStatus; null: the planner did not run
+            "mode": {"type": ["string", "null"]},  # "field" / "escape"
+            "heading_rad": {"type": ["number", "null"]},
+            "left_rad_s": _NUM,
+            "right_rad_s": _NUM,
+        }
+    ),
 }
 
 ALL_TOPICS = (RAW_RX, RAW_TX, *SCHEMAS)

@@ -157,6 +157,12 @@ class Recorder:
         now = time.monotonic()
         self._json(ch.STEPS, now, {"t_s": now, "device_time_us": device_time_us})
 
+    def record_decision(self, device_time_us: int, decision: dict[str, Any]) -> None:
+        """What the control step after the encoder sample of this time decided (``DECISIONS``'s
+        fields but the two times): a run that stood still or turned back can be read later."""
+        now = time.monotonic()
+        self._json(ch.DECISIONS, now, {"t_s": now, "device_time_us": device_time_us, **decision})
+
     def record_map(self, t_s: float, grid: Any) -> None:
         """A snapshot of an OccupancyGrid (float32 log-odds, base64, row 0 at the bottom)."""
         log_odds = grid.log_odds.astype("<f4", copy=False)
