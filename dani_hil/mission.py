@@ -62,8 +62,10 @@ from dani_hil.driver import (
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
 from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets
+from dani_hil.mapping.files import FREE_THRESH
 from dani_hil.mapping.frontier import trim_free_frontier
-from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.grid import OccupancyGrid, logistic
+from dani_hil.mapping.occlusion import wall_end_caps
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
 from dani_hil.mission_settings import (
@@ -199,6 +201,7 @@ class Mission:
         self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
         self._trail_len = 0
         self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
+        self._caps: tuple[float, tuple[float, float], npt.NDArray[np.bool_]] | None = None
         self._truth: list[TrajectoryRow] = []
         self._readings = 0
         self._collisions = 0
@@ -752,7 +755,7 @@ class Mission:
         self._state = MissionState.NAVIGATING
         pose = self._filter.pose
         goal = self.goal_xy_m
-        prob = self._grid_probability(self.grid)
+        prob = self._planning_probability(self.grid)
         decision = self._navigator.step(
             prob,
             self.grid.resolution_m,
@@ -967,6 +970,34 @@ class Mission:
         prob.setflags(write=False)
         self._probability = (grid, grid.revision, prob)
         return prob
+
+    def _planning_probability(self, grid: OccupancyGrid) -> FloatArray:
+        """What the planner and the wheels' checks read: the grid's probability, with the caps
+        across the ends of its walls (``occlusion.wall_end_caps``: a box's faces that turn away
+        from the sensor) held as walls where the grid holds them less than that."""
+        prob = self._grid_probability(grid)
+        s = self.settings
+        if not s.plan_around_caps or s.wall_end_cap_m is None or s.occluded_wall_log_odds is None:
+            return prob
+        cached = self._caps
+        if (
+            cached is None
+            or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
+            or cached[2].shape != prob.shape
+            or self._t_now_s - cached[0] >= s.cap_refresh_s
+        ):
+            free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
+            passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
+            caps = wall_end_caps(
+                grid, s.occluded_wall_log_odds, free_log_odds, s.wall_end_cap_m, passed
+            )
+            cached = self._caps = (self._t_now_s, grid.origin_xy_m, caps.mask)
+        mask = cached[2]
+        if not mask.any():
+            return prob
+        wall_p = prob.dtype.type(logistic(s.occluded_wall_log_odds))
+        out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
+        return out
 
     def _publish(self, exit_reason: str) -> None:
         grid = self.grid

@@ -143,6 +143,12 @@ class MissionSettings:
     # that graze it are left out as for a continuation: occlusion.wall_end_caps). Measured on
     # recorded runs, 0.5 against 1.0 m (README, "Running a mission"). None: no caps.
     wall_end_cap_m: float | None = 0.5
+    # The planner and the wheels' checks also take those caps, on the live grid, as walls
+    # (refreshed every cap_refresh_s of device time): a box's side face that only ever met the
+    # sonar at a shallow incidence is held free by the cones that grazed it, and the robot
+    # turned into one and hit it (seed 10's random:10, README "Running a mission").
+    plan_around_caps: bool = True
+    cap_refresh_s: float = 0.5
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a

@@ -1,0 +1,31 @@
+"""The mission plans around the caps across wall ends (a box's faces that turn away from the
+sonar): they are walls in what the planner and the wheels' checks read, not on the map."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from dani_hil.mapping.grid import logistic
+from dani_hil.mission import Mission, MissionSettings
+from tests.test_mapping_occlusion import box_seen_from_above
+
+
+def test_the_planner_reads_a_box_s_unheard_side_faces_as_walls() -> None:
+    settings = MissionSettings(goal_xy_m=(1.0, 0.0))
+    mission = Mission("mock:paper-1", settings)  # not run: only its map reading is used
+    grid = box_seen_from_above()
+    plain = grid.probability()
+    planned = mission._planning_probability(grid)
+    changed = planned != plain
+    _rows, cols = np.nonzero(changed)
+    x = np.round(grid.origin_xy_m[0] + (cols + 0.5) * grid.resolution_m, 2)
+    assert set(x.tolist()) == {0.05, 0.45}  # the two caps below the face's ends, and only them
+    assert planned.dtype == plain.dtype
+    wall = settings.occluded_wall_log_odds
+    assert wall is not None
+    assert np.all(planned[changed] == plain.dtype.type(logistic(wall)))
+    assert np.all(plain[changed] < planned[changed])
+    off = Mission("mock:paper-1", replace(settings, plan_around_caps=False))
+    assert np.array_equal(off._planning_probability(grid), plain)
