@@ -62,12 +62,17 @@ from dani_hil.driver import (
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
 from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets
-from dani_hil.mapping.files import FREE_THRESH
 from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid, logistic
 from dani_hil.mapping.occlusion import wall_end_caps
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
+from dani_hil.mission_mapping import (
+    FREE_LOG_ODDS,
+    FusedBatch,
+    ReportedMap,
+    fuse_sonar,
+    sensor_model_params,
+)
 from dani_hil.mission_settings import (
     ExitReason,
     MissionProgress,
@@ -986,10 +991,9 @@ class Mission:
             or cached[2].shape != prob.shape
             or self._t_now_s - cached[0] >= s.cap_refresh_s
         ):
-            free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
             passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
             caps = wall_end_caps(
-                grid, s.occluded_wall_log_odds, free_log_odds, s.wall_end_cap_m, passed
+                grid, s.occluded_wall_log_odds, FREE_LOG_ODDS, s.wall_end_cap_m, passed
             )
             cached = self._caps = (self._t_now_s, grid.origin_xy_m, caps.mask)
         mask = cached[2]

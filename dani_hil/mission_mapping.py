@@ -30,6 +30,8 @@ from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig
 
 FloatArray = npt.NDArray[np.float64]
+#: The map files' free threshold as log-odds: the free cells that tell a wall's seen side.
+FREE_LOG_ODDS = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
 
 
 def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> SensorModelParams:
@@ -233,8 +235,7 @@ class ReportedMap:
             parts.append(wall_extensions(live, min_log_odds, settings.wall_extension_m, passed,
                                          settings.wall_corner_reach_m))  # fmt: skip
         if settings.wall_end_cap_m is not None:
-            free_log_odds = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
-            parts.append(wall_end_caps(live, min_log_odds, free_log_odds,
+            parts.append(wall_end_caps(live, min_log_odds, FREE_LOG_ODDS,
                                        settings.wall_end_cap_m, passed))  # fmt: skip
         return parts[0] if len(parts) == 1 else merge_extensions(*parts)
 

@@ -225,6 +225,10 @@ class MissionSettings:
             length = getattr(self, name)
             if length is not None and not (math.isfinite(length) and length > 0):
                 raise LocalError(f"MissionSettings.{name} must be positive or None, got {length!r}")
+        if not self.cap_refresh_s >= 0:
+            raise LocalError(
+                f"MissionSettings.cap_refresh_s must be >= 0, got {self.cap_refresh_s!r}"
+            )
         quiet = self.explained_silence_margin_m
         if quiet is not None and not (math.isfinite(quiet) and quiet >= 0):
             raise LocalError(
