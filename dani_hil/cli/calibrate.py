@@ -18,10 +18,13 @@ import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
 from dani_hil.errors import ConfigError, DaniHilError, Interrupted
+
+if TYPE_CHECKING:  # imported when driving: the CLI starts without the driver
+    from dani_hil.calibration.driving import StopRequest
 
 PROG = "dani-hil calibrate"
 
@@ -160,10 +163,10 @@ def progress_bar(total: int) -> Iterator[Any]:
         yield progress, task
 
 
-def ask_line(progress: Any, prompt: str, stop: Any = None) -> str:
-    """Read one line from the user with the progress bar paused; EOF aborts. With ``stop`` (a
-    ``StopRequest``): Interrupted if a stop was asked, and Ctrl-C raises at once while asking
-    (the robot stands still, and only a raise ends the wait for stdin)."""
+def ask_line(progress: Any, prompt: str, stop: StopRequest | None = None) -> str:
+    """Read one line from the user with the progress bar paused; EOF aborts. With ``stop``:
+    Interrupted if a stop was asked, and Ctrl-C raises at once while asking (the robot stands
+    still, and only a raise ends the wait for stdin)."""
     progress.stop()
     try:
         if stop is not None:
