@@ -106,7 +106,7 @@ def fuse_sonar(
 
 #: A wall the beam's edges meet this close to the end of its free part is most often the
 #: other side of the concave corner the echo came from, not a wall it looked through: those
-#: readings stay. Measured on recorded runs (README, "Running a mission").
+#: readings stay. Measured on recorded runs (docs/mapping-design.md).
 CORNER_MARGIN_M = 0.4
 
 

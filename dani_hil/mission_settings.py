@@ -71,24 +71,24 @@ class MissionSettings:
     # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
     # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
-    # such faces (measured on the mock: README, "Running a mission").
+    # such faces (measured on the mock: docs/mapping-design.md).
     cone_half_width_rad: float = math.radians(5.0)
     # A miss counting fully only within this half-width of the cone's axis, and
     # free_edge_weight of that between it and the cone's edge (None: fully over the whole
     # cone). A wall met at a grazing incidence lies inside the cone closer than the echo and
     # never echoes, and the cone's edges claim it free; but narrower free cones leave gaps
-    # between the sweep's rays on a straight path: measured, not the default (README,
-    # "Running a mission").
+    # between the sweep's rays on a straight path: measured, not the default
+    # (docs/mapping-design.md).
     free_cone_half_width_rad: float | None = None
     free_edge_weight: float = 0.5
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
-    # Measured with scripts/bench_mission.py (README, "Running a mission").
+    # Measured with scripts/bench_mission.py (docs/mapping-design.md).
     p_hit: float = 0.9
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
-    # knew less of the room than paper-2's on 2 of 3 sets of runs (README, "Running a mission").
+    # knew less of the room than paper-2's on 2 of 3 sets of runs (docs/mapping-design.md).
     p_miss: float = 0.35
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
@@ -127,7 +127,7 @@ class MissionSettings:
     # of a straight piece of those walls (up to this far along its line) at an incidence above
     # wall_extension_incidence_rad: a smooth wall met that shallow never echoes, so their free
     # cone is no evidence that the wall ends (dani_hil.mapping.occlusion.wall_extensions).
-    # Measured on recorded runs (README, "Running a mission"). None: no continuation.
+    # Measured on recorded runs (docs/mapping-design.md). None: no continuation.
     wall_extension_m: float | None = 1.5
     wall_extension_incidence_rad: float = math.radians(40.0)
     # A continuation (and a cap, below) ends where the robot drove (half its radius round each
@@ -136,24 +136,24 @@ class MissionSettings:
     # A continuation goes on past wall_extension_m, up to this far, when it then meets a wall
     # across its line (or that wall's continuation): a room's corner (a wall beside one is often
     # never echoed near it, while the cones that sweep it echo from the corner). Measured on
-    # recorded runs (README, "Running a mission"). None: no reach past wall_extension_m.
+    # recorded runs (docs/mapping-design.md). None: no reach past wall_extension_m.
     wall_corner_reach_m: float | None = 4.0
     # The rebuild also continues each end of a straight piece of those walls across it, this
     # long, on the side the robot did not see it from (a box's hidden side face; the readings
     # that graze it are left out as for a continuation: occlusion.wall_end_caps). Measured on
-    # recorded runs, 0.5 against 1.0 m (README, "Running a mission"). None: no caps.
+    # recorded runs, 0.5 against 1.0 m (docs/mapping-design.md). None: no caps.
     wall_end_cap_m: float | None = 0.5
     # The planner and the wheels' checks also take those caps, on the live grid, as walls
     # (refreshed every cap_refresh_s of device time): a box's side face that only ever met the
     # sonar at a shallow incidence is held free by the cones that grazed it, and the robot
-    # turned into one and hit it (seed 10's random:10, README "Running a mission").
+    # turned into one and hit it (seed 10's random:10, docs/mapping-design.md).
     plan_around_caps: bool = True
     cap_refresh_s: float = 0.5
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a
     # wall or grazes a continuation on the way (ReportedMap). None: NO_ECHO clears only that
-    # near range. Measured on recorded runs (README, "Running a mission").
+    # near range. Measured on recorded runs (docs/mapping-design.md).
     explained_silence_margin_m: float | None = 0.3
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
     # A control step whose encoder sample is older than this (device seconds, by the time sync)

@@ -4,7 +4,7 @@ Everything a real robot's firmware does is here, and nothing about ptys or wall 
 caller (``server.py`` or a test) owns the byte stream and passes the SIMULATED time ``now_s``
 (seconds since power-up). The firmware runs its hardware (``physics``, ``sonar``, the servo) up
 to that time, fires its periodic tasks (ENCODERS, STATUS, HEARTBEAT, SONAR, TRUTH_POSE) in time
-order and answers commands (semantics in firmware_proto/PROTOCOL.md and the README):
+order and answers commands (semantics in firmware_proto/PROTOCOL.md and docs/mock-device.md):
 
 - starts DISARMED; MOTOR_CMD needs ARM; ESTOP and the failsafe latch until ARM;
 - failsafe: FAILSAFE_TIMEOUT_MS of device time after the last accepted MOTOR_CMD or HEARTBEAT

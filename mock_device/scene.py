@@ -1,9 +1,9 @@
 """Scenes: a rectangular room, box and polygon obstacles, the robot's start pose and a goal.
 
-A scene comes from a TOML file (format in the README), a built-in name (``paper-1`` ..., the
-files in ``mock_device/scenes/``) or ``random:SEED`` (a generated room with a path from start to
-goal wide enough for the robot). Everything is in metres in the scene frame: x east, y north,
-the room spans (0, 0)..(width, height); yaw counter-clockwise from +x.
+A scene comes from a TOML file (format in docs/mock-device.md), a built-in name (``paper-1``
+..., the files in ``mock_device/scenes/``) or ``random:SEED`` (a generated room with a path from
+start to goal wide enough for the robot). Everything is in metres in the scene frame: x east,
+y north, the room spans (0, 0)..(width, height); yaw counter-clockwise from +x.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ DIVIDED = SCENES / "divided.toml"
 DOORWAY = SCENES / "doorway.toml"
 RTF = 10  # tests of how a mission ends: a late command now and then does not matter
 # The whole mission: at rtf 5 the 100 ms control period is 20 ms of real time; a host that
-# falls behind brakes (max_step_lag_s) and catches up (README, "Running a mission").
+# falls behind brakes (max_step_lag_s) and catches up (docs/navigation.md, "Safety").
 MISSION_RTF = 5
 PAPER_1_START = Pose2D(0.5, 2.0, 0.0)
 PAPER_1_GOAL = (5.5, 2.0)

@@ -7,7 +7,7 @@ unknown. Those free cells lie on the frontier of the free region (a straight fro
 three unknown neighbours). Dropping them keeps a saved map from claiming free space right
 against a wall it never saw. A free cell with a single unknown neighbour stays: that is a
 pinhole between two sonar rays inside the free region, not its edge. Measured with
-scripts/bench_mission.py (README, "Running a mission"). The live grid, which the planner reads,
+scripts/bench_mission.py (docs/mapping-design.md). The live grid, which the planner reads,
 keeps every cell.
 """
 

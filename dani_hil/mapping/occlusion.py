@@ -110,7 +110,7 @@ _LINE_WINDOW_CELLS = 2
 _MIN_ELONGATION = 6.0
 #: Four, one fewer than the window is wide: a wall seen mostly at a shallow incidence keeps
 #: only a stub of four cells or so where it was met head-on, and that stub is all there is to
-#: continue (README, "Running a mission").
+#: continue (docs/mapping-design.md).
 _MIN_PIECE_CELLS = 2 * _LINE_WINDOW_CELLS
 
 

@@ -1,7 +1,7 @@
 """Potential-field planning on an occupancy probability grid (numpy/scipy only, no I/O).
 
 The paper's rule (§5, Fig. 9, Eq. 14-17) with a navigation-function escape from local minima;
-see ``navigator`` for the behaviour and ``README.md`` ("Navigation") for the user's view.
+see ``navigator`` for the behaviour and ``docs/navigation.md`` for the user's view.
 """
 
 from dani_hil.planning.choice import Choice, candidate_headings, choose_heading
