@@ -23,6 +23,16 @@ class ConfigError(LocalError, ValueError):
     """A configuration, scene or command-line value is invalid."""
 
 
+class MapFileError(ConfigError):
+    """A map file (npz, PGM/PNG image, map_server YAML) cannot be read: the message names the
+    file and what is wrong with it in one line."""
+
+
+class SizeLimitError(ConfigError):
+    """Something declares a size past a limit (map cells, scene extent, obstacle count); checked
+    before allocating, the message names the limit and the setting that raises it."""
+
+
 class RemoteError(DaniHilError):
     """The device, the link or the peer misbehaved."""
 

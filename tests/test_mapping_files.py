@@ -17,7 +17,6 @@ from dani_hil.mapping.files import (
     UNKNOWN,
     atomic_write_bytes,
     classify,
-    decode_png,
     load_map,
     load_npz,
     load_png,
@@ -28,6 +27,7 @@ from dani_hil.mapping.files import (
     save_ros,
 )
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.images import read_png
 from dani_hil.mapping.sensor_model import SensorModelParams
 
 
@@ -114,16 +114,16 @@ def test_npz_is_lossless_and_keeps_the_parameters(tmp_path: Path) -> None:
 def test_png_has_paper_colours_and_reads_back(tmp_path: Path) -> None:
     grid = sample_grid()
     save_png(grid, tmp_path / "m.png", scale=3)
-    img, text = decode_png((tmp_path / "m.png").read_bytes())
+    img, text = read_png(tmp_path / "m.png")
     assert img.shape == (15, 21, 3)
-    assert json.loads(text[b"dani-hil"])["scale"] == 3
+    assert json.loads(text["dani-hil"])["scale"] == 3
     assert tuple(img[1, 19]) == (220, 30, 30)  # top-right cell occupied: red
     back = load_png(tmp_path / "m.png")
     assert np.array_equal(classify(back), classify(grid))
     assert back.origin_xy_m == grid.origin_xy_m
     # With a path and a pose drawn it still decodes; the drawing is on top.
     save_png(grid, tmp_path / "p.png", path_xy=[[-1.2, 2.55], [-0.95, 2.7]], pose=(-0.95, 2.7, 0.5))
-    img2, _ = decode_png((tmp_path / "p.png").read_bytes())
+    img2, _ = read_png(tmp_path / "p.png")
     assert np.any(np.all(img2 == (255, 255, 255), axis=2))
     assert np.any(np.all(img2 == (255, 220, 0), axis=2))
 

@@ -19,7 +19,7 @@ import io
 import json
 import math
 import os
-import struct
+import zipfile
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,12 +29,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dani_hil.atomic_file import atomic_write_bytes as atomic_write_bytes  # re-exported
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, MapFileError
+from dani_hil.limits import check_cells
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.images import png_bytes, read_png, read_shade
+from dani_hil.mapping.map_yaml import FREE_THRESH as FREE_THRESH  # re-exported
+from dani_hil.mapping.map_yaml import OCCUPIED_THRESH as OCCUPIED_THRESH
+from dani_hil.mapping.map_yaml import read_map_yaml
 from dani_hil.mapping.sensor_model import SensorModelParams
 
-OCCUPIED_THRESH = 0.65
-FREE_THRESH = 0.196
 #: ROS class values (nav_msgs/OccupancyGrid): -1 unknown, 0 free, 100 occupied.
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
@@ -43,7 +46,7 @@ PNG_COLOURS = {FREE: (40, 90, 230), OCCUPIED: (220, 30, 30), UNKNOWN: (60, 170, 
 PNG_PATH_COLOUR = (255, 255, 255)
 PNG_POSE_COLOUR = (255, 220, 0)
 NPZ_FORMAT = "dani-hil-map/1"
-PNG_TEXT_KEY = b"dani-hil"
+PNG_TEXT_KEY = "dani-hil"
 
 ClassArray = NDArray[np.int8]
 
@@ -112,110 +115,16 @@ def save_ros(
     return yaml_path, pgm_path
 
 
-def parse_simple_yaml(text: str, source: str = "yaml") -> dict[str, Any]:
-    """The flat ``key: value`` YAML of map files (numbers, strings, ``[a, b, c]`` lists)."""
-    out: dict[str, Any] = {}
-    for number, raw in enumerate(text.splitlines(), 1):
-        line = raw.split(" #")[0].strip() if not raw.lstrip().startswith("#") else ""
-        if not line or line == "---":
-            continue
-        key, sep, value = line.partition(":")
-        if not sep or not key.strip():
-            raise ConfigError(f"{source}:{number}: expected 'key: value', got {raw!r}")
-        out[key.strip().strip("'\"")] = _yaml_scalar(value.strip(), source, number)
-    return out
-
-
-def _yaml_scalar(value: str, source: str, number: int) -> Any:
-    if value.startswith("[") and value.endswith("]"):
-        inner = value[1:-1].strip()
-        return [_yaml_scalar(v.strip(), source, number) for v in inner.split(",")] if inner else []
-    if len(value) >= 2 and value[0] == value[-1] and value[0] in "'\"":
-        return value[1:-1]
-    for cast in (int, float):
-        try:
-            return cast(value)
-        except ValueError:
-            pass
-    if value.lower() in ("true", "false"):
-        return value.lower() == "true"
-    return value
-
-
-def read_pgm(path: Path) -> NDArray[np.uint8]:
-    """8-bit binary (P5) or ASCII (P2) PGM, rows as stored (row 0 = top)."""
-    data = Path(path).read_bytes()
-    tokens: list[bytes] = []
-    pos = 0
-    while len(tokens) < 4:
-        while pos < len(data) and data[pos : pos + 1].isspace():
-            pos += 1
-        if data[pos : pos + 1] == b"#":
-            while pos < len(data) and data[pos : pos + 1] not in (b"\n", b"\r"):
-                pos += 1
-            continue
-        start = pos
-        while pos < len(data) and not data[pos : pos + 1].isspace():
-            pos += 1
-        if start == pos:
-            raise ConfigError(f"{path}: truncated PGM header")
-        tokens.append(data[start:pos])
-    magic = tokens[0]
-    try:
-        cols, rows, maxval = (int(t) for t in tokens[1:4])
-    except ValueError:
-        raise ConfigError(f"{path}: bad PGM header") from None
-    if magic not in (b"P5", b"P2") or maxval != 255:
-        raise ConfigError(f"{path}: only 8-bit PGM (P5/P2, maxval 255) is supported")
-    if magic == b"P5":
-        body = data[pos + 1 : pos + 1 + rows * cols]
-        if len(body) != rows * cols:
-            raise ConfigError(f"{path}: PGM has {len(body)} pixels, header says {rows * cols}")
-        return np.frombuffer(body, np.uint8).reshape(rows, cols).copy()
-    values = np.array(data[pos:].split(), dtype=np.int64)
-    if values.size != rows * cols:
-        raise ConfigError(f"{path}: PGM has {values.size} pixels, header says {rows * cols}")
-    return values.reshape(rows, cols).astype(np.uint8)
-
-
 def load_ros_classes(path: str | os.PathLike[str]) -> tuple[ClassArray, float, tuple[float, float]]:
     """Classes (rows bottom-up), resolution and origin of a map_server YAML + image, by nav2's
-    rules: occupancy = (255 - v)/255 (v/255 when negate), trinary/scale thresholds."""
-    yaml_path = Path(path)
-    try:
-        meta = parse_simple_yaml(yaml_path.read_text(), str(yaml_path))
-    except OSError as exc:
-        raise ConfigError(f"cannot read {yaml_path}: {exc.strerror}") from None
-    for key in ("image", "resolution", "origin"):
-        if key not in meta:
-            raise ConfigError(f"{yaml_path}: missing '{key}'")
-    origin = meta["origin"]
-    if not (isinstance(origin, list) and len(origin) in (2, 3)):
-        raise ConfigError(f"{yaml_path}: origin must be [x, y, yaw]")
-    if len(origin) == 3 and abs(float(origin[2])) > 1e-9:
-        raise ConfigError(f"{yaml_path}: rotated map origins (yaw != 0) are not supported")
-    mode = str(meta.get("mode", "trinary"))
-    if mode not in ("trinary", "scale"):
-        raise ConfigError(f"{yaml_path}: mode {mode!r} is not supported (trinary or scale)")
-    image = yaml_path.parent / str(meta["image"])
-    if image.suffix.lower() != ".pgm":
-        raise ConfigError(f"{yaml_path}: only PGM images are supported, got {image.name}")
-    try:
-        pixels = read_pgm(image)
-    except OSError as exc:
-        raise ConfigError(f"cannot read {image}: {exc.strerror}") from None
-    negate = int(meta.get("negate", 0))
-    occ_t = float(meta.get("occupied_thresh", OCCUPIED_THRESH))
-    free_t = float(meta.get("free_thresh", FREE_THRESH))
-    shade = pixels.astype(np.float64) / 255.0
-    occupancy = shade if negate else 1.0 - shade
-    classes = np.full(pixels.shape, UNKNOWN, np.int8)
-    classes[occupancy < free_t] = FREE
-    classes[occupancy > occ_t] = OCCUPIED
-    resolution = float(meta["resolution"])
-    if not resolution > 0:
-        raise ConfigError(f"{yaml_path}: resolution must be > 0")
-    return np.flipud(classes).copy(), resolution, (float(origin[0]), float(origin[1]))
+    rules: occupancy = 1 - shade (shade when negate), trinary/scale thresholds."""
+    meta = read_map_yaml(Path(path))
+    shade = read_shade(meta.image, trinary=meta.mode == "trinary")
+    occupancy = shade if meta.negate else 1.0 - shade
+    classes = np.full(shade.shape, UNKNOWN, np.int8)
+    classes[occupancy < meta.free_thresh] = FREE
+    classes[occupancy > meta.occupied_thresh] = OCCUPIED
+    return np.flipud(classes).copy(), meta.resolution_m, meta.origin_xy_m
 
 
 def load_ros(path: str | os.PathLike[str]) -> OccupancyGrid:
@@ -243,77 +152,76 @@ def save_npz(
     return target
 
 
-def load_npz(path: str | os.PathLike[str]) -> tuple[OccupancyGrid, SensorModelParams | None]:
+def _npz_member(archive: zipfile.ZipFile, name: str, path: object) -> NDArray[Any]:
+    """One array of an npz, its header checked (dtype, shape, cell limit) before its data is
+    read: a small file can declare a huge array."""
     try:
-        with np.load(Path(path), allow_pickle=False) as data:
-            if str(data["format"]) != NPZ_FORMAT:
-                raise ConfigError(f"{path}: not a {NPZ_FORMAT} file")
-            grid = OccupancyGrid(
-                data["log_odds"].astype(np.float32),
-                float(data["resolution_m"]),
-                (float(data["origin_xy_m"][0]), float(data["origin_xy_m"][1])),
-            )
-            params_raw = json.loads(str(data["params_json"]))
-    except (OSError, KeyError, ValueError, zlib.error) as exc:
+        info = archive.getinfo(f"{name}.npy")
+    except KeyError:
+        raise MapFileError(f"map {path}: no '{name}' array (not a dani-hil map npz)") from None
+    with archive.open(info) as stream:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        if dtype.hasobject:
+            raise MapFileError(f"map {path}: '{name}' holds Python objects, not numbers")
+        if name == "log_odds":
+            if len(shape) != 2:
+                raise MapFileError(f"map {path}: log_odds has shape {shape}, expected 2-D")
+            check_cells(shape[0], shape[1], f"map {path}")
+        elif math.prod(shape) > 16:
+            raise MapFileError(f"map {path}: '{name}' has shape {shape}, expected a scalar")
+        count = math.prod(shape)
+        data = stream.read(count * dtype.itemsize)
+        if len(data) != count * dtype.itemsize:
+            raise MapFileError(f"map {path}: '{name}' is truncated")
+    array = np.frombuffer(data, dtype)
+    return array.reshape(shape[::-1]).T if fortran else array.reshape(shape)
+
+
+def load_npz(path: str | os.PathLike[str]) -> tuple[OccupancyGrid, SensorModelParams | None]:
+    """A map written by ``save_npz``; every field checked (one MapFileError line)."""
+    source = Path(path)
+    if source.is_dir():
+        raise MapFileError(f"map {source} is a directory, not a file")
+    try:
+        with zipfile.ZipFile(source) as archive:
+            fmt = _npz_member(archive, "format", source)
+            if fmt.dtype.kind != "U" or str(fmt.reshape(-1)[0]) != NPZ_FORMAT:
+                raise MapFileError(f"map {source}: not a {NPZ_FORMAT} file")
+            log_odds = _npz_member(archive, "log_odds", source)
+            resolution = _npz_member(archive, "resolution_m", source).reshape(-1)
+            origin = _npz_member(archive, "origin_xy_m", source).reshape(-1)
+            params_text = _npz_member(archive, "params_json", source).reshape(-1)
+    except OSError as exc:
+        raise MapFileError(f"cannot read map {source}: {exc.strerror or exc}") from None
+    except (zipfile.BadZipFile, EOFError, ValueError, zlib.error, NotImplementedError) as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"cannot read map {path}: {exc}") from None
-    params = SensorModelParams.from_dict(params_raw) if params_raw else None
+        raise MapFileError(f"map {source}: not a readable npz (zip) file ({exc})") from None
+    if log_odds.dtype.kind != "f" or not np.all(np.isfinite(log_odds)):
+        raise MapFileError(f"map {source}: log_odds must be finite floats")
+    if resolution.size != 1 or resolution.dtype.kind not in "fiu":
+        raise MapFileError(f"map {source}: resolution_m must be one number")
+    res = float(resolution[0])
+    if not (math.isfinite(res) and res > 0):
+        raise MapFileError(f"map {source}: resolution_m must be > 0, got {res!r}")
+    if origin.size != 2 or origin.dtype.kind not in "fiu" or not np.all(np.isfinite(origin)):
+        raise MapFileError(
+            f"map {source}: origin_xy_m must be two finite numbers, got {origin.tolist()!r}"
+        )
+    try:
+        params_raw = json.loads(str(params_text[0])) if params_text.size == 1 else None
+        params = SensorModelParams.from_dict(params_raw) if params_raw else None
+    except (ValueError, TypeError, KeyError, ConfigError) as exc:
+        raise MapFileError(f"map {source}: bad params_json ({exc})") from None
+    grid = OccupancyGrid(log_odds.astype(np.float32), res, (float(origin[0]), float(origin[1])))
     return grid, params
 
 
 # -- png ------------------------------------------------------------------------------------------
-def _png_chunk(kind: bytes, body: bytes) -> bytes:
-    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-
-def encode_png(rgb: NDArray[np.uint8], text: dict[bytes, bytes] | None = None) -> bytes:
-    """An 8-bit RGB PNG (filter 0 on every row), written with zlib + struct only."""
-    rows, cols, _ = rgb.shape
-    raw = np.zeros((rows, cols * 3 + 1), np.uint8)
-    raw[:, 1:] = rgb.reshape(rows, cols * 3)
-    chunks = [_png_chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, 8, 2, 0, 0, 0))]
-    for key, value in (text or {}).items():
-        chunks.append(_png_chunk(b"tEXt", key + b"\0" + value))
-    chunks.append(_png_chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)))
-    chunks.append(_png_chunk(b"IEND", b""))
-    return b"\x89PNG\r\n\x1a\n" + b"".join(chunks)
-
-
-def decode_png(data: bytes) -> tuple[NDArray[np.uint8], dict[bytes, bytes]]:
-    """Decode an 8-bit RGB, non-interlaced PNG whose rows use filter 0 (what ``encode_png``
-    writes); returns the pixels and the tEXt entries."""
-    if data[:8] != b"\x89PNG\r\n\x1a\n":
-        raise ConfigError("not a PNG file")
-    pos, idat, text = 8, b"", {}
-    header = None
-    while pos + 8 <= len(data):
-        (length,) = struct.unpack(">I", data[pos : pos + 4])
-        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
-        if (
-            zlib.crc32(kind + body)
-            != struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])[0]
-        ):
-            raise ConfigError(f"PNG chunk {kind!r} has a bad CRC")
-        if kind == b"IHDR":
-            header = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-        elif kind == b"tEXt":
-            key, _, value = body.partition(b"\0")
-            text[key] = value
-        elif kind == b"IEND":
-            break
-        pos += 12 + length
-    if header is None or header[2:] != (8, 2, 0, 0, 0):
-        raise ConfigError("only 8-bit RGB non-interlaced PNG files are supported")
-    cols, rows = header[0], header[1]
-    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(rows, cols * 3 + 1)
-    if np.any(raw[:, 0] != 0):
-        raise ConfigError("PNG rows use filters other than 0 (not written by dani-hil)")
-    return raw[:, 1:].reshape(rows, cols, 3).copy(), text
-
-
 def _draw_disc(img: NDArray[np.uint8], r: float, c: float, radius: float, colour: Any) -> None:
     rows, cols, _ = img.shape
     rr, cc = np.ogrid[:rows, :cols]
@@ -406,29 +314,58 @@ def save_png(
         "free_thresh": FREE_THRESH,
     }
     img = render_rgb(grid, k, path_xy, pose)
-    atomic_write_bytes(target, encode_png(img, {PNG_TEXT_KEY: json.dumps(meta).encode()}))
+    atomic_write_bytes(target, png_bytes(img, {PNG_TEXT_KEY: json.dumps(meta)}))
     return target
+
+
+def _png_meta(text: dict[str, str], source: Path) -> tuple[int, float, tuple[float, float]]:
+    """Scale, resolution and origin from a map PNG's dani-hil metadata, each one checked."""
+    if PNG_TEXT_KEY not in text:
+        raise _NoPngMeta(
+            f"{source}: no dani-hil metadata (resolution, origin) in this PNG and no "
+            f"{source.stem}.yaml beside it"
+        )
+    try:
+        meta = json.loads(text[PNG_TEXT_KEY])
+    except ValueError as exc:
+        raise MapFileError(f"{source}: dani-hil metadata is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise MapFileError(f"{source}: dani-hil metadata must be a JSON object")
+    for key in ("scale", "resolution_m", "origin_xy_m"):
+        if key not in meta:
+            raise MapFileError(f"{source}: dani-hil metadata has no '{key}'")
+    scale, res, origin = meta["scale"], meta["resolution_m"], meta["origin_xy_m"]
+    if isinstance(scale, bool) or not isinstance(scale, int) or not 1 <= scale <= 1024:
+        raise MapFileError(f"{source}: metadata scale must be an integer 1..1024, got {scale!r}")
+    if not _finite_number(res) or not res > 0:
+        raise MapFileError(f"{source}: metadata resolution_m must be > 0, got {res!r}")
+    if not (isinstance(origin, list) and len(origin) == 2 and all(map(_finite_number, origin))):
+        raise MapFileError(f"{source}: metadata origin_xy_m must be [x, y], got {origin!r}")
+    return scale, float(res), (float(origin[0]), float(origin[1]))
+
+
+class _NoPngMeta(MapFileError):
+    """A PNG without dani-hil metadata: a nav2 image, read through its YAML when one is beside
+    it."""
+
+
+def _finite_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def load_png(path: str | os.PathLike[str]) -> OccupancyGrid:
     """Classes back from a PNG written by ``save_png`` (the centre pixel of each cell's block;
     path/pose pixels and other colours read as unknown)."""
-    try:
-        img, text = decode_png(Path(path).read_bytes())
-    except OSError as exc:
-        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
-    except (zlib.error, ValueError, struct.error) as exc:
-        raise ConfigError(f"{path}: broken PNG ({exc})") from None
-    if PNG_TEXT_KEY not in text:
-        raise ConfigError(f"{path}: no dani-hil metadata (resolution, origin) in this PNG")
-    meta = json.loads(text[PNG_TEXT_KEY])
-    k = int(meta["scale"])
+    source = Path(path)
+    img, text = read_png(source)
+    k, resolution, origin = _png_meta(text, source)
     centre = img[k // 2 :: k, k // 2 :: k]
+    if centre.shape[0] == 0 or centre.shape[1] == 0:
+        raise MapFileError(f"{source}: metadata scale {k} is larger than the image")
     classes = np.full(centre.shape[:2], UNKNOWN, np.int8)
     for value, colour in PNG_COLOURS.items():
         classes[np.all(centre == np.array(colour, np.uint8), axis=2)] = value
-    origin = (float(meta["origin_xy_m"][0]), float(meta["origin_xy_m"][1]))
-    return grid_from_classes(np.flipud(classes).copy(), float(meta["resolution_m"]), origin)
+    return grid_from_classes(np.flipud(classes).copy(), resolution, origin)
 
 
 # -- by suffix ------------------------------------------------------------------------------------
@@ -443,15 +380,20 @@ def load_map(path: str | os.PathLike[str]) -> OccupancyGrid:
         raise ConfigError(f"no such map file: {p}")
     if suffix in (".yaml", ".yml"):
         return load_ros(p)
+    side = next((s for s in (p.with_suffix(".yaml"), p.with_suffix(".yml")) if s.is_file()), None)
     if suffix == ".pgm":
-        for side in (p.with_suffix(".yaml"), p.with_suffix(".yml")):
-            if side.exists():
-                return load_ros(side)
+        if side is not None:
+            return load_ros(side)
         raise ConfigError(f"{p}: no {p.stem}.yaml next to it (resolution and origin)")
     if suffix == ".npz":
         return load_npz(p)[0]
     if suffix == ".png":
-        return load_png(p)
+        try:
+            return load_png(p)
+        except _NoPngMeta:
+            if side is None:
+                raise
+        return load_ros(side)
     raise ConfigError(f"{p}: unknown map format {suffix!r} (use {', '.join(MAP_SUFFIXES)})")
 
 
