@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+from dani_hil.errors import ConfigError
 from mock_device.faults import FaultConfig, LinkFaults
 from mock_device.firmware import FirmwareConfig
 from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
@@ -303,7 +304,7 @@ def truth_main(argv: Sequence[str]) -> int:
     try:
         scene = load_scene(args.scene, args.robot_radius)
         yaml = write_truth(scene, args.resolution, args.out)
-    except SceneError as exc:
+    except ConfigError as exc:  # a SceneError, or the truth map over the cell limit
         return _fail(str(exc))
     except OSError as exc:
         return _fail(f"cannot write to {args.out}: {exc.strerror or exc}")

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, SizeLimitError
 from mock_device.geometry import (
     FloatArray,
     box_corners,
@@ -28,12 +28,22 @@ from mock_device.geometry import (
 
 DEFAULT_ROBOT_RADIUS_M = 0.2
 RANDOM_PREFIX = "random:"
+#: Limits on a scene, checked as it is read: a room side longer than this, more obstacles or
+#: more vertices cannot be meant for a small robot, and would make the sonar's ray casts and
+#: the truth map (a grid over the whole room) cost gigabytes.
+MAX_ROOM_SIDE_M = 200.0
+MAX_OBSTACLES = 2000
+MAX_VERTICES = 20000
 _SOLVABILITY_CELL_M = 0.05
 _SOLVABILITY_MARGIN_M = 0.05  # free space kept around the robot disc on the checked path
 
 
 class SceneError(ConfigError):
     """A scene file or name is invalid; the message is one line naming the problem."""
+
+
+class SceneSizeError(SceneError, SizeLimitError):
+    """A scene past one of the limits (room side, obstacles, vertices)."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +133,8 @@ def load_scene(spec: str, robot_radius_m: float = DEFAULT_ROBOT_RADIUS_M) -> Sce
     if "/" not in spec and not spec.endswith(".toml") and builtin.is_file():
         return parse_scene(builtin.read_text(encoding="utf-8"), spec, robot_radius_m)
     path = Path(spec)
+    if path.is_dir():
+        raise SceneError(f"scene {spec!r} is a directory, not a scene file (a .toml)")
     if not path.is_file():
         names = ", ".join([*builtin_names(), "random:SEED"])
         raise SceneError(f"scene {spec!r}: no such file or built-in scene (built-ins: {names})")
@@ -152,9 +164,22 @@ def parse_scene(
     _check_keys(room, _ROOM_KEYS, where, "[room]")
     width = _number(room, "width", where, "[room]", positive=True)
     height = _number(room, "height", where, "[room]", positive=True)
+    for label, side in (("width", width), ("height", height)):
+        if side > MAX_ROOM_SIDE_M:
+            raise SceneSizeError(
+                f"{where}: [room] {label} {side:g} m is over the limit of {MAX_ROOM_SIDE_M:g} m"
+            )
+    box_tables = _array_of_tables(data, "box", where)
+    polygon_tables = _array_of_tables(data, "polygon", where)
+    count = len(box_tables) + len(polygon_tables)
+    if count > MAX_OBSTACLES:
+        raise SceneSizeError(
+            f"{where}: {count} obstacles ([[box]] and [[polygon]]) is over the limit of "
+            f"{MAX_OBSTACLES}"
+        )
 
     obstacles: list[FloatArray] = []
-    for i, box in enumerate(_array_of_tables(data, "box", where)):
+    for i, box in enumerate(box_tables):
         ctx = f"[[box]] #{i + 1}"
         _check_keys(box, _BOX_KEYS, where, ctx)
         corners = box_corners(
@@ -165,7 +190,7 @@ def parse_scene(
             math.radians(_number(box, "yaw_deg", where, ctx, default=0.0)),
         )
         obstacles.append(corners)
-    for i, polygon in enumerate(_array_of_tables(data, "polygon", where)):
+    for i, polygon in enumerate(polygon_tables):
         ctx = f"[[polygon]] #{i + 1}"
         _check_keys(polygon, _POLYGON_KEYS, where, ctx)
         obstacles.append(_polygon_points(polygon, where, ctx))
@@ -183,9 +208,30 @@ def parse_scene(
         _check_keys(goal_t, _GOAL_KEYS, where, "[goal]")
         goal = (_number(goal_t, "x", where, "[goal]"), _number(goal_t, "y", where, "[goal]"))
 
+    vertices = sum(len(p) for p in obstacles)
+    if vertices > MAX_VERTICES:
+        raise SceneSizeError(
+            f"{where}: {vertices} obstacle vertices is over the limit of {MAX_VERTICES}"
+        )
+    _check_inside(obstacles, width, height, where, len(box_tables))
     scene = Scene(name, width, height, tuple(obstacles), start, goal)
     _check_placement(scene, robot_radius_m, where)
     return scene
+
+
+def _check_inside(
+    obstacles: list[FloatArray], width: float, height: float, where: str, boxes: int
+) -> None:
+    """Every obstacle must reach into the room: one wholly outside it is a typo (a swapped
+    coordinate, centimetres for metres), and the sonar could never see it."""
+    for i, poly in enumerate(obstacles):
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        if hi[0] <= 0 or hi[1] <= 0 or lo[0] >= width or lo[1] >= height:
+            ctx = f"[[box]] #{i + 1}" if i < boxes else f"[[polygon]] #{i - boxes + 1}"
+            raise SceneError(
+                f"{where}: {ctx} spans ({lo[0]:g}, {lo[1]:g})..({hi[0]:g}, {hi[1]:g}), entirely "
+                f"outside the room (0..{width:g} x 0..{height:g})"
+            )
 
 
 def _check_placement(scene: Scene, radius_m: float, where: str) -> None:

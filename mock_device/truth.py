@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from dani_hil.limits import check_cells
 from mock_device.scene import Scene
 
 FREE = 254
@@ -27,6 +28,7 @@ def truth_grid(scene: Scene, resolution_m: float) -> tuple[NDArray[np.bool_], tu
     origin = (-resolution_m, -resolution_m)
     nx = math.ceil(scene.width_m / resolution_m - 1e-9) + 2
     ny = math.ceil(scene.height_m / resolution_m - 1e-9) + 2
+    check_cells(ny, nx, f"truth map of scene {scene.name} at {resolution_m:g} m")
     xs = origin[0] + (np.arange(nx) + 0.5) * resolution_m
     ys = origin[1] + (np.arange(ny) + 0.5) * resolution_m
     gx, gy = np.meshgrid(xs, ys)

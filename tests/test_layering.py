@@ -76,7 +76,7 @@ def test_host_modules_imported_sees_every_form(tmp_path: Path) -> None:
 
 
 def test_mock_imports_only_protocol_from_host() -> None:
-    allowed = ("dani_hil.protocol", "dani_hil.errors")
+    allowed = ("dani_hil.protocol", "dani_hil.errors", "dani_hil.limits")
     for path in python_files("mock_device"):
         for name in host_modules_imported(path):
             ok = any(name == a or name.startswith(a + ".") for a in allowed)

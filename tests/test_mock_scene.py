@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +71,15 @@ def test_issue_example_parses() -> None:
         (GOOD.replace("[[4.0, 1.0], [4.5, 1.0], [4.25, 1.6]]", "[[4, 1], [5, 1]]"), "at least 3"),
         (GOOD.replace("[4.25, 1.6]", "[5.0, 1.0]"), "zero area"),
         ("[room\n", "invalid TOML"),
+        (GOOD.replace("width = 6.0", "width = 1e9"), "width 1e+09 m is over the limit of 200 m"),
+        (GOOD.replace("x = 2.5\ny = 2.2", "x = 25\ny = 2.2"), "[[box]] #1 spans"),
+        (
+            GOOD.replace("[4.0, 1.0], [4.5, 1.0]", "[-4.0, 1.0], [-4.5, 1.0]").replace(
+                "[4.25, 1.6]", "[-4.25, 1.6]"
+            ),
+            "[[polygon]] #1 spans",
+        ),
+        (GOOD + "[[box]]\nx = 3\ny = 1\nw = 0.1\nh = 0.1\n" * 2001, "over the limit of 2000"),
     ],
 )
 def test_errors_are_one_clear_line(text: str, fragment: str) -> None:
@@ -75,6 +87,53 @@ def test_errors_are_one_clear_line(text: str, fragment: str) -> None:
         parse_scene(text, "bad", 0.2)
     message = str(info.value)
     assert fragment in message and "\n" not in message
+
+
+def test_truth_of_a_scene_past_the_limits_is_one_line(tmp_path: Path) -> None:
+    boxes = "".join(
+        f"[[box]]\nx = {1 + (i % 300) * 0.01:.2f}\ny = 3.5\nw = 0.005\nh = 0.005\n"
+        for i in range(5000)
+    )
+    many = tmp_path / "many.toml"
+    many.write_text(GOOD + boxes)
+    huge = tmp_path / "huge.toml"
+    huge.write_text(
+        GOOD.replace("width = 6.0", "width = 1e9").replace("height = 4.0", "height = 1e9")
+    )
+    for path, fragment in ((many, "5002 obstacles"), (huge, "1e+09 m is over the limit")):
+        out = subprocess.run(
+            [sys.executable, "-m", "mock_device", "truth", str(path), "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert out.returncode == 2, out.stderr
+        assert fragment in out.stderr and out.stderr.count("\n") == 1, out.stderr
+    # Within the limits, a resolution that makes too many cells is refused the same way.
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mock_device",
+            "truth",
+            "paper-1",
+            "--resolution",
+            "0.001",
+            "--out",
+            ".",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env={**os.environ, "DANI_HIL_MAX_CELLS": "1000000"},
+    )
+    assert out.returncode == 2 and "over the limit of 1000000" in out.stderr, out.stderr
+
+
+def test_a_scene_path_that_is_a_directory_says_so(tmp_path: Path) -> None:
+    with pytest.raises(SceneError, match="is a directory"):
+        load_scene(str(tmp_path))
 
 
 def test_builtins() -> None:
