@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum, StrEnum
 
 import numpy as np
 import numpy.typing as npt
 
-from dani_hil.errors import LocalError
+from dani_hil.errors import ConfigError, LocalError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.planning import Decision, PlannerParams
 from dani_hil.robot.config import RobotConfig
@@ -314,3 +316,35 @@ class MissionResult:
 def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:
     """A copy of ``settings`` with some fields replaced (validated again)."""
     return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
+
+
+def checked_overrides(changes: Mapping[str, object]) -> dict[str, object]:
+    """Setting overrides (``replay --set``) checked against the fields' types, each bad one a
+    ConfigError naming the setting, the value and the type it needs: a string where a number
+    belongs would otherwise fail deep inside as "'<' not supported between 'int' and 'str'"."""
+    hints = typing.get_type_hints(MissionSettings)
+    out: dict[str, object] = {}
+    for name, value in changes.items():
+        if name not in hints or name in ("goal_xy_m", "start_pose"):
+            settable = sorted(set(hints) - {"goal_xy_m", "start_pose"})
+            raise ConfigError(f"unknown mission setting {name!r} (settable: {', '.join(settable)})")
+        kinds = typing.get_args(hints[name]) or (hints[name],)
+        as_is = (
+            (value is None and type(None) in kinds)
+            or (bool in kinds and isinstance(value, bool))
+            or (int in kinds and type(value) is int)
+            or (str in kinds and isinstance(value, str))
+        )
+        if as_is:
+            out[name] = value
+        elif float in kinds and isinstance(value, int | float) and not isinstance(value, bool):
+            out[name] = float(value)
+        else:
+            wanted = " or ".join(
+                {float: "a number", int: "an integer", bool: "true/false", str: "a string"}.get(
+                    k, "null" if k is type(None) else k.__name__
+                )
+                for k in kinds
+            )
+            raise ConfigError(f"mission setting {name}={value!r}: expected {wanted}")
+    return out

@@ -352,3 +352,20 @@ def test_a_recording_without_the_handshake_is_refused_at_once(tmp_path: Path) ->
     result = _cli("replay", str(path), timeout=60)
     assert result.returncode == 2 and "no HELLO_ACK in the recorded bytes" in result.stderr
     assert time.monotonic() - began < 8  # no 10 s handshake wait
+
+
+def test_replay_set_with_a_bad_value_is_one_line_and_exit_2(recorded_run: Path, tmp_path: Path):
+    session = recorded_run / "session.mcap"
+    for setting, message in (
+        ("resolution_m=1e-6", "over the limit of"),
+        ("resolution_m=0", "resolution_m must be positive"),
+        ("p_miss=abc", "mission setting p_miss='abc': expected a number"),
+        ("trim_free_frontier=1", "expected true/false"),
+        ("echo_confirm_sigmas=null", ""),
+    ):
+        done = _cli("replay", str(session), "--out", str(tmp_path / "x"), "--set", setting)
+        if not message:  # None is a valid value of that setting
+            assert done.returncode == 0, done.stderr
+            continue
+        assert done.returncode == 2, (setting, done.stderr)
+        assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr

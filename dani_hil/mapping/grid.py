@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dani_hil.errors import ConfigError
+from dani_hil.limits import check_cells
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -79,6 +80,7 @@ class OccupancyGrid:
             raise ConfigError(f"resolution_m must be > 0, got {resolution_m!r}")
         cols = max(1, math.ceil(width_m / resolution_m - 1e-9))
         rows = max(1, math.ceil(height_m / resolution_m - 1e-9))
+        check_cells(rows, cols, f"a grid of {width_m:g} x {height_m:g} m at {resolution_m:g} m")
         return cls(np.zeros((rows, cols), np.float32), resolution_m, origin_xy_m)
 
     @classmethod
@@ -88,6 +90,8 @@ class OccupancyGrid:
         """An all-unknown square grid around ``center_xy_m``, its origin on the cell lattice
         through the world origin (so grids made this way align cell for cell)."""
         n = max(1, math.ceil(half_size_m / resolution_m))
+        side = f"{2 * half_size_m:g} m"
+        check_cells(2 * n + 1, 2 * n + 1, f"a grid of {side} x {side} at {resolution_m:g} m")
         cx = math.floor(center_xy_m[0] / resolution_m)
         cy = math.floor(center_xy_m[1] / resolution_m)
         origin = ((cx - n) * resolution_m, (cy - n) * resolution_m)
@@ -160,6 +164,11 @@ class OccupancyGrid:
         left, right = need(x_min_m, x_max_m, ox, cols)
         below, above = need(y_min_m, y_max_m, oy, rows)
         if left or right or below or above:
+            check_cells(
+                rows + below + above,
+                cols + left + right,
+                f"the grid grown to ({x_min_m:g}, {y_min_m:g})..({x_max_m:g}, {y_max_m:g}) m",
+            )
             self.log_odds = np.pad(self.log_odds, ((below, above), (left, right)))
             self.origin_xy_m = (ox - left * res, oy - below * res)
             self.revision += 1

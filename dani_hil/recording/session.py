@@ -30,7 +30,7 @@ from dani_hil.driver import (
     TruthPoseReport,
 )
 from dani_hil.driver.robot import robot_for_endpoint
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, LocalError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import HelloAck
 from dani_hil.recording import channels as ch
@@ -83,13 +83,11 @@ class MissionReplay:
         self, plan: MissionPlan, url: str, overrides: Mapping[str, Any] | None = None
     ) -> None:
         from dani_hil.mission import Mission, MissionSettings
+        from dani_hil.mission_settings import checked_overrides
 
         s = plan.settings
         names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
-        changes = dict(overrides or {})
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise ConfigError(f"unknown mission setting(s) {', '.join(unknown)}")
+        changes = checked_overrides(overrides or {})
         start = s["start_pose"]
         recorded = {k: v for k, v in s.items() if k in names}
         try:
@@ -100,7 +98,7 @@ class MissionReplay:
             )
             self.mission = Mission(url, settings)
             self.mission.prepare_offline(RobotConfig.from_toml_dict(s["robot_config"]))
-        except (TypeError, ValueError) as exc:  # an override of the wrong type
+        except (TypeError, ValueError, LocalError) as exc:  # an override out of its range
             raise ConfigError(f"mission settings: {exc}") from None
         self.plan = plan
         self._started = False
