@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from dani_hil.errors import ConfigError
-from dani_hil.robot import tomlfile
 from dani_hil.robot.config import (
     Geometry,
     RobotConfig,
@@ -129,14 +128,39 @@ def test_sigma_d_grows_with_range_and_has_a_floor() -> None:
     np.testing.assert_allclose(sigma, [0.004, 0.01, 0.03])
 
 
-def test_toml_writer_output_reads_back_identically() -> None:
-    data = {
-        "a": {"x": 1, "y": -2.5e-07, "z": [1.0, 2.0], "s": "é\t\\", "b": False},
-        "b": {"c": {"d": 3.0}},
-        "t": [{"k": 1}, {"k": 2, "inner": {"q": 1}}],
-        "key with space": {"v": 1e300},
-    }
-    assert tomllib.loads(tomlfile.dumps(data)) == data
+def test_saving_keeps_comments_order_and_mode_of_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    text = (
+        "# DaNI no. 2, measured 2025-03-01\n"
+        "[sonar_model]  # the PING))) on the servo\n"
+        "sigma_d_m = 0.02  # from the wall test\n"
+        "\n"
+        "[geometry]\n"
+        "# calipers, 0.5 mm\n"
+        "wheel_radius_left_m = 0.049\n"
+        "\n"
+        "[calibration]\n"
+        'note = "kept"  # by hand\n'
+    )
+    path.write_text(text)
+    path.chmod(0o640)
+    config = load_robot_config(path).with_geometry(wheel_radius_left_m=0.05)
+    save_robot_config(path, config, extra_tables={"calibration": {"odometry": {"runs": 10}}})
+    out = path.read_text()
+    for line in (
+        "# DaNI no. 2, measured 2025-03-01",
+        "[sonar_model]  # the PING))) on the servo",
+        "sigma_d_m = 0.02  # from the wall test",
+        "# calipers, 0.5 mm",
+        "wheel_radius_left_m = 0.05",
+        'note = "kept"  # by hand',
+    ):
+        assert line in out.splitlines(), out
+    assert out.index("[sonar_model]") < out.index("[geometry]") < out.index("[calibration]")
+    assert path.stat().st_mode & 0o777 == 0o640
+    data = tomllib.loads(out)
+    assert data["calibration"] == {"note": "kept", "odometry": {"runs": 10}}
+    assert load_robot_config(path) == config
 
 
 def test_flat_views_satisfy_the_drivers_drive_geometry() -> None:

@@ -480,19 +480,36 @@ def save_robot_config(
     *,
     extra_tables: Mapping[str, Mapping[str, object]] | None = None,
 ) -> None:
-    """Write ``config`` to ``path`` atomically. The robot sections are replaced; every other
-    table of an existing file is kept; ``extra_tables`` (e.g. ``{"calibration": {...}}``) are
-    written too, replacing tables of the same name."""
+    """Write ``config`` to ``path`` atomically. An existing file keeps its comments, its order,
+    its other tables and its permissions (tomlkit edits the document in place): the robot
+    sections' values are replaced key by key, ``extra_tables`` (e.g. ``{"calibration":
+    {"odometry": {...}}}``) replace the entries of the same name in their table."""
+    import tomlkit  # only the calibration tools write configs
+
     file = Path(path)
-    existing: dict[str, Any] = _read_toml(file) if file.exists() else {}
-    merged: dict[str, Any] = dict(existing)
-    merged.update(config.to_toml_dict())
-    if extra_tables:
-        for name, table in extra_tables.items():
-            if name in SECTIONS:
-                raise ValueError(f"extra table [{name}] would replace a robot section")
-            merged[name] = dict(table)
-    # robot sections first, in their fixed order, then whatever else the file had
-    ordered = {name: merged[name] for name in SECTIONS}
-    ordered.update({k: v for k, v in merged.items() if k not in SECTIONS})
-    tomlfile.atomic_write_text(file, tomlfile.dumps(ordered))
+    mode: int | None = None
+    if file.exists():
+        _read_toml(file)  # a bad file fails here with the loader's one-line message
+        doc = tomlkit.parse(file.read_text(encoding="utf-8"))
+        mode = file.stat().st_mode & 0o7777
+    else:
+        doc = tomlkit.document()
+    for section, values in config.to_toml_dict().items():
+        table = doc.get(section)
+        if not isinstance(table, Mapping):
+            doc[section] = values
+            continue
+        for key, value in values.items():
+            table[key] = value  # type: ignore[index]
+    for name, entries in (extra_tables or {}).items():
+        if name in SECTIONS:
+            raise ValueError(f"extra table [{name}] would replace a robot section")
+        table = doc.get(name)
+        if not isinstance(table, Mapping):
+            doc[name] = dict(entries)
+            continue
+        for key, value in entries.items():
+            table[key] = value  # type: ignore[index]
+    tomlfile.atomic_write_text(file, tomlkit.dumps(doc))
+    if mode is not None:
+        os.chmod(file, mode)
