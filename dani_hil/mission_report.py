@@ -97,7 +97,11 @@ def write_outputs(
         written.append(save_npz(grid, out_dir / "map.npz", params))
         path_xy = np.array([(r.x_m, r.y_m) for r in result.trajectory]).reshape(-1, 2)
         pose = None if result.final_pose is None else tuple(result.final_pose)
-        written.append(save_png(grid, out_dir / "map.png", path_xy, pose))
+        start = path_xy[0] if len(path_xy) else None
+        png = save_png(
+            grid, out_dir / "map.png", path_xy, pose, start_xy=start, goal_xy=result.goal_xy_m
+        )
+        written.append(png)
     traj = out_dir / "trajectory.csv"
     atomic_write_bytes(traj, trajectory_csv(result).encode("utf-8"))
     written.append(traj)

@@ -14,6 +14,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.mapping.files import (
     FREE,
     OCCUPIED,
+    PNG_COLOURS,
     UNKNOWN,
     atomic_write_bytes,
     classify,
@@ -28,6 +29,7 @@ from dani_hil.mapping.files import (
 )
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.images import read_png
+from dani_hil.mapping.picture import GOAL_COLOUR, START_COLOUR, STRIP_HEIGHT_PX, nice_length_m
 from dani_hil.mapping.sensor_model import SensorModelParams
 
 
@@ -115,8 +117,9 @@ def test_png_has_paper_colours_and_reads_back(tmp_path: Path) -> None:
     grid = sample_grid()
     save_png(grid, tmp_path / "m.png", scale=3)
     img, text = read_png(tmp_path / "m.png")
-    assert img.shape == (15, 21, 3)
-    assert json.loads(text["dani-hil"])["scale"] == 3
+    meta = json.loads(text["dani-hil"])
+    assert meta["scale"] == 3 and meta["cells"] == [7, 5] and meta["palette"] == "paper"
+    assert img.shape[0] == 15 + STRIP_HEIGHT_PX and img.shape[1] >= 21
     assert tuple(img[1, 19]) == (220, 30, 30)  # top-right cell occupied: red
     back = load_png(tmp_path / "m.png")
     assert np.array_equal(classify(back), classify(grid))
@@ -126,6 +129,47 @@ def test_png_has_paper_colours_and_reads_back(tmp_path: Path) -> None:
     img2, _ = read_png(tmp_path / "p.png")
     assert np.any(np.all(img2 == (255, 255, 255), axis=2))
     assert np.any(np.all(img2 == (255, 220, 0), axis=2))
+
+
+def colour_pixels(img: np.ndarray, colour: tuple[int, int, int]) -> np.ndarray:
+    return np.argwhere(np.all(img == np.array(colour, np.uint8), axis=2))
+
+
+def test_png_has_a_legend_a_scale_bar_and_start_and_goal_markers(tmp_path: Path) -> None:
+    log_odds = np.full((40, 60), -3.0, np.float32)
+    log_odds[0, :] = log_odds[-1, :] = 3.0
+    grid = OccupancyGrid(log_odds, 0.05, (0.0, 0.0))
+    save_png(grid, tmp_path / "m.png", start_xy=(0.5, 0.5), goal_xy=(2.5, 1.5), scale=4)
+    img, _ = read_png(tmp_path / "m.png")
+    map_rows = 40 * 4
+    strip = img[map_rows:]
+    # every class colour has its swatch in the strip below the map, and the markers too
+    for colour in (*PNG_COLOURS.values(), START_COLOUR, GOAL_COLOUR):
+        assert len(colour_pixels(strip, colour)) >= 100, colour  # a 12 x 12 swatch
+    # the start ring is centred on (0.5, 0.5) m: column 40, row 160 - 40 = 120 of the map
+    rows, cols = colour_pixels(img[:map_rows], START_COLOUR).T
+    assert abs(rows.mean() - 119.5) < 1.5 and abs(cols.mean() - 39.5) < 1.5
+    rows, cols = colour_pixels(img[:map_rows], GOAL_COLOUR).T
+    assert abs(rows.mean() - 39.5) < 1.5 and abs(cols.mean() - 199.5) < 1.5  # (2.5, 1.5) m
+    # the scale bar: a black run 4 px tall whose length is a round number of metres
+    # (a third of the 240 px map is 1.0 m at 0.0125 m per pixel: 80 px)
+    bar = np.all(strip == 0, axis=2)
+    longest = max(
+        len(run) for row in bar for run in "".join("#" if v else " " for v in row).split()
+    )
+    assert longest == 80
+    assert [nice_length_m(v) for v in (0.9, 1.0, 3.3, 7.0, 0.012)] == [0.5, 1.0, 2.0, 5.0, 0.01]
+
+
+def test_png_ros_palette_reads_back_and_says_so(tmp_path: Path) -> None:
+    grid = sample_grid()
+    save_map(grid, tmp_path / "r.png", palette="ros")
+    img, text = read_png(tmp_path / "r.png")
+    assert json.loads(text["dani-hil"])["palette"] == "ros"
+    assert tuple(img[1, 19]) == (0, 0, 0)  # occupied: black
+    assert np.array_equal(classify(load_png(tmp_path / "r.png")), classify(grid))
+    with pytest.raises(ConfigError, match="unknown palette"):
+        save_map(grid, tmp_path / "x.png", palette="neon")
 
 
 def test_save_map_by_suffix_and_errors(tmp_path: Path) -> None:

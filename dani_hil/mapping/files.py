@@ -31,11 +31,13 @@ from numpy.typing import NDArray
 from dani_hil.atomic_file import atomic_write_bytes as atomic_write_bytes  # re-exported
 from dani_hil.errors import ConfigError, MapFileError
 from dani_hil.limits import check_cells
+from dani_hil.mapping import picture
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.images import png_bytes, read_png, read_shade
 from dani_hil.mapping.map_yaml import FREE_THRESH as FREE_THRESH  # re-exported
 from dani_hil.mapping.map_yaml import OCCUPIED_THRESH as OCCUPIED_THRESH
 from dani_hil.mapping.map_yaml import read_map_yaml
+from dani_hil.mapping.picture import draw_cross, draw_disc, draw_polyline, draw_ring
 from dani_hil.mapping.sensor_model import SensorModelParams
 
 #: ROS class values (nav_msgs/OccupancyGrid): -1 unknown, 0 free, 100 occupied.
@@ -43,12 +45,27 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
 #: The paper's colours (Fig. 10-12): blue free, red occupied, green unknown.
 PNG_COLOURS = {FREE: (40, 90, 230), OCCUPIED: (220, 30, 30), UNKNOWN: (60, 170, 70)}
-PNG_PATH_COLOUR = (255, 255, 255)
-PNG_POSE_COLOUR = (255, 220, 0)
+#: The map_server greys (nav2, RViz): free white, occupied black, unknown grey.
+ROS_COLOURS = {
+    FREE: (PGM_FREE, PGM_FREE, PGM_FREE),
+    OCCUPIED: (PGM_OCCUPIED, PGM_OCCUPIED, PGM_OCCUPIED),
+    UNKNOWN: (PGM_UNKNOWN, PGM_UNKNOWN, PGM_UNKNOWN),
+}
+PALETTES: dict[str, dict[int, tuple[int, int, int]]] = {"paper": PNG_COLOURS, "ros": ROS_COLOURS}
 NPZ_FORMAT = "dani-hil-map/1"
 PNG_TEXT_KEY = "dani-hil"
 
 ClassArray = NDArray[np.int8]
+
+
+def path_colour(palette: str) -> tuple[int, int, int]:
+    return picture.PATH_COLOUR if palette == "paper" else picture.PATH_COLOUR_ON_GREY
+
+
+def palette_colours(name: str) -> dict[int, tuple[int, int, int]]:
+    if name not in PALETTES:
+        raise ConfigError(f"unknown palette {name!r} (use {', '.join(PALETTES)})")
+    return PALETTES[name]
 
 
 # -- classes ------------------------------------------------------------------------------------
@@ -222,28 +239,6 @@ def load_npz(path: str | os.PathLike[str]) -> tuple[OccupancyGrid, SensorModelPa
 
 
 # -- png ------------------------------------------------------------------------------------------
-def _draw_disc(img: NDArray[np.uint8], r: float, c: float, radius: float, colour: Any) -> None:
-    rows, cols, _ = img.shape
-    rr, cc = np.ogrid[:rows, :cols]
-    img[(rr - r) ** 2 + (cc - c) ** 2 <= radius * radius] = colour
-
-
-def _draw_polyline(img: NDArray[np.uint8], pts_rc: NDArray[np.float64], colour: Any) -> None:
-    if pts_rc.shape[0] == 0:
-        return
-    if pts_rc.shape[0] == 1:
-        pts_rc = np.vstack([pts_rc, pts_rc])
-    seg = np.diff(pts_rc, axis=0)
-    steps = np.maximum(np.ceil(np.abs(seg).max(axis=1) * 2), 1).astype(np.int64)
-    idx = np.repeat(np.arange(seg.shape[0]), steps)
-    frac = (np.arange(int(steps.sum())) - np.repeat(np.cumsum(steps) - steps, steps)) / steps[idx]
-    pts = np.vstack([pts_rc[idx] + seg[idx] * frac[:, None], pts_rc[-1:]])
-    r = np.rint(pts[:, 0]).astype(np.int64)
-    c = np.rint(pts[:, 1]).astype(np.int64)
-    ok = (r >= 0) & (r < img.shape[0]) & (c >= 0) & (c < img.shape[1])
-    img[r[ok], c[ok]] = colour
-
-
 def render_rgb(
     grid: OccupancyGrid,
     scale: int = 1,
@@ -251,12 +246,17 @@ def render_rgb(
     pose: Sequence[float] | None = None,
     occupied_thresh: float = OCCUPIED_THRESH,
     free_thresh: float = FREE_THRESH,
+    palette: str = "paper",
+    start_xy: Sequence[float] | None = None,
+    goal_xy: Sequence[float] | None = None,
 ) -> NDArray[np.uint8]:
     """The map as an RGB image (row 0 = top), ``scale`` pixels per cell, with the robot's path
-    (white polyline) and final pose ``(x, y, yaw)`` (yellow disc with a heading tick)."""
+    (white polyline; blue on the ROS greys), its start (cyan ring), the goal (magenta cross in
+    a ring) and the final pose ``(x, y, yaw)`` (yellow disc with a heading tick)."""
+    colours = palette_colours(palette)
     classes = np.flipud(classify(grid, occupied_thresh, free_thresh))
     img = np.zeros((*classes.shape, 3), np.uint8)
-    for value, colour in PNG_COLOURS.items():
+    for value, colour in colours.items():
         img[classes == value] = colour
     img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
     ox, oy = grid.origin_xy_m
@@ -267,24 +267,24 @@ def render_rgb(
         row = height - (xy[:, 1] - oy) / grid.resolution_m * scale
         return np.stack([row, col], axis=1) - 0.5
 
+    radius = max(3.0, 1.5 * scale)
     if path_xy is not None and len(path_xy):
-        _draw_polyline(img, to_rc(np.asarray(path_xy, np.float64).reshape(-1, 2)), PNG_PATH_COLOUR)
+        xy = np.asarray(path_xy, np.float64).reshape(-1, 2)
+        draw_polyline(img, to_rc(xy), path_colour(palette))
+    if start_xy is not None:
+        r, c = to_rc(np.array([start_xy[:2]], np.float64))[0]
+        draw_ring(img, r, c, radius + 1, picture.START_COLOUR)
+    if goal_xy is not None:
+        r, c = to_rc(np.array([goal_xy[:2]], np.float64))[0]
+        draw_ring(img, r, c, radius + 1, picture.GOAL_COLOUR)
+        draw_cross(img, r, c, radius * 0.7, picture.GOAL_COLOUR)
     if pose is not None:
         x, y, yaw = (float(v) for v in pose)
         centre = to_rc(np.array([[x, y]]))[0]
-        radius = max(2.0, 1.5 * scale)
-        _draw_disc(img, centre[0], centre[1], radius, PNG_POSE_COLOUR)
-        tip = to_rc(
-            np.array(
-                [
-                    [
-                        x + 3 * radius / scale * grid.resolution_m * math.cos(yaw),
-                        y + 3 * radius / scale * grid.resolution_m * math.sin(yaw),
-                    ]
-                ]
-            )
-        )[0]
-        _draw_polyline(img, np.vstack([centre, tip]), PNG_POSE_COLOUR)
+        draw_disc(img, centre[0], centre[1], radius, picture.POSE_COLOUR)
+        reach = 3 * radius / scale * grid.resolution_m
+        tip = to_rc(np.array([[x + reach * math.cos(yaw), y + reach * math.sin(yaw)]]))[0]
+        draw_polyline(img, np.vstack([centre, tip]), picture.POSE_COLOUR)
     return img
 
 
@@ -299,27 +299,51 @@ def save_png(
     path_xy: Sequence[Sequence[float]] | NDArray[np.float64] | None = None,
     pose: Sequence[float] | None = None,
     scale: int | None = None,
+    *,
+    palette: str = "paper",
+    start_xy: Sequence[float] | None = None,
+    goal_xy: Sequence[float] | None = None,
+    legend: bool = True,
 ) -> Path:
-    """The picture (paper colours), with resolution/origin/scale in a tEXt chunk so that
-    ``load_png`` can read the classes back (exactly, when no path or pose is drawn)."""
+    """The picture (the paper's colours, or ``palette="ros"``'s greys), a legend and scale bar
+    below it; the metadata (a tEXt chunk) holds the resolution, origin, pixels per cell, the
+    palette and the map's size in cells, so ``load_png`` reads the classes back (exactly, where
+    nothing is drawn over them)."""
     target = Path(path)
     k = default_png_scale(grid) if scale is None else int(scale)
     if k < 1:
         raise ConfigError(f"png scale must be >= 1, got {k}")
+    colours = palette_colours(palette)
+    rows, cols = grid.shape
     meta = {
         "resolution_m": grid.resolution_m,
         "origin_xy_m": list(grid.origin_xy_m),
         "scale": k,
+        "cells": [cols, rows],
+        "palette": palette,
         "occupied_thresh": OCCUPIED_THRESH,
         "free_thresh": FREE_THRESH,
     }
-    img = render_rgb(grid, k, path_xy, pose)
+    img = render_rgb(grid, k, path_xy, pose, palette=palette, start_xy=start_xy, goal_xy=goal_xy)
+    if legend:
+        entries = [("free", colours[FREE]), ("occupied", colours[OCCUPIED])]
+        entries.append(("unknown", colours[UNKNOWN]))
+        if start_xy is not None:
+            entries.append(("start", picture.START_COLOUR))
+        if goal_xy is not None:
+            entries.append(("goal", picture.GOAL_COLOUR))
+        if path_xy is not None and len(path_xy):
+            entries.append(("path", path_colour(palette)))
+        if pose is not None:
+            entries.append(("robot", picture.POSE_COLOUR))
+        img = picture.add_strip(img, entries, grid.resolution_m / k)
     atomic_write_bytes(target, png_bytes(img, {PNG_TEXT_KEY: json.dumps(meta)}))
     return target
 
 
 def _png_meta(text: dict[str, str], source: Path) -> tuple[int, float, tuple[float, float]]:
-    """Scale, resolution and origin from a map PNG's dani-hil metadata, each one checked."""
+    """Scale, resolution and origin from a map PNG's dani-hil metadata, each one checked
+    (``_png_layout`` reads the rest)."""
     if PNG_TEXT_KEY not in text:
         raise _NoPngMeta(
             f"{source}: no dani-hil metadata (resolution, origin) in this PNG and no "
@@ -344,6 +368,23 @@ def _png_meta(text: dict[str, str], source: Path) -> tuple[int, float, tuple[flo
     return scale, float(res), (float(origin[0]), float(origin[1]))
 
 
+def _png_layout(text: dict[str, str], source: Path) -> tuple[str, tuple[int, int] | None]:
+    """The palette and the map's size in cells (None: the whole image, as older files)."""
+    meta = json.loads(text[PNG_TEXT_KEY])
+    palette = meta.get("palette", "paper")
+    if palette not in PALETTES:
+        raise MapFileError(
+            f"{source}: metadata palette {palette!r} is not one of {', '.join(PALETTES)}"
+        )
+    cells = meta.get("cells")
+    if cells is None:
+        return palette, None
+    ok = isinstance(cells, list) and len(cells) == 2
+    if not ok or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in cells):
+        raise MapFileError(f"{source}: metadata cells must be [columns, rows], got {cells!r}")
+    return palette, (cells[0], cells[1])
+
+
 class _NoPngMeta(MapFileError):
     """A PNG without dani-hil metadata: a nav2 image, read through its YAML when one is beside
     it."""
@@ -359,11 +400,20 @@ def load_png(path: str | os.PathLike[str]) -> OccupancyGrid:
     source = Path(path)
     img, text = read_png(source)
     k, resolution, origin = _png_meta(text, source)
+    palette, cells = _png_layout(text, source)
+    if cells is not None:
+        cols, rows = cells
+        if cols * k > img.shape[1] or rows * k > img.shape[0]:
+            raise MapFileError(
+                f"{source}: metadata says {cols} x {rows} cells of {k} px, the image is "
+                f"{img.shape[1]} x {img.shape[0]} px"
+            )
+        img = img[: rows * k, : cols * k]
     centre = img[k // 2 :: k, k // 2 :: k]
     if centre.shape[0] == 0 or centre.shape[1] == 0:
         raise MapFileError(f"{source}: metadata scale {k} is larger than the image")
     classes = np.full(centre.shape[:2], UNKNOWN, np.int8)
-    for value, colour in PNG_COLOURS.items():
+    for value, colour in palette_colours(palette).items():
         classes[np.all(centre == np.array(colour, np.uint8), axis=2)] = value
     return grid_from_classes(np.flipud(classes).copy(), resolution, origin)
 
@@ -403,8 +453,9 @@ def save_map(
     params: SensorModelParams | None = None,
     path_xy: Sequence[Sequence[float]] | NDArray[np.float64] | None = None,
     pose: Sequence[float] | None = None,
+    palette: str = "paper",
 ) -> list[Path]:
-    """Save by suffix; returns the files written."""
+    """Save by suffix; returns the files written (``palette``: the PNG's colours)."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix in (".yaml", ".yml", ".pgm"):
@@ -412,5 +463,5 @@ def save_map(
     if suffix == ".npz":
         return [save_npz(grid, p, params)]
     if suffix == ".png":
-        return [save_png(grid, p, path_xy, pose)]
+        return [save_png(grid, p, path_xy, pose, palette=palette)]
     raise ConfigError(f"{p}: unknown map format {suffix!r} (use {', '.join(MAP_SUFFIXES)})")
