@@ -30,7 +30,12 @@ def test_help_lists_subcommands() -> None:
 def test_version() -> None:
     result = dani_hil("--version")
     assert result.returncode == 0
-    assert result.stdout.strip() == f"dani-hil {__version__}"
+    from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH
+
+    first, second = result.stdout.strip().splitlines()
+    assert first == f"dani-hil {__version__}"
+    assert f"protocol version {PROTOCOL_VERSION}" in second
+    assert f"schema hash 0x{SCHEMA_HASH:08X}" in second
 
 
 def test_unknown_command_is_one_line_and_exit_2() -> None:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
-import logging
 import math
 import sys
 from collections.abc import Iterator, Sequence
@@ -20,13 +19,31 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
+from dani_hil.cli.common import (
+    OneLineParser,
+    StopOnSignals,
+    add_port,
+    add_verbose,
+    fail,
+    port_of,
+    setup_logging,
+)
 from dani_hil.errors import ConfigError, DaniHilError, Interrupted
 
 if TYPE_CHECKING:  # imported when driving: the CLI starts without the driver
     from dani_hil.calibration.driving import StopRequest
 
 PROG = "dani-hil calibrate"
+
+
+ODOMETRY_EXAMPLES = """examples:
+  dani-hil calibrate odometry --port mock:calib-square?rtf=20 --config robot.toml
+  dani-hil calibrate odometry --port /dev/ttyUSB0 --config robot.toml --side 1.5 --runs 5
+"""
+SONAR_EXAMPLES = """examples:
+  dani-hil calibrate sonar --port mock:calib-wall-0.8?rtf=20 --config robot.toml --out calib
+  dani-hil calibrate sonar --port /dev/ttyUSB0 --config robot.toml --out calib --distances 0.8
+"""
 
 
 def build_parser() -> OneLineParser:
@@ -38,45 +55,87 @@ def build_parser() -> OneLineParser:
         "odometry",
         help="UMBmark square runs: wheel diameter ratio and effective wheelbase",
         description="UMBmark square runs: wheel diameter ratio and effective wheelbase.",
+        epilog=ODOMETRY_EXAMPLES,
     )
-    odo.add_argument("--port", required=True, help="robot URL, e.g. mock:calib-square?rtf=20")
-    odo.add_argument("--config", required=True, type=Path, help="robot config TOML to update")
-    odo.add_argument("--side", type=float, default=2.0, help="square side in m (default 2)")
+    add_port(odo, "mock:calib-square?rtf=20")
+    odo.add_argument(
+        "--config",
+        required=True,
+        type=Path,
+        help="robot config TOML to update (comments kept); e.g. --config robot.toml",
+    )
+    odo.add_argument(
+        "--side", type=float, default=2.0, help="square side in m (default 2); e.g. --side 1.5"
+    )
     # 10, not the paper's 5: the centres of gravity keep ~1/sqrt(n) of the random scatter, and at
     # the mock's slip 5 runs each way fall short of a 10x improvement about one time in ten
-    odo.add_argument("--runs", type=int, default=10, help="runs each way (default 10)")
-    odo.add_argument("--no-verify", action="store_true", help="skip the run with new values")
-    odo.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    odo.add_argument(
+        "--runs", type=int, default=10, help="runs each way (default 10); e.g. --runs 5"
+    )
+    odo.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="skip the run with new values; e.g. --no-verify",
+    )
     sonar = sub.add_parser(
         "sonar",
         help="servo sweep in front of a wall: sigma_d(range), stable window, sample period",
         description="Servo sweep in front of a flat wall (the paper's Fig. 5).",
+        epilog=SONAR_EXAMPLES,
     )
-    sonar.add_argument("--port", required=True, help="robot URL, e.g. mock:calib-wall-0.8?rtf=20")
-    sonar.add_argument("--config", required=True, type=Path, help="robot config TOML to update")
-    sonar.add_argument("--out", required=True, type=Path, help="folder for the CSV and PNG")
+    add_port(sonar, "mock:calib-wall-0.8?rtf=20")
     sonar.add_argument(
-        "--distances", default="0.6,0.8,1.0", help="wall distances in m (default 0.6,0.8,1.0)"
+        "--config",
+        required=True,
+        type=Path,
+        help="robot config TOML to update (comments kept); e.g. --config robot.toml",
+    )
+    sonar.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="folder for the CSV and PNG; e.g. --out calib/sonar",
+    )
+    sonar.add_argument(
+        "--distances",
+        default="0.6,0.8,1.0",
+        help="wall distances in m (default 0.6,0.8,1.0); e.g. --distances 0.5,1.0",
     )
     sonar.add_argument(
         "--periods",
         default="60,80,100,200,400",
-        help="sample periods in ms (default 60,80,100,200,400)",
+        help="sample periods in ms (default 60,80,100,200,400); e.g. --periods 80,200",
     )
-    sonar.add_argument("--samples", type=int, default=20, help="samples per angle (default 20)")
-    sonar.add_argument("--angles", default="-65,65,5", help="servo MIN,MAX,STEP in deg")
-    sonar.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    sonar.add_argument(
+        "--samples",
+        type=int,
+        default=20,
+        help="samples per angle (default 20); e.g. --samples 10",
+    )
+    sonar.add_argument(
+        "--angles",
+        default="-65,65,5",
+        help="servo MIN,MAX,STEP in deg (default -65,65,5); e.g. --angles -40,40,10",
+    )
     for command in (odo, sonar):
         command.add_argument(
-            "--record", type=Path, metavar="FILE.mcap", help="record the session (MCAP)"
+            "--json", action="store_true", help="print a JSON summary on stdout; e.g. --json"
         )
+        command.add_argument(
+            "--record",
+            type=Path,
+            metavar="FILE.mcap",
+            help="record the session (MCAP); e.g. --record calib.mcap",
+        )
+        add_verbose(command)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
+    port_of(parser, args)
+    setup_logging(PROG, args.verbose)
     recorder = None
     try:
         if args.config.exists():  # a bad file fails before anything is opened or moved

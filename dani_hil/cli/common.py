@@ -1,22 +1,80 @@
-"""Helpers shared by the sub-commands: one-line argument errors, and how the commands that
-drive the robot take SIGINT and SIGTERM."""
+"""Helpers shared by the sub-commands: one-line argument errors, the options every command
+spells the same way (``--port URL`` with its ``DANI_HIL_PORT`` default, ``-v``), colour that
+honours ``NO_COLOR``, and how the commands that drive the robot take SIGINT and SIGTERM."""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import signal
 import sys
 from collections.abc import Callable
 from types import FrameType
 from typing import Any, NoReturn
 
+PORT_ENV = "DANI_HIL_PORT"
+PORT_HELP = (
+    "the robot, as a URL: /dev/ttyUSB0, serial:///dev/ttyUSB0?baud=115200, "
+    "socket://HOST:PORT, rfc2217://HOST:PORT, mock:SCENE?seed=N&rtf=X, replay:FILE.mcap "
+    f"(default: ${PORT_ENV})"
+)
+
 
 class OneLineParser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are one clear line on stderr and exit code 2."""
+    """ArgumentParser whose errors are one clear line on stderr and exit code 2; its epilog
+    (the examples) is printed as written."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+def add_port(parser: argparse.ArgumentParser, example: str = "mock:paper-1?rtf=10") -> None:
+    """``--port URL``, defaulting to ``$DANI_HIL_PORT``; ``port_of`` reads it back."""
+    parser.add_argument(
+        "--port", metavar="URL", default=None, help=f"{PORT_HELP}; e.g. --port {example}"
+    )
+
+
+def port_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """The robot URL: ``--port``, else ``$DANI_HIL_PORT``; a one-line error when neither."""
+    url = args.port or os.environ.get(PORT_ENV, "").strip()
+    if not url:
+        parser.error(f"--port URL is required (or set {PORT_ENV})")
+    args.port = url
+    return str(url)
+
+
+def add_verbose(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="log progress to stderr (-vv: debug detail); e.g. -v",
+    )
+
+
+def setup_logging(prog: str, verbose: int) -> None:
+    """Warnings only by default, info with -v, debug with -vv; each line names the command."""
+    level = logging.WARNING if verbose <= 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format=f"{prog}: %(message)s", stream=sys.stderr)
+
+
+def use_colour(mode: str, stream: Any = None) -> bool:
+    """``--color auto|always|never``: auto is a terminal without ``NO_COLOR`` set
+    (https://no-color.org: any non-empty value)."""
+    if mode == "always":
+        return True
+    if mode == "never" or os.environ.get("NO_COLOR", ""):
+        return False
+    target = sys.stdout if stream is None else stream
+    return bool(getattr(target, "isatty", lambda: False)())
 
 
 def fail(prog: str, message: str, code: int = 2) -> int:

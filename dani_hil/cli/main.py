@@ -29,12 +29,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version_text() -> str:
+    """The package version, and the protocol version and schema hash that a firmware's
+    HELLO_ACK must carry for the link to come up."""
+    from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH
+
+    return (
+        f"dani-hil {__version__}\n"
+        f"protocol version {PROTOCOL_VERSION}, schema hash 0x{SCHEMA_HASH:08X} "
+        "(a firmware's HELLO_ACK must carry both)"
+    )
+
+
 def build_parser() -> OneLineParser:
     parser = OneLineParser(
         prog="dani-hil",
         description="Hardware-in-the-loop bridge and driver for DaNI-class sonar robots.",
     )
-    parser.add_argument("--version", action="version", version=f"dani-hil {__version__}")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=version_text(),
+        help="print the package version and the protocol a firmware must speak, then exit",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_module, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging, use_colour
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.evaluate import evaluate_map
 from dani_hil.mapping.files import (
@@ -23,6 +23,7 @@ from dani_hil.mapping.files import (
     FREE_THRESH,
     OCCUPIED,
     OCCUPIED_THRESH,
+    PALETTES,
     PNG_COLOURS,
     UNKNOWN,
     classify,
@@ -36,21 +37,67 @@ PROG = "dani-hil map"
 PLAIN_CHARS = {OCCUPIED: "#", FREE: ".", UNKNOWN: " "}
 
 
+EXAMPLES = """examples:
+  dani-hil map show out/run1/map.npz
+  dani-hil map show warehouse.yaml --width 120 --color never
+  dani-hil map convert out/run1/map.npz shared/run1.yaml     (writes run1.yaml + run1.pgm)
+  dani-hil map convert nav2_map.yaml nav2_map.png --palette ros
+  dani-hil map eval out/run1/map.npz --truth truth/paper-1.yaml
+Formats by suffix: .yaml/.yml (+ its image: PGM, PNG, any image Pillow reads), .pgm, .npz,
+.png (dani-hil's, or a nav2 image with a YAML of the same name beside it).
+Bad or oversized files: one line on stderr, exit 1 (DANI_HIL_MAX_CELLS sets the cell limit).
+"""
+
+
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog=PROG, description="Show, convert and evaluate occupancy maps.")
+    parser = OneLineParser(
+        prog=PROG, description="Show, convert and evaluate occupancy maps.", epilog=EXAMPLES
+    )
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
-    show = sub.add_parser("show", help="render a saved map in the terminal")
-    show.add_argument("file")
-    show.add_argument("--width", type=int, default=0, help="columns (default: terminal width)")
-    show.add_argument("--color", choices=("auto", "always", "never"), default="auto")
-    convert = sub.add_parser("convert", help="convert between map formats (by suffix)")
-    convert.add_argument("input")
-    convert.add_argument("output")
-    ev = sub.add_parser("eval", help="score a map against a ground-truth map (JSON)")
-    ev.add_argument("map")
-    ev.add_argument("--truth", required=True)
-    ev.add_argument("--occupied-thresh", type=float, default=OCCUPIED_THRESH)
-    ev.add_argument("--free-thresh", type=float, default=FREE_THRESH)
+    show = sub.add_parser("show", help="render a saved map in the terminal", epilog=EXAMPLES)
+    show.add_argument("file", help="the map file; e.g. out/run1/map.npz")
+    show.add_argument(
+        "--width", type=int, default=0, help="columns (default: terminal width); e.g. --width 80"
+    )
+    show.add_argument(
+        "--color",
+        choices=("auto", "always", "never"),
+        default="auto",
+        help="colour blocks or plain characters (auto: a terminal and NO_COLOR unset); "
+        "e.g. --color never",
+    )
+    convert = sub.add_parser(
+        "convert", help="convert between map formats (by suffix)", epilog=EXAMPLES
+    )
+    convert.add_argument("input", help="the map to read; e.g. out/run1/map.npz")
+    convert.add_argument("output", help="the map to write; e.g. run1.yaml, run1.png")
+    convert.add_argument(
+        "--palette",
+        choices=PALETTES,
+        default="paper",
+        help="colours of a .png: the paper's (blue free, red occupied, green unknown) or ROS "
+        "greys (white, black, grey); e.g. --palette ros",
+    )
+    ev = sub.add_parser(
+        "eval", help="score a map against a ground-truth map (JSON)", epilog=EXAMPLES
+    )
+    ev.add_argument("map", help="the map to score; e.g. out/run1/map.npz")
+    ev.add_argument("--truth", required=True, help="the true map; e.g. --truth truth/paper-1.yaml")
+    ev.add_argument(
+        "--occupied-thresh",
+        type=float,
+        default=OCCUPIED_THRESH,
+        help=f"occupied above this probability (default {OCCUPIED_THRESH}); "
+        "e.g. --occupied-thresh 0.7",
+    )
+    ev.add_argument(
+        "--free-thresh",
+        type=float,
+        default=FREE_THRESH,
+        help=f"free below this probability (default {FREE_THRESH}); e.g. --free-thresh 0.25",
+    )
+    for command in (show, convert, ev):
+        add_verbose(command)
     return parser
 
 
@@ -91,7 +138,7 @@ def render_terminal(grid: OccupancyGrid, width: int, color: bool) -> list[str]:
 
 def _show(path: str, width: int, color_mode: str) -> int:
     grid = load_map(path)
-    color = color_mode == "always" or (color_mode == "auto" and sys.stdout.isatty())
+    color = use_colour(color_mode, sys.stdout)
     columns = width if width > 0 else shutil.get_terminal_size((100, 40)).columns
     for line in render_terminal(grid, columns, color):
         print(line)
@@ -106,13 +153,13 @@ def _show(path: str, width: int, color_mode: str) -> int:
     return 0
 
 
-def _convert(source: str, target: str) -> int:
+def _convert(source: str, target: str, palette: str = "paper") -> int:
     params = None
     if source.lower().endswith(".npz"):
         grid, params = load_npz(source)
     else:
         grid = load_map(source)
-    for written in save_map(grid, target, params):
+    for written in save_map(grid, target, params, palette=palette):
         print(written)
     return 0
 
@@ -127,11 +174,12 @@ def _eval(map_path: str, truth_path: str, occupied_thresh: float, free_thresh: f
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(PROG, args.verbose)
     try:
         if args.action == "show":
             return _show(args.file, args.width, args.color)
         if args.action == "convert":
-            return _convert(args.input, args.output)
+            return _convert(args.input, args.output, args.palette)
         return _eval(args.map, args.truth, args.occupied_thresh, args.free_thresh)
     except ConfigError as exc:
         return fail(PROG, str(exc), 1)

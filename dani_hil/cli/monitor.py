@@ -10,39 +10,56 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of
 from dani_hil.errors import DaniHilError
+
+EXAMPLES = """examples:
+  dani-hil monitor --port /dev/ttyUSB0 --config robot.toml
+  dani-hil monitor --port mock:paper-2?rtf=1 --record teleop.mcap
+  dani-hil monitor --port replay:out/run1/session.mcap --no-map
+"""
 
 
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog="dani-hil monitor", description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--port",
-        required=True,
-        metavar="URL",
-        help="device path, serial://PATH?baud=N, socket://..., mock:SCENE?seed=N, replay:FILE.mcap",
+    parser = OneLineParser(
+        prog="dani-hil monitor", description=__doc__.splitlines()[0], epilog=EXAMPLES
     )
-    parser.add_argument("--config", metavar="TOML", help="robot configuration overriding HELLO_ACK")
+    add_port(parser, "mock:paper-2?rtf=1")
+    parser.add_argument(
+        "--config",
+        metavar="TOML",
+        help="robot configuration overriding HELLO_ACK; e.g. --config robot.toml",
+    )
     parser.add_argument(
         "--out",
         metavar="DIR",
         default="out/monitor",
-        help="where s saves the map files (default: out/monitor)",
+        help="where s saves the map files (default: out/monitor); e.g. --out maps/lab",
     )
-    parser.add_argument("--no-map", action="store_true", help="telemetry only, no live map")
-    parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the session")
+    parser.add_argument(
+        "--no-map", action="store_true", help="telemetry only, no live map; e.g. --no-map"
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        metavar="FILE.mcap",
+        help="record the session; e.g. --record teleop.mcap",
+    )
     parser.add_argument(
         "--connect-timeout",
         type=float,
         default=10.0,
         metavar="S",
-        help="seconds to wait for the first link (default 10)",
+        help="seconds to wait for the first link (default 10); e.g. --connect-timeout 30",
     )
+    add_verbose(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    port_of(parser, args)
     prog = "dani-hil monitor"
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         return fail(prog, "the monitor is interactive: run it in a terminal")
@@ -52,7 +69,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     from dani_hil.tui.app import create_app
     from dani_hil.tui.monitor import MonitorController
 
-    logging.basicConfig(level=logging.WARNING, filename=None)
+    # the screen is the TUI's: -v logs go to monitor.log in --out, not over the display
+    if args.verbose:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(
+        level=logging.WARNING if not args.verbose else logging.INFO,
+        filename=str(Path(args.out) / "monitor.log") if args.verbose else None,
+        format=f"{prog}: %(asctime)s %(message)s",
+    )
     try:
         if args.config:
             load_robot_config(args.config)  # a bad file fails before anything is opened

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from serial.tools import list_ports
 
-from dani_hil.cli.common import OneLineParser
+from dani_hil.cli.common import OneLineParser, add_verbose, setup_logging
 
 BY_ID = "/dev/serial/by-id"
 
@@ -23,10 +23,24 @@ def _by_id_names() -> dict[str, str]:
     return names
 
 
+EXAMPLES = """examples:
+  dani-hil ports
+  dani-hil ports --json | jq -r .by_id
+"""
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="dani-hil ports", description=__doc__, epilog=EXAMPLES)
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object per port; e.g. --json"
+    )
+    add_verbose(parser)
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog="dani-hil ports", description=__doc__)
-    parser.add_argument("--json", action="store_true", help="print one JSON object per port")
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
+    setup_logging("dani-hil ports", args.verbose)
     by_id = _by_id_names()
     ports = sorted(list_ports.comports(), key=lambda p: p.device)
     if not ports and not args.json:

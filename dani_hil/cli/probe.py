@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of, setup_logging
 from dani_hil.errors import DaniHilError
 
 PROG = "dani-hil probe"
@@ -31,13 +31,45 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
+EXAMPLES = """examples:
+  dani-hil probe --port /dev/serial/by-id/usb-FTDI_FT232R_A10K1234-if00-port0
+  dani-hil probe --port mock:paper-1 --seconds 3
+  DANI_HIL_PORT=socket://192.168.1.20:4000 dani-hil probe
+  dani-hil probe /dev/ttyUSB0 --baud 57600      (the URL as the first argument works too)
+"""
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0], epilog=EXAMPLES)
+    add_port(parser, "/dev/ttyUSB0")
+    parser.add_argument(
+        "url", nargs="?", metavar="URL", help="the robot URL, as --port; e.g. mock:paper-1"
+    )
+    parser.add_argument(
+        "--baud", type=int, default=None, help="baud rate (default 115200); e.g. --baud 57600"
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=1.0, help="traffic to watch (default 1); e.g. --seconds 5"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="connect timeout, s (default 5); e.g. --timeout 10",
+    )
+    add_verbose(parser)
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
-    parser.add_argument("url", help="/dev/ttyUSB0, serial://PATH?baud=N, socket://H:P, mock:SCENE")
-    parser.add_argument("--baud", type=int, default=None, help="baud rate (default 115200)")
-    parser.add_argument("--seconds", type=float, default=1.0, help="traffic to watch (default 1)")
-    parser.add_argument("--timeout", type=float, default=5.0, help="connect timeout (default 5)")
+    parser = build_parser()
     args = parser.parse_args(argv)
+    if args.url and args.port and args.url != args.port:
+        return fail(PROG, f"two robots named: {args.url!r} and --port {args.port!r}")
+    args.port = args.port or args.url
+    port_of(parser, args)
+    args.url = args.port
+    setup_logging(PROG, args.verbose)
     if args.seconds < 0 or args.timeout <= 0:
         return fail(PROG, "--seconds must be >= 0 and --timeout > 0")
     from dani_hil.driver import open_robot  # after argument checks: keeps errors quick

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from typing import BinaryIO, TextIO
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging
 from dani_hil.errors import LocalError
 from dani_hil.protocol import Decoder, encode
 from dani_hil.protocol.jsonl import event_to_json, message_from_json
@@ -67,13 +67,33 @@ def encode_stream(source: TextIO, sink: BinaryIO) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog=PROG, description=__doc__)
+EXAMPLES = """examples:
+  dani-hil protocol decode --stats < capture.bin > frames.jsonl
+  dani-hil protocol encode < frames.jsonl > capture.bin
+  dani-hil protocol decode < /dev/ttyUSB0
+"""
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description=__doc__, epilog=EXAMPLES)
     sub = parser.add_subparsers(dest="action", required=True, metavar="decode|encode")
-    dec = sub.add_parser("decode", help="raw bytes on stdin -> JSON lines on stdout")
-    dec.add_argument("--stats", action="store_true", help="print decoder counters on stderr")
-    sub.add_parser("encode", help="JSON lines on stdin -> wire frames on stdout")
-    args = parser.parse_args(argv)
+    dec = sub.add_parser(
+        "decode", help="raw bytes on stdin -> JSON lines on stdout", epilog=EXAMPLES
+    )
+    dec.add_argument(
+        "--stats", action="store_true", help="print decoder counters on stderr; e.g. --stats"
+    )
+    enc = sub.add_parser(
+        "encode", help="JSON lines on stdin -> wire frames on stdout", epilog=EXAMPLES
+    )
+    for command in (dec, enc):
+        add_verbose(command)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(PROG, args.verbose)
     try:
         if args.action == "decode":
             return decode_stream(sys.stdin.buffer, sys.stdout, args.stats)

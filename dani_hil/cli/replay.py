@@ -22,25 +22,51 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging
 from dani_hil.errors import ConfigError, DaniHilError
 
 PROG = "dani-hil replay"
 
 
+EXAMPLES = """examples:
+  dani-hil replay --info out/run1/session.mcap
+  dani-hil replay out/run1/session.mcap --out out/run1-again
+  dani-hil replay out/run1/session.mcap --out out/p04 --set p_miss=0.4 --set echo_confirm_m=0.03
+  dani-hil replay out/run1/session.mcap --speed 1      (in real time)
+"""
+
+
 def build_parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Replay a recorded session (MCAP).")
-    p.add_argument("file", type=Path, metavar="FILE.mcap")
-    p.add_argument("--info", action="store_true", help="print header, channels, message counts")
-    p.add_argument("--speed", default="max", metavar="X|max", help="replay speed (default max)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="rebuild the map and write run files")
+    p = OneLineParser(prog=PROG, description="Replay a recorded session (MCAP).", epilog=EXAMPLES)
+    p.add_argument(
+        "file", type=Path, metavar="FILE.mcap", help="the recording; e.g. out/run1/session.mcap"
+    )
+    p.add_argument(
+        "--info",
+        action="store_true",
+        help="print header, channels, message counts; e.g. --info",
+    )
+    p.add_argument(
+        "--speed",
+        default="max",
+        metavar="X|max",
+        help="replay speed (default max); e.g. --speed 2",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="rebuild the map and write run files; e.g. --out out/again",
+    )
     p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="with --out: replace a recorded mission setting (VALUE is JSON)",
+        help="with --out: replace a recorded mission setting (VALUE is JSON); e.g. "
+        "--set p_miss=0.4",
     )
+    add_verbose(p)
     return p
 
 
@@ -81,6 +107,7 @@ def info_text(path: Path) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(PROG, args.verbose)
     try:
         from dani_hil.transport.replay import parse_speed
 

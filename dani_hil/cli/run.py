@@ -22,7 +22,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
-from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
+from dani_hil.cli.common import (
+    OneLineParser,
+    StopOnSignals,
+    add_port,
+    add_verbose,
+    fail,
+    port_of,
+    setup_logging,
+)
 from dani_hil.errors import ConfigError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
@@ -44,20 +52,49 @@ def _floats(text: str, count: int, what: str) -> tuple[float, ...]:
     return values
 
 
+EXAMPLES = """examples:
+  dani-hil run --port mock:paper-1?seed=3&rtf=10 --out out/run1
+  dani-hil run --port /dev/ttyUSB0 --goal 3.5,1.2 --config robot.toml --max-time 300
+  DANI_HIL_PORT=/dev/ttyUSB0 dani-hil run --goal 2,0 --headless -v
+"""
+
+
 def build_parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Run a mission: map, plan and drive to a goal.")
-    urls = "device path, serial://, socket://, hwgrep://, mock:SCENE?seed=N&rtf=X"
-    p.add_argument("--port", required=True, metavar="URL", help=urls)
-    p.add_argument("--goal", metavar="X,Y", help="goal in the map frame, m (mock: the scene's)")
-    start = "where the robot stands (default 0,0,0; mock: the scene's start)"
+    p = OneLineParser(
+        prog=PROG, description="Run a mission: map, plan and drive to a goal.", epilog=EXAMPLES
+    )
+    add_port(p, "mock:paper-1?seed=3&rtf=10")
+    p.add_argument(
+        "--goal", metavar="X,Y", help="goal in the map frame, m (mock: the scene's); e.g. 3.5,1.2"
+    )
+    start = "where the robot stands (default 0,0,0; mock: the scene's start); e.g. 0.5,2,90"
     p.add_argument("--start-pose", metavar="X,Y,YAW_DEG", help=start)
-    p.add_argument("--headless", action="store_true", help="no TUI (default without a terminal)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="write map, trajectory, summary here")
-    p.add_argument("--max-time", type=float, metavar="S", help="device (simulated) seconds")
-    p.add_argument("--config", type=Path, metavar="FILE", help="robot config TOML (calibrate)")
-    record = "record the session to this MCAP file (default with --out: DIR/session.mcap)"
+    p.add_argument(
+        "--headless",
+        action="store_true",
+        help="no TUI (default without a terminal); e.g. --headless",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write map, trajectory, summary here; e.g. --out out/run1",
+    )
+    p.add_argument(
+        "--max-time", type=float, metavar="S", help="device (simulated) seconds; e.g. 120"
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="robot config TOML (from calibrate); e.g. --config robot.toml",
+    )
+    record = (
+        "record the session to this MCAP file (default with --out: DIR/session.mcap); "
+        "e.g. --record run1.mcap"
+    )
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
-    p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
+    add_verbose(p)
     return p
 
 
@@ -116,12 +153,10 @@ def _report(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="dani-hil: %(message)s",
-        stream=sys.stderr,
-    )
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    port_of(parser, args)
+    setup_logging(PROG, args.verbose)
     try:
         settings, scene = _settings(args, args.port)
         if args.config is not None:
