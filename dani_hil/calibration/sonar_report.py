@@ -1,5 +1,6 @@
 """Files of a sonar calibration: the per-cell CSV and a Fig. 5-style PNG (matplotlib, Agg,
-imported only here)."""
+imported only here). matplotlib is the ``plots`` extra (``pip install 'dani-hil[plots]'``):
+about 100 MB for this one figure, so a plain install has no plot and says how to get one."""
 
 from __future__ import annotations
 
@@ -10,6 +11,18 @@ from pathlib import Path
 
 from dani_hil.calibration.sonar_analysis import CellTable, SonarCalibration
 from dani_hil.robot.tomlfile import atomic_write_text
+
+PLOTS_HINT = "pip install 'dani-hil[plots]'"
+
+
+def plotting_available() -> bool:
+    """True when matplotlib can be imported (the ``plots`` extra is installed)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
 
 CSV_HEADER = ("distance_m", "period_ms", "angle_deg", "n", "n_valid", "mean_m", "std_m")
 

@@ -384,7 +384,12 @@ def _sonar(args: Any, open_robot: Any) -> int:
 
     from dani_hil.calibration import sonar_sweep
     from dani_hil.calibration.sonar_analysis import analyse, angles_from_spec, cell_table
-    from dani_hil.calibration.sonar_report import write_csv, write_plot
+    from dani_hil.calibration.sonar_report import (
+        PLOTS_HINT,
+        plotting_available,
+        write_csv,
+        write_plot,
+    )
 
     distances = sorted(_numbers(args.distances, "--distances"))
     periods = sorted(p / 1000.0 for p in _numbers(args.periods, "--periods"))
@@ -395,6 +400,12 @@ def _sonar(args: Any, open_robot: Any) -> int:
     angles = angles_from_spec(lo, hi, step)
     if args.samples < 2:
         raise ConfigError(f"--samples must be >= 2, got {args.samples}")
+    plots = plotting_available()
+    if not plots:  # said before the robot moves; the CSV and the config are written anyway
+        sys.stderr.write(
+            f"{PROG}: warning: matplotlib is not installed: no sonar_calibration.png "
+            f"({PLOTS_HINT} adds it)\n"
+        )
     on_mock = args.port.startswith("mock:")
     urls = [sonar_sweep.mock_url_for_distance(args.port, d) for d in distances] if on_mock else []
     cells = len(distances) * len(periods) * len(angles)
@@ -452,7 +463,8 @@ def _sonar(args: Any, open_robot: Any) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path, png_path = args.out / "sonar_calibration.csv", args.out / "sonar_calibration.png"
     write_csv(csv_path, table)
-    write_plot(png_path, table, result)
+    if plots:
+        write_plot(png_path, table, result)
     model = dataclasses.replace(
         config.sonar_model,
         sigma_d_m=result.sigma_d_m,
@@ -464,7 +476,7 @@ def _sonar(args: Any, open_robot: Any) -> int:
     summary: dict[str, Any] = {
         "config": str(args.config),
         "csv": str(csv_path),
-        "png": str(png_path),
+        "png": str(png_path) if plots else None,
         "sigma_d_m": result.sigma_d_m,
         "sigma_d_growth_m_per_m": result.sigma_d_growth_m_per_m,
         "sigma_d_by_distance_m": {f"{d:g}": s for d, s in result.sigma_by_distance_m.items()},
@@ -491,5 +503,6 @@ def _sonar(args: Any, open_robot: Any) -> int:
     print(f"stable window {lo_w:g}..{hi_w:g} deg, period {result.recommended_period_s * 1000:g} ms")
     if on_mock:
         print(f"mock truth: sigma_d(1 m) = {summary['sigma_d_true_m']}, window {window_true}")
-    print(f"written: {csv_path}, {png_path}, {args.config}")
+    written = [csv_path, *([png_path] if plots else []), args.config]
+    print(f"written: {', '.join(str(p) for p in written)}")
     return 0
