@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of
-from dani_hil.errors import DaniHilError
+from dani_hil.errors import ConfigError, DaniHilError
 
 EXAMPLES = """examples:
   dani-hil monitor --port /dev/ttyUSB0 --config robot.toml
@@ -87,6 +87,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             recorder = recorder_for_cli(args.record, None, args.port, prog)
         opener = open_robot if recorder is None else recorder.open_robot
         robot = opener(args.port, connect_timeout_s=args.connect_timeout)
+    except ConfigError as exc:  # a bad --config, --record or URL: exit 2 as every command
+        return fail(prog, str(exc), 2)
     except DaniHilError as exc:
         return fail(prog, str(exc), 1)
     try:
