@@ -42,11 +42,24 @@ def _scene_help() -> str:
     return f"built-in name ({', '.join(builtin_names())}), random:SEED, or a TOML file"
 
 
+SERVE_EXAMPLES = """examples:
+  python -m mock_device paper-1 --rtf 10 --link /tmp/dani
+  python -m mock_device random:7 --seed 3 --ber 1e-4 --drop 0.01
+  python -m mock_device my-room.toml --modbus-tcp 127.0.0.1:5020
+"""
+TRUTH_EXAMPLES = """examples:
+  python -m mock_device truth paper-1 --out truth/paper-1
+  python -m mock_device truth my-room.toml --resolution 0.05 --out truth/my-room
+"""
+
+
 def serve_parser() -> _Parser:
     p = _Parser(
         prog=PROG,
         description="Emulated DaNI 2.0 robot on a pty. Prints 'PORT <path>' first, serves "
         "until SIGINT/SIGTERM. 'python -m mock_device truth SCENE ...' writes a truth map.",
+        epilog=SERVE_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", metavar="SCENE", help=_scene_help())
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -215,11 +228,23 @@ def truth_parser() -> _Parser:
         prog=f"{PROG} truth",
         description="Write a scene's true occupancy map "
         "(truth.pgm + truth.yaml, ROS map_server format).",
+        epilog=TRUTH_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", metavar="SCENE", help=_scene_help())
-    p.add_argument("--resolution", type=float, default=0.1, metavar="M", help="default 0.1")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
-    p.add_argument("--robot-radius", type=float, default=DEFAULT_ROBOT_RADIUS_M, metavar="M")
+    p.add_argument(
+        "--resolution", type=float, default=0.1, metavar="M", help="cell size (default 0.1)"
+    )
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="folder for truth.pgm + truth.yaml"
+    )
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=DEFAULT_ROBOT_RADIUS_M,
+        metavar="M",
+        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M})",
+    )
     return p
 
 
