@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
-from dani_hil.errors import MapFileError, SizeLimitError
+from dani_hil.errors import MapFileError
 from dani_hil.limits import check_cells
 
 #: What Pillow raises on a broken file, besides its own UnidentifiedImageError.
@@ -63,7 +63,8 @@ def open_image(path: Path, what: str = "map image") -> Image.Image:
     if path.is_dir():
         raise MapFileError(f"{what} {path} is a directory, not a file")
     try:
-        data = path.read_bytes() if path.stat().st_size < 64 else path.open("rb").read(4096)
+        with path.open("rb") as handle:
+            data = handle.read(4096)  # enough for any header
     except OSError as exc:
         raise MapFileError(f"cannot read {what} {path}: {exc.strerror}") from None
     if not data:
@@ -80,8 +81,6 @@ def open_image(path: Path, what: str = "map image") -> Image.Image:
             image = Image.open(path)
     except UnidentifiedImageError:
         raise MapFileError(f"{what} {path}: not an image format Pillow can read") from None
-    except Image.DecompressionBombError as exc:
-        raise SizeLimitError(f"{what} {path}: {exc}") from None
     except _DECODE_ERRORS as exc:
         raise MapFileError(f"{what} {path}: broken image ({exc})") from None
     finally:
