@@ -9,6 +9,7 @@ mean of the colour channels, and in trinary mode the opacity averaged in too (na
 from __future__ import annotations
 
 import io
+import os
 import struct
 import warnings
 import zlib
@@ -26,9 +27,9 @@ from dani_hil.limits import check_cells
 _DECODE_ERRORS = (OSError, ValueError, SyntaxError, EOFError, struct.error, zlib.error)
 
 
-def _pnm_header_problem(data: bytes) -> str | None:
+def _pnm_header_problem(data: bytes, file_size: int, label: str) -> str | None:
     """For a PGM/PPM/PBM file: what is wrong with its header, in words (Pillow says only
-    "cannot identify image file"), or None."""
+    "cannot identify image file"), or a binary body shorter than the header says; or None."""
     tokens: list[bytes] = []
     pos = 0
     want = 3 if data[:2] in (b"P1", b"P4") else 4
@@ -54,6 +55,14 @@ def _pnm_header_problem(data: bytes) -> str | None:
         if value < 1 or (name == "maxval" and value > 65535):
             limit = "1..65535" if name == "maxval" else ">= 1"
             return f"PNM header {name} {value} is out of range ({limit})"
+    if data[:2] in (b"P5", b"P6"):  # binary: the size of the body follows from the header
+        cols, rows, maxval = (int(t) for t in tokens[1:4])
+        check_cells(rows, cols, label)  # a huge declared size says so, not "truncated"
+        channels = 3 if data[:2] == b"P6" else 1
+        need = cols * rows * channels * (2 if maxval > 255 else 1)
+        have = file_size - pos - 1
+        if have < need:
+            return f"truncated: {max(have, 0)} bytes of pixels, the header says {need}"
     return None
 
 
@@ -65,12 +74,13 @@ def open_image(path: Path, what: str = "map image") -> Image.Image:
     try:
         with path.open("rb") as handle:
             data = handle.read(4096)  # enough for any header
+            file_size = os.fstat(handle.fileno()).st_size
     except OSError as exc:
         raise MapFileError(f"cannot read {what} {path}: {exc.strerror}") from None
     if not data:
         raise MapFileError(f"{what} {path} is empty")
     if data[:1] == b"P" and data[1:2] in b"123456":
-        problem = _pnm_header_problem(data)
+        problem = _pnm_header_problem(data, file_size, f"{what} {path}")
         if problem:
             raise MapFileError(f"{what} {path}: {problem}")
     pillow_limit = Image.MAX_IMAGE_PIXELS
