@@ -14,14 +14,16 @@ import struct
 import warnings
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, UnidentifiedImageError
 
 from dani_hil.errors import MapFileError
 from dani_hil.limits import check_cells
+
+if TYPE_CHECKING:  # Pillow is imported when an image is read or written: quick CLI start-up
+    from PIL import Image
 
 #: What Pillow raises on a broken file, besides its own UnidentifiedImageError.
 _DECODE_ERRORS = (OSError, ValueError, SyntaxError, EOFError, struct.error, zlib.error)
@@ -69,6 +71,8 @@ def _pnm_header_problem(data: bytes, file_size: int, label: str) -> str | None:
 def open_image(path: Path, what: str = "map image") -> Image.Image:
     """Open ``path`` with Pillow and check its declared size against the cell limit; the
     pixels are not decoded yet."""
+    from PIL import Image, UnidentifiedImageError
+
     if path.is_dir():
         raise MapFileError(f"{what} {path} is a directory, not a file")
     try:
@@ -102,6 +106,8 @@ def open_image(path: Path, what: str = "map image") -> Image.Image:
 
 def decode(image: Image.Image, path: Path, what: str = "map image") -> NDArray[Any]:
     """The pixels of an opened image as an array (after ``open_image``'s size check)."""
+    from PIL import Image
+
     pillow_limit = Image.MAX_IMAGE_PIXELS
     try:
         with warnings.catch_warnings():
@@ -139,6 +145,7 @@ def read_shade(path: Path, trinary: bool) -> NDArray[np.float64]:
 
 def png_bytes(rgb: NDArray[np.uint8], text: dict[str, str] | None = None) -> bytes:
     """An RGB PNG with ``text`` in tEXt chunks."""
+    from PIL import Image
     from PIL.PngImagePlugin import PngInfo
 
     info = PngInfo()

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dani_hil.errors import MapFileError
 
 #: A map YAML is a few lines; anything larger is not one (and is not parsed).
@@ -68,6 +66,8 @@ def _number(meta: dict[str, Any], key: str, source: Path, default: float | None 
 
 def parse_map_yaml(text: str, source: Path) -> MapYaml:
     """Check every field of a map YAML's text; ``source`` names the file in the messages."""
+    import yaml  # only when a map YAML is read: quick CLI start-up
+
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:

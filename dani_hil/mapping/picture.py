@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, ImageDraw, ImageFont
 
 RGB = tuple[int, int, int]
 PATH_COLOUR: RGB = (255, 255, 255)
@@ -79,6 +78,8 @@ def add_strip(
 ) -> NDArray[np.uint8]:
     """The map image with a strip below: a swatch and a label per entry, then a scale bar about
     a third of the map's width (at least 40 px), labelled in metres."""
+    from PIL import Image, ImageDraw, ImageFont  # only when a picture is drawn
+
     font = ImageFont.load_default()
     rows, cols, _ = img.shape
     measure = ImageDraw.Draw(Image.new("RGB", (1, 1)))
