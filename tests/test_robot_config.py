@@ -195,3 +195,12 @@ def test_config_for_device_overlays_an_optional_file(tmp_path: Path) -> None:
     path = tmp_path / "robot.toml"
     path.write_text("[geometry]\nhalf_wheelbase_m = 0.2\n")
     assert config_for_device(Info(), path) == device_config().with_geometry(half_wheelbase_m=0.2)
+
+
+def test_a_config_that_is_not_utf8_or_a_directory_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_bytes(b"[geometry]\n# \xff\nhalf_wheelbase_m = 0.2\n")
+    with pytest.raises(ConfigError, match=r"not UTF-8 text \(byte 0xff at offset 13\)"):
+        load_robot_config(path)
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_robot_config(tmp_path)

@@ -429,6 +429,13 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"robot config {path}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"robot config {path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"robot config {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+            f"offset {exc.start})"
+        ) from None
+    except IsADirectoryError:
+        raise ConfigError(f"robot config {path} is a directory, not a file") from None
     except OSError as exc:
         raise ConfigError(f"robot config {path}: cannot read: {exc.strerror}") from None
 
