@@ -274,3 +274,12 @@ def test_png_that_is_not_an_image_is_one_line(tmp_path, capsys):
     save_png(small_grid(), tmp_path / "ok.png")
     with pytest.raises(MapFileError):
         load_map(tmp_path / "m.png")
+
+
+def test_an_unwritable_output_names_the_file_asked_for(tmp_path, capsys):
+    save_npz(small_grid(), tmp_path / "m.npz")
+    (tmp_path / "file").write_text("")
+    target = tmp_path / "file" / "x.yaml"  # under a file: unwritable even for root
+    code = map_main(["convert", str(tmp_path / "m.npz"), str(target)])
+    err = capsys.readouterr().err
+    assert code == 1 and f"cannot write {target}" in err and ".tmp" not in err, err

@@ -159,8 +159,12 @@ def _convert(source: str, target: str, palette: str = "paper") -> int:
         grid, params = load_npz(source)
     else:
         grid = load_map(source)
-    for written in save_map(grid, target, params, palette=palette):
-        print(written)
+    try:
+        written = save_map(grid, target, params, palette=palette)
+    except OSError as exc:  # its filename is the temporary file: name the one asked for
+        raise ConfigError(f"cannot write {target}: {exc.strerror}") from None
+    for path in written:
+        print(path)
     return 0
 
 
