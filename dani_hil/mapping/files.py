@@ -1,5 +1,8 @@
 """Map files: ROS map_server / nav2 ``NAME.pgm`` + ``NAME.yaml``, lossless ``NAME.npz``, and a
-``NAME.png`` picture in the paper's colours. Every write is atomic (temp file + ``os.replace``).
+``NAME.png`` picture in the paper's colours (``picture.py``). Every write is atomic (temp file +
+``os.replace``). Every read checks what it is given (``map_yaml.py`` the YAML, ``images.py`` any
+image, ``load_npz`` the npz) and the declared size against the cell limit (``dani_hil.limits``)
+before allocating; a bad file is one MapFileError line.
 
 Cell classes (the trinary view used by the ROS files, the PNG, ``map show`` and ``map eval``):
 occupied when ``p > occupied_thresh`` (0.65), free when ``p < free_thresh`` (0.196), else unknown
