@@ -1,5 +1,8 @@
 """Map files: ROS map_server / nav2 ``NAME.pgm`` + ``NAME.yaml``, lossless ``NAME.npz``, and a
-``NAME.png`` picture in the paper's colours. Every write is atomic (temp file + ``os.replace``).
+``NAME.png`` picture in the paper's colours (``picture.py``). Every write is atomic (temp file +
+``os.replace``). Every read checks what it is given (``map_yaml.py`` the YAML, ``images.py`` any
+image, ``load_npz`` the npz) and the declared size against the cell limit (``dani_hil.limits``)
+before allocating; a bad file is one MapFileError line.
 
 Cell classes (the trinary view used by the ROS files, the PNG, ``map show`` and ``map eval``):
 occupied when ``p > occupied_thresh`` (0.65), free when ``p < free_thresh`` (0.196), else unknown
@@ -19,7 +22,7 @@ import io
 import json
 import math
 import os
-import struct
+import zipfile
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,23 +32,43 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dani_hil.atomic_file import atomic_write_bytes as atomic_write_bytes  # re-exported
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, MapFileError
+from dani_hil.limits import check_cells
+from dani_hil.mapping import picture
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.images import png_bytes, read_png, read_shade
+from dani_hil.mapping.map_yaml import FREE_THRESH as FREE_THRESH  # re-exported
+from dani_hil.mapping.map_yaml import OCCUPIED_THRESH as OCCUPIED_THRESH
+from dani_hil.mapping.map_yaml import read_map_yaml
+from dani_hil.mapping.picture import draw_cross, draw_disc, draw_polyline, draw_ring
 from dani_hil.mapping.sensor_model import SensorModelParams
 
-OCCUPIED_THRESH = 0.65
-FREE_THRESH = 0.196
 #: ROS class values (nav_msgs/OccupancyGrid): -1 unknown, 0 free, 100 occupied.
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
 #: The paper's colours (Fig. 10-12): blue free, red occupied, green unknown.
 PNG_COLOURS = {FREE: (40, 90, 230), OCCUPIED: (220, 30, 30), UNKNOWN: (60, 170, 70)}
-PNG_PATH_COLOUR = (255, 255, 255)
-PNG_POSE_COLOUR = (255, 220, 0)
+#: The map_server greys (nav2, RViz): free white, occupied black, unknown grey.
+ROS_COLOURS = {
+    FREE: (PGM_FREE, PGM_FREE, PGM_FREE),
+    OCCUPIED: (PGM_OCCUPIED, PGM_OCCUPIED, PGM_OCCUPIED),
+    UNKNOWN: (PGM_UNKNOWN, PGM_UNKNOWN, PGM_UNKNOWN),
+}
+PALETTES: dict[str, dict[int, tuple[int, int, int]]] = {"paper": PNG_COLOURS, "ros": ROS_COLOURS}
 NPZ_FORMAT = "dani-hil-map/1"
-PNG_TEXT_KEY = b"dani-hil"
+PNG_TEXT_KEY = "dani-hil"
 
 ClassArray = NDArray[np.int8]
+
+
+def path_colour(palette: str) -> tuple[int, int, int]:
+    return picture.PATH_COLOUR if palette == "paper" else picture.PATH_COLOUR_ON_GREY
+
+
+def palette_colours(name: str) -> dict[int, tuple[int, int, int]]:
+    if name not in PALETTES:
+        raise ConfigError(f"unknown palette {name!r} (use {', '.join(PALETTES)})")
+    return PALETTES[name]
 
 
 # -- classes ------------------------------------------------------------------------------------
@@ -112,110 +135,16 @@ def save_ros(
     return yaml_path, pgm_path
 
 
-def parse_simple_yaml(text: str, source: str = "yaml") -> dict[str, Any]:
-    """The flat ``key: value`` YAML of map files (numbers, strings, ``[a, b, c]`` lists)."""
-    out: dict[str, Any] = {}
-    for number, raw in enumerate(text.splitlines(), 1):
-        line = raw.split(" #")[0].strip() if not raw.lstrip().startswith("#") else ""
-        if not line or line == "---":
-            continue
-        key, sep, value = line.partition(":")
-        if not sep or not key.strip():
-            raise ConfigError(f"{source}:{number}: expected 'key: value', got {raw!r}")
-        out[key.strip().strip("'\"")] = _yaml_scalar(value.strip(), source, number)
-    return out
-
-
-def _yaml_scalar(value: str, source: str, number: int) -> Any:
-    if value.startswith("[") and value.endswith("]"):
-        inner = value[1:-1].strip()
-        return [_yaml_scalar(v.strip(), source, number) for v in inner.split(",")] if inner else []
-    if len(value) >= 2 and value[0] == value[-1] and value[0] in "'\"":
-        return value[1:-1]
-    for cast in (int, float):
-        try:
-            return cast(value)
-        except ValueError:
-            pass
-    if value.lower() in ("true", "false"):
-        return value.lower() == "true"
-    return value
-
-
-def read_pgm(path: Path) -> NDArray[np.uint8]:
-    """8-bit binary (P5) or ASCII (P2) PGM, rows as stored (row 0 = top)."""
-    data = Path(path).read_bytes()
-    tokens: list[bytes] = []
-    pos = 0
-    while len(tokens) < 4:
-        while pos < len(data) and data[pos : pos + 1].isspace():
-            pos += 1
-        if data[pos : pos + 1] == b"#":
-            while pos < len(data) and data[pos : pos + 1] not in (b"\n", b"\r"):
-                pos += 1
-            continue
-        start = pos
-        while pos < len(data) and not data[pos : pos + 1].isspace():
-            pos += 1
-        if start == pos:
-            raise ConfigError(f"{path}: truncated PGM header")
-        tokens.append(data[start:pos])
-    magic = tokens[0]
-    try:
-        cols, rows, maxval = (int(t) for t in tokens[1:4])
-    except ValueError:
-        raise ConfigError(f"{path}: bad PGM header") from None
-    if magic not in (b"P5", b"P2") or maxval != 255:
-        raise ConfigError(f"{path}: only 8-bit PGM (P5/P2, maxval 255) is supported")
-    if magic == b"P5":
-        body = data[pos + 1 : pos + 1 + rows * cols]
-        if len(body) != rows * cols:
-            raise ConfigError(f"{path}: PGM has {len(body)} pixels, header says {rows * cols}")
-        return np.frombuffer(body, np.uint8).reshape(rows, cols).copy()
-    values = np.array(data[pos:].split(), dtype=np.int64)
-    if values.size != rows * cols:
-        raise ConfigError(f"{path}: PGM has {values.size} pixels, header says {rows * cols}")
-    return values.reshape(rows, cols).astype(np.uint8)
-
-
 def load_ros_classes(path: str | os.PathLike[str]) -> tuple[ClassArray, float, tuple[float, float]]:
     """Classes (rows bottom-up), resolution and origin of a map_server YAML + image, by nav2's
-    rules: occupancy = (255 - v)/255 (v/255 when negate), trinary/scale thresholds."""
-    yaml_path = Path(path)
-    try:
-        meta = parse_simple_yaml(yaml_path.read_text(), str(yaml_path))
-    except OSError as exc:
-        raise ConfigError(f"cannot read {yaml_path}: {exc.strerror}") from None
-    for key in ("image", "resolution", "origin"):
-        if key not in meta:
-            raise ConfigError(f"{yaml_path}: missing '{key}'")
-    origin = meta["origin"]
-    if not (isinstance(origin, list) and len(origin) in (2, 3)):
-        raise ConfigError(f"{yaml_path}: origin must be [x, y, yaw]")
-    if len(origin) == 3 and abs(float(origin[2])) > 1e-9:
-        raise ConfigError(f"{yaml_path}: rotated map origins (yaw != 0) are not supported")
-    mode = str(meta.get("mode", "trinary"))
-    if mode not in ("trinary", "scale"):
-        raise ConfigError(f"{yaml_path}: mode {mode!r} is not supported (trinary or scale)")
-    image = yaml_path.parent / str(meta["image"])
-    if image.suffix.lower() != ".pgm":
-        raise ConfigError(f"{yaml_path}: only PGM images are supported, got {image.name}")
-    try:
-        pixels = read_pgm(image)
-    except OSError as exc:
-        raise ConfigError(f"cannot read {image}: {exc.strerror}") from None
-    negate = int(meta.get("negate", 0))
-    occ_t = float(meta.get("occupied_thresh", OCCUPIED_THRESH))
-    free_t = float(meta.get("free_thresh", FREE_THRESH))
-    shade = pixels.astype(np.float64) / 255.0
-    occupancy = shade if negate else 1.0 - shade
-    classes = np.full(pixels.shape, UNKNOWN, np.int8)
-    classes[occupancy < free_t] = FREE
-    classes[occupancy > occ_t] = OCCUPIED
-    resolution = float(meta["resolution"])
-    if not resolution > 0:
-        raise ConfigError(f"{yaml_path}: resolution must be > 0")
-    return np.flipud(classes).copy(), resolution, (float(origin[0]), float(origin[1]))
+    rules: occupancy = 1 - shade (shade when negate), trinary/scale thresholds."""
+    meta = read_map_yaml(Path(path))
+    shade = read_shade(meta.image, trinary=meta.mode == "trinary")
+    occupancy = shade if meta.negate else 1.0 - shade
+    classes = np.full(shade.shape, UNKNOWN, np.int8)
+    classes[occupancy < meta.free_thresh] = FREE
+    classes[occupancy > meta.occupied_thresh] = OCCUPIED
+    return np.flipud(classes).copy(), meta.resolution_m, meta.origin_xy_m
 
 
 def load_ros(path: str | os.PathLike[str]) -> OccupancyGrid:
@@ -243,99 +172,76 @@ def save_npz(
     return target
 
 
-def load_npz(path: str | os.PathLike[str]) -> tuple[OccupancyGrid, SensorModelParams | None]:
+def _npz_member(archive: zipfile.ZipFile, name: str, path: object) -> NDArray[Any]:
+    """One array of an npz, its header checked (dtype, shape, cell limit) before its data is
+    read: a small file can declare a huge array."""
     try:
-        with np.load(Path(path), allow_pickle=False) as data:
-            if str(data["format"]) != NPZ_FORMAT:
-                raise ConfigError(f"{path}: not a {NPZ_FORMAT} file")
-            grid = OccupancyGrid(
-                data["log_odds"].astype(np.float32),
-                float(data["resolution_m"]),
-                (float(data["origin_xy_m"][0]), float(data["origin_xy_m"][1])),
-            )
-            params_raw = json.loads(str(data["params_json"]))
-    except (OSError, KeyError, ValueError, zlib.error) as exc:
+        info = archive.getinfo(f"{name}.npy")
+    except KeyError:
+        raise MapFileError(f"map {path}: no '{name}' array (not a dani-hil map npz)") from None
+    with archive.open(info) as stream:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        if dtype.hasobject:
+            raise MapFileError(f"map {path}: '{name}' holds Python objects, not numbers")
+        if name == "log_odds":
+            if len(shape) != 2:
+                raise MapFileError(f"map {path}: log_odds has shape {shape}, expected 2-D")
+            check_cells(shape[0], shape[1], f"map {path}")
+        elif math.prod(shape) > 16:
+            raise MapFileError(f"map {path}: '{name}' has shape {shape}, expected a scalar")
+        count = math.prod(shape)
+        data = stream.read(count * dtype.itemsize)
+        if len(data) != count * dtype.itemsize:
+            raise MapFileError(f"map {path}: '{name}' is truncated")
+    array = np.frombuffer(data, dtype)
+    return array.reshape(shape[::-1]).T if fortran else array.reshape(shape)
+
+
+def load_npz(path: str | os.PathLike[str]) -> tuple[OccupancyGrid, SensorModelParams | None]:
+    """A map written by ``save_npz``; every field checked (one MapFileError line)."""
+    source = Path(path)
+    if source.is_dir():
+        raise MapFileError(f"map {source} is a directory, not a file")
+    try:
+        with zipfile.ZipFile(source) as archive:
+            fmt = _npz_member(archive, "format", source)
+            if fmt.dtype.kind != "U" or str(fmt.reshape(-1)[0]) != NPZ_FORMAT:
+                raise MapFileError(f"map {source}: not a {NPZ_FORMAT} file")
+            log_odds = _npz_member(archive, "log_odds", source)
+            resolution = _npz_member(archive, "resolution_m", source).reshape(-1)
+            origin = _npz_member(archive, "origin_xy_m", source).reshape(-1)
+            params_text = _npz_member(archive, "params_json", source).reshape(-1)
+    except OSError as exc:
+        raise MapFileError(f"cannot read map {source}: {exc.strerror or exc}") from None
+    except (zipfile.BadZipFile, EOFError, ValueError, zlib.error, NotImplementedError) as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"cannot read map {path}: {exc}") from None
-    params = SensorModelParams.from_dict(params_raw) if params_raw else None
+        raise MapFileError(f"map {source}: not a readable npz (zip) file ({exc})") from None
+    if log_odds.dtype.kind != "f" or not np.all(np.isfinite(log_odds)):
+        raise MapFileError(f"map {source}: log_odds must be finite floats")
+    if resolution.size != 1 or resolution.dtype.kind not in "fiu":
+        raise MapFileError(f"map {source}: resolution_m must be one number")
+    res = float(resolution[0])
+    if not (math.isfinite(res) and res > 0):
+        raise MapFileError(f"map {source}: resolution_m must be > 0, got {res!r}")
+    if origin.size != 2 or origin.dtype.kind not in "fiu" or not np.all(np.isfinite(origin)):
+        raise MapFileError(
+            f"map {source}: origin_xy_m must be two finite numbers, got {origin.tolist()!r}"
+        )
+    try:
+        params_raw = json.loads(str(params_text[0])) if params_text.size == 1 else None
+        params = SensorModelParams.from_dict(params_raw) if params_raw else None
+    except (ValueError, TypeError, KeyError, ConfigError) as exc:
+        raise MapFileError(f"map {source}: bad params_json ({exc})") from None
+    grid = OccupancyGrid(log_odds.astype(np.float32), res, (float(origin[0]), float(origin[1])))
     return grid, params
 
 
 # -- png ------------------------------------------------------------------------------------------
-def _png_chunk(kind: bytes, body: bytes) -> bytes:
-    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-
-def encode_png(rgb: NDArray[np.uint8], text: dict[bytes, bytes] | None = None) -> bytes:
-    """An 8-bit RGB PNG (filter 0 on every row), written with zlib + struct only."""
-    rows, cols, _ = rgb.shape
-    raw = np.zeros((rows, cols * 3 + 1), np.uint8)
-    raw[:, 1:] = rgb.reshape(rows, cols * 3)
-    chunks = [_png_chunk(b"IHDR", struct.pack(">IIBBBBB", cols, rows, 8, 2, 0, 0, 0))]
-    for key, value in (text or {}).items():
-        chunks.append(_png_chunk(b"tEXt", key + b"\0" + value))
-    chunks.append(_png_chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)))
-    chunks.append(_png_chunk(b"IEND", b""))
-    return b"\x89PNG\r\n\x1a\n" + b"".join(chunks)
-
-
-def decode_png(data: bytes) -> tuple[NDArray[np.uint8], dict[bytes, bytes]]:
-    """Decode an 8-bit RGB, non-interlaced PNG whose rows use filter 0 (what ``encode_png``
-    writes); returns the pixels and the tEXt entries."""
-    if data[:8] != b"\x89PNG\r\n\x1a\n":
-        raise ConfigError("not a PNG file")
-    pos, idat, text = 8, b"", {}
-    header = None
-    while pos + 8 <= len(data):
-        (length,) = struct.unpack(">I", data[pos : pos + 4])
-        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
-        if (
-            zlib.crc32(kind + body)
-            != struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])[0]
-        ):
-            raise ConfigError(f"PNG chunk {kind!r} has a bad CRC")
-        if kind == b"IHDR":
-            header = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-        elif kind == b"tEXt":
-            key, _, value = body.partition(b"\0")
-            text[key] = value
-        elif kind == b"IEND":
-            break
-        pos += 12 + length
-    if header is None or header[2:] != (8, 2, 0, 0, 0):
-        raise ConfigError("only 8-bit RGB non-interlaced PNG files are supported")
-    cols, rows = header[0], header[1]
-    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(rows, cols * 3 + 1)
-    if np.any(raw[:, 0] != 0):
-        raise ConfigError("PNG rows use filters other than 0 (not written by dani-hil)")
-    return raw[:, 1:].reshape(rows, cols, 3).copy(), text
-
-
-def _draw_disc(img: NDArray[np.uint8], r: float, c: float, radius: float, colour: Any) -> None:
-    rows, cols, _ = img.shape
-    rr, cc = np.ogrid[:rows, :cols]
-    img[(rr - r) ** 2 + (cc - c) ** 2 <= radius * radius] = colour
-
-
-def _draw_polyline(img: NDArray[np.uint8], pts_rc: NDArray[np.float64], colour: Any) -> None:
-    if pts_rc.shape[0] == 0:
-        return
-    if pts_rc.shape[0] == 1:
-        pts_rc = np.vstack([pts_rc, pts_rc])
-    seg = np.diff(pts_rc, axis=0)
-    steps = np.maximum(np.ceil(np.abs(seg).max(axis=1) * 2), 1).astype(np.int64)
-    idx = np.repeat(np.arange(seg.shape[0]), steps)
-    frac = (np.arange(int(steps.sum())) - np.repeat(np.cumsum(steps) - steps, steps)) / steps[idx]
-    pts = np.vstack([pts_rc[idx] + seg[idx] * frac[:, None], pts_rc[-1:]])
-    r = np.rint(pts[:, 0]).astype(np.int64)
-    c = np.rint(pts[:, 1]).astype(np.int64)
-    ok = (r >= 0) & (r < img.shape[0]) & (c >= 0) & (c < img.shape[1])
-    img[r[ok], c[ok]] = colour
-
-
 def render_rgb(
     grid: OccupancyGrid,
     scale: int = 1,
@@ -343,12 +249,17 @@ def render_rgb(
     pose: Sequence[float] | None = None,
     occupied_thresh: float = OCCUPIED_THRESH,
     free_thresh: float = FREE_THRESH,
+    palette: str = "paper",
+    start_xy: Sequence[float] | None = None,
+    goal_xy: Sequence[float] | None = None,
 ) -> NDArray[np.uint8]:
     """The map as an RGB image (row 0 = top), ``scale`` pixels per cell, with the robot's path
-    (white polyline) and final pose ``(x, y, yaw)`` (yellow disc with a heading tick)."""
+    (white polyline; blue on the ROS greys), its start (cyan ring), the goal (magenta cross in
+    a ring) and the final pose ``(x, y, yaw)`` (yellow disc with a heading tick)."""
+    colours = palette_colours(palette)
     classes = np.flipud(classify(grid, occupied_thresh, free_thresh))
     img = np.zeros((*classes.shape, 3), np.uint8)
-    for value, colour in PNG_COLOURS.items():
+    for value, colour in colours.items():
         img[classes == value] = colour
     img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
     ox, oy = grid.origin_xy_m
@@ -359,24 +270,24 @@ def render_rgb(
         row = height - (xy[:, 1] - oy) / grid.resolution_m * scale
         return np.stack([row, col], axis=1) - 0.5
 
+    radius = max(3.0, 1.5 * scale)
     if path_xy is not None and len(path_xy):
-        _draw_polyline(img, to_rc(np.asarray(path_xy, np.float64).reshape(-1, 2)), PNG_PATH_COLOUR)
+        xy = np.asarray(path_xy, np.float64).reshape(-1, 2)
+        draw_polyline(img, to_rc(xy), path_colour(palette))
+    if start_xy is not None:
+        r, c = to_rc(np.array([start_xy[:2]], np.float64))[0]
+        draw_ring(img, r, c, radius + 1, picture.START_COLOUR)
+    if goal_xy is not None:
+        r, c = to_rc(np.array([goal_xy[:2]], np.float64))[0]
+        draw_ring(img, r, c, radius + 1, picture.GOAL_COLOUR)
+        draw_cross(img, r, c, radius * 0.7, picture.GOAL_COLOUR)
     if pose is not None:
         x, y, yaw = (float(v) for v in pose)
         centre = to_rc(np.array([[x, y]]))[0]
-        radius = max(2.0, 1.5 * scale)
-        _draw_disc(img, centre[0], centre[1], radius, PNG_POSE_COLOUR)
-        tip = to_rc(
-            np.array(
-                [
-                    [
-                        x + 3 * radius / scale * grid.resolution_m * math.cos(yaw),
-                        y + 3 * radius / scale * grid.resolution_m * math.sin(yaw),
-                    ]
-                ]
-            )
-        )[0]
-        _draw_polyline(img, np.vstack([centre, tip]), PNG_POSE_COLOUR)
+        draw_disc(img, centre[0], centre[1], radius, picture.POSE_COLOUR)
+        reach = 3 * radius / scale * grid.resolution_m
+        tip = to_rc(np.array([[x + reach * math.cos(yaw), y + reach * math.sin(yaw)]]))[0]
+        draw_polyline(img, np.vstack([centre, tip]), picture.POSE_COLOUR)
     return img
 
 
@@ -391,44 +302,123 @@ def save_png(
     path_xy: Sequence[Sequence[float]] | NDArray[np.float64] | None = None,
     pose: Sequence[float] | None = None,
     scale: int | None = None,
+    *,
+    palette: str = "paper",
+    start_xy: Sequence[float] | None = None,
+    goal_xy: Sequence[float] | None = None,
+    legend: bool = True,
 ) -> Path:
-    """The picture (paper colours), with resolution/origin/scale in a tEXt chunk so that
-    ``load_png`` can read the classes back (exactly, when no path or pose is drawn)."""
+    """The picture (the paper's colours, or ``palette="ros"``'s greys), a legend and scale bar
+    below it; the metadata (a tEXt chunk) holds the resolution, origin, pixels per cell, the
+    palette and the map's size in cells, so ``load_png`` reads the classes back (exactly, where
+    nothing is drawn over them)."""
     target = Path(path)
     k = default_png_scale(grid) if scale is None else int(scale)
     if k < 1:
         raise ConfigError(f"png scale must be >= 1, got {k}")
+    colours = palette_colours(palette)
+    rows, cols = grid.shape
     meta = {
         "resolution_m": grid.resolution_m,
         "origin_xy_m": list(grid.origin_xy_m),
         "scale": k,
+        "cells": [cols, rows],
+        "palette": palette,
         "occupied_thresh": OCCUPIED_THRESH,
         "free_thresh": FREE_THRESH,
     }
-    img = render_rgb(grid, k, path_xy, pose)
-    atomic_write_bytes(target, encode_png(img, {PNG_TEXT_KEY: json.dumps(meta).encode()}))
+    img = render_rgb(grid, k, path_xy, pose, palette=palette, start_xy=start_xy, goal_xy=goal_xy)
+    if legend:
+        entries = [("free", colours[FREE]), ("occupied", colours[OCCUPIED])]
+        entries.append(("unknown", colours[UNKNOWN]))
+        if start_xy is not None:
+            entries.append(("start", picture.START_COLOUR))
+        if goal_xy is not None:
+            entries.append(("goal", picture.GOAL_COLOUR))
+        if path_xy is not None and len(path_xy):
+            entries.append(("path", path_colour(palette)))
+        if pose is not None:
+            entries.append(("robot", picture.POSE_COLOUR))
+        img = picture.add_strip(img, entries, grid.resolution_m / k)
+    atomic_write_bytes(target, png_bytes(img, {PNG_TEXT_KEY: json.dumps(meta)}))
     return target
+
+
+def _png_meta(text: dict[str, str], source: Path) -> tuple[int, float, tuple[float, float]]:
+    """Scale, resolution and origin from a map PNG's dani-hil metadata, each one checked
+    (``_png_layout`` reads the rest)."""
+    if PNG_TEXT_KEY not in text:
+        raise _NoPngMeta(
+            f"{source}: no dani-hil metadata (resolution, origin) in this PNG and no "
+            f"{source.stem}.yaml beside it"
+        )
+    try:
+        meta = json.loads(text[PNG_TEXT_KEY])
+    except ValueError as exc:
+        raise MapFileError(f"{source}: dani-hil metadata is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise MapFileError(f"{source}: dani-hil metadata must be a JSON object")
+    for key in ("scale", "resolution_m", "origin_xy_m"):
+        if key not in meta:
+            raise MapFileError(f"{source}: dani-hil metadata has no '{key}'")
+    scale, res, origin = meta["scale"], meta["resolution_m"], meta["origin_xy_m"]
+    if isinstance(scale, bool) or not isinstance(scale, int) or not 1 <= scale <= 1024:
+        raise MapFileError(f"{source}: metadata scale must be an integer 1..1024, got {scale!r}")
+    if not _finite_number(res) or not res > 0:
+        raise MapFileError(f"{source}: metadata resolution_m must be > 0, got {res!r}")
+    if not (isinstance(origin, list) and len(origin) == 2 and all(map(_finite_number, origin))):
+        raise MapFileError(f"{source}: metadata origin_xy_m must be [x, y], got {origin!r}")
+    return scale, float(res), (float(origin[0]), float(origin[1]))
+
+
+def _png_layout(text: dict[str, str], source: Path) -> tuple[str, tuple[int, int] | None]:
+    """The palette and the map's size in cells (None: the whole image, as older files)."""
+    meta = json.loads(text[PNG_TEXT_KEY])
+    palette = meta.get("palette", "paper")
+    if palette not in PALETTES:
+        raise MapFileError(
+            f"{source}: metadata palette {palette!r} is not one of {', '.join(PALETTES)}"
+        )
+    cells = meta.get("cells")
+    if cells is None:
+        return palette, None
+    ok = isinstance(cells, list) and len(cells) == 2
+    if not ok or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in cells):
+        raise MapFileError(f"{source}: metadata cells must be [columns, rows], got {cells!r}")
+    return palette, (cells[0], cells[1])
+
+
+class _NoPngMeta(MapFileError):
+    """A PNG without dani-hil metadata: a nav2 image, read through its YAML when one is beside
+    it."""
+
+
+def _finite_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def load_png(path: str | os.PathLike[str]) -> OccupancyGrid:
     """Classes back from a PNG written by ``save_png`` (the centre pixel of each cell's block;
     path/pose pixels and other colours read as unknown)."""
-    try:
-        img, text = decode_png(Path(path).read_bytes())
-    except OSError as exc:
-        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
-    except (zlib.error, ValueError, struct.error) as exc:
-        raise ConfigError(f"{path}: broken PNG ({exc})") from None
-    if PNG_TEXT_KEY not in text:
-        raise ConfigError(f"{path}: no dani-hil metadata (resolution, origin) in this PNG")
-    meta = json.loads(text[PNG_TEXT_KEY])
-    k = int(meta["scale"])
+    source = Path(path)
+    img, text = read_png(source)
+    k, resolution, origin = _png_meta(text, source)
+    palette, cells = _png_layout(text, source)
+    if cells is not None:
+        cols, rows = cells
+        if cols * k > img.shape[1] or rows * k > img.shape[0]:
+            raise MapFileError(
+                f"{source}: metadata says {cols} x {rows} cells of {k} px, the image is "
+                f"{img.shape[1]} x {img.shape[0]} px"
+            )
+        img = img[: rows * k, : cols * k]
     centre = img[k // 2 :: k, k // 2 :: k]
+    if centre.shape[0] == 0 or centre.shape[1] == 0:
+        raise MapFileError(f"{source}: metadata scale {k} is larger than the image")
     classes = np.full(centre.shape[:2], UNKNOWN, np.int8)
-    for value, colour in PNG_COLOURS.items():
+    for value, colour in palette_colours(palette).items():
         classes[np.all(centre == np.array(colour, np.uint8), axis=2)] = value
-    origin = (float(meta["origin_xy_m"][0]), float(meta["origin_xy_m"][1]))
-    return grid_from_classes(np.flipud(classes).copy(), float(meta["resolution_m"]), origin)
+    return grid_from_classes(np.flipud(classes).copy(), resolution, origin)
 
 
 # -- by suffix ------------------------------------------------------------------------------------
@@ -443,15 +433,20 @@ def load_map(path: str | os.PathLike[str]) -> OccupancyGrid:
         raise ConfigError(f"no such map file: {p}")
     if suffix in (".yaml", ".yml"):
         return load_ros(p)
+    side = next((s for s in (p.with_suffix(".yaml"), p.with_suffix(".yml")) if s.is_file()), None)
     if suffix == ".pgm":
-        for side in (p.with_suffix(".yaml"), p.with_suffix(".yml")):
-            if side.exists():
-                return load_ros(side)
+        if side is not None:
+            return load_ros(side)
         raise ConfigError(f"{p}: no {p.stem}.yaml next to it (resolution and origin)")
     if suffix == ".npz":
         return load_npz(p)[0]
     if suffix == ".png":
-        return load_png(p)
+        try:
+            return load_png(p)
+        except _NoPngMeta:
+            if side is None:
+                raise
+        return load_ros(side)
     raise ConfigError(f"{p}: unknown map format {suffix!r} (use {', '.join(MAP_SUFFIXES)})")
 
 
@@ -461,8 +456,9 @@ def save_map(
     params: SensorModelParams | None = None,
     path_xy: Sequence[Sequence[float]] | NDArray[np.float64] | None = None,
     pose: Sequence[float] | None = None,
+    palette: str = "paper",
 ) -> list[Path]:
-    """Save by suffix; returns the files written."""
+    """Save by suffix; returns the files written (``palette``: the PNG's colours)."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix in (".yaml", ".yml", ".pgm"):
@@ -470,5 +466,5 @@ def save_map(
     if suffix == ".npz":
         return [save_npz(grid, p, params)]
     if suffix == ".png":
-        return [save_png(grid, p, path_xy, pose)]
+        return [save_png(grid, p, path_xy, pose, palette=palette)]
     raise ConfigError(f"{p}: unknown map format {suffix!r} (use {', '.join(MAP_SUFFIXES)})")
