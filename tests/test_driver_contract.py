@@ -3,13 +3,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
-import shutil
-import socket
 import statistics
-import subprocess
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -35,6 +31,7 @@ from dani_hil.errors import ConnectionError_, DeviceNack, LocalError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
 from dani_hil.transport.mock import MockEndpoint
+from tests.net_bridges import socat_bridge
 
 # rtf 5: quick, yet the 250 ms device failsafe is still 50 ms of real time.
 MOCK_URL = "mock:paper-1?seed=1&rtf=5"
@@ -48,43 +45,6 @@ def wait_for(predicate: Callable[[], Any], timeout_s: float = 5.0, what: str = "
             return value
         time.sleep(0.005)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what or predicate}")
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-@contextlib.contextmanager
-def socat_bridge(pty_path: str) -> Iterator[str]:
-    """TCP server (socat) in front of the mock's pty; yields the socket:// URL."""
-    socat = shutil.which("socat")
-    if socat is None:
-        pytest.fail("socat is missing: scripts/ensure_tools installs it")
-    port = free_tcp_port()
-    proc = subprocess.Popen(
-        [socat, f"TCP-LISTEN:{port},bind=127.0.0.1,reuseaddr", f"FILE:{pty_path},raw,echo=0"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        # A probe connection would be the one socat serves: wait for the listening socket via
-        # /proc instead of connecting (local address 127.0.0.1:port, state 0A = LISTEN).
-        local = f"0100007F:{port:04X}"
-
-        def bound() -> bool:
-            with open("/proc/net/tcp") as f:
-                rows = (line.split() for line in f)
-                return any(len(r) > 3 and r[1] == local and r[3] == "0A" for r in rows)
-
-        wait_for(lambda: bound() or proc.poll() is not None, 5.0, "socat to listen")
-        assert proc.poll() is None, "socat exited"
-        yield f"socket://127.0.0.1:{port}"
-    finally:
-        proc.terminate()
-        proc.wait(5)
 
 
 @pytest.fixture(scope="module", params=["pty", "socat"])

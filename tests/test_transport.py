@@ -182,6 +182,31 @@ def test_socket_url_goes_to_pyserial(tcp_server: tuple[int, list[socket.socket]]
         transport.close()
 
 
+def test_socket_url_reads_everything_waiting_in_one_call(
+    tcp_server: tuple[int, list[socket.socket]],
+) -> None:
+    """pyserial's socket in_waiting is 0 or 1: reading "what is waiting" took two bytes a call
+    (a syscall per byte, which lost the handshake's race on a loaded machine)."""
+    port, accepted = tcp_server
+    transport = open_endpoint(f"socket://127.0.0.1:{port}").connect()
+    try:
+        deadline = time.monotonic() + 5
+        while not accepted and time.monotonic() < deadline:
+            time.sleep(0.01)
+        (conn,) = accepted
+        conn.sendall(b"x" * 5000)
+        received, calls = b"", 0
+        while len(received) < 5000 and time.monotonic() < deadline:
+            received += transport.read()
+            calls += 1
+            time.sleep(0.05)  # let the rest arrive: the next read takes all that is there
+        assert received == b"x" * 5000
+        assert calls <= 3  # not 2500
+        assert transport.read() == b""  # nothing waiting: the read timeout, then empty
+    finally:
+        transport.close()
+
+
 def test_mock_url_becomes_mock_device_command_line() -> None:
     argv = mock_command("mock:paper-2?seed=3&rtf=20&ber=1e-4&clock_offset=2.5&truth", "/t/link")
     assert argv == [

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from dani_hil.cli.common import OneLineParser, fail
-from dani_hil.errors import DaniHilError
+from dani_hil.errors import ConfigError, DaniHilError
 
 PROG = "dani-hil probe"
 
@@ -48,6 +48,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             time.sleep(args.seconds)
             health = robot.health()
             print(json.dumps({"health": _plain(health)}))
+    except ConfigError as exc:  # the URL or an option: the user's to fix, not the link's
+        return fail(PROG, str(exc), code=2)
     except DaniHilError as exc:
         return fail(PROG, str(exc), code=1)
     return 0

@@ -137,7 +137,9 @@ class BadFrameSeen:
 
 @dataclass(frozen=True, slots=True)
 class ReaderError:
-    """An unexpected exception in the driver's I/O threads (the driver reconnects)."""
+    """An unexpected exception in the driver's threads. Raised by a read, the driver
+    reconnects; anywhere else (opening the port, a timer) the thread stops: the connection
+    stays disconnected, waiting commands fail, and a Robot not yet linked fails start()."""
 
     t_s: float
     error: BaseException

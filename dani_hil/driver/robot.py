@@ -199,10 +199,12 @@ class Robot:
         self._truth: TruthPoseReport | None = None
         self._device_heartbeat: DeviceHeartbeat | None = None
         self._threads = [
-            threading.Thread(target=self._dispatch_loop, name="robot-dispatch", daemon=True),
-            threading.Thread(target=self._reader_loop, name="robot-reader", daemon=True),
-            threading.Thread(target=self._ticker_loop, name="robot-ticker", daemon=True),
+            threading.Thread(target=self._guarded(self._dispatch_loop), name="robot-dispatch"),
+            threading.Thread(target=self._guarded(self._reader_loop), name="robot-reader"),
+            threading.Thread(target=self._guarded(self._ticker_loop), name="robot-ticker"),
         ]
+        for thread in self._threads:
+            thread.daemon = True
 
     # ---- life cycle -----------------------------------------------------------------------
 
@@ -228,6 +230,36 @@ class Robot:
             with contextlib.suppress(DaniHilError):
                 limit = min(limit, self.get_param(ParamId.MAX_WHEEL_SPEED_MRAD_S) / 1000)
         self._geometry = DeviceDriveGeometry.from_info(info, limit)
+
+    def _guarded(self, loop: Callable[[], None]) -> Callable[[], None]:
+        """``loop`` with a last resort: an exception that escapes it (a bug, or a back end
+        raising what it should not, as pyserial's RFC 2217 client raised NotImplementedError)
+        becomes a ReaderError event and one logged line, never a thread's traceback."""
+
+        def run() -> None:
+            try:
+                loop()
+            except Exception as exc:
+                self._thread_failed(exc)
+
+        return run
+
+    def _thread_failed(self, exc: Exception) -> None:
+        name = threading.current_thread().name
+        error = ConnectionError_(
+            f"{self.endpoint.description}: {name} stopped: {type(exc).__name__}: {exc}"
+        )
+        log.error("%s", error)
+        log.debug("%s stopped", name, exc_info=exc)
+        self._emit(ReaderError(self.clock(), exc))
+        with self._lock:
+            self._fail_waiters(error)
+        if not self._ever_linked:
+            self._open_error = error
+            self._linked.set()  # start() reports it now instead of timing out
+        elif name == "robot-reader":
+            self._set_connection(ConnectionState.DISCONNECTED)
+            self._emit(Disconnected(str(error), exc, self.clock()))
 
     def close(self) -> None:
         """Stop the threads, close the port and the endpoint (stops a spawned mock)."""
@@ -530,9 +562,9 @@ class Robot:
         self._emit(ConnectionStateChanged(state, previous, self.clock()))
 
     def _drop_transport(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        transport, self._transport = self._transport, None  # gone even if close() raises
+        if transport is not None:
+            transport.close()
 
     def _fail_waiters(self, error: DaniHilError) -> None:
         for waiter in self._waiters.values():
@@ -551,6 +583,9 @@ class Robot:
                     return
                 backoff = self._back_off(backoff)
                 continue
+            except Exception as exc:  # not a port that is absent: retrying will not help
+                self._emit(ConnectAttemptFailed(self.clock(), exc))
+                raise
             reason, error = self._run_session(transport)
             with self._lock:
                 self._drop_transport()
