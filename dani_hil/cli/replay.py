@@ -11,7 +11,12 @@ mission's own pipeline and writes the same files as ``dani-hil run --out DIR``; 
 VALUE is JSON: ``--set p_miss=0.4 --set trim_free_frontier=false``), so a mapper change can be
 measured on the very runs it is meant to improve.
 ``--info`` prints the header metadata, the channels and their message counts.
-Exit code: 0, 1 when the recording cannot be replayed, 2 for bad arguments or an unreadable file.
+
+Every chunk's CRC is checked: a damaged chunk is skipped (its messages are lost), every intact
+chunk after it is still read, and both ``--info`` and a replay say what was lost on one line
+of stderr; the result is partial and the exit code 1 unless ``--allow-damaged``.
+Exit code: 0, 1 when the recording cannot be replayed or is damaged, 2 for bad arguments or an
+unreadable file.
 """
 
 from __future__ import annotations
@@ -34,6 +39,11 @@ def build_parser() -> OneLineParser:
     p.add_argument("--info", action="store_true", help="print header, channels, message counts")
     p.add_argument("--speed", default="max", metavar="X|max", help="replay speed (default max)")
     p.add_argument("--out", type=Path, metavar="DIR", help="rebuild the map and write run files")
+    p.add_argument(
+        "--allow-damaged",
+        action="store_true",
+        help="exit 0 for a recording with damaged chunks (still warns what was lost)",
+    )
     p.add_argument(
         "--set",
         action="append",
@@ -58,13 +68,17 @@ def parse_settings(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def info_text(path: Path) -> str:
+def info_text(path: Path) -> tuple[str, str]:
+    """The --info text, and the damage line ("" if none)."""
     from dani_hil.recording.reader import read_recording
 
     recording = read_recording(path)
     lines = [f"file: {path}"]
     state = "complete" if recording.complete else f"unfinished ({recording.torn})"
+    if recording.partial:
+        state = f"damaged, {state}: {recording.damage_text()}"
     lines.append(f"state: {state}")
+    lines.append(f"chunks: {recording.chunks} ({len(recording.damaged)} damaged)")
     times = [m.log_time_ns for m in recording.messages]
     if times:
         lines.append(f"duration_s: {(max(times) - min(times)) / 1e9:.3f}")
@@ -76,7 +90,16 @@ def info_text(path: Path) -> str:
     counts = recording.counts()
     for topic, encoding in recording.channels.items():
         lines.append(f"  {topic} ({encoding}): {counts.get(topic, 0)} messages")
-    return "\n".join(lines)
+    return "\n".join(lines), recording.damage_text() if recording.partial else ""
+
+
+def damaged(path: Path, damage: str, allow: bool) -> int:
+    """Warn on one line that ``path`` is damaged; the exit code to use."""
+    verdict = "--allow-damaged: exit 0" if allow else "exit 1 (--allow-damaged to accept)"
+    sys.stderr.write(
+        f"{PROG}: warning: {path} is damaged, the result is partial: {damage}; {verdict}\n"
+    )
+    return 0 if allow else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -86,8 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         speed = parse_speed(args.speed)
         if args.info:
-            print(info_text(args.file), flush=True)
-            return 0
+            text, damage = info_text(args.file)
+            print(text, flush=True)
+            return damaged(args.file, damage, args.allow_damaged) if damage else 0
         if args.out is not None and args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} exists and is not a directory")
         overrides = parse_settings(args.set)
@@ -101,6 +125,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (DaniHilError, OSError) as exc:
         return fail(PROG, str(exc), 1)
     print(json.dumps(report), flush=True)
+    if report.get("partial"):
+        return damaged(args.file, str(report["damage"]), args.allow_damaged)
     return 0
 
 

@@ -98,7 +98,12 @@ class Recorder:
             self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 -- closed in close()
         except OSError as exc:
             raise ConfigError(f"cannot write the recording {self.path}: {exc}") from exc
-        self._writer = Writer(self._stream, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer = Writer(
+            self._stream,
+            chunk_size=256 * 1024,
+            compression=CompressionType.ZSTD,
+            enable_data_crcs=True,  # damage outside the chunks is found too (reader.py)
+        )
         self._writer.start(profile="", library=f"dani-hil {__version__}")
         header = {
             "tool_version": __version__,

@@ -108,6 +108,7 @@ class MissionReplay:
         self._sweep: list[SonarReading] = []
         self._next_step = 0
         self.steps_done = 0
+        self.steps_lost = 0  # recorded steps whose encoder sample is not in the recording
 
     def feed(self, event: Any) -> None:
         plan = self.plan
@@ -115,7 +116,8 @@ class MissionReplay:
             return
         if not self._started:
             # the live mission's queue began with the encoder sample that set its time base
-            if not (isinstance(event, EncoderReading) and event.device_time_us == plan.t0_us):
+            # (or, if a damaged chunk lost it, the first one after it)
+            if not (isinstance(event, EncoderReading) and event.device_time_us >= plan.t0_us):
                 return
             self._started = True
         kind = _KIND[type(event)]
@@ -127,11 +129,15 @@ class MissionReplay:
             assert plan.sweep_first_us is not None and plan.sweep_last_us is not None
             if plan.sweep_first_us <= event.device_time_us <= plan.sweep_last_us:
                 self._sweep.append(event)
-            if event.device_time_us == plan.sweep_last_us:
+            if event.device_time_us >= plan.sweep_last_us:  # > : its last reading was lost
                 self.mission.integrate_static_sweep(self._sweep)
                 self._swept = True
         elif isinstance(event, EncoderReading):
             steps = plan.steps_us
+            # Steps whose encoder sample a damaged chunk lost are passed over, not waited for.
+            while self._next_step < len(steps) and steps[self._next_step] < event.device_time_us:
+                self._next_step += 1
+                self.steps_lost += 1
             if self._next_step < len(steps) and event.device_time_us == steps[self._next_step]:
                 self._next_step += 1
                 self.steps_done += 1
@@ -205,9 +211,18 @@ def replay_session(
         "recorded_s": endpoint.chunks[-1][0] - endpoint.chunks[0][0],
         "wall_time_s": time.monotonic() - wall_start,
         "complete": recording.complete,
+        "partial": recording.partial,
     }
+    if recording.partial:
+        report["damage"] = recording.damage_text()
+        report["damaged_chunks"] = [
+            {"chunk": c.number, "messages_lost": c.messages_lost, "reason": c.reason}
+            for c in recording.damaged
+        ]
     if replay is not None and out is not None:
         report["steps"] = replay.steps_done
+        if replay.steps_lost:
+            report["steps_lost"] = replay.steps_lost
         report["outputs"] = [str(p) for p in _write_outputs(replay, out, url, wall_start)]
     return report
 
