@@ -10,13 +10,15 @@ rising edges of the device's COLLISION flag), ``sim_time_s`` (device seconds), `
 ``trajectory.csv``: ``t_s`` (device seconds since the first encoder sample), the estimated pose
 ``x_m, y_m, yaw_rad`` at every encoder sample, and the true pose ``true_x_m, true_y_m,
 true_yaw_rad`` interpolated from TRUTH_POSE (simulator only; empty otherwise). Every file is
-written atomically (temp file + ``os.replace``).
+written atomically (temp file + ``os.replace``), each on its own: one that cannot be written
+(a full disk) does not keep the others from being tried, smallest and most needed first.
 """
 
 from __future__ import annotations
 
 import io
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,7 @@ import numpy as np
 
 from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.atomic_file import atomic_write_bytes
+from dani_hil.errors import DaniHilError
 from dani_hil.mapping.evaluate import MapScores
 from dani_hil.mapping.files import save_npz, save_png, save_ros
 from dani_hil.mapping.sensor_model import SensorModelParams
@@ -82,27 +85,57 @@ def trajectory_csv(result: MissionResult) -> str:
     return buf.getvalue()
 
 
+class OutputsNotWritten(DaniHilError):
+    """Some output files could not be written; the others were (``written``)."""
+
+    def __init__(self, written: list[Path], failed: list[tuple[Path, str]]) -> None:
+        self.written = written
+        self.failed = failed
+        names = ", ".join(f"{p.name} ({why})" for p, why in failed)
+        kept = ", ".join(p.name for p in written) or "nothing"
+        super().__init__(f"could not write {names}; written: {kept}")
+
+
 def write_outputs(
     out_dir: Path,
     result: MissionResult,
     scores: MapScores | None,
     params: SensorModelParams | None = None,
 ) -> list[Path]:
-    """Write every output file into ``out_dir`` (created); returns the paths written."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
+    """Write every output file into ``out_dir`` (created); returns the paths written. Raises
+    OutputsNotWritten after trying them all if any failed."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputsNotWritten([], [(out_dir, exc.strerror or str(exc))]) from exc
     grid = result.grid
+    jobs: list[tuple[Path, Callable[[], list[Path]]]] = []
+
+    def text(path: Path, make: Callable[[], str]) -> None:
+        jobs.append((path, lambda: [_write(path, make().encode("utf-8"))]))
+
+    text(out_dir / "summary.json", lambda: json.dumps(summary(result, scores), indent=2) + "\n")
     if grid is not None:
-        written += list(save_ros(grid, out_dir / "map.yaml"))
-        written.append(save_npz(grid, out_dir / "map.npz", params))
+        jobs.append((out_dir / "map.yaml", lambda: list(save_ros(grid, out_dir / "map.yaml"))))
+        jobs.append((out_dir / "map.npz", lambda: [save_npz(grid, out_dir / "map.npz", params)]))
         path_xy = np.array([(r.x_m, r.y_m) for r in result.trajectory]).reshape(-1, 2)
         pose = None if result.final_pose is None else tuple(result.final_pose)
-        written.append(save_png(grid, out_dir / "map.png", path_xy, pose))
-    traj = out_dir / "trajectory.csv"
-    atomic_write_bytes(traj, trajectory_csv(result).encode("utf-8"))
-    written.append(traj)
-    summary_path = out_dir / "summary.json"
-    text = json.dumps(summary(result, scores), indent=2) + "\n"
-    atomic_write_bytes(summary_path, text.encode("utf-8"))
-    written.append(summary_path)
+        jobs.append(
+            (out_dir / "map.png", lambda: [save_png(grid, out_dir / "map.png", path_xy, pose)])
+        )
+    text(out_dir / "trajectory.csv", lambda: trajectory_csv(result))
+    written: list[Path] = []
+    failed: list[tuple[Path, str]] = []
+    for path, job in jobs:
+        try:
+            written += job()
+        except OSError as exc:
+            failed.append((path, exc.strerror or str(exc)))
+    if failed:
+        raise OutputsNotWritten(written, failed)
     return written
+
+
+def _write(path: Path, data: bytes) -> Path:
+    atomic_write_bytes(path, data)
+    return path

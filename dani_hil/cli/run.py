@@ -23,7 +23,7 @@ from pathlib import Path
 from types import FrameType
 
 from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
@@ -102,7 +102,7 @@ def _report(
     result: MissionResult, scene: str | None, out: Path | None, mission: Mission
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
-    from dani_hil.mission_report import summary, write_outputs
+    from dani_hil.mission_report import OutputsNotWritten, summary, write_outputs
 
     scores = None
     if scene is not None and result.grid is not None:
@@ -110,9 +110,14 @@ def _report(
             scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
+    report = summary(result, scores)
     if out is not None and result.grid is not None:
-        write_outputs(out, result, scores, mission.sensor_model)
-    return summary(result, scores)
+        try:
+            write_outputs(out, result, scores, mission.sensor_model)
+        except OutputsNotWritten:
+            print(json.dumps(report), flush=True)  # the results still reach the user
+            raise
+    return report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -166,10 +171,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             recorder.close()
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
+    # A failed recording was logged once when it stopped; it still makes the exit non-zero.
+    recording_failed = recorder is not None and recorder.failure is not None
     try:
         report = _report(result, scene, args.out, mission)
-    except (OSError, ConfigError) as exc:
-        return fail(PROG, f"cannot write the results: {exc}", 1)
+    except (OSError, DaniHilError) as exc:
+        return fail(PROG, f"cannot write the results in {args.out}: {exc}", 1)
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")
@@ -180,4 +187,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if interrupted:
         return 130
-    return 0 if result.reached_goal else 1
+    return 0 if result.reached_goal and not recording_failed else 1

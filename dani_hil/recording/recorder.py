@@ -12,13 +12,22 @@ Crash safety: messages go into a chunk that a flusher thread closes and writes e
 ``flush_period_s`` of wall time (50 ms), so after kill -9 the file ends with a torn chunk at
 worst and :mod:`dani_hil.recording.reader` yields everything up to the last flush. ``close()``
 writes the summary (indexes, statistics) that makes the file seekable for other tools.
+
+A write that fails (a full disk, an I/O error) stops the recording, never the mission: one
+warning is logged, later messages are dropped, ``failure`` says why for the caller's exit code,
+and the file is cut back to a flush at least ``RESERVE_BYTES`` before the failed write, so it
+reads as a recorder killed there would leave it and a full disk has room again for the
+mission's map and summary (they matter more than the recording's last half second).
 """
 
 from __future__ import annotations
 
 import base64
+import bisect
+import contextlib
 import json
 import logging
+import os
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -49,6 +58,9 @@ from dani_hil.recording import channels as ch
 from dani_hil.robot.config import RobotConfig
 
 log = logging.getLogger(__name__)
+
+#: What a recording that filled the disk gives back from its end for the other result files.
+RESERVE_BYTES = 64 * 1024
 
 RECORDED_EVENTS: tuple[type, ...] = (
     RawBytes,
@@ -87,6 +99,8 @@ class Recorder:
         self._lock = threading.Lock()
         self._closed = False
         self._dirty = False
+        self.failure: str | None = None  # why recording stopped early (a failed write)
+        self._started = time.monotonic()
         self._robot: Robot | None = None
         self._unsubscribe: Any = None
         self._tx_decoder = Decoder()
@@ -124,8 +138,15 @@ class Recorder:
                 topic.strip("/"), "jsonschema", json.dumps(schema).encode()
             )
             self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
-        self._writer.flush()  # type: ignore[no-untyped-call]
-        self._stream.flush()
+        try:  # the first write to the OS (the header is small enough to be buffered until now)
+            self._writer.flush()  # type: ignore[no-untyped-call]
+            self._stream.flush()
+        except OSError as exc:  # a full disk, or a device that takes no data
+            with contextlib.suppress(OSError):
+                self._stream.close()
+            raise ConfigError(f"cannot write the recording {self.path}: {exc.strerror}") from exc
+        # Sizes at which the file ended with a whole flush (where a cut leaves a valid file).
+        self._flushed_sizes = [self._stream.tell()]
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="recorder", daemon=True)
         self._flusher.start()
@@ -278,7 +299,11 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            self._writer.add_message(self._channels[topic], log_time, data, log_time)
+            try:  # a full chunk is written here, not only by the flusher
+                self._writer.add_message(self._channels[topic], log_time, data, log_time)
+            except OSError as exc:
+                self._fail(exc)
+                return
             self.messages += 1
             self._dirty = True
 
@@ -286,15 +311,43 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            self._writer.add_metadata(name, values)
+            try:
+                self._writer.add_metadata(name, values)
+            except OSError as exc:
+                self._fail(exc)
+                return
             self._dirty = True
+
+    def _fail(self, exc: OSError) -> None:
+        """Stop recording after a failed write (caller holds the lock)."""
+        after = time.monotonic() - self._started
+        self.failure = f"{exc.strerror or exc} after {after:.1f} s"
+        self._closed = True
+        log.warning(
+            "recording %s stopped: %s (it holds what was flushed before; the mission goes on)",
+            self.path,
+            self.failure,
+        )
+        with contextlib.suppress(OSError):  # what is still buffered cannot be written either
+            self._stream.close()
+        # Cut back to a whole flush, RESERVE_BYTES before the end, the header kept.
+        sizes = self._flushed_sizes
+        keep = sizes[max(bisect.bisect_right(sizes, sizes[-1] - RESERVE_BYTES) - 1, 0)]
+        with contextlib.suppress(OSError):
+            os.truncate(self.path, keep)
 
     def flush(self) -> None:
         """Close the open chunk and push it to the OS (survives kill -9 of this process)."""
         with self._lock:
             if self._closed or not self._dirty:
                 return
-            self._writer.flush()  # type: ignore[no-untyped-call]
+            try:
+                self._writer.flush()  # type: ignore[no-untyped-call]
+                self._stream.flush()
+            except OSError as exc:
+                self._fail(exc)
+                return
+            self._flushed_sizes.append(self._stream.tell())
             self._dirty = False
 
     def _flush_loop(self) -> None:
@@ -305,7 +358,7 @@ class Recorder:
                     next_health += self.health_period_s
                     self._record_health()
                 self.flush()
-            except Exception:  # a full disk must not take the mission down
+            except Exception:  # a bug here must not take the mission down (OSError: _fail)
                 log.exception("recording %s: flush failed", self.path)
 
     def close(self) -> None:
@@ -321,11 +374,12 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return
-            self._closed = True
             try:
                 self._writer.finish()  # type: ignore[no-untyped-call]
-            finally:
                 self._stream.close()
+            except OSError as exc:
+                self._fail(exc)
+            self._closed = True
 
     def __enter__(self) -> Recorder:
         return self
