@@ -341,10 +341,11 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    parent_gone = None
     if args.exit_with_parent:
-        from mock_device.lifetime import exit_with_parent
+        from mock_device.lifetime import exit_with_parent, remove_host_folder
 
-        exit_with_parent()
+        parent_gone = exit_with_parent()
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 
@@ -354,6 +355,9 @@ def serve_main(argv: Sequence[str]) -> int:
         return server.run()
     except OSError as exc:
         return _fail(f"pty server failed: {exc}")
+    finally:
+        if parent_gone is not None and parent_gone.is_set() and args.link is not None:
+            remove_host_folder(args.link)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -66,11 +66,16 @@ class MockEndpoint:
         self.url = url
         self.argv = mock_command(url, "LINK", launcher)  # validates before anything starts
         self.argv[-2:-2] = ["--exit-with-parent"]  # a host killed outright leaves no mock behind
+        # The prefix tells the mock the folder is the host's (mock_device.lifetime).
         self._dir = tempfile.mkdtemp(prefix="dani-hil-mock-")
         self.link_path = os.path.join(self._dir, "link")
         self.argv[-1] = self.link_path
-        self._stderr_path = os.path.join(self._dir, "stderr.txt")
-        self._stderr: IO[bytes] = open(self._stderr_path, "wb")  # noqa: SIM115 -- closed in close()
+        stderr_path = os.path.join(self._dir, "stderr.txt")
+        self._stderr: IO[bytes] = open(stderr_path, "w+b")  # noqa: SIM115 -- closed in close()
+        # Unlinked at once: the mock writes and this process reads through the open file, and a
+        # host killed outright leaves no stderr.txt behind (the mock removes its link and the
+        # folder when it sees its parent gone).
+        os.unlink(stderr_path)
         self._lock = threading.Lock()
         try:
             self.process = subprocess.Popen(
@@ -109,8 +114,13 @@ class MockEndpoint:
                 if not sel.select(left):
                     continue
                 chunk = os.read(stream.fileno(), 1)  # byte-wise: nothing past the line is eaten
-                if not chunk:
-                    raise ConnectionError_(f"mock device exited before its PORT line{self._why()}")
+                if not chunk:  # stdout closed: the mock is exiting; its code says how
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        self.process.wait(STOP_TIMEOUT_S)
+                    why = f"mock device exited before its PORT line{self._why()}"
+                    if self.process.returncode == 2:  # its usage error: a bad scene or option
+                        raise ConfigError(f"{self.url}: {why}")
+                    raise ConnectionError_(why)
                 line += chunk
         text = line.decode(errors="replace").strip()
         if not text.startswith("PORT "):
@@ -119,12 +129,7 @@ class MockEndpoint:
 
     def _why(self) -> str:
         code = self.process.poll()
-        self._stderr.flush()
-        try:
-            with open(self._stderr_path, "rb") as f:
-                lines = f.read().decode(errors="replace").strip().splitlines()
-        except OSError:
-            lines = []
+        lines = self.stderr_text.strip().splitlines()
         state = f"exit code {code}" if code is not None else "still running"
         return f" ({state}{': ' + lines[-1] if lines else ''})"
 
@@ -163,9 +168,9 @@ class MockEndpoint:
     def stderr_text(self) -> str:
         """What the mock wrote to stderr so far (for diagnostics and tests)."""
         try:
-            with open(self._stderr_path, "rb") as f:
-                return f.read().decode(errors="replace")
-        except OSError:
+            fd = self._stderr.fileno()
+            return os.pread(fd, os.fstat(fd).st_size, 0).decode(errors="replace")
+        except (OSError, ValueError):  # closed
             return ""
 
 
