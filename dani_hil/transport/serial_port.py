@@ -57,7 +57,8 @@ class SerialTransport:
             waiting = port.in_waiting
             return first + bytes(port.read(waiting)) if waiting else first
         except (serial.SerialException, OSError) as exc:
-            raise LinkLost(f"{self._description}: read failed: {exc}") from exc
+            reason = str(exc).removeprefix("read failed: ")  # pyserial's socket says it too
+            raise LinkLost(f"{self._description}: read failed: {reason}") from exc
 
     def write(self, data: bytes) -> None:
         try:
