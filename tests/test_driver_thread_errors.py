@@ -3,6 +3,7 @@ thread's traceback (threading.excepthook) nor a bare "not linked within 5 s"."""
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Iterator
@@ -13,7 +14,10 @@ import pytest
 from dani_hil.driver import (
     ConnectAttemptFailed,
     ConnectionState,
+    DeviceHeartbeat,
     Disconnected,
+    EncoderReading,
+    ListenerError,
     ReaderError,
 )
 from dani_hil.driver.robot import Robot
@@ -169,3 +173,20 @@ def test_an_error_in_the_ticker_is_an_event_not_a_traceback(
     wait_for(lambda: events.of(ReaderError), 5.0, "a ReaderError event")
     assert isinstance(events.of(ReaderError)[0].error, ValueError)
     assert thread_tracebacks == []
+
+
+def test_a_listener_that_raises_is_one_logged_line_and_an_event(
+    mock_robot: tuple[Robot, WrappedMock, Events], caplog: pytest.LogCaptureFixture
+) -> None:
+    robot, _, events = mock_robot
+
+    def broken(event: Any) -> None:
+        raise RuntimeError("listener bug")
+
+    caplog.set_level(logging.INFO, logger="dani_hil.driver.robot")
+    unsubscribe = robot.subscribe(broken, [DeviceHeartbeat, EncoderReading])
+    wait_for(lambda: events.of(ListenerError), 5.0, "a ListenerError event")
+    unsubscribe()
+    records = [r for r in caplog.records if "listener" in r.getMessage()]
+    assert records and all(r.exc_info is None for r in records)  # no traceback above debug
+    assert "RuntimeError: listener bug" in records[0].getMessage()

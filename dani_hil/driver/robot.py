@@ -353,8 +353,15 @@ class Robot:
             try:
                 sub.callback(event)
             except Exception as exc:
-                self.listener_errors += 1
-                log.exception("listener %r raised on %s", sub.callback, type(event).__name__)
+                self.listener_errors += 1  # one line; the traceback at debug level
+                log.error(
+                    "listener %r raised on %s: %s: %s",
+                    sub.callback,
+                    type(event).__name__,
+                    type(exc).__name__,
+                    exc,
+                )
+                log.debug("listener traceback", exc_info=exc)
                 if not isinstance(event, ListenerError):  # no error storms
                     self._deliver(ListenerError(self.clock(), repr(sub.callback), event, exc), subs)
 
