@@ -6,6 +6,11 @@ and a write timeout always (a write with nothing draining the port blocks foreve
 reads take everything waiting instead of a byte per syscall. A vanished port raises
 SerialException from read/write but a bare OSError (EIO) from in_waiting: both become LinkLost.
 DTR/RTS are left alone (ENOTTY on a pty).
+
+Network URLs (docs/network-serial.md): ``socket://HOST:PORT`` and ``rfc2217://HOST:PORT`` are
+checked before anything opens (host, port, options), so a typo is one clear line; socket://
+reads wait with select() and take a block; rfc2217:// opens without pyserial's write timeout
+(its RFC 2217 client refuses one) and with ``ign_set_control`` (ser2net never answers it).
 """
 
 from __future__ import annotations
