@@ -5,6 +5,10 @@
 #                     when clang with libFuzzer is available (FUZZ_SECONDS, default 10)
 #   make fuzz         the fuzzer for FUZZ_SECONDS (scripts/fuzz_proto wraps this)
 #   make bench        build/bench_decoder (scripts/bench_protocol.py runs it)
+#   make avr          the AVR builds (avr-gcc, -Os): the C tests for a simulated ATmega2560,
+#                     with flash and RAM use printed
+#   make avr-test     those tests on the real instruction set under simavr (part of `make test`
+#                     when avr-gcc and libsimavr are installed; scripts/ensure_tools installs them)
 CC ?= cc
 CLANG ?= clang
 STRICT = -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes
@@ -16,7 +20,7 @@ CODEC = c/dani_proto.c
 HOST = c/dani_json.c c/dani_msgs_table.c
 HEADERS = c/dani_proto.h c/dani_msgs.h c/dani_msgs_table.h c/dani_json.h
 
-.PHONY: all bench test fuzz fuzz-build clean
+.PHONY: all bench test fuzz fuzz-build clean avr avr-test
 all: $(BUILD)/dani_proto_cli $(BUILD)/libdani_proto.so
 
 $(BUILD):
@@ -44,6 +48,8 @@ test: all $(BUILD)/test_dani_proto $(BUILD)/dani_proto.o
 		echo "codec must not use malloc or stdio"; exit 1; fi
 	@if nm $(BUILD)/dani_proto.o | grep -E ' [BbDdCG] ' ; then \
 		echo "codec must not have mutable globals"; exit 1; fi
+	@if $(AVR_READY); then $(MAKE) -s avr-test; \
+	else echo "firmware_proto: avr-gcc/avr-libc/libsimavr not installed, AVR tests skipped (scripts/ensure_tools)"; fi
 	@if $(BUILD)/fuzz_decoder -help=1 >/dev/null 2>&1 || $(MAKE) -s fuzz-build >/dev/null 2>&1; then \
 		$(MAKE) -s fuzz FUZZ_SECONDS=$(FUZZ_SECONDS); \
 	else echo "firmware_proto: clang/libFuzzer not available, fuzz run skipped"; fi
@@ -62,6 +68,44 @@ fuzz: $(BUILD)/fuzz_decoder
 		-close_fd_mask=1 -artifact_prefix=$(BUILD)/ $(BUILD)/corpus vectors/seeds 2>$(BUILD)/fuzz.log \
 		|| { tail -40 $(BUILD)/fuzz.log; exit 1; }
 	@grep -E '^#[0-9]+.*DONE' $(BUILD)/fuzz.log | tail -1 || true
+
+# ---- AVR: the same C on an 8-bit MCU (16-bit int), run under simavr --------------------------
+AVR_CC ?= avr-gcc
+AVR_SIZE ?= avr-size
+AVR_BUILD = $(BUILD)/avr
+AVR_F_CPU = 16000000
+AVR_STRICT = -std=c99 -Os -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes \
+	-DF_CPU=$(AVR_F_CPU)UL -ffunction-sections -fdata-sections
+AVR_LD = -Wl,--gc-sections
+AVR_TEST_MCU = atmega2560
+# The JSON parser of the tests within 8 KB of RAM: HELLO_ACK's 14 fields, LOG's 48-byte text in hex.
+AVR_TEST_DEFS = -DDANI_JSON_MAX_FIELDS=14 -DDANI_JSON_FIELD_TEXT=100 -DDANI_JSON_NAME_MAX=24
+# The runner links libsimavr; its headers are not warning-clean, hence -isystem.
+SIM_CFLAGS = -std=gnu99 -O2 -Wall -Wextra -Werror -isystem /usr/include/simavr -isystem /usr/include/simavr/parts
+SIM_LIBS = -lsimavr
+AVR_READY = command -v $(AVR_CC) >/dev/null 2>&1 && test -f /usr/include/simavr/sim_avr.h
+# One line per program: flash (.text + .data) and static RAM (.data + .bss + .noinit).
+AVR_PRINT_SIZE = $(AVR_SIZE) -A $@ | awk -v name=$(notdir $@) -v mcu=$(1) \
+	'$$1==".text"||$$1==".data"{f+=$$2} $$1==".data"||$$1==".bss"||$$1==".noinit"{r+=$$2} \
+	END{printf "%-24s %-11s flash %6d B  RAM %5d B static\n", name, mcu, f, r}'
+
+$(AVR_BUILD):
+	mkdir -p $(AVR_BUILD)
+
+$(AVR_BUILD)/test_dani_proto.elf: c/test_dani_proto.c avr/test_shim.c $(CODEC) $(HOST) $(HEADERS) | $(AVR_BUILD)
+	$(AVR_CC) -mmcu=$(AVR_TEST_MCU) $(AVR_STRICT) -Dmain=dani_test_main -c -o $(@:.elf=.o) c/test_dani_proto.c
+	$(AVR_CC) -mmcu=$(AVR_TEST_MCU) $(AVR_STRICT) $(AVR_TEST_DEFS) $(AVR_LD) -o $@ $(@:.elf=.o) avr/test_shim.c \
+		$(CODEC) $(HOST)
+	@$(call AVR_PRINT_SIZE,$(AVR_TEST_MCU))
+
+$(BUILD)/avr_run: avr/sim/avr_run.c avr/sim/avr_stack.c avr/sim/avr_stack.h | $(BUILD)
+	$(CC) $(SIM_CFLAGS) -Iavr/sim -o $@ avr/sim/avr_run.c avr/sim/avr_stack.c $(SIM_LIBS)
+
+avr: $(AVR_BUILD)/test_dani_proto.elf
+
+avr-test: avr $(BUILD)/avr_run
+	$(BUILD)/avr_run -m $(AVR_TEST_MCU) -s $(AVR_BUILD)/test_dani_proto.elf \
+		vectors/messages.vec vectors/hostile.vec
 
 clean:
 	rm -rf $(BUILD)

@@ -86,7 +86,13 @@ size_t dani_json_render(dani_rx_t rx, const dani_frame_t *frame, char *buf, size
             }
             put(&o, "\"");
         } else {
-            put(&o, "%lld", read_field(frame->payload, f));
+            /* long, not long long: every field fits 32 bits, and avr-libc's printf has no %lld */
+            long long v = read_field(frame->payload, f);
+            if (v < 0) {
+                put(&o, "%ld", (long)v);
+            } else {
+                put(&o, "%lu", (unsigned long)v);
+            }
         }
     }
     put(&o, "}}");
@@ -315,11 +321,22 @@ static long decode_hex(const char *text, uint8_t *out, size_t size)
     return (long)n;
 }
 
-#define MAX_JSON_FIELDS 32
-#define FIELD_TEXT 160
+/* The parser keeps every field of a line on the stack; an 8-bit MCU running the tests (8 KB of
+ * RAM) builds with smaller limits, enough for the schema's longest message. */
+#ifndef DANI_JSON_MAX_FIELDS
+#define DANI_JSON_MAX_FIELDS 32
+#endif
+#ifndef DANI_JSON_FIELD_TEXT
+#define DANI_JSON_FIELD_TEXT 160
+#endif
+#ifndef DANI_JSON_NAME_MAX
+#define DANI_JSON_NAME_MAX 64
+#endif
+#define MAX_JSON_FIELDS DANI_JSON_MAX_FIELDS
+#define FIELD_TEXT DANI_JSON_FIELD_TEXT
 
 typedef struct field_value {
-    char name[64];
+    char name[DANI_JSON_NAME_MAX];
     value_type_t type;
     long long number;
     char text[FIELD_TEXT];
@@ -332,7 +349,7 @@ static void range_of(dani_field_type_t t, long long *lo, long long *hi)
     case DANI_T_U16: *lo = 0; *hi = 0xFFFF; break;
     case DANI_T_U32: *lo = 0; *hi = 0xFFFFFFFFLL; break;
     case DANI_T_I8: *lo = -0x80; *hi = 0x7F; break;
-    case DANI_T_I16: *lo = -0x8000; *hi = 0x7FFF; break;
+    case DANI_T_I16: *lo = -0x8000L; *hi = 0x7FFF; break; /* -0x8000 is unsigned with 16-bit int */
     case DANI_T_I32: *lo = -0x80000000LL; *hi = 0x7FFFFFFF; break;
     case DANI_T_BYTES:
     default: *lo = 0; *hi = 0; break;

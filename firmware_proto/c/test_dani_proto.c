@@ -1,6 +1,6 @@
 /* C tests of the frame codec: the shared vectors (firmware_proto/vectors/NAME.vec) decode to the
  * same JSON lines as in Python and encode to the same bytes, plus API edge cases.
- * Usage: test_dani_proto VECTOR_DIR */
+ * Usage: test_dani_proto VECTOR_DIR   (or "-": the vector files one after the other on stdin) */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -22,17 +22,11 @@ static int checks;
         }                                                                                        \
     } while (0)
 
-#define MAX_STREAM 8192
-#define MAX_EXPECT 32
-
-typedef struct vector {
-    char name[128];
-    int encode;
-    uint8_t stream[MAX_STREAM];
-    size_t stream_len;
-    char expect[MAX_EXPECT][DANI_JSON_LINE_MAX];
-    int n_expect;
-} vector_t;
+/* A vector is checked as it is read, one expected line at a time, so that the test needs little
+ * RAM: it also runs on a simulated ATmega2560 with 8 KB (avr/test_shim.c). */
+#define MAX_STREAM 256 /* longest vector: 217 bytes */
+#define VEC_LINE_MAX 520
+#define EVENT_MAX 520 /* longest rendered event in the vectors: 489 characters */
 
 static int hexval(char c)
 {
@@ -45,99 +39,155 @@ static int hexval(char c)
     return -1;
 }
 
-/* Decode `len` bytes (then finish) into JSON lines; returns the line count. */
-static int decode_lines(const uint8_t *data, size_t len, char out[][DANI_JSON_LINE_MAX], int max)
-{
+static const uint8_t garbage[] = {0xFF, 0x13, 0x37, 0x42, 0x99};
+
+/* Decoder events of one byte stream, taken one at a time. */
+typedef struct cursor {
     dani_decoder_t dec;
-    dani_frame_t frame;
-    int n = 0;
-    size_t i;
-    dani_rx_t rx;
-    dani_decoder_init(&dec);
-    for (i = 0; i <= len; i++) {
-        rx = i < len ? dani_decoder_push(&dec, data[i], &frame) : dani_decoder_finish(&dec);
-        if (rx != DANI_RX_NONE && n < max) {
-            size_t k = dani_json_render(rx, &frame, out[n], DANI_JSON_LINE_MAX);
-            out[n][k] = '\0';
-            n++;
-        }
-    }
-    return n;
+    const uint8_t *parts[4]; /* the stream is parts[0] + ... + parts[3] */
+    size_t lens[4];
+    size_t part;
+    size_t pos;
+    int finished;
+} cursor_t;
+
+typedef struct vector {
+    char name[64];
+    int encode;
+    int started;  /* the first expect line was read: the stream is complete */
+    uint8_t stream[MAX_STREAM];
+    size_t stream_len;
+    int wrapped;  /* the stream ends in a delimiter: also check it wrapped in garbage */
+    cursor_t plain;
+    cursor_t wrap;
+    int n_expect;
+    size_t encoded; /* bytes of the stream matched by re-encoding the expected lines */
+    unsigned seq;
+} vector_t;
+
+static void cursor_init(cursor_t *c)
+{
+    memset(c, 0, sizeof *c);
+    dani_decoder_init(&c->dec);
 }
 
-static char got[MAX_EXPECT + 4][DANI_JSON_LINE_MAX];
-
-static void check_vector(const vector_t *v)
+/* The next event rendered as a JSON line into `line`; 0 when the stream is exhausted. */
+static int cursor_next(cursor_t *c, char *line)
 {
-    int n = decode_lines(v->stream, v->stream_len, got, MAX_EXPECT + 4);
-    int i;
-    CHECK(n == v->n_expect, "%s: %d events, expected %d", v->name, n, v->n_expect);
-    for (i = 0; i < n && i < v->n_expect; i++) {
-        CHECK(strcmp(got[i], v->expect[i]) == 0, "%s: event %d\n  got      %s\n  expected %s", v->name,
-              i, got[i], v->expect[i]);
-    }
-    /* Wrapped in garbage that can never decode: one "cobs" before, one "truncated" after. */
-    if (v->stream_len > 0 && v->stream[v->stream_len - 1] == 0) {
-        static uint8_t wrapped[MAX_STREAM + 16];
-        static const uint8_t garbage[] = {0xFF, 0x13, 0x37, 0x42, 0x99};
-        size_t w = 0;
-        memcpy(wrapped, garbage, sizeof garbage);
-        w += sizeof garbage;
-        wrapped[w++] = 0;
-        memcpy(wrapped + w, v->stream, v->stream_len);
-        w += v->stream_len;
-        memcpy(wrapped + w, garbage, sizeof garbage);
-        w += sizeof garbage;
-        n = decode_lines(wrapped, w, got, MAX_EXPECT + 4);
-        CHECK(n == v->n_expect + 2, "%s wrapped: %d events", v->name, n);
-        CHECK(n > 0 && strcmp(got[0], "{\"kind\": \"bad\", \"reason\": \"cobs\"}") == 0, "%s wrapped",
-              v->name);
-        CHECK(n > 0 && strcmp(got[n - 1], "{\"kind\": \"bad\", \"reason\": \"truncated\"}") == 0,
-              "%s wrapped end", v->name);
-        for (i = 0; i + 1 < n && i < v->n_expect; i++) {
-            CHECK(strcmp(got[i + 1], v->expect[i]) == 0, "%s wrapped: event %d", v->name, i);
+    dani_frame_t frame;
+    dani_rx_t rx;
+    size_t k;
+    for (;;) {
+        while (c->part < 4 && c->pos >= c->lens[c->part]) {
+            c->part++;
+            c->pos = 0;
         }
+        if (c->part < 4) {
+            rx = dani_decoder_push(&c->dec, c->parts[c->part][c->pos++], &frame);
+        } else if (!c->finished) {
+            c->finished = 1;
+            rx = dani_decoder_finish(&c->dec);
+        } else {
+            return 0;
+        }
+        if (rx != DANI_RX_NONE) {
+            k = dani_json_render(rx, &frame, line, EVENT_MAX);
+            line[k] = '\0';
+            return 1;
+        }
+    }
+}
+
+static char got[EVENT_MAX];
+
+static void start_vector(vector_t *v)
+{
+    static const uint8_t zero = 0;
+    v->started = 1;
+    v->wrapped = v->stream_len > 0 && v->stream[v->stream_len - 1] == 0;
+    cursor_init(&v->plain);
+    v->plain.parts[0] = v->stream;
+    v->plain.lens[0] = v->stream_len;
+    /* Wrapped in garbage that can never decode: one "cobs" before, one "truncated" after. */
+    cursor_init(&v->wrap);
+    v->wrap.parts[0] = garbage;
+    v->wrap.lens[0] = sizeof garbage;
+    v->wrap.parts[1] = &zero;
+    v->wrap.lens[1] = 1;
+    v->wrap.parts[2] = v->stream;
+    v->wrap.lens[2] = v->stream_len;
+    v->wrap.parts[3] = garbage;
+    v->wrap.lens[3] = sizeof garbage;
+    if (v->wrapped) {
+        CHECK(cursor_next(&v->wrap, got) &&
+                  strcmp(got, "{\"kind\": \"bad\", \"reason\": \"cobs\"}") == 0,
+              "%s wrapped", v->name);
+    }
+}
+
+static void expect_line(vector_t *v, const char *expect)
+{
+    if (!v->started) {
+        start_vector(v);
+    }
+    CHECK(cursor_next(&v->plain, got), "%s: %d events, expected more", v->name, v->n_expect);
+    CHECK(strcmp(got, expect) == 0, "%s: event %d\n  got      %s\n  expected %s", v->name,
+          v->n_expect, got, expect);
+    if (v->wrapped) {
+        CHECK(cursor_next(&v->wrap, got) && strcmp(got, expect) == 0, "%s wrapped: event %d",
+              v->name, v->n_expect);
     }
     if (v->encode) {
-        uint8_t out[MAX_STREAM];
-        size_t total = 0;
-        unsigned seq = 0;
-        for (i = 0; i < v->n_expect; i++) {
-            dani_json_cmd_t cmd;
-            char err[256];
-            size_t n_wire = 0;
-            int r = dani_json_parse(v->expect[i], strlen(v->expect[i]), &cmd, err, sizeof err);
-            CHECK(r == 1, "%s: parse: %s", v->name, err);
-            if (r != 1) {
-                return;
-            }
+        static dani_json_cmd_t cmd;
+        uint8_t out[DANI_MAX_WIRE];
+        char err[128];
+        size_t n_wire = 0;
+        int r = dani_json_parse(expect, strlen(expect), &cmd, err, sizeof err);
+        CHECK(r == 1, "%s: parse: %s", v->name, err);
+        if (r == 1) {
             if (cmd.has_seq) {
-                seq = cmd.seq;
+                v->seq = cmd.seq;
             }
-            CHECK(dani_encode(cmd.msg_id, (uint8_t)seq, cmd.payload, cmd.payload_len, out + total,
-                              sizeof out - total, &n_wire) == DANI_OK,
+            CHECK(dani_encode(cmd.msg_id, (uint8_t)v->seq, cmd.payload, cmd.payload_len, out,
+                              sizeof out, &n_wire) == DANI_OK,
                   "%s: encode", v->name);
-            total += n_wire;
+            CHECK(v->encoded + n_wire <= v->stream_len &&
+                      memcmp(out, v->stream + v->encoded, n_wire) == 0,
+                  "%s: encoded bytes differ at frame %d", v->name, v->n_expect);
+            v->encoded += n_wire;
         }
-        CHECK(total == v->stream_len && memcmp(out, v->stream, total) == 0, "%s: encoded bytes differ",
-              v->name);
+    }
+    v->n_expect++;
+}
+
+static void end_vector(vector_t *v)
+{
+    int extra = 0;
+    if (!v->started) {
+        start_vector(v);
+    }
+    while (cursor_next(&v->plain, got)) {
+        extra++;
+    }
+    CHECK(extra == 0, "%s: %d events more than the %d expected", v->name, extra, v->n_expect);
+    if (v->wrapped) {
+        CHECK(cursor_next(&v->wrap, got) &&
+                  strcmp(got, "{\"kind\": \"bad\", \"reason\": \"truncated\"}") == 0,
+              "%s wrapped end", v->name);
+        CHECK(!cursor_next(&v->wrap, got), "%s wrapped: events after the end", v->name);
+    }
+    if (v->encode) {
+        CHECK(v->encoded == v->stream_len, "%s: encoded %u bytes of %u", v->name,
+              (unsigned)v->encoded, (unsigned)v->stream_len);
     }
 }
 
-static int run_file(const char *dir, const char *file)
+/* Read vectors from `f` (one or more .vec files one after the other); returns their count. */
+static int run_stream(FILE *f)
 {
-    char path[512];
-    char line[4096];
-    FILE *f;
+    static char line[VEC_LINE_MAX];
     static vector_t v;
     int count = 0;
-    snprintf(path, sizeof path, "%s/%s", dir, file);
-    f = fopen(path, "r");
-    if (f == NULL) {
-        fprintf(stderr, "cannot open %s\n", path);
-        failures++;
-        return 0;
-    }
     while (fgets(line, sizeof line, f) != NULL) {
         size_t len = strlen(line);
         while (len > 0 && (line[len - 1] == '\n' || line[len - 1] == '\r')) {
@@ -148,22 +198,46 @@ static int run_file(const char *dir, const char *file)
             strncpy(v.name, line + 7, sizeof v.name - 1);
         } else if (strcmp(line, "encode") == 0) {
             v.encode = 1;
-        } else if (strncmp(line, "hex ", 4) == 0 || strcmp(line, "hex") == 0) {
+        } else if (strncmp(line, "hex ", 4) == 0) {
             const char *p = line + 4;
-            while (len > 4 && p[0] && p[1] && v.stream_len < MAX_STREAM) {
+            CHECK(!v.started, "%s: hex after expect", v.name);
+            while (p[0] && p[1]) {
+                CHECK(v.stream_len < MAX_STREAM, "%s: stream longer than %u", v.name,
+                      (unsigned)MAX_STREAM);
+                if (v.stream_len >= MAX_STREAM) {
+                    break;
+                }
                 v.stream[v.stream_len++] = (uint8_t)(hexval(p[0]) * 16 + hexval(p[1]));
                 p += 2;
             }
-        } else if (strncmp(line, "expect ", 7) == 0 && v.n_expect < MAX_EXPECT) {
-            strncpy(v.expect[v.n_expect++], line + 7, DANI_JSON_LINE_MAX - 1);
+        } else if (strncmp(line, "expect ", 7) == 0) {
+            expect_line(&v, line + 7);
         } else if (strcmp(line, "end") == 0) {
-            check_vector(&v);
+            end_vector(&v);
             count++;
         }
     }
+    return count;
+}
+
+#ifndef __AVR__
+static int run_file(const char *dir, const char *file)
+{
+    char path[512];
+    FILE *f;
+    int count;
+    snprintf(path, sizeof path, "%s/%s", dir, file);
+    f = fopen(path, "r");
+    if (f == NULL) {
+        fprintf(stderr, "cannot open %s\n", path);
+        failures++;
+        return 0;
+    }
+    count = run_stream(f);
     fclose(f);
     return count;
 }
+#endif
 
 static void test_api(void)
 {
@@ -234,11 +308,19 @@ int main(int argc, char **argv)
 {
     int vectors;
     if (argc != 2) {
-        fprintf(stderr, "usage: test_dani_proto VECTOR_DIR\n");
+        fprintf(stderr, "usage: test_dani_proto VECTOR_DIR|-\n");
         return 2;
     }
     test_api();
-    vectors = run_file(argv[1], "messages.vec") + run_file(argv[1], "hostile.vec");
+    if (strcmp(argv[1], "-") == 0) {
+        vectors = run_stream(stdin);
+    } else {
+#ifdef __AVR__
+        vectors = 0;
+#else
+        vectors = run_file(argv[1], "messages.vec") + run_file(argv[1], "hostile.vec");
+#endif
+    }
     CHECK(vectors >= 40, "read %d vectors", vectors);
     printf("test_dani_proto: %d vectors, %d checks, %d failures\n", vectors, checks, failures);
     return failures ? 1 : 0;
