@@ -416,6 +416,10 @@ def render_c(schema: Schema) -> str:
     out.append("/* ParamId: PARAM_GET / PARAM_SET / PARAM_VALUE.param_id */")
     for p in schema.params:
         out.append(f"#define DANI_PARAM_{p.name} {p.id}u /* {p.unit}, default {p.default} */")
+    out.append("/* ParamId limits: default, min and max of each parameter (i32). */")
+    for p in schema.params:
+        for what, value in (("DEFAULT", p.default), ("MIN", p.min), ("MAX", p.max)):
+            out.append(f"#define DANI_PARAM_{p.name}_{what} ({value}L)")
     out.append("")
     for m in schema.messages:
         lower = m.name.lower()

@@ -117,7 +117,7 @@ static dani_rx_t check_frame(dani_decoder_t *dec, dani_frame_t *out)
     }
     crc = dani_crc16(0xFFFFu, raw, n - DANI_CRC_SIZE);
     crc = dani_crc16(crc, &crc_extra, 1);
-    if (crc != (uint16_t)(raw[n - 2] | (raw[n - 1] << 8))) {
+    if (crc != (uint16_t)((unsigned)raw[n - 2] | ((unsigned)raw[n - 1] << 8))) {
         return bad(dec, DANI_RX_BAD_CRC);
     }
     if (raw[0] != DANI_PROTOCOL_VERSION) {
