@@ -5,8 +5,9 @@
 #                     when clang with libFuzzer is available (FUZZ_SECONDS, default 10)
 #   make fuzz         the fuzzer for FUZZ_SECONDS (scripts/fuzz_proto wraps this)
 #   make bench        build/bench_decoder (scripts/bench_protocol.py runs it)
-#   make avr          the AVR builds (avr-gcc, -Os): the C tests for a simulated ATmega2560,
-#                     with flash and RAM use printed
+#   make avr          the AVR builds (avr-gcc, -Os): the firmware for the Arduino Mega 2560 and
+#                     Uno/Nano (build/avr/dani_fw_MCU.elf/.hex) and the C tests for a simulated
+#                     ATmega2560, with flash and RAM use printed
 #   make avr-test     those tests on the real instruction set under simavr (part of `make test`
 #                     when avr-gcc and libsimavr are installed; scripts/ensure_tools installs them)
 #   make firmware     build/libdani_fw_sim.so: the firmware core (firmware/) with the
@@ -128,7 +129,20 @@ $(AVR_BUILD)/test_dani_proto.elf: c/test_dani_proto.c avr/test_shim.c $(CODEC) $
 $(BUILD)/avr_run: avr/sim/avr_run.c avr/sim/avr_stack.c avr/sim/avr_stack.h | $(BUILD)
 	$(CC) $(SIM_CFLAGS) -Iavr/sim -o $@ avr/sim/avr_run.c avr/sim/avr_stack.c $(SIM_LIBS)
 
-avr: $(AVR_BUILD)/test_dani_proto.elf
+# The firmware for each board: the core, the codec and the AVR HAL.
+AVR_BOARDS = atmega2560 atmega328p
+AVR_FW_SRC = avr/main.c avr/hal_avr.c $(FW) $(CODEC)
+AVR_FW_HEADERS = avr/board.h avr/hal_avr.h $(FW_HEADERS)
+AVR_FW_INC = -Iavr $(FW_INC)
+
+$(AVR_BUILD)/dani_fw_%.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
+	$(AVR_CC) -mmcu=$* $(AVR_STRICT) $(AVR_FW_INC) $(AVR_LD) -o $@ $(AVR_FW_SRC)
+	@$(call AVR_PRINT_SIZE,$*)
+
+$(AVR_BUILD)/dani_fw_%.hex: $(AVR_BUILD)/dani_fw_%.elf
+	avr-objcopy -O ihex -R .eeprom $< $@
+
+avr: $(AVR_BUILD)/test_dani_proto.elf $(foreach b,$(AVR_BOARDS),$(AVR_BUILD)/dani_fw_$(b).elf $(AVR_BUILD)/dani_fw_$(b).hex)
 
 avr-test: avr $(BUILD)/avr_run
 	$(BUILD)/avr_run -m $(AVR_TEST_MCU) -s $(AVR_BUILD)/test_dani_proto.elf \
