@@ -27,7 +27,7 @@ FW = firmware/dani_fw.c
 FW_HEADERS = firmware/dani_fw.h firmware/dani_hal.h c/dani_proto.h c/dani_msgs.h
 FW_INC = -Ic -Ifirmware
 
-.PHONY: all bench test fuzz fuzz-build clean firmware avr avr-test
+.PHONY: all bench test fuzz fuzz-build clean firmware avr avr-test avr-robot
 all: $(BUILD)/dani_proto_cli $(BUILD)/libdani_proto.so $(BUILD)/libdani_fw_sim.so
 
 firmware: $(BUILD)/libdani_fw_sim.so
@@ -141,6 +141,13 @@ $(AVR_BUILD)/dani_fw_%.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
 
 $(AVR_BUILD)/dani_fw_%.hex: $(AVR_BUILD)/dani_fw_%.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
+
+# The simulated robot around the firmware (scripts/avr_robot runs it).
+$(BUILD)/avr_robot: avr/sim/avr_robot.c avr/sim/avr_stack.c avr/sim/avr_stack.h avr/board.h | $(BUILD)
+	$(CC) $(SIM_CFLAGS) -Iavr/sim -Iavr -o $@ avr/sim/avr_robot.c avr/sim/avr_stack.c \
+		-lsimavrparts $(SIM_LIBS) -lpthread -lutil
+
+avr-robot: $(AVR_BUILD)/dani_fw_atmega2560.elf $(AVR_BUILD)/dani_fw_atmega328p.elf $(BUILD)/avr_robot
 
 avr: $(AVR_BUILD)/test_dani_proto.elf $(foreach b,$(AVR_BOARDS),$(AVR_BUILD)/dani_fw_$(b).elf $(AVR_BUILD)/dani_fw_$(b).hex)
 
