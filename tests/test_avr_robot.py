@@ -1,12 +1,14 @@
-"""The firmware on a simulated ATmega2560 (scripts/avr_robot): real subprocess, real pty.
+"""The firmware on a simulated AVR (scripts/avr_robot): real subprocess, real pty.
 
-simavr runs the board's ELF; its UART is a pty and a model drives the encoder and sonar pins
-and reads the motor PWM. Also: the AVR C tests fail when a vector is wrong.
+simavr runs the board's ELF (Mega 2560 and Uno); its UART is a pty and a model drives the
+encoder, sonar and battery pins and reads the motor and servo PWM. Also: the AVR C tests fail
+when a vector is wrong.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import select
@@ -17,14 +19,14 @@ import sys
 import termios
 import time
 import tty
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 from dani_hil.protocol import SCHEMA_HASH, Decoder, Frame, encode
-from dani_hil.protocol.messages import Arm, Hello, MotorCmd, Sonar
+from dani_hil.protocol.messages import Arm, Encoders, Hello, MotorCmd, Sonar, Status
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "avr_robot"
@@ -38,25 +40,35 @@ pytestmark = pytest.mark.skipif(
 )
 
 MOTORS = re.compile(r"MOTORS t_us=(\d+) left=(-?\d+) right=(-?\d+) since_rx_us=(\d+)")
+SERVO = re.compile(r"SERVO t_us=(\d+) pulse_us=(\d+)")
+FULL_SPEED_RAD_S = 8.0  # BOARD_WHEEL_FULL_SPEED_MRAD_S
+TICKS_PER_REV = 1440
 
 
 @dataclass
 class SimRobot:
+    mcu: str
     proc: subprocess.Popen[str]
     port: str
     stderr_path: Path
 
     def motor_lines(self) -> list[tuple[int, int, int, int]]:
         text = self.stderr_path.read_text()
-        return [tuple(int(g) for g in m.groups()) for m in MOTORS.finditer(text)]  # type: ignore[misc]
+        return [(int(a), int(b), int(c), int(d)) for a, b, c, d in MOTORS.findall(text)]
+
+    def servo_pulses(self) -> set[int]:
+        return {int(p) for _, p in SERVO.findall(self.stderr_path.read_text())}
 
 
-@pytest.fixture(scope="module")
-def robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimRobot]:
+@pytest.fixture(scope="module", params=["atmega2560", "atmega328p"])
+def robot(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[SimRobot]:
+    mcu: str = request.param
     err = tmp_path_factory.mktemp("avr") / "stderr.txt"
     with err.open("w") as err_file:
         proc = subprocess.Popen(
-            [str(SCRIPT), "--wall-mm", str(WALL_MM), "--stack"],
+            [str(SCRIPT), "--mcu", mcu, "--wall-mm", str(WALL_MM), "--stack", "--verbose"],
             stdout=subprocess.PIPE,
             stderr=err_file,
             text=True,
@@ -64,11 +76,11 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SimRobot]:
     assert proc.stdout is not None
     first = proc.stdout.readline()  # builds first when needed: no timeout beyond the test's
     assert first.startswith("PORT "), (first, err.read_text())
-    sim = SimRobot(proc, first.split()[1], err)
+    sim = SimRobot(mcu, proc, first.split()[1], err)
     yield sim
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=20) == 0, err.read_text()
-    assert re.search(r"atmega2560: RAM \d+ B static \+ \d+ B deepest stack", err.read_text())
+    assert re.search(r"atmega\d+p?: RAM \d+ B static \+ \d+ B deepest stack", err.read_text())
 
 
 def open_raw(port: str) -> int:
@@ -80,57 +92,90 @@ def open_raw(port: str) -> int:
     return fd
 
 
-def read_frames(fd: int, seconds: float) -> list[Frame]:
+def read_frames_until(
+    fd: int, done: Callable[[list[Frame]], bool], timeout_s: float = 60.0
+) -> list[Frame]:
+    """Frames from the device until `done(frames)` (device time, not wall time, decides)."""
     decoder = Decoder()
     frames: list[Frame] = []
-    end = time.monotonic() + seconds
-    while (left := end - time.monotonic()) > 0:
-        ready, _, _ = select.select([fd], [], [], left)
+    end = time.monotonic() + timeout_s
+    while not done(frames):
+        left = end - time.monotonic()
+        assert left > 0, f"timed out after {len(frames)} frames"
+        ready, _, _ = select.select([fd], [], [], min(left, 0.2))
         if ready:
             frames += [f for f in decoder.feed(os.read(fd, 4096)) if isinstance(f, Frame)]
     return frames
 
 
-def test_probe_passes_against_the_simulated_mega(robot: SimRobot) -> None:
+def test_probe_passes_against_the_simulated_board(robot: SimRobot) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "dani_hil.cli.main", "probe", robot.port, "--seconds", "1"],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=120,
         check=False,
     )
     assert result.returncode == 0, result.stderr
     device, health = (json.loads(line) for line in result.stdout.splitlines())
     assert device["device"]["device_name"] == "dani-avr"
-    assert device["device"]["ticks_per_rev"] == 1440
+    assert device["device"]["ticks_per_rev"] == TICKS_PER_REV
     link = health["health"]["link"]
     assert link["state"] == "linked" and link["rx_frames"] > 10 and not link["bad_frames"]
 
 
-def test_sonar_hears_the_wall_and_the_failsafe_stops_the_pwm(robot: SimRobot) -> None:
+def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> None:
+    seen = len(robot.motor_lines())
     fd = open_raw(robot.port)
     try:
         os.write(fd, encode(Hello(protocol_version=1, schema_hash=SCHEMA_HASH), 0))
         os.write(fd, encode(Arm(), 1))
-        seen = len(robot.motor_lines())
         for seq in range(2, 6):  # 0.1 s of commands, then silence
             os.write(fd, encode(MotorCmd(left_mrad_s=4000, right_mrad_s=-2000), seq))
             time.sleep(0.025)
-        frames = read_frames(fd, 1.5)
+
+        def stopped_and_heard(frames: list[Frame]) -> bool:
+            lines = robot.motor_lines()[seen:]
+            sonar = sum(isinstance(f.message, Sonar) for f in frames)
+            return sonar >= 8 and any(line[1] == 0 and line[2] == 0 for line in lines[1:])
+
+        frames = read_frames_until(fd, stopped_and_heard)
+        frames += read_frames_until(fd, lambda more: len(more) >= 20)  # encoders after the stop
     finally:
         os.close(fd)
-    sonar = [f.message for f in frames if isinstance(f.message, Sonar)]
-    assert len(sonar) >= 5
-    # 1234 mm at 343 m/s, timed in 4 us steps by the pin-change interrupt: within 2 mm
-    assert all(s.status == 0 and abs(s.range_mm - WALL_MM) <= 2 for s in sonar), sonar
     lines = robot.motor_lines()[seen:]
-    assert lines, "the motors never moved"
     driven = [line for line in lines if line[1] != 0]
     # half of full scale (8000 mrad/s) forward on the left, a quarter backward on the right
     assert driven and driven[0][1] == 128 and driven[0][2] == -64, lines
-    stop = next(line for line in lines if line[1] == 0 and line[2] == 0)
+    stop = next(line for line in lines if line[0] > driven[0][0] and line[1] == 0 and line[2] == 0)
     # on the device's clock: the last byte in, then FAILSAFE_TIMEOUT_MS, then the next poll
     assert FAILSAFE_US <= stop[3] <= FAILSAFE_US + 3_000, stop
+
+    # The encoders count what the model turned while the PWM was on, in both directions.
+    drive_s = (stop[0] - driven[0][0]) * 1e-6
+    per_rad = TICKS_PER_REV / (2 * math.pi)
+    expect_left = 128 / 255 * FULL_SPEED_RAD_S * per_rad * drive_s
+    expect_right = -64 / 255 * FULL_SPEED_RAD_S * per_rad * drive_s
+    last = [f.message for f in frames if isinstance(f.message, Encoders)][-1]
+    assert abs(last.left_ticks - expect_left) <= 0.02 * abs(expect_left) + 3, (last, expect_left)
+    assert abs(last.right_ticks - expect_right) <= 0.02 * abs(expect_right) + 3, (
+        last,
+        expect_right,
+    )
+
+    # 1234 mm at 343 m/s, timed in 4 us steps by the pin-change interrupt: within 2 mm.
+    sonar = [f.message for f in frames if isinstance(f.message, Sonar)]
+    assert all(s.status == 0 and abs(s.range_mm - WALL_MM) <= 2 for s in sonar), sonar
+    # The servo pulse follows the sweep: 1500 us + 500 us per 90 degrees.
+    pulses = robot.servo_pulses()
+    for s in sonar:
+        angle = s.servo_angle_cdeg
+        assert 1500 + int(abs(angle) * 500 // 9000) * (1 if angle >= 0 else -1) in pulses, angle
+    assert len({s.servo_angle_cdeg for s in sonar}) >= 4
+
+    # 12 V through the 15 V full-scale divider and a 10-bit ADC.
+    status = [f.message for f in frames if isinstance(f.message, Status)]
+    assert status and all(abs(m.battery_mv - 12000) <= 20 for m in status), status
 
 
 def test_avr_tests_fail_on_a_wrong_vector(tmp_path: Path) -> None:

@@ -1,7 +1,7 @@
 /* A simulated robot around the real AVR firmware: simavr runs the board's ELF, its UART0 is a
  * pty (simavr's uart_pty part) and a small model closes the loop on the pins of board.h.
  *
- *   avr_robot [-m atmega2560|atmega328p] [-w WALL_MM] [-b BATTERY_MV] [-s] FIRMWARE.elf
+ *   avr_robot [-m atmega2560|atmega328p] [-w WALL_MM] [-b BATTERY_MV] [-s] [-v] FIRMWARE.elf
  *
  * The first line on stdout is `PORT <pty path>`, as the mock device prints; connect dani-hil
  * to that path. The model, stepped every 100 us of simulated time:
@@ -16,7 +16,9 @@
  * On stderr, one line per change of the motor outputs, in simulated time:
  *   MOTORS t_us=T left=DUTY right=DUTY since_rx_us=U
  * (DUTY signed by direction, U the time since the last byte reached the MCU's UART), so a
- * test can measure the failsafe on the device's clock. SIGTERM or SIGINT ends the run; -s then
+ * test can measure the failsafe on the device's clock; with -v also one line per change of the
+ * servo pulse (Timer1's compare value, 0.5 us a count):
+ *   SERVO t_us=T pulse_us=P SIGTERM or SIGINT ends the run; -s then
  * prints the RAM use with the deepest stack seen (painted at start, see avr_stack.h).
  */
 #include <signal.h>
@@ -46,6 +48,8 @@
 #define OCR2B_ADDR 0xB4u
 #define COM2A1_MASK 0x80u
 #define COM2B1_MASK 0x20u
+#define OCR1AL_ADDR 0x88u
+#define OCR1AH_ADDR 0x89u
 
 typedef struct pin {
     char port;
@@ -75,6 +79,8 @@ typedef struct robot {
     uint64_t last_rx_cycle;
     int echo_driving; /* the model is setting the echo pin: not a trigger */
     int echo_pending;
+    int verbose;
+    unsigned servo_ocr;
 } robot_t;
 
 static volatile sig_atomic_t stop_requested;
@@ -190,6 +196,13 @@ static avr_cycle_count_t model_step(avr_t *avr, avr_cycle_count_t when, void *pa
         right = -right;
     }
     report_motors(r, left, right);
+    if (r->verbose) {
+        unsigned ocr = (unsigned)avr->data[OCR1AL_ADDR] | ((unsigned)avr->data[OCR1AH_ADDR] << 8);
+        if (ocr != r->servo_ocr) {
+            r->servo_ocr = ocr;
+            fprintf(stderr, "SERVO t_us=%llu pulse_us=%u\n", (unsigned long long)now_us(r), ocr / 2u);
+        }
+    }
     wheel_step(r, 0, left);
     wheel_step(r, 1, right);
     return when + avr_usec_to_cycles(avr, STEP_US);
@@ -242,7 +255,7 @@ static void on_uart_input(avr_irq_t *irq, uint32_t value, void *param)
 static void usage(void)
 {
     fprintf(stderr, "usage: avr_robot [-m atmega2560|atmega328p] [-w WALL_MM] [-b BATTERY_MV] [-s] "
-                    "FIRMWARE.elf\n");
+                    "[-v] FIRMWARE.elf\n");
     exit(2);
 }
 
@@ -264,12 +277,13 @@ int main(int argc, char **argv)
     ssize_t n;
     struct sigaction sa;
 
-    while ((opt = getopt(argc, argv, "m:w:b:s")) != -1) {
+    while ((opt = getopt(argc, argv, "m:w:b:sv")) != -1) {
         switch (opt) {
         case 'm': mcu = optarg; break;
         case 'w': wall_mm = strtol(optarg, NULL, 10); break;
         case 'b': battery_mv = strtol(optarg, NULL, 10); break;
         case 's': paint = 1; break;
+        case 'v': r.verbose = 1; break;
         default: usage();
         }
     }
