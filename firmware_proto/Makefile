@@ -139,6 +139,11 @@ $(AVR_BUILD)/dani_fw_%.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
 	$(AVR_CC) -mmcu=$* $(AVR_STRICT) $(AVR_FW_INC) $(AVR_LD) -o $@ $(AVR_FW_SRC)
 	@$(call AVR_PRINT_SIZE,$*)
 
+# The same with an HC-SR04 (TRIG and ECHO pins) instead of a PING))) (one pin).
+$(AVR_BUILD)/dani_fw_%_hcsr04.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
+	$(AVR_CC) -mmcu=$* $(AVR_STRICT) -DBOARD_SONAR_HCSR04=1 $(AVR_FW_INC) $(AVR_LD) -o $@ $(AVR_FW_SRC)
+	@$(call AVR_PRINT_SIZE,$*)
+
 $(AVR_BUILD)/dani_fw_%.hex: $(AVR_BUILD)/dani_fw_%.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
 

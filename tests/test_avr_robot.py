@@ -178,6 +178,39 @@ def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> No
     assert status and all(abs(m.battery_mv - 12000) <= 20 for m in status), status
 
 
+@pytest.mark.parametrize(
+    ("mcu", "sonar", "wall_mm", "status", "range_mm"),
+    [("atmega328p", "hcsr04", 800, 0, 800), ("atmega2560", "ping", 0, 1, 3000)],
+)
+def test_sonar_wiring_and_no_echo(
+    mcu: str, sonar: str, wall_mm: int, status: int, range_mm: int
+) -> None:
+    """HC-SR04 (TRIG and ECHO pins) hears its wall; with nothing to hear, NO_ECHO at max range."""
+    proc = subprocess.Popen(
+        [str(SCRIPT), "--mcu", mcu, "--sonar", sonar, "--wall-mm", str(wall_mm)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        assert first.startswith("PORT "), first
+        fd = open_raw(first.split()[1])
+        try:
+            os.write(fd, encode(Hello(protocol_version=1, schema_hash=SCHEMA_HASH), 0))
+            frames = read_frames_until(
+                fd, lambda fs: sum(isinstance(f.message, Sonar) for f in fs) >= 4
+            )
+        finally:
+            os.close(fd)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    readings = [f.message for f in frames if isinstance(f.message, Sonar)]
+    assert all(r.status == status and abs(r.range_mm - range_mm) <= 2 for r in readings), readings
+
+
 def test_avr_tests_fail_on_a_wrong_vector(tmp_path: Path) -> None:
     subprocess.run(
         ["make", "-s", "-C", str(FIRMWARE), "avr", "build/avr_run"], check=True, capture_output=True
