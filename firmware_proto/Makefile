@@ -115,7 +115,7 @@ AVR_READY = command -v $(AVR_CC) >/dev/null 2>&1 && test -f /usr/include/simavr/
 # One line per program: flash (.text + .data) and static RAM (.data + .bss + .noinit).
 AVR_PRINT_SIZE = $(AVR_SIZE) -A $@ | awk -v name=$(notdir $@) -v mcu=$(1) \
 	'$$1==".text"||$$1==".data"{f+=$$2} $$1==".data"||$$1==".bss"||$$1==".noinit"{r+=$$2} \
-	END{printf "%-24s %-11s flash %6d B  RAM %5d B static\n", name, mcu, f, r}'
+	END{printf "%-30s %-11s flash %6d B  RAM %5d B static\n", name, mcu, f, r}'
 
 $(AVR_BUILD):
 	mkdir -p $(AVR_BUILD)

@@ -21,6 +21,7 @@
  *   SERVO t_us=T pulse_us=P SIGTERM or SIGINT ends the run; -s then
  * prints the RAM use with the deepest stack seen (painted at start, see avr_stack.h).
  */
+#include <fcntl.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -267,6 +268,7 @@ int main(int argc, char **argv)
     int paint = 0;
     int opt;
     int saved_stdout;
+    int devnull;
     int state;
     elf_firmware_t fw;
     static robot_t r;
@@ -309,10 +311,13 @@ int main(int argc, char **argv)
     }
     r.wall_mm = (uint32_t)wall_mm;
 
-    /* simavr and uart_pty chat on stdout, which must start with our PORT line */
+    /* simavr and uart_pty chat on stdout, which must start with our PORT line: silence them
+     * (their errors go to stderr) */
     fflush(stdout);
     saved_stdout = dup(STDOUT_FILENO);
-    dup2(STDERR_FILENO, STDOUT_FILENO);
+    devnull = open("/dev/null", O_WRONLY);
+    dup2(devnull, STDOUT_FILENO);
+    close(devnull);
     memset(&fw, 0, sizeof fw);
     if (elf_read_firmware(argv[optind], &fw) != 0) {
         fprintf(stderr, "avr_robot: error: cannot load %s\n", argv[optind]);

@@ -13,6 +13,7 @@
  * stderr how deep the stack reached (the lowest byte that is no longer the pattern).
  */
 #include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -119,13 +120,15 @@ static void no_sleep(avr_t *avr, avr_cycle_count_t how_long)
 }
 
 /* simavr reports what it loads on stdout, which carries the program's output: while it loads,
- * stdout goes to stderr. */
-static int stdout_to_stderr(void)
+ * stdout goes nowhere (its errors go to stderr). */
+static int stdout_off(void)
 {
     int saved;
+    int null = open("/dev/null", O_WRONLY);
     fflush(stdout);
     saved = dup(STDOUT_FILENO);
-    dup2(STDERR_FILENO, STDOUT_FILENO);
+    dup2(null, STDOUT_FILENO);
+    close(null);
     return saved;
 }
 
@@ -170,7 +173,7 @@ int main(int argc, char **argv)
     }
     memset(&fw, 0, sizeof fw);
     memset(&r, 0, sizeof r);
-    saved_stdout = stdout_to_stderr();
+    saved_stdout = stdout_off();
     if (elf_read_firmware(argv[optind], &fw) != 0) {
         fprintf(stderr, "avr_run: error: cannot read %s\n", argv[optind]);
         return 2;
