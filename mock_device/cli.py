@@ -15,8 +15,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+from mock_device.board import FirmwareConfig
 from mock_device.faults import FaultConfig, LinkFaults
-from mock_device.firmware import FirmwareConfig
+from mock_device.firmwares import DEFAULT_FIRMWARE, FIRMWARES
 from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
 from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, SceneError, builtin_names, load_scene
 from mock_device.sonar import ServoParams, SonarParams, SweepSettings
@@ -56,6 +57,13 @@ def serve_parser() -> _Parser:
         action="store_true",
         help="stop when the process that started this one is gone (a host that starts the "
         "mock for a mock: URL passes it)",
+    )
+    p.add_argument(
+        "--firmware",
+        choices=FIRMWARES,
+        default=DEFAULT_FIRMWARE,
+        help="c: the C core (firmware_proto/firmware, built when stale) in the loop; python: "
+        f"its executable specification (default {DEFAULT_FIRMWARE})",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     f = p.add_argument_group("faults (all off by default, seeded)")
@@ -244,9 +252,9 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
             -90 <= args.sweep_min <= args.sweep_max <= 90,
             "need -90 <= --sweep-min <= --sweep-max <= 90",
         ),
-        (args.sweep_step > 0, "--sweep-step must be positive"),
+        (args.sweep_step >= 0.01, "--sweep-step must be at least 0.01"),
         (20 <= args.sample_period_ms <= 10000, "--sample-period-ms must be in 20..10000"),
-        (args.slew > 0, "--slew must be positive"),
+        (0.01 <= args.slew <= 655, "--slew must be in 0.01..655 deg/s"),
         (abs(args.clock_drift_ppm) < 10000, "--clock-drift-ppm must be below 10000"),
         (20 <= args.failsafe_timeout_ms <= 10000, "--failsafe-timeout-ms must be in 20..10000"),
     ]
@@ -312,7 +320,8 @@ def truth_main(argv: Sequence[str]) -> int:
 
 
 def serve_main(argv: Sequence[str]) -> int:
-    from mock_device.firmware import Firmware
+    from mock_device.c_firmware import FirmwareBuildError
+    from mock_device.firmwares import make_firmware
     from mock_device.server import PtyServer
 
     args = serve_parser().parse_args(argv)
@@ -341,6 +350,10 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    try:
+        firmware = make_firmware(args.firmware, config, scene)
+    except FirmwareBuildError as exc:
+        return _fail(str(exc))
     if args.exit_with_parent:
         from mock_device.lifetime import exit_with_parent
 
@@ -348,8 +361,8 @@ def serve_main(argv: Sequence[str]) -> int:
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 
-        return serve_args(args, Firmware(config, scene), faults)
-    server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
+        return serve_args(args, firmware, faults)
+    server = PtyServer(firmware, args.rtf, LinkFaults(faults, args.seed), args.link)
     try:
         return server.run()
     except OSError as exc:

@@ -1,25 +1,21 @@
-"""The DaNI firmware's behaviour, sans-I/O: feed decoded frames and the time, get frames to send.
+"""The DaNI firmware's behaviour in Python: the executable specification of the C core.
 
-Everything a real robot's firmware does is here, and nothing about ptys or wall clocks: the
-caller (``server.py`` or a test) owns the byte stream and passes the SIMULATED time ``now_s``
-(seconds since power-up). The firmware runs its hardware (``physics``, ``sonar``, the servo) up
-to that time, fires its periodic tasks (ENCODERS, STATUS, HEARTBEAT, SONAR, TRUTH_POSE) in time
-order and answers commands (semantics in firmware_proto/PROTOCOL.md and the README):
+Sans-I/O: feed it bytes (or decoded frames) and the SIMULATED time ``now_s`` (seconds since
+power-up), get the frames it sends. It runs its board (``board.py``: wheels, encoders, servo,
+sonar, battery, the device clock) up to that time and fires its periodic tasks (ENCODERS,
+TRUTH_POSE, STATUS, SONAR, HEARTBEAT, in that order when due together) on the device clock.
+firmware_proto/firmware/dani_fw.c is the same behaviour in C, step for step and in the same
+integer units: times in device microseconds, angles in centidegrees, speeds in mrad/s; the
+differential test (tests/test_firmware_equivalence.py) compares the two byte for byte.
 
 - starts DISARMED; MOTOR_CMD needs ARM; ESTOP and the failsafe latch until ARM;
 - failsafe: FAILSAFE_TIMEOUT_MS of device time after the last accepted MOTOR_CMD or HEARTBEAT
   (or the ARM) the motors brake and FAILSAFE latches;
-- device timestamps are u32 µs of the device clock, which runs at (1 + drift) x simulated time
-  from an offset, so host-side time sync has real work; timers run on that clock too.
+- the sweep steps the servo after each reading and turns round at its ends; after SWEEP_CONFIG
+  or SERVO_SET the next ping waits for the servo to settle (the firmware's own slew model).
 """
 
 from __future__ import annotations
-
-import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
-
-import numpy as np
 
 from dani_hil.protocol import (
     MAX_PAYLOAD,
@@ -27,6 +23,7 @@ from dani_hil.protocol import (
     PROTOCOL_VERSION,
     SCHEMA_HASH,
     BadFrame,
+    Decoder,
     Frame,
     Message,
     encode,
@@ -59,18 +56,20 @@ from dani_hil.protocol.messages import (
     TimeSyncResponse,
     TruthPose,
 )
-from mock_device.physics import DiffDrive, RobotParams
+from mock_device.board import Board, FirmwareConfig, WireConfig, wire_config, wrap_i32
+from mock_device.physics import DiffDrive
 from mock_device.scene import Scene
-from mock_device.sonar import Servo, ServoParams, SonarModel, SonarParams, SweepSettings
 
-DEVICE_NAME = b"DaNI-2.0 mock"
-FIRMWARE_VERSION = b"mock-1"
-HEARTBEAT_PERIOD_S = 1.0
-NACK_MIN_INTERVAL_S = 0.2  # at most 5 refused-MOTOR_CMD NACKs per second
-TIME_SYNC_TURNAROUND_S = 20e-6  # device time between t2 (receive) and t3 (send)
-BATTERY_FULL_MV = 12600  # 10-cell NiMH pack
-BATTERY_EMPTY_MV = 10500
+__all__ = ["Firmware", "FirmwareConfig", "wrap_i32"]
+
+FIRMWARE_VERSION = b"mock-py"
+HEARTBEAT_PERIOD_US = 1_000_000
+NACK_MIN_INTERVAL_US = 200_000  # at most 5 refused-MOTOR_CMD NACKs per second
+TIME_SYNC_TURNAROUND_US = 20  # device time between t2 (receive) and t3 (send)
+MAX_SAMPLE_PERIOD_MS = 10_000
 _U32 = 1 << 32
+# Periodic tasks in the order they run when due at the same microsecond.
+TASKS = ("encoders", "truth", "status", "sonar", "heartbeat")
 # Parameters that set the rate of a periodic task.
 _RATE_TASKS: dict[int, str] = {
     ParamId.ENCODER_RATE_HZ: "encoders",
@@ -79,141 +78,209 @@ _RATE_TASKS: dict[int, str] = {
 }
 
 
-def wrap_i32(value: int) -> int:
-    return ((value + (1 << 31)) % _U32) - (1 << 31)
-
-
-@dataclass(frozen=True)
-class FirmwareConfig:
-    robot: RobotParams = field(default_factory=RobotParams)
-    sonar: SonarParams = field(default_factory=SonarParams)
-    servo: ServoParams = field(default_factory=ServoParams)
-    sweep: SweepSettings = field(default_factory=SweepSettings)
-    rtf: float = 1.0  # reported in HELLO_ACK.rtf_milli; the firmware itself only sees sim time
-    clock_offset_s: float = 12.5  # device clock at power-up (sim time 0)
-    clock_drift_ppm: float = 80.0  # device crystal error: device clock = (1 + drift) x sim time
-    sim_truth: bool = True  # Capability.SIM_TRUTH: send TRUTH_POSE
-    seed: int = 0
-    failsafe_timeout_ms: int = PARAMS[ParamId.FAILSAFE_TIMEOUT_MS].default  # at power-up
-
-
 class Firmware:
-    """One robot: feed it with :meth:`receive`, run it with :meth:`advance`; both return frames."""
+    """One robot: feed it with :meth:`feed` or :meth:`receive`, run it with :meth:`advance`;
+    all return the frames it sends."""
 
     def __init__(self, config: FirmwareConfig, scene: Scene) -> None:
         self.config = config
         self.scene = scene
-        physics_seq, sonar_seq = np.random.SeedSequence(config.seed).spawn(2)
-        self.physics = DiffDrive(config.robot, scene, np.random.default_rng(physics_seq))
-        self.sonar = SonarModel(config.sonar, scene.segments, scene.convex_corners())
-        self.servo = Servo(config.servo, config.sweep)
-        self._sonar_rng = np.random.default_rng(sonar_seq)
-        self._clock_rate = 1.0 + config.clock_drift_ppm * 1e-6
+        self.wire: WireConfig = wire_config(config, FIRMWARE_VERSION)
+        self.board = Board(config, scene)
+        self.clock = self.board.clock
         self.params: dict[int, int] = {pid: spec.default for pid, spec in PARAMS.items()}
         if not config.sim_truth:
             self.params[ParamId.TRUTH_RATE_HZ] = 0
-        self.params[ParamId.FAILSAFE_TIMEOUT_MS] = config.failsafe_timeout_ms
+        self.params[ParamId.FAILSAFE_TIMEOUT_MS] = self.wire.failsafe_timeout_ms
         self.armed = False
         self.estop_latched = False
         self.failsafe_latched = False
         self._watchdog = False
-        self._last_feed_s = 0.0
-        self._last_nack_s = -math.inf
-        self._was_in_contact = False
+        self._in_contact = False
+        self._last_feed_us = 0
+        self._last_nack_us: int | None = None
+        self._decoder = Decoder()
         self.rx_frames = 0
         self.rx_bad_frames = 0
         self.tx_frames = 0
         self._tx_seq = 0
-        self.now_s = 0.0
         self._out: list[bytes] = []
-        sample = self.servo.sweep.sample_period_s
-        self._next: dict[str, float] = {
-            "encoders": self._period("encoders"),
-            "truth": self._period("truth"),
-            "status": self._period("status"),
-            "sonar": sample / self._clock_rate,
-            "heartbeat": HEARTBEAT_PERIOD_S / self._clock_rate,
-        }
-        self._tasks: dict[str, Callable[[float], None]] = {
-            "encoders": self._send_encoders,
-            "truth": self._send_truth,
-            "status": self._send_status,
-            "sonar": self._take_reading,
-            "heartbeat": self._send_heartbeat,
-        }
+        self.now_us = self.clock.device_us(0.0)
+        w = self.wire
+        self._sweep = (w.sweep_min_cdeg, w.sweep_max_cdeg, w.sweep_step_cdeg)
+        self._sample_period_ms = w.sample_period_ms
+        self._sweeping = True
+        self._sweep_dir = 1
+        self._servo_target = self._servo_from = w.sweep_min_cdeg  # parked at the sweep start
+        self._servo_move_us = self.now_us
+        self._servo_travel_us = 0
+        self._next: dict[str, int | None] = {}
+        for task in TASKS:
+            self._schedule(task, self.now_us)
+        self.board.set_wheels(0, 0)
+        self.board.servo_command(w.sweep_min_cdeg)
 
-    # -- the two entry points ----------------------------------------------------------------
+    @property
+    def physics(self) -> DiffDrive:
+        return self.board.physics
+
+    @property
+    def now_s(self) -> float:
+        return self.board.now_s
+
+    # -- entry points ------------------------------------------------------------------------
+    def feed(self, data: bytes, now_s: float) -> list[bytes]:
+        """Bytes from the UART at ``now_s``: run up to then and handle every frame in them."""
+        out: list[bytes] = []
+        for item in self._decoder.feed(data):
+            out += self.receive(item, now_s)
+        return out + self.advance(now_s)
+
     def receive(self, item: Frame | BadFrame, now_s: float) -> list[bytes]:
         """Run up to ``now_s``, then handle one decoded frame (or count a bad one)."""
-        self._run_until(now_s)
+        now_us = self._run_until(self.clock.device_us(now_s))
         if isinstance(item, BadFrame):
             self.rx_bad_frames += 1
         else:
             self.rx_frames += 1
-            self._handle(item.message, item.seq, now_s)
+            self._handle(item.message, item.seq, now_us)
         return self._flush()
 
     def advance(self, now_s: float) -> list[bytes]:
-        """Run the hardware and the periodic tasks up to ``now_s``."""
-        self._run_until(now_s)
+        """Run the board and the periodic tasks up to ``now_s``."""
+        self._run_until(self.clock.device_us(now_s))
         return self._flush()
 
     def next_event_s(self) -> float:
         """Simulated time of the next thing the firmware will do by itself."""
-        t = min(self._next.values())
+        times = [t for t in self._next.values() if t is not None]
         deadline = self._failsafe_deadline()
-        return min(t, deadline) if deadline is not None else t
+        if deadline is not None:
+            times.append(deadline)
+        return self.clock.sim_s(max(self.now_us, min(times)))
 
     def note_watchdog(self) -> None:
         """The host loop fell behind (the real firmware's watchdog): flagged in the next STATUS."""
         self._watchdog = True
 
-    # -- clock -------------------------------------------------------------------------------
     def device_time_us(self, t_s: float) -> int:
-        return round((self.config.clock_offset_s + t_s * self._clock_rate) * 1e6) % _U32
+        return self.clock.device_us(t_s) % _U32
 
-    def _period(self, task: str) -> float:
+    # -- scheduling --------------------------------------------------------------------------
+    def _period_us(self, task: str) -> int:
+        if task == "sonar":
+            return self._sample_period_ms * 1000
+        if task == "heartbeat":
+            return HEARTBEAT_PERIOD_US
         rate = {
             "encoders": self.params[ParamId.ENCODER_RATE_HZ],
             "status": self.params[ParamId.STATUS_RATE_HZ],
-            "truth": self.params[ParamId.TRUTH_RATE_HZ],
+            "truth": self.params[ParamId.TRUTH_RATE_HZ] if self.config.sim_truth else 0,
         }[task]
-        if rate <= 0:
-            return math.inf
-        return 1.0 / rate / self._clock_rate
+        return 1_000_000 // rate if rate > 0 else 0
 
-    # -- scheduling --------------------------------------------------------------------------
-    def _failsafe_deadline(self) -> float | None:
+    def _schedule(self, task: str, from_us: int) -> None:
+        period = self._period_us(task)
+        self._next[task] = from_us + period if period else None
+
+    def _failsafe_deadline(self) -> int | None:
         if not self.armed:
             return None
-        timeout = self.params[ParamId.FAILSAFE_TIMEOUT_MS] / 1000.0 / self._clock_rate
-        return self._last_feed_s + timeout
+        return self._last_feed_us + self.params[ParamId.FAILSAFE_TIMEOUT_MS] * 1000
 
-    def _run_until(self, now_s: float) -> None:
-        if now_s < self.now_s:
-            now_s = self.now_s  # time never runs backwards
+    def _earliest(self) -> tuple[str | None, int | None]:
+        best: tuple[str | None, int | None] = (None, None)
+        for task in TASKS:  # ties go to the first in TASKS
+            t = self._next[task]
+            if t is not None and (best[1] is None or t < best[1]):
+                best = (task, t)
+        return best
+
+    def _run_until(self, now_us: int) -> int:
+        now_us = max(now_us, self.now_us)  # time never runs backwards
         while True:
-            name = min(self._next, key=self._next.__getitem__)
-            t = self._next[name]
+            task, t = self._earliest()
             deadline = self._failsafe_deadline()
-            if deadline is not None and deadline <= t and deadline <= now_s:
-                self._advance_hardware(deadline)
+            if deadline is not None and deadline <= now_us and (t is None or deadline <= t):
+                self._step_board(deadline)
                 self._trip_failsafe()
                 continue
-            if t > now_s:
+            if task is None or t is None or t > now_us:
                 break
-            self._advance_hardware(t)
-            self._tasks[name](t)
-        self._advance_hardware(now_s)
+            self._step_board(t)
+            self._schedule(task, t)
+            self._run_task(task, t)
+        self._step_board(now_us)
+        return now_us
 
-    def _advance_hardware(self, t_s: float) -> None:
-        if t_s > self.now_s:
-            self.physics.advance_to(t_s)
-            self.now_s = t_s
-        contact = self.physics.in_contact(self.now_s)
-        if contact and not self._was_in_contact:
-            self._log(LogSeverity.WARNING, "collision: the robot touched an obstacle")
-        self._was_in_contact = contact
+    def _step_board(self, t_us: int) -> None:
+        """Run the board to device time ``t_us`` and note a new contact (as dani_fw_poll)."""
+        if t_us > self.now_us:
+            self.board.advance_to(self.clock.sim_s(t_us))
+            self.now_us = t_us
+        contact = self.board.in_contact()
+        if contact and not self._in_contact:
+            self._log("collision: the robot touched an obstacle")
+        self._in_contact = contact
+
+    def _run_task(self, task: str, t_us: int) -> None:
+        stamp = t_us % _U32
+        if task == "encoders":
+            left, right = self.board.encoders()
+            self._send(Encoders(stamp, left, right))
+        elif task == "truth":
+            self._send(TruthPose(stamp, *self.board.truth_pose()))
+        elif task == "status":
+            self._send(Status(stamp, self.board.battery_mv(), self.flags()))
+            self._watchdog = False
+        elif task == "sonar":
+            angle = self._servo_target
+            noise = bool(self.params[ParamId.SONAR_NOISE_ENABLED])
+            range_mm, status = self.board.sonar_ping(noise)
+            self._send(Sonar(stamp, angle, range_mm, status))
+            self._sweep_step(t_us)
+        else:
+            self._send(Heartbeat(self.rx_frames, self.rx_bad_frames, self.tx_frames, self.flags()))
+
+    def _trip_failsafe(self) -> None:
+        self.board.set_wheels(0, 0)
+        self.armed = False
+        self.failsafe_latched = True
+        timeout = self.params[ParamId.FAILSAFE_TIMEOUT_MS]
+        self._log(f"failsafe: no command for {timeout} ms, motors off")
+
+    # -- servo and sweep (integer centidegrees, as the C core) -------------------------------
+    def _servo_angle(self, now_us: int) -> int:
+        elapsed = now_us - self._servo_move_us
+        if elapsed >= self._servo_travel_us:
+            return self._servo_target
+        moved = (elapsed // 100) * self.wire.servo_slew_cdeg_s // 10000
+        return self._servo_from + (moved if self._servo_target >= self._servo_from else -moved)
+
+    def _servo_to(self, angle_cdeg: int, now_us: int) -> None:
+        at = self._servo_angle(now_us)
+        self._servo_from, self._servo_target = at, angle_cdeg
+        self._servo_move_us = now_us
+        self._servo_travel_us = abs(angle_cdeg - at) * 10000 // self.wire.servo_slew_cdeg_s * 100
+        self.board.servo_command(angle_cdeg)
+
+    def _sweep_step(self, now_us: int) -> None:
+        """After a reading: one step along the sweep, turning round at its ends."""
+        lo, hi, step = self._sweep
+        if not self._sweeping or hi <= lo:
+            return
+        target = self._servo_target
+        nxt = target + self._sweep_dir * step
+        if nxt > hi or nxt < lo:
+            if (self._sweep_dir > 0 and target >= hi) or (self._sweep_dir < 0 and target <= lo):
+                self._sweep_dir = -self._sweep_dir
+                nxt = target + self._sweep_dir * step
+            nxt = min(hi, max(lo, nxt))
+        self._servo_to(nxt, now_us)
+
+    def _reschedule_sonar(self, now_us: int) -> None:
+        # The next ping waits until the servo has settled, and at least one sample period.
+        self._next["sonar"] = now_us + max(self._sample_period_ms * 1000, self._servo_travel_us)
 
     # -- output ------------------------------------------------------------------------------
     def _send(self, message: Message) -> None:
@@ -225,8 +292,8 @@ class Firmware:
         out, self._out = self._out, []
         return out
 
-    def _log(self, severity: LogSeverity, text: str) -> None:
-        self._send(Log(int(severity), text.encode("utf-8")[:48]))
+    def _log(self, text: str) -> None:
+        self._send(Log(int(LogSeverity.WARNING), text.encode("utf-8")[:48]))
 
     def flags(self) -> int:
         f = StatusFlag(0)
@@ -234,74 +301,15 @@ class Firmware:
             f |= StatusFlag.FAILSAFE
         if self.estop_latched:
             f |= StatusFlag.ESTOP
-        if self.physics.in_contact(self.now_s):
+        if self.board.in_contact():
             f |= StatusFlag.COLLISION
         if self._watchdog:
             f |= StatusFlag.WATCHDOG
         if self.armed:
             f |= StatusFlag.ARMED
-        if any(self.physics.targets_rad_s) or self.physics.is_moving():
+        if self.board.moving():
             f |= StatusFlag.MOVING
         return int(f)
-
-    def _send_encoders(self, t_s: float) -> None:
-        left, right = self.physics.ticks()
-        self._send(Encoders(self.device_time_us(t_s), wrap_i32(left), wrap_i32(right)))
-        self._next["encoders"] = t_s + self._period("encoders")
-
-    def _send_truth(self, t_s: float) -> None:
-        if self.config.sim_truth:
-            s = self.physics.state
-            yaw = math.remainder(s.yaw_rad, 2.0 * math.pi)
-            self._send(
-                TruthPose(
-                    self.device_time_us(t_s),
-                    round(s.x_m * 1e6),
-                    round(s.y_m * 1e6),
-                    round(yaw * 1e6),
-                )
-            )
-        self._next["truth"] = t_s + self._period("truth")
-
-    def _battery_mv(self, t_s: float) -> int:
-        s = self.physics.state
-        load = abs(s.omega_left_rad_s) + abs(s.omega_right_rad_s)
-        travelled = abs(s.wheel_angle_left_rad) + abs(s.wheel_angle_right_rad)
-        mv = BATTERY_FULL_MV - 0.05 * t_s - 0.5 * travelled - 15.0 * load
-        return int(max(BATTERY_EMPTY_MV, min(BATTERY_FULL_MV, mv)))
-
-    def _send_status(self, t_s: float) -> None:
-        self._send(Status(self.device_time_us(t_s), self._battery_mv(t_s), self.flags()))
-        self._watchdog = False
-        self._next["status"] = t_s + self._period("status")
-
-    def _send_heartbeat(self, t_s: float) -> None:
-        self._send(Heartbeat(self.rx_frames, self.rx_bad_frames, self.tx_frames, self.flags()))
-        self._next["heartbeat"] = t_s + HEARTBEAT_PERIOD_S / self._clock_rate
-
-    def _take_reading(self, t_s: float) -> None:
-        s = self.physics.state
-        commanded_deg = self.servo.target_deg
-        actual_rad = math.radians(self.servo.angle_deg(t_s))
-        noise = bool(self.params[ParamId.SONAR_NOISE_ENABLED])
-        reading = self.sonar.measure(s.x_m, s.y_m, s.yaw_rad, actual_rad, self._sonar_rng, noise)
-        self._send(
-            Sonar(
-                self.device_time_us(t_s),
-                round(commanded_deg * 100),
-                round(reading.range_m * 1000),
-                int(reading.status),
-            )
-        )
-        self.servo.next_step(t_s)
-        self._next["sonar"] = t_s + self.servo.sweep.sample_period_s / self._clock_rate
-
-    def _trip_failsafe(self) -> None:
-        self.physics.brake()
-        self.armed = False
-        self.failsafe_latched = True
-        timeout = self.params[ParamId.FAILSAFE_TIMEOUT_MS]
-        self._log(LogSeverity.WARNING, f"failsafe: no command for {timeout} ms, motors off")
 
     # -- commands ----------------------------------------------------------------------------
     def _ack(self, seq: int, message: Message) -> None:
@@ -310,22 +318,21 @@ class Firmware:
     def _nack(self, seq: int, message: Message, code: ErrorCode) -> None:
         self._send(Nack(seq, message.MSG_ID, int(code)))
 
-    def _handle(self, msg: Message, seq: int, now_s: float) -> None:
+    def _handle(self, msg: Message, seq: int, now_us: int) -> None:
         if isinstance(msg, MotorCmd):
-            self._motor_cmd(msg, seq, now_s)
+            self._motor_cmd(msg, seq, now_us)
         elif isinstance(msg, Heartbeat):
-            self._last_feed_s = now_s
+            self._last_feed_us = now_us
         elif isinstance(msg, Hello):
             self._send(self._hello_ack())
         elif isinstance(msg, TimeSyncRequest):
-            t2 = self.device_time_us(now_s)
-            t3 = self.device_time_us(now_s + TIME_SYNC_TURNAROUND_S)
-            self._send(TimeSyncResponse(msg.t1_host_us, t2, t3))
+            t2 = now_us % _U32
+            self._send(TimeSyncResponse(msg.t1_host_us, t2, (t2 + TIME_SYNC_TURNAROUND_US) % _U32))
         elif isinstance(msg, Stop):
-            self.physics.brake()
+            self.board.set_wheels(0, 0)
             self._ack(seq, msg)
         elif isinstance(msg, Estop):
-            self.physics.brake()
+            self.board.set_wheels(0, 0)
             self.armed = False
             self.estop_latched = True
             self._ack(seq, msg)
@@ -333,46 +340,45 @@ class Firmware:
             self.estop_latched = False
             self.failsafe_latched = False
             self.armed = True
-            self._last_feed_s = now_s
+            self._last_feed_us = now_us
             self._ack(seq, msg)
         elif isinstance(msg, SweepConfig):
-            self._sweep_config(msg, seq, now_s)
+            self._sweep_config(msg, seq, now_us)
         elif isinstance(msg, ServoSet):
-            self._servo_set(msg, seq, now_s)
+            self._servo_set(msg, seq, now_us)
         elif isinstance(msg, ParamGet):
             if msg.param_id not in self.params:
                 self._nack(seq, msg, ErrorCode.UNKNOWN_PARAM)
             else:
                 self._send(ParamValue(msg.param_id, self.params[msg.param_id]))
         elif isinstance(msg, ParamSet):
-            self._param_set(msg, seq, now_s)
+            self._param_set(msg, seq, now_us)
         else:  # a device-to-host message, or one this firmware does not accept
             self._nack(seq, msg, ErrorCode.UNKNOWN_MESSAGE)
 
     def _hello_ack(self) -> HelloAck:
-        g = self.config.robot.nominal  # the NOMINAL geometry: calibration finds the true one
-        sonar = self.config.sonar
+        w = self.wire
         caps = Capability.TIME_SYNC | Capability.PARAMS | Capability.SWEEP
-        if self.config.sim_truth:
+        if w.sim_truth:
             caps |= Capability.SIM_TRUTH
         return HelloAck(
             protocol_version=PROTOCOL_VERSION,
             schema_hash=SCHEMA_HASH,
-            device_name=DEVICE_NAME,
-            firmware_version=FIRMWARE_VERSION,
+            device_name=w.device_name,
+            firmware_version=w.firmware_version,
             capabilities=int(caps),
-            ticks_per_rev=g.ticks_per_rev,
-            wheel_radius_left_um=round(g.wheel_radius_left_m * 1e6),
-            wheel_radius_right_um=round(g.wheel_radius_right_m * 1e6),
-            half_wheelbase_um=round(g.half_wheelbase_m * 1e6),
-            sonar_min_range_mm=round(sonar.min_range_m * 1000),
-            sonar_max_range_mm=round(sonar.max_range_m * 1000),
-            sonar_beam_width_cdeg=round(sonar.beam_width_deg * 100),
+            ticks_per_rev=w.ticks_per_rev,
+            wheel_radius_left_um=w.wheel_radius_left_um,
+            wheel_radius_right_um=w.wheel_radius_right_um,
+            half_wheelbase_um=w.half_wheelbase_um,
+            sonar_min_range_mm=w.sonar_min_range_mm,
+            sonar_max_range_mm=w.sonar_max_range_mm,
+            sonar_beam_width_cdeg=w.sonar_beam_width_cdeg,
             max_payload=MAX_PAYLOAD,
-            rtf_milli=max(1, round(self.config.rtf * 1000)),
+            rtf_milli=w.rtf_milli,
         )
 
-    def _motor_cmd(self, msg: MotorCmd, seq: int, now_s: float) -> None:
+    def _motor_cmd(self, msg: MotorCmd, seq: int, now_us: int) -> None:
         code: ErrorCode | None = None
         if self.estop_latched:
             code = ErrorCode.ESTOP_LATCHED
@@ -381,51 +387,47 @@ class Firmware:
         elif not self.armed:
             code = ErrorCode.NOT_ARMED
         if code is not None:
-            if now_s - self._last_nack_s >= NACK_MIN_INTERVAL_S:
-                self._last_nack_s = now_s
+            last = self._last_nack_us
+            if last is None or now_us - last >= NACK_MIN_INTERVAL_US:
+                self._last_nack_us = now_us
                 self._nack(seq, msg, code)
             return
         limit = self.params[ParamId.MAX_WHEEL_SPEED_MRAD_S]
-        left = max(-limit, min(limit, msg.left_mrad_s)) / 1000.0
-        right = max(-limit, min(limit, msg.right_mrad_s)) / 1000.0
-        if left == 0.0 and right == 0.0:
-            self.physics.brake()
-        else:
-            self.physics.set_wheel_targets(left, right)
-        self._last_feed_s = now_s
+        left = max(-limit, min(limit, msg.left_mrad_s))
+        right = max(-limit, min(limit, msg.right_mrad_s))
+        self.board.set_wheels(left, right)
+        self._last_feed_us = now_us
 
-    def _sweep_config(self, msg: SweepConfig, seq: int, now_s: float) -> None:
-        lim = self.config.servo
-        lo, hi = msg.angle_min_cdeg / 100.0, msg.angle_max_cdeg / 100.0
-        period = msg.sample_period_ms / 1000.0
+    def _sweep_config(self, msg: SweepConfig, seq: int, now_us: int) -> None:
+        w = self.wire
         ok = (
-            lim.limit_min_deg <= lo <= hi <= lim.limit_max_deg
+            w.servo_limit_min_cdeg <= msg.angle_min_cdeg <= msg.angle_max_cdeg
+            and msg.angle_max_cdeg <= w.servo_limit_max_cdeg
             and msg.step_cdeg > 0
-            and lim.min_sample_period_s <= period <= 10.0
+            and w.min_sample_period_ms <= msg.sample_period_ms <= MAX_SAMPLE_PERIOD_MS
         )
         if not ok:
             self._nack(seq, msg, ErrorCode.BAD_VALUE)
             return
-        self.servo.configure(SweepSettings(lo, hi, msg.step_cdeg / 100.0, period), now_s)
-        self._reschedule_sonar(now_s)
+        self._sweep = (msg.angle_min_cdeg, msg.angle_max_cdeg, msg.step_cdeg)
+        self._sample_period_ms = msg.sample_period_ms
+        self._sweep_dir = 1
+        self._sweeping = True
+        self._servo_to(msg.angle_min_cdeg, now_us)
+        self._reschedule_sonar(now_us)
         self._ack(seq, msg)
 
-    def _servo_set(self, msg: ServoSet, seq: int, now_s: float) -> None:
-        lim = self.config.servo
-        angle = msg.angle_cdeg / 100.0
-        if not lim.limit_min_deg <= angle <= lim.limit_max_deg:
+    def _servo_set(self, msg: ServoSet, seq: int, now_us: int) -> None:
+        w = self.wire
+        if not w.servo_limit_min_cdeg <= msg.angle_cdeg <= w.servo_limit_max_cdeg:
             self._nack(seq, msg, ErrorCode.BAD_VALUE)
             return
-        self.servo.hold(angle, now_s)
-        self._reschedule_sonar(now_s)
+        self._sweeping = False
+        self._servo_to(msg.angle_cdeg, now_us)
+        self._reschedule_sonar(now_us)
         self._ack(seq, msg)
 
-    def _reschedule_sonar(self, now_s: float) -> None:
-        # The firmware knows its servo's slew rate: the next ping waits until it has settled.
-        wait = max(self.servo.sweep.sample_period_s, self.servo.settle_time_s(now_s))
-        self._next["sonar"] = now_s + wait / self._clock_rate
-
-    def _param_set(self, msg: ParamSet, seq: int, now_s: float) -> None:
+    def _param_set(self, msg: ParamSet, seq: int, now_us: int) -> None:
         spec = PARAMS.get(msg.param_id)
         if spec is None:
             self._nack(seq, msg, ErrorCode.UNKNOWN_PARAM)
@@ -439,7 +441,7 @@ class Firmware:
         self.params[msg.param_id] = msg.value
         task = _RATE_TASKS.get(msg.param_id)
         if task is not None:
-            self._next[task] = now_s + self._period(task)
+            self._schedule(task, now_us)
         if msg.param_id == ParamId.FAILSAFE_TIMEOUT_MS and self.armed:
-            self._last_feed_s = now_s  # a new timeout counts from now, not from the past
+            self._last_feed_us = now_us  # a new timeout counts from now, not from the past
         self._send(ParamValue(msg.param_id, self.params[msg.param_id]))

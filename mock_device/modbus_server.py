@@ -49,7 +49,7 @@ from dani_hil.protocol.messages import (
     SweepConfig,
     TruthPose,
 )
-from mock_device.firmware import Firmware
+from mock_device.firmwares import AnyFirmware
 from mock_device.server import MAX_LATE_DEVICE_S  # the same clock-pause rule as the pty server
 
 log = logging.getLogger("mock_device.modbus")
@@ -65,7 +65,7 @@ Result = list[int] | int  # registers, or a Modbus exception code
 class RegisterDevice:
     """The register image over one Firmware. Times are simulated seconds (the caller's)."""
 
-    def __init__(self, firmware: Firmware) -> None:
+    def __init__(self, firmware: AnyFirmware) -> None:
         self.firmware = firmware
         self.input = [0] * mm.table_size("input")
         self.holding = [0] * mm.table_size("holding")
@@ -77,7 +77,7 @@ class RegisterDevice:
         self._replies: list[Message] = []
         self.requests = 0
         self.exceptions = 0
-        sweep = firmware.servo.sweep
+        sweep = firmware.config.sweep
         self._store(
             mm.SWEEP,
             SweepConfig(
@@ -417,7 +417,7 @@ def _quiet_pymodbus(verbose: bool) -> None:
 
 
 async def _serve(
-    firmware: Firmware,
+    firmware: AnyFirmware,
     rtf: float,
     unit: int,
     *,
@@ -500,7 +500,7 @@ def parse_host_port(text: str) -> tuple[str, int] | str:
 
 
 def serve(
-    firmware: Firmware,
+    firmware: AnyFirmware,
     rtf: float,
     unit: int,
     *,
@@ -527,7 +527,7 @@ def serve(
     )
 
 
-def serve_args(args: Any, firmware: Firmware, faults: Any) -> int:
+def serve_args(args: Any, firmware: AnyFirmware, faults: Any) -> int:
     """``python -m mock_device SCENE --modbus | --modbus-tcp HOST:PORT`` (from cli.serve_main)."""
     if args.modbus and args.modbus_tcp is not None:
         return _fail("--modbus (RTU on the pty) and --modbus-tcp exclude each other")

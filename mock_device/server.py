@@ -31,7 +31,7 @@ from typing import TextIO
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import Hello
 from mock_device.faults import DelayLine, LinkFaults
-from mock_device.firmware import Firmware
+from mock_device.firmwares import AnyFirmware
 
 log = logging.getLogger("mock_device.server")
 
@@ -50,7 +50,7 @@ MIN_TIMER_WAKE_S = 0.001
 class PtyServer:
     def __init__(
         self,
-        firmware: Firmware,
+        firmware: AnyFirmware,
         rtf: float,
         faults: LinkFaults,
         link: Path | None = None,
@@ -160,11 +160,13 @@ class PtyServer:
                 self._tx_offset = 0
 
     def _feed(self, data: bytes, now: float) -> None:
-        sim = self.sim_time(now)
-        for item in self.decoder.feed(data):
-            if isinstance(item, Frame) and isinstance(item.message, Hello):
-                self._drop_queued()
-            self._queue(self.firmware.receive(item, sim), now)
+        # The firmware decodes for itself (the C core has its own decoder); this decoder only
+        # spots a HELLO, so output the host left unread is dropped before the HELLO_ACK.
+        if any(
+            isinstance(i, Frame) and isinstance(i.message, Hello) for i in self.decoder.feed(data)
+        ):
+            self._drop_queued()
+        self._queue(self.firmware.feed(data, self.sim_time(now)), now)
         self._write()
 
     def _drop_queued(self) -> None:

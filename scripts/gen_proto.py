@@ -418,8 +418,8 @@ def render_c(schema: Schema) -> str:
         out.append(f"#define DANI_PARAM_{p.name} {p.id}u /* {p.unit}, default {p.default} */")
     out.append("/* ParamId limits: default, min and max of each parameter (i32). */")
     for p in schema.params:
-        for what, value in (("DEFAULT", p.default), ("MIN", p.min), ("MAX", p.max)):
-            out.append(f"#define DANI_PARAM_{p.name}_{what} ({value}L)")
+        for what, limit in (("DEFAULT", p.default), ("MIN", p.min), ("MAX", p.max)):
+            out.append(f"#define DANI_PARAM_{p.name}_{what} ({limit}L)")
     out.append("")
     for m in schema.messages:
         lower = m.name.lower()

@@ -1,4 +1,5 @@
-"""The firmware behaviour in-process (sans-I/O): frames in, frames out, simulated time."""
+"""The firmware behaviour in-process (sans-I/O): frames in, frames out, simulated time; every
+test runs against both firmwares, the C core (through ctypes) and the Python specification."""
 
 from __future__ import annotations
 
@@ -36,15 +37,17 @@ from dani_hil.protocol.messages import (
     TimeSyncResponse,
     TruthPose,
 )
-from mock_device.firmware import Firmware, FirmwareConfig
+from mock_device.board import FirmwareConfig
+from mock_device.firmwares import FIRMWARES, make_firmware
 from mock_device.scene import load_scene
 
 
 class Bench:
     """A firmware and a decoder for what it sends."""
 
-    def __init__(self, scene: str = "calib-square", **config: object) -> None:
-        self.fw = Firmware(replace(FirmwareConfig(), **config), load_scene(scene))  # type: ignore[arg-type]
+    def __init__(self, kind: str, scene: str = "calib-square", **config: object) -> None:
+        config_ = replace(FirmwareConfig(), **config)  # type: ignore[arg-type]
+        self.fw = make_firmware(kind, config_, load_scene(scene))
         self.decoder = Decoder()
         self.seq = 0
 
@@ -62,12 +65,17 @@ class Bench:
         return [i.message for i in items if isinstance(i, Frame)]
 
 
+@pytest.fixture(params=FIRMWARES)
+def kind(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
 def of(messages: list[Message], kind: type) -> list:  # type: ignore[type-arg]
     return [m for m in messages if isinstance(m, kind)]
 
 
-def test_periodic_telemetry_rates() -> None:
-    bench = Bench()
+def test_periodic_telemetry_rates(kind: str) -> None:
+    bench = Bench(kind)
     counts = Counter(type(m).__name__ for m in bench.run(10.0))
     assert counts["Encoders"] == pytest.approx(500, abs=1)
     assert counts["TruthPose"] == pytest.approx(500, abs=1)
@@ -76,14 +84,14 @@ def test_periodic_telemetry_rates() -> None:
     assert counts["Heartbeat"] == pytest.approx(10, abs=1)
 
 
-def test_hello_ack_and_no_truth_capability() -> None:
-    bench = Bench(rtf=12.5)
+def test_hello_ack_and_no_truth_capability(kind: str) -> None:
+    bench = Bench(kind, rtf=12.5)
     ack = of(bench.send(Hello(1, 0), 0.01), HelloAck)[0]
     assert ack.rtf_milli == 12500
     assert Capability(ack.capabilities) == (
         Capability.SIM_TRUTH | Capability.TIME_SYNC | Capability.PARAMS | Capability.SWEEP
     )
-    real = Bench(sim_truth=False)
+    real = Bench(kind, sim_truth=False)
     ack = of(real.send(Hello(1, 0), 0.01), HelloAck)[0]
     assert Capability.SIM_TRUTH not in Capability(ack.capabilities)
     assert not of(real.run(1.0), TruthPose)
@@ -92,8 +100,8 @@ def test_hello_ack_and_no_truth_capability() -> None:
     )
 
 
-def test_device_clock_offset_drift_and_wrap() -> None:
-    bench = Bench(clock_offset_s=4294.0, clock_drift_ppm=100.0)
+def test_device_clock_offset_drift_and_wrap(kind: str) -> None:
+    bench = Bench(kind, clock_offset_s=4294.0, clock_drift_ppm=100.0)
     t1 = of(bench.send(TimeSyncRequest(1234), 0.5), TimeSyncResponse)[0]
     assert t1.t1_host_us == 1234
     assert t1.t2_device_us == round((4294.0 + 0.5 * 1.0001) * 1e6)
@@ -105,9 +113,11 @@ def test_device_clock_offset_drift_and_wrap() -> None:
     assert t2.t2_device_us == round((4294.0 + 2.0 * 1.0001) * 1e6) - 2**32
 
 
-def test_params_get_set_and_errors() -> None:
-    assert of(Bench(failsafe_timeout_ms=900).send(ParamGet(1), 0.1), ParamValue)[0].value == 900
-    bench = Bench()
+def test_params_get_set_and_errors(kind: str) -> None:
+    assert (
+        of(Bench(kind, failsafe_timeout_ms=900).send(ParamGet(1), 0.1), ParamValue)[0].value == 900
+    )
+    bench = Bench(kind)
     assert of(bench.send(ParamGet(ParamId.FAILSAFE_TIMEOUT_MS), 0.1), ParamValue)[0].value == 250
     value = of(bench.send(ParamSet(ParamId.ENCODER_RATE_HZ, 100), 0.1), ParamValue)[0]
     assert value.value == 100
@@ -120,8 +130,8 @@ def test_params_get_set_and_errors() -> None:
     assert off.value == 0
 
 
-def test_motor_nacks_are_rate_limited_and_unknown_messages_refused() -> None:
-    bench = Bench()
+def test_motor_nacks_are_rate_limited_and_unknown_messages_refused(kind: str) -> None:
+    bench = Bench(kind)
     nacks = []
     for i in range(40):  # 40 refused commands in one second
         nacks += of(bench.send(MotorCmd(100, 100), 0.1 + i * 0.025), Nack)
@@ -131,8 +141,8 @@ def test_motor_nacks_are_rate_limited_and_unknown_messages_refused() -> None:
     assert refused.error_code == ErrorCode.UNKNOWN_MESSAGE and refused.ref_msg_id == Sonar.MSG_ID
 
 
-def test_failsafe_trips_on_device_time_and_heartbeats_feed_it() -> None:
-    bench = Bench(clock_drift_ppm=0.0)
+def test_failsafe_trips_on_device_time_and_heartbeats_feed_it(kind: str) -> None:
+    bench = Bench(kind, clock_drift_ppm=0.0)
     bench.send(Arm(), 0.0)
     bench.send(MotorCmd(2000, 2000), 0.01)
     for k in range(1, 30):  # heartbeats every 100 ms keep it going
@@ -150,8 +160,8 @@ def test_failsafe_trips_on_device_time_and_heartbeats_feed_it() -> None:
     )
 
 
-def test_sweep_config_and_servo_set() -> None:
-    bench = Bench()
+def test_sweep_config_and_servo_set(kind: str) -> None:
+    bench = Bench(kind)
     bad = [
         SweepConfig(-9500, 9000, 300, 80),  # beyond the servo
         SweepConfig(1000, -1000, 300, 80),  # min > max
@@ -173,8 +183,8 @@ def test_sweep_config_and_servo_set() -> None:
     assert {s.servo_angle_cdeg for s in held} == {1500}
 
 
-def test_collision_raises_the_flag_and_logs() -> None:
-    bench = Bench("calib-wall-0.8")
+def test_collision_raises_the_flag_and_logs(kind: str) -> None:
+    bench = Bench(kind, "calib-wall-0.8")
     bench.send(ParamSet(ParamId.FAILSAFE_TIMEOUT_MS, 10000), 0.0)
     bench.send(Arm(), 0.0)
     bench.send(MotorCmd(5000, 5000), 0.01)
@@ -184,8 +194,8 @@ def test_collision_raises_the_flag_and_logs() -> None:
     assert StatusFlag.COLLISION in flags[-1] and StatusFlag.COLLISION not in flags[0]
 
 
-def test_bad_frames_are_counted_in_the_heartbeat() -> None:
-    bench = Bench()
+def test_bad_frames_are_counted_in_the_heartbeat(kind: str) -> None:
+    bench = Bench(kind)
     bench.fw.receive(BadFrame("crc"), 0.1)
     bench.send(Hello(1, 0), 0.2)
     heartbeat = of(bench.run(1.01), Heartbeat)[0]
@@ -193,9 +203,9 @@ def test_bad_frames_are_counted_in_the_heartbeat() -> None:
     assert heartbeat.tx_frames > 100
 
 
-def test_same_seed_same_bytes_other_seed_other_bytes() -> None:
+def test_same_seed_same_bytes_other_seed_other_bytes(kind: str) -> None:
     def script(seed: int) -> bytes:
-        fw = Firmware(FirmwareConfig(seed=seed), load_scene("paper-2"))
+        fw = make_firmware(kind, FirmwareConfig(seed=seed), load_scene("paper-2"))
         out = fw.receive(Frame(Arm(), 0), 0.0)
         out += fw.receive(Frame(ParamSet(ParamId.FAILSAFE_TIMEOUT_MS, 10000), 1), 0.0)
         out += fw.receive(Frame(MotorCmd(2000, 2300), 2), 0.05)

@@ -116,6 +116,27 @@ uint8_t dani_fw_tx_pop(dani_fw_t *fw, uint8_t *byte)
     return 1;
 }
 
+uint16_t dani_fw_rx_put(dani_fw_t *fw, const uint8_t *data, uint16_t len)
+{
+    uint16_t n = 0;
+    while (n < len && dani_fw_rx_push(fw, data[n])) {
+        n++;
+    }
+    if (n < len) {
+        fw->rx_overruns--; /* the byte that did not fit is the caller's, not lost */
+    }
+    return n;
+}
+
+uint16_t dani_fw_tx_take(dani_fw_t *fw, uint8_t *out, uint16_t max)
+{
+    uint16_t n = 0;
+    while (n < max && dani_fw_tx_pop(fw, &out[n])) {
+        n++;
+    }
+    return n;
+}
+
 uint16_t dani_fw_tx_pending(const dani_fw_t *fw)
 {
     return (uint16_t)((uint8_t)(fw->tx_head - fw->tx_tail) & TX_MASK);
@@ -736,4 +757,9 @@ void dani_fw_poll(dani_fw_t *fw)
 size_t dani_fw_sizeof(void)
 {
     return sizeof(dani_fw_t);
+}
+
+size_t dani_fw_config_sizeof(void)
+{
+    return sizeof(dani_fw_config_t);
 }

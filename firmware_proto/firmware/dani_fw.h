@@ -137,6 +137,10 @@ void dani_fw_init(dani_fw_t *fw, const dani_fw_config_t *cfg, const dani_hal_t *
  * tx_pop returns 0 when there is nothing to send. */
 uint8_t dani_fw_rx_push(dani_fw_t *fw, uint8_t byte);
 uint8_t dani_fw_tx_pop(dani_fw_t *fw, uint8_t *byte);
+/* Bulk forms for a DMA-driven UART or a simulator: put up to `len` received bytes (returns how
+ * many fitted), take up to `max` bytes to send (returns how many). Same rules as above. */
+uint16_t dani_fw_rx_put(dani_fw_t *fw, const uint8_t *data, uint16_t len);
+uint16_t dani_fw_tx_take(dani_fw_t *fw, uint8_t *out, uint16_t max);
 /* Bytes waiting in the TX ring; free room in the RX ring. */
 uint16_t dani_fw_tx_pending(const dani_fw_t *fw);
 uint16_t dani_fw_rx_room(const dani_fw_t *fw);
@@ -158,7 +162,9 @@ int32_t dani_fw_param(const dani_fw_t *fw, uint16_t id);
 /* STATUS.flags as they are now. */
 uint16_t dani_fw_flags(const dani_fw_t *fw);
 
-/* sizeof(dani_fw_t), for bindings (the mock's ctypes loader) that allocate one. */
+/* sizeof(dani_fw_t) and sizeof(dani_fw_config_t), for bindings (the mock's ctypes loader)
+ * that allocate one or mirror the other. */
 size_t dani_fw_sizeof(void);
+size_t dani_fw_config_sizeof(void);
 
 #endif /* DANI_FW_H */
