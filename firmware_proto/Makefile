@@ -113,9 +113,18 @@ SIM_CFLAGS = -std=gnu99 -O2 -Wall -Wextra -Werror -isystem /usr/include/simavr -
 SIM_LIBS = -lsimavr
 AVR_READY = command -v $(AVR_CC) >/dev/null 2>&1 && test -f /usr/include/simavr/sim_avr.h
 # One line per program: flash (.text + .data) and static RAM (.data + .bss + .noinit).
-AVR_PRINT_SIZE = $(AVR_SIZE) -A $@ | awk -v name=$(notdir $@) -v mcu=$(1) \
+# $(2) $(3): a budget, flash and static RAM; the build fails beyond it.
+AVR_PRINT_SIZE = $(AVR_SIZE) -A $@ | awk -v name=$(notdir $@) -v mcu=$(1) -v fmax=$(or $(2),0) \
+	-v rmax=$(or $(3),0) \
 	'$$1==".text"||$$1==".data"{f+=$$2} $$1==".data"||$$1==".bss"||$$1==".noinit"{r+=$$2} \
-	END{printf "%-30s %-11s flash %6d B  RAM %5d B static\n", name, mcu, f, r}'
+	END{printf "%-30s %-11s flash %6d B  RAM %5d B static\n", name, mcu, f, r; \
+	if ((fmax && f > fmax) || (rmax && r > rmax)) { \
+	printf "%s: over the budget of %d B flash, %d B static RAM\n", name, fmax, rmax; exit 1 }}'
+# Every board must fit the Uno: 32 KB of flash, and 2 KB of RAM with room for the stack (the
+# deepest measured under simavr is 480 B: scripts/avr_robot --stack, tests/test_avr_robot.py).
+AVR_FLASH_BUDGET = 32768
+AVR_STACK_RESERVE = 600
+AVR_STATIC_RAM_BUDGET = $(shell echo $$((2048 - $(AVR_STACK_RESERVE))))
 
 $(AVR_BUILD):
 	mkdir -p $(AVR_BUILD)
@@ -137,12 +146,12 @@ AVR_FW_INC = -Iavr $(FW_INC)
 
 $(AVR_BUILD)/dani_fw_%.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
 	$(AVR_CC) -mmcu=$* $(AVR_STRICT) $(AVR_FW_INC) $(AVR_LD) -o $@ $(AVR_FW_SRC)
-	@$(call AVR_PRINT_SIZE,$*)
+	@$(call AVR_PRINT_SIZE,$*,$(AVR_FLASH_BUDGET),$(AVR_STATIC_RAM_BUDGET)) || { rm -f $@; exit 1; }
 
 # The same with an HC-SR04 (TRIG and ECHO pins) instead of a PING))) (one pin).
 $(AVR_BUILD)/dani_fw_%_hcsr04.elf: $(AVR_FW_SRC) $(AVR_FW_HEADERS) | $(AVR_BUILD)
 	$(AVR_CC) -mmcu=$* $(AVR_STRICT) -DBOARD_SONAR_HCSR04=1 $(AVR_FW_INC) $(AVR_LD) -o $@ $(AVR_FW_SRC)
-	@$(call AVR_PRINT_SIZE,$*)
+	@$(call AVR_PRINT_SIZE,$*,$(AVR_FLASH_BUDGET),$(AVR_STATIC_RAM_BUDGET)) || { rm -f $@; exit 1; }
 
 $(AVR_BUILD)/dani_fw_%.hex: $(AVR_BUILD)/dani_fw_%.elf
 	avr-objcopy -O ihex -R .eeprom $< $@

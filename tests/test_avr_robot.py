@@ -33,6 +33,7 @@ SCRIPT = ROOT / "scripts" / "avr_robot"
 FIRMWARE = ROOT / "firmware_proto"
 WALL_MM = 1234
 FAILSAFE_US = 250_000
+UNO_RAM = 2048
 
 pytestmark = pytest.mark.skipif(
     shutil.which("avr-gcc") is None or not Path("/usr/include/simavr/sim_avr.h").exists(),
@@ -80,7 +81,11 @@ def robot(
     yield sim
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=20) == 0, err.read_text()
-    assert re.search(r"atmega\d+p?: RAM \d+ B static \+ \d+ B deepest stack", err.read_text())
+    # Both boards must fit the Uno's 2 KB with the deepest stack the tests above reached.
+    ram = re.search(r"atmega\d+p?: RAM (\d+) B static \+ (\d+) B deepest stack", err.read_text())
+    assert ram, err.read_text()
+    static, stack = int(ram[1]), int(ram[2])
+    assert stack > 200 and static + stack <= UNO_RAM, (static, stack)
 
 
 def open_raw(port: str) -> int:
