@@ -7,6 +7,7 @@ when a vector is wrong.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -126,7 +127,9 @@ def test_probe_passes_against_the_simulated_board(robot: SimRobot) -> None:
     assert device["device"]["device_name"] == "dani-avr"
     assert device["device"]["ticks_per_rev"] == TICKS_PER_REV
     link = health["health"]["link"]
-    assert link["state"] == "linked" and link["rx_frames"] > 10 and not link["bad_frames"]
+    # The pty holds what the board sent before probe opened it; the first frame may be cut.
+    assert link["state"] == "linked" and link["rx_frames"] > 10, link
+    assert sum(link["bad_frames"].values()) <= 1, link
 
 
 def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> None:
@@ -153,8 +156,10 @@ def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> No
     # half of full scale (8000 mrad/s) forward on the left, a quarter backward on the right
     assert driven and driven[0][1] == 128 and driven[0][2] == -64, lines
     stop = next(line for line in lines if line[0] > driven[0][0] and line[1] == 0 and line[2] == 0)
-    # on the device's clock: the last byte in, then FAILSAFE_TIMEOUT_MS, then the next poll
-    assert FAILSAFE_US <= stop[3] <= FAILSAFE_US + 3_000, stop
+    # On the device's clock, from the last byte into the simulated UART's 64-byte FIFO (commands
+    # that queued there reach the firmware up to 5.6 ms later at 115200 baud), then
+    # FAILSAFE_TIMEOUT_MS; the firmware wakes for the deadline itself.
+    assert FAILSAFE_US <= stop[3] <= FAILSAFE_US + 6_000, stop
 
     # The encoders count what the model turned while the PWM was on, in both directions.
     drive_s = (stop[0] - driven[0][0]) * 1e-6
@@ -168,9 +173,10 @@ def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> No
         expect_right,
     )
 
-    # 1234 mm at 343 m/s, timed in 4 us steps by the pin-change interrupt: within 2 mm.
+    # 1234 mm at 343 m/s, timed in 4 us steps by the pin-change interrupt, which another
+    # interrupt (UART, encoder: under 10 us) may delay: within 3 mm.
     sonar = [f.message for f in frames if isinstance(f.message, Sonar)]
-    assert all(s.status == 0 and abs(s.range_mm - WALL_MM) <= 2 for s in sonar), sonar
+    assert all(s.status == 0 and abs(s.range_mm - WALL_MM) <= 3 for s in sonar), sonar
     # The servo pulse follows the sweep: 1500 us + 500 us per 90 degrees.
     pulses = robot.servo_pulses()
     for s in sonar:
@@ -213,7 +219,45 @@ def test_sonar_wiring_and_no_echo(
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0
     readings = [f.message for f in frames if isinstance(f.message, Sonar)]
-    assert all(r.status == status and abs(r.range_mm - range_mm) <= 2 for r in readings), readings
+    assert all(r.status == status and abs(r.range_mm - range_mm) <= 3 for r in readings), readings
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("dani_hil.cli.check") is None, reason="dani-hil check not in this tree"
+)
+def test_check_passes_against_the_simulated_mega() -> None:
+    """The conformance run a firmware author points at a new board, wheels included."""
+    proc = subprocess.Popen(
+        [str(SCRIPT), "--mcu", "atmega2560", "--wall-mm", str(WALL_MM)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        assert first.startswith("PORT "), first
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dani_hil.cli.main",
+                "check",
+                first.split()[1],
+                "--allow-motion",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert not [line for line in result.stdout.splitlines() if line.startswith("FAIL")], (
+        result.stdout
+    )
 
 
 def test_avr_tests_fail_on_a_wrong_vector(tmp_path: Path) -> None:

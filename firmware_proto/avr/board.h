@@ -7,7 +7,8 @@
  *
  * Timers are fixed by the code (avr/hal_avr.c), so the PWM pins are the timers' output-compare
  * pins and cannot move without changing the timer:
- *   Timer0  the microsecond clock (normal mode, clk/64: 4 us ticks, overflow every 1.024 ms)
+ *   Timer0  the microsecond clock (normal mode, clk/64: 4 us ticks, overflow every 1.024 ms);
+ *           its compare A wakes the main loop when the core is next due
  *   Timer1  the sonar servo: 50 Hz fast PWM on OC1A, 0.5 us resolution
  *   Timer2  the two motor PWMs: 7.8 kHz fast PWM on OC2A (left) and OC2B (right)
  * Encoders: Mega on external interrupts INT2..INT5 (both edges, both channels: x4 decoding);

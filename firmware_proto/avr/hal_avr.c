@@ -1,6 +1,7 @@
 /* The AVR board HAL (ATmega2560 and ATmega328P at 16 MHz); pins and settings in board.h.
  *
- * Interrupts here: Timer0 overflow (the clock), the encoder edges, the sonar echo edges. Each
+ * Interrupts here: Timer0 overflow (the clock) and compare A (a wake-up), the encoder edges,
+ * the sonar echo edges. Each
  * is a few dozen cycles; the state they share with the main loop is read with interrupts off.
  */
 #include "hal_avr.h"
@@ -39,6 +40,28 @@ uint32_t hal_avr_micros(void)
         }
     }
     return ((ovf << 8) | t) * 4u;
+}
+
+/* Timer0's compare match A only wakes the main loop at a due time between two overflows. */
+ISR(TIMER0_COMPA_vect)
+{
+    TIMSK0 &= (uint8_t)~_BV(OCIE0A);
+}
+
+uint8_t hal_avr_wake_at(uint32_t due_us)
+{
+    uint32_t ahead = due_us - hal_avr_micros();
+    if (ahead == 0u || ahead >= 0x80000000uL) {
+        return 0; /* due already */
+    }
+    if (ahead < 1000u) {
+        /* at least 2 ticks ahead, so that TCNT0 cannot pass OCR0A while it is written */
+        uint8_t ticks = (uint8_t)((ahead + 3u) / 4u);
+        OCR0A = (uint8_t)(TCNT0 + (ticks < 2u ? 2u : ticks));
+        TIFR0 = _BV(OCF0A);
+        TIMSK0 |= _BV(OCIE0A);
+    }
+    return 1; /* further: the next overflow wakes the loop, which asks again */
 }
 
 static uint32_t hal_micros(void *user)
@@ -156,7 +179,7 @@ static void hal_set_wheels(void *user, int16_t left_mrad_s, int16_t right_mrad_s
     OCR2A = duty_left;
     OCR2B = duty_right;
     /* Fast PWM at OCR 0 still pulses once a period: a stopped wheel's pin is disconnected from
-     * the timer and held low. */
+     * the timer and held low; with both stopped the timer stops too. */
     if (duty_left) {
         com |= _BV(COM2A1);
     }
@@ -164,6 +187,7 @@ static void hal_set_wheels(void *user, int16_t left_mrad_s, int16_t right_mrad_s
         com |= _BV(COM2B1);
     }
     TCCR2A = (uint8_t)(com | _BV(WGM21) | _BV(WGM20));
+    TCCR2B = com ? _BV(CS21) : 0u; /* clk/8 */
 }
 
 static void motors_init(void)
@@ -174,7 +198,6 @@ static void motors_init(void)
     DDR_OF(BOARD(MOTOR_RIGHT_PWM)) |= MASK_OF(BOARD(MOTOR_RIGHT_PWM));
     DDR_OF(BOARD(MOTOR_LEFT_DIR)) |= MASK_OF(BOARD(MOTOR_LEFT_DIR));
     DDR_OF(BOARD(MOTOR_RIGHT_DIR)) |= MASK_OF(BOARD(MOTOR_RIGHT_DIR));
-    TCCR2B = _BV(CS21); /* clk/8 */
     hal_set_wheels(NULL, 0, 0);
 }
 
@@ -211,6 +234,7 @@ static void servo_init(void)
 enum { SONAR_IDLE, SONAR_WAIT_RISE, SONAR_WAIT_FALL, SONAR_DONE };
 
 static volatile uint8_t sonar_state;
+volatile uint8_t hal_avr_event; /* an echo ended: the main loop has something to collect */
 static uint32_t sonar_start_us;
 static volatile uint32_t echo_rise_us;
 static volatile uint32_t echo_fall_us;
@@ -234,6 +258,7 @@ ISR(ECHO_VECT)
     } else if (sonar_state == SONAR_WAIT_FALL && !high) {
         echo_fall_us = hal_avr_micros();
         sonar_state = SONAR_DONE;
+        hal_avr_event = 1;
         ECHO_PCMSK &= (uint8_t)~MASK_OF(BOARD(SONAR_ECHO));
     }
 }
@@ -299,6 +324,22 @@ static uint8_t hal_sonar_read(void *user, uint16_t *range_mm, uint8_t *status)
         *status = DANI_SONAR_STATUS_OK;
     }
     return DANI_HAL_SONAR_READY;
+}
+
+uint32_t hal_avr_sonar_deadline(void)
+{
+    uint32_t rise;
+    uint8_t state;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        state = sonar_state;
+        rise = echo_rise_us;
+    }
+    if (state == SONAR_WAIT_FALL) {
+        return rise + BOARD_ECHO_LENGTH_TIMEOUT_US;
+    }
+    /* waiting for the echo to start, or done: the edge's interrupt wakes the loop first */
+    return sonar_start_us + BOARD_ECHO_START_TIMEOUT_US;
 }
 
 static void sonar_init(void)

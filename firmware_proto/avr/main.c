@@ -2,8 +2,9 @@
  * HAL (hal_avr.c) and UART0 at 115200 baud, interrupt-driven through the core's rings.
  *
  * The main loop polls the core, then sleeps (idle mode) until the next interrupt: a received
- * byte, or at the latest Timer0's overflow 1.024 ms later, which bounds how late the failsafe
- * and the periodic messages can be. A watchdog (120 ms) resets a board whose loop stopped; the
+ * byte, an echo edge, Timer0's overflow (every 1.024 ms) or its compare match set for the
+ * core's next due time, so that the periodic messages and the failsafe run on time (to the
+ * clock's 4 us plus the poll), not up to an overflow late. A watchdog (120 ms) resets a board whose loop stopped; the
  * next STATUS then carries WATCHDOG.
  */
 #include <avr/interrupt.h>
@@ -70,6 +71,32 @@ static void uart_tx_ready(void *user)
     UCSR0B |= _BV(UDRIE0);
 }
 
+/* When the core next has something to do. While a ping is out it asks to be polled at once
+ * (dani_fw_next_due_us() returns the last poll's time); the echo's interrupts wake the loop
+ * then, and the wake-up is set for the earliest periodic task or the echo's timeout. */
+static uint32_t next_due(void)
+{
+    uint32_t due;
+    uint8_t k;
+    if (!(fw.state & DANI_FW_PINGING)) {
+        return dani_fw_next_due_us(&fw);
+    }
+    due = hal_avr_sonar_deadline();
+    for (k = 0; k < DANI_FW_TASKS; k++) {
+        if ((fw.task_on & (1u << k)) && (int32_t)(fw.next_us[k] - due) < 0) {
+            due = fw.next_us[k];
+        }
+    }
+    if (fw.state & DANI_FW_ARMED) {
+        uint32_t failsafe = fw.last_feed_us +
+                            (uint32_t)dani_fw_param(&fw, DANI_PARAM_FAILSAFE_TIMEOUT_MS) * 1000uL;
+        if ((int32_t)(failsafe - due) < 0) {
+            due = failsafe;
+        }
+    }
+    return due;
+}
+
 static void uart_init(void)
 {
     /* U2X: 16 MHz / (8 * (16 + 1)) = 117647 baud, 2.1 % from 115200 as on every Arduino */
@@ -81,6 +108,7 @@ static void uart_init(void)
 
 int main(void)
 {
+    uint32_t due;
     uint8_t reset_cause = MCUSR;
     MCUSR = 0;
     wdt_enable(WDTO_120MS);
@@ -95,14 +123,19 @@ int main(void)
     sei();
     for (;;) {
         wdt_reset();
+        hal_avr_event = 0; /* before the poll: an echo that ends during it keeps us awake */
         dani_fw_poll(&fw);
         if (dani_fw_tx_pending(&fw)) {
             UCSR0B |= _BV(UDRIE0);
         }
+        /* worked out with interrupts on (a few hundred cycles): an echo edge timed late
+         * would be a wrong range */
+        due = next_due();
         cli();
-        if (dani_fw_rx_room(&fw) == DANI_FW_RX_RING_SIZE - 1u) {
-            /* nothing received: sleep; sei then sleep runs back to back, so a byte that
-             * arrives now still wakes us */
+        if (!hal_avr_event && dani_fw_rx_room(&fw) == DANI_FW_RX_RING_SIZE - 1u &&
+            hal_avr_wake_at(due)) {
+            /* nothing received and nothing due: sleep; sei then sleep run back to back, so
+             * an interrupt that comes now still wakes us */
             sleep_enable();
             sei();
             sleep_cpu();

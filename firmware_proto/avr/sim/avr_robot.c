@@ -4,7 +4,8 @@
  *   avr_robot [-m atmega2560|atmega328p] [-w WALL_MM] [-b BATTERY_MV] [-s] [-v] FIRMWARE.elf
  *
  * The first line on stdout is `PORT <pty path>`, as the mock device prints; connect dani-hil
- * to that path. The model, stepped every 100 us of simulated time:
+ * to that path. The model, stepped every 100 us of simulated time (5 ms while both wheels
+ * stand still):
  *   motors   each wheel turns at (PWM duty) x BOARD_WHEEL_FULL_SPEED_MRAD_S, its sign from the
  *            direction pin; the duty is the Timer2 compare value while its output is connected
  *   encoders the wheel angle in ticks (BOARD_TICKS_PER_REV a turn), driven onto the A/B pins
@@ -39,7 +40,10 @@
 #include "avr_stack.h"
 #include "board.h"
 
+/* Model steps: short while a wheel turns (an encoder edge at most every 270 us at full
+ * speed), long while both stand, since every step also ends a stretch of simavr's sleep. */
 #define STEP_US 100u
+#define IDLE_STEP_US 5000u
 #define ECHO_DELAY_US 750u
 #define TWO_PI 6.283185307179586
 
@@ -78,6 +82,7 @@ typedef struct robot {
     int duty[2]; /* signed, as last reported */
     uint32_t wall_mm;
     uint64_t last_rx_cycle;
+    uint64_t last_step_cycle;
     int echo_driving; /* the model is setting the echo pin: not a trigger */
     int echo_pending;
     int verbose;
@@ -150,12 +155,12 @@ static unsigned quad_levels(long count)
     return seq[(unsigned long)count & 3u];
 }
 
-static void wheel_step(robot_t *r, int side, int duty)
+static void wheel_step(robot_t *r, int side, int duty, double dt_s)
 {
     wheel_t *w = &r->wheel[side];
     double rad_s = (double)duty / 255.0 * (double)BOARD_WHEEL_FULL_SPEED_MRAD_S / 1000.0;
     long target;
-    w->angle_ticks += rad_s * (double)BOARD_TICKS_PER_REV / TWO_PI * (STEP_US * 1e-6);
+    w->angle_ticks += rad_s * (double)BOARD_TICKS_PER_REV / TWO_PI * dt_s;
     target = (long)(w->angle_ticks >= 0 ? w->angle_ticks : w->angle_ticks - 1.0);
     while (w->ticks != target) {
         unsigned before = quad_levels(w->ticks);
@@ -187,6 +192,8 @@ static void report_motors(robot_t *r, int left, int right)
 static avr_cycle_count_t model_step(avr_t *avr, avr_cycle_count_t when, void *param)
 {
     robot_t *r = param;
+    /* the duties in force since the last step drove the wheels until now */
+    double dt_s = (double)(when - r->last_step_cycle) / (double)avr->frequency;
     uint8_t tccr = avr->data[TCCR2A_ADDR];
     int left = (tccr & COM2A1_MASK) ? avr->data[OCR2A_ADDR] : 0;
     int right = (tccr & COM2B1_MASK) ? avr->data[OCR2B_ADDR] : 0;
@@ -196,6 +203,9 @@ static avr_cycle_count_t model_step(avr_t *avr, avr_cycle_count_t when, void *pa
     if (port_bit(avr, &r->pins.dir[1])) {
         right = -right;
     }
+    wheel_step(r, 0, r->duty[0], dt_s);
+    wheel_step(r, 1, r->duty[1], dt_s);
+    r->last_step_cycle = when;
     report_motors(r, left, right);
     if (r->verbose) {
         unsigned ocr = (unsigned)avr->data[OCR1AL_ADDR] | ((unsigned)avr->data[OCR1AH_ADDR] << 8);
@@ -204,9 +214,7 @@ static avr_cycle_count_t model_step(avr_t *avr, avr_cycle_count_t when, void *pa
             fprintf(stderr, "SERVO t_us=%llu pulse_us=%u\n", (unsigned long long)now_us(r), ocr / 2u);
         }
     }
-    wheel_step(r, 0, left);
-    wheel_step(r, 1, right);
-    return when + avr_usec_to_cycles(avr, STEP_US);
+    return when + avr_usec_to_cycles(avr, left || right ? STEP_US : IDLE_STEP_US);
 }
 
 static avr_cycle_count_t echo_end(avr_t *avr, avr_cycle_count_t when, void *param)
