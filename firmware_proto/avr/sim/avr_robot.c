@@ -30,6 +30,7 @@
 #include <unistd.h>
 
 #include "avr_adc.h"
+#include "avr_extint.h"
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
@@ -277,6 +278,7 @@ int main(int argc, char **argv)
     int opt;
     int saved_stdout;
     int devnull;
+    int k;
     int state;
     elf_firmware_t fw;
     static robot_t r;
@@ -375,6 +377,12 @@ int main(int argc, char **argv)
     avr_raise_irq(avr_io_getirq(r.avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + r.pins.battery_adc),
                   (uint32_t)((unsigned long)battery_mv * 5000uL / BOARD_BATTERY_FULL_SCALE_MV));
     avr_cycle_timer_register_usec(r.avr, STEP_US, model_step, &r);
+    /* simavr polls an INTn pin held low every cycle while INTn is in level mode (the reset
+     * state), masked or not: on the Uno the left encoder's A (INT0) made that 10 million
+     * one-cycle sleeps a second. The firmware never uses level mode. */
+    for (k = 0; k < 8; k++) {
+        avr_extint_set_strict_lvl_trig(r.avr, (uint8_t)k, 0);
+    }
 
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
