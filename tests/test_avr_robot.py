@@ -21,6 +21,7 @@ import termios
 import time
 import tty
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,26 +63,32 @@ class SimRobot:
         return {int(p) for _, p in SERVO.findall(self.stderr_path.read_text())}
 
 
+@contextmanager
+def sim_robot(mcu: str, stderr_path: Path, *args: str) -> Iterator[SimRobot]:
+    """scripts/avr_robot as a subprocess: its PORT line, then SIGTERM ends it with status 0."""
+    with stderr_path.open("w") as err_file:
+        proc = subprocess.Popen(
+            [str(SCRIPT), "--mcu", mcu, *args], stdout=subprocess.PIPE, stderr=err_file, text=True
+        )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # builds first when needed: no timeout beyond the test's
+        assert first.startswith("PORT "), (first, stderr_path.read_text())
+        yield SimRobot(mcu, proc, first.split()[1], stderr_path)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        status = proc.wait(timeout=20)
+    assert status == 0, stderr_path.read_text()
+
+
 @pytest.fixture(scope="module", params=["atmega2560", "atmega328p"])
 def robot(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[SimRobot]:
-    mcu: str = request.param
     err = tmp_path_factory.mktemp("avr") / "stderr.txt"
-    with err.open("w") as err_file:
-        proc = subprocess.Popen(
-            [str(SCRIPT), "--mcu", mcu, "--wall-mm", str(WALL_MM), "--stack", "--verbose"],
-            stdout=subprocess.PIPE,
-            stderr=err_file,
-            text=True,
-        )
-    assert proc.stdout is not None
-    first = proc.stdout.readline()  # builds first when needed: no timeout beyond the test's
-    assert first.startswith("PORT "), (first, err.read_text())
-    sim = SimRobot(mcu, proc, first.split()[1], err)
-    yield sim
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=20) == 0, err.read_text()
+    args = ("--wall-mm", str(WALL_MM), "--stack", "--verbose")
+    with sim_robot(request.param, err, *args) as sim:
+        yield sim
     # Both boards must fit the Uno's 2 KB with the deepest stack the tests above reached.
     ram = re.search(r"atmega\d+p?: RAM (\d+) B static \+ (\d+) B deepest stack", err.read_text())
     assert ram, err.read_text()
@@ -194,20 +201,12 @@ def test_wheels_encoders_sonar_servo_battery_and_failsafe(robot: SimRobot) -> No
     [("atmega328p", "hcsr04", 800, 0, 800), ("atmega2560", "ping", 0, 1, 3000)],
 )
 def test_sonar_wiring_and_no_echo(
-    mcu: str, sonar: str, wall_mm: int, status: int, range_mm: int
+    tmp_path: Path, mcu: str, sonar: str, wall_mm: int, status: int, range_mm: int
 ) -> None:
     """HC-SR04 (TRIG and ECHO pins) hears its wall; with nothing to hear, NO_ECHO at max range."""
-    proc = subprocess.Popen(
-        [str(SCRIPT), "--mcu", mcu, "--sonar", sonar, "--wall-mm", str(wall_mm)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline()
-        assert first.startswith("PORT "), first
-        fd = open_raw(first.split()[1])
+    args = ("--sonar", sonar, "--wall-mm", str(wall_mm))
+    with sim_robot(mcu, tmp_path / "stderr.txt", *args) as sim:
+        fd = open_raw(sim.port)
         try:
             os.write(fd, encode(Hello(protocol_version=1, schema_hash=SCHEMA_HASH), 0))
             frames = read_frames_until(
@@ -215,9 +214,6 @@ def test_sonar_wiring_and_no_echo(
             )
         finally:
             os.close(fd)
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) == 0
     readings = [f.message for f in frames if isinstance(f.message, Sonar)]
     assert all(r.status == status and abs(r.range_mm - range_mm) <= 3 for r in readings), readings
 
@@ -225,39 +221,19 @@ def test_sonar_wiring_and_no_echo(
 @pytest.mark.skipif(
     importlib.util.find_spec("dani_hil.cli.check") is None, reason="dani-hil check not in this tree"
 )
-def test_check_passes_against_the_simulated_mega() -> None:
+def test_check_passes_against_the_simulated_mega(tmp_path: Path) -> None:
     """The conformance run a firmware author points at a new board, wheels included."""
-    proc = subprocess.Popen(
-        [str(SCRIPT), "--mcu", "atmega2560", "--wall-mm", str(WALL_MM)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline()
-        assert first.startswith("PORT "), first
+    with sim_robot("atmega2560", tmp_path / "stderr.txt", "--wall-mm", str(WALL_MM)) as sim:
         result = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "dani_hil.cli.main",
-                "check",
-                first.split()[1],
-                "--allow-motion",
-            ],
+            [sys.executable, "-m", "dani_hil.cli.main", "check", sim.port, "--allow-motion"],
             capture_output=True,
             text=True,
             timeout=300,
             check=False,
         )
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) == 0
     assert result.returncode == 0, result.stdout + result.stderr
-    assert not [line for line in result.stdout.splitlines() if line.startswith("FAIL")], (
-        result.stdout
-    )
+    failed = [line for line in result.stdout.splitlines() if line.startswith("FAIL")]
+    assert not failed, result.stdout
 
 
 def test_avr_tests_fail_on_a_wrong_vector(tmp_path: Path) -> None:
