@@ -19,6 +19,7 @@ from dani_hil.cli.common import OneLineParser
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "probe": ("dani_hil.cli.probe", "connect to a robot URL, print device info and link health"),
+    "check": ("dani_hil.cli.check", "conformance run of a device against PROTOCOL.md (pass/fail)"),
     "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
