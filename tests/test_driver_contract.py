@@ -1,5 +1,6 @@
 """The Robot API against the real mock device: over a pty, and over the same pty behind socat
-(pty <-> TCP) through socket://. Same tests, both transports."""
+(pty <-> TCP) through socket://. Same tests, both transports; over the pty against both
+firmwares (the C core in the loop and its Python specification)."""
 
 from __future__ import annotations
 
@@ -87,13 +88,19 @@ def socat_bridge(pty_path: str) -> Iterator[str]:
         proc.wait(5)
 
 
-@pytest.fixture(scope="module", params=["pty", "socat"])
+@pytest.fixture(
+    scope="module",
+    params=[("pty", "c"), ("pty", "python"), ("socat", "c")],
+    ids=["pty-c", "pty-python", "socat-c"],
+)
 def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
-    if request.param == "pty":
-        with open_robot(MOCK_URL) as r:
+    transport, firmware = request.param
+    url = f"{MOCK_URL}&firmware={firmware}"
+    if transport == "pty":
+        with open_robot(url) as r:
             yield r
         return
-    mock = MockEndpoint(MOCK_URL)
+    mock = MockEndpoint(url)
     try:
         with socat_bridge(mock.link_path) as url, open_bridged(url) as r:
             yield r

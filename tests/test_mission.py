@@ -26,6 +26,7 @@ from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettin
 from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.odometry import Pose2D
+from mock_device.firmwares import FIRMWARES
 
 HERE = Path(__file__).parent
 SCENES = HERE / "scenes"
@@ -59,12 +60,13 @@ def last_json(text: str) -> dict[str, object]:
 # -- a whole mission ---------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="module", params=FIRMWARES)
 def paper1(
-    tmp_path_factory: pytest.TempPathFactory,
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> tuple[subprocess.CompletedProcess[str], Path]:
+    """The paper-1 mission, once with each firmware in the mock."""
     out = tmp_path_factory.mktemp("paper1")
-    url = f"mock:paper-1?seed=1&rtf={MISSION_RTF}"
+    url = f"mock:paper-1?seed=1&rtf={MISSION_RTF}&firmware={request.param}"
     done = run_cli("--port", url, "--headless", "--out", str(out), "--config", str(CALIBRATED),
                    "--max-time", "200")  # fmt: skip
     return done, out

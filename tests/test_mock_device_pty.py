@@ -40,14 +40,16 @@ from dani_hil.protocol.messages import (
     TimeSyncRequest,
     TimeSyncResponse,
 )
+from mock_device.firmwares import FIRMWARES
 from tests.mock_link import MockLink, messages_of, read_line, spawn
 
 pytestmark = pytest.mark.timeout(60)
 US = 1e-6
 
 
-def test_handshake_reports_nominal_geometry_and_rtf() -> None:
-    with MockLink("paper-1", "--rtf", "20") as link:
+@pytest.mark.parametrize("firmware", FIRMWARES)
+def test_handshake_reports_nominal_geometry_and_rtf(firmware: str) -> None:
+    with MockLink("paper-1", "--rtf", "20", "--firmware", firmware) as link:
         ack = link.hello()
         assert ack.protocol_version == 1
         assert ack.device_name == b"DaNI-2.0 mock"
@@ -81,8 +83,9 @@ def test_wall_at_0_8_m_reads_within_2_cm() -> None:
         assert statistics.stdev(ranges) > 0.001  # noise is on by default
 
 
-def test_motion_needs_arm_and_encoders_match_the_command() -> None:
-    with MockLink("calib-square", "--rtf", "10") as link:
+@pytest.mark.parametrize("firmware", FIRMWARES)
+def test_motion_needs_arm_and_encoders_match_the_command(firmware: str) -> None:
+    with MockLink("calib-square", "--rtf", "10", "--firmware", firmware) as link:
         link.hello()
         link.send(MotorCmd(2000, 2000))
         nack = link.wait_for(Nack)
@@ -113,8 +116,9 @@ def _send_time_of(link: MockLink, *messages: Message) -> float:
     return link.wait_for(TimeSyncResponse).t2_device_us * US
 
 
-def test_failsafe_stops_within_250_ms_of_silence_and_latches_until_arm() -> None:
-    with MockLink("calib-square", "--rtf", "5") as link:
+@pytest.mark.parametrize("firmware", FIRMWARES)
+def test_failsafe_stops_within_250_ms_of_silence_and_latches_until_arm(firmware: str) -> None:
+    with MockLink("calib-square", "--rtf", "5", "--firmware", firmware) as link:
         link.hello()
         link.send(Arm())
         link.wait_for(Ack)
@@ -153,8 +157,9 @@ def test_failsafe_stops_within_250_ms_of_silence_and_latches_until_arm() -> None
         assert StatusFlag.MOVING in StatusFlag(status.flags)
 
 
-def test_estop_latches_until_arm() -> None:
-    with MockLink("calib-square", "--rtf", "10") as link:
+@pytest.mark.parametrize("firmware", FIRMWARES)
+def test_estop_latches_until_arm(firmware: str) -> None:
+    with MockLink("calib-square", "--rtf", "10", "--firmware", firmware) as link:
         link.hello()
         link.send(Arm(), Estop())
         link.wait_for(Ack, where=lambda a: a.ref_msg_id == Estop.MSG_ID)
