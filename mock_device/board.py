@@ -133,7 +133,7 @@ class Board:
         physics_seq, sonar_seq = np.random.SeedSequence(config.seed).spawn(2)
         self.physics = DiffDrive(config.robot, scene, np.random.default_rng(physics_seq))
         self.sonar = SonarModel(config.sonar, scene.segments, scene.convex_corners())
-        self.servo = Servo(config.servo, config.sweep)  # parked at the sweep start at power-up
+        self.servo = Servo(config.servo, config.sweep.min_deg)  # parked at the sweep start
         self._sonar_rng = np.random.default_rng(sonar_seq)
         self.clock = config.clock
         self.now_s = 0.0
@@ -151,7 +151,7 @@ class Board:
             self.physics.set_wheel_targets(left_mrad_s / 1000.0, right_mrad_s / 1000.0)
 
     def servo_command(self, angle_cdeg: int) -> None:
-        self.servo.hold(angle_cdeg / 100.0, self.now_s)
+        self.servo.command(angle_cdeg / 100.0, self.now_s)
 
     # -- sensors -----------------------------------------------------------------------------
     def encoders(self) -> tuple[int, int]:

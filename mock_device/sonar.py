@@ -223,15 +223,13 @@ class ServoParams:
 
 
 class Servo:
-    """The sonar servo: a sweep (ping-pong between the limits) or a held angle, with slew."""
+    """The sonar servo's mechanics: it slews toward the angle it was last commanded to. What
+    it is commanded to (the sweep, a held angle) is the firmware's business."""
 
-    def __init__(self, params: ServoParams, sweep: SweepSettings) -> None:
+    def __init__(self, params: ServoParams, start_deg: float) -> None:
         self.params = params
-        self.sweep = sweep
-        self.sweeping = True
-        self.target_deg = sweep.min_deg
-        self._direction = 1.0
-        self._from_deg = sweep.min_deg  # parked at the sweep start at power-up
+        self.target_deg = start_deg
+        self._from_deg = start_deg  # parked there at power-up
         self._move_start_s = 0.0
 
     def angle_deg(self, t_s: float) -> float:
@@ -245,34 +243,7 @@ class Servo:
     def settle_time_s(self, t_s: float) -> float:
         return abs(self.target_deg - self.angle_deg(t_s)) / self.params.slew_deg_s
 
-    def _command(self, target_deg: float, t_s: float) -> None:
+    def command(self, target_deg: float, t_s: float) -> None:
         self._from_deg = self.angle_deg(t_s)
         self._move_start_s = t_s
         self.target_deg = target_deg
-
-    def configure(self, sweep: SweepSettings, t_s: float) -> None:
-        self.sweep = sweep
-        self.sweeping = True
-        self._direction = 1.0
-        self._command(sweep.min_deg, t_s)
-
-    def hold(self, angle_deg: float, t_s: float) -> None:
-        self.sweeping = False
-        self._command(angle_deg, t_s)
-
-    def next_step(self, t_s: float) -> None:
-        """After a reading: move one step along the sweep, turning round at the limits."""
-        if not self.sweeping:
-            return
-        sw = self.sweep
-        if sw.max_deg <= sw.min_deg:
-            return
-        nxt = self.target_deg + self._direction * sw.step_deg
-        if nxt > sw.max_deg + 1e-9 or nxt < sw.min_deg - 1e-9:
-            if (self._direction > 0 and self.target_deg >= sw.max_deg - 1e-9) or (
-                self._direction < 0 and self.target_deg <= sw.min_deg + 1e-9
-            ):
-                self._direction = -self._direction
-                nxt = self.target_deg + self._direction * sw.step_deg
-            nxt = min(sw.max_deg, max(sw.min_deg, nxt))
-        self._command(nxt, t_s)

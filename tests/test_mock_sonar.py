@@ -10,7 +10,7 @@ import pytest
 
 from dani_hil.protocol.messages import SonarStatus
 from mock_device.scene import load_scene, parse_scene
-from mock_device.sonar import Servo, ServoParams, SonarModel, SonarParams, SweepSettings
+from mock_device.sonar import Servo, ServoParams, SonarModel, SonarParams
 
 WALL = load_scene("calib-wall-0.8")  # robot at (1.7, 1.5) facing +x, wall at x = 2.5
 
@@ -131,19 +131,14 @@ def test_seeded_readings_repeat() -> None:
     )
 
 
-def test_servo_sweeps_ping_pong_and_holds_with_slew() -> None:
-    servo = Servo(ServoParams(), SweepSettings(-90.0, 90.0, 3.0, 0.08))
-    seen = []
-    for k in range(125):
-        seen.append(servo.target_deg)
-        servo.next_step(k * 0.08)
-    assert seen[:3] == [-90.0, -87.0, -84.0]
-    assert seen[60] == 90.0 and seen[61] == 87.0 and seen[120] == -90.0 and seen[121] == -87.0
-    assert servo.target_deg == -75.0
-    servo.hold(30.0, 10.0)
+def test_servo_slews_toward_its_command() -> None:
+    servo = Servo(ServoParams(), -75.0)
+    assert servo.angle_deg(0.0) == -75.0 and servo.settle_time_s(0.0) == 0.0
+    servo.command(30.0, 10.0)
     assert servo.angle_deg(10.0) == pytest.approx(-75.0)  # it slews at 300 deg/s
     assert servo.angle_deg(10.1) == pytest.approx(-45.0)
     assert servo.settle_time_s(10.0) == pytest.approx(105.0 / 300.0)
     assert servo.angle_deg(11.0) == 30.0
-    servo.next_step(11.0)
-    assert servo.target_deg == 30.0  # held
+    servo.command(0.0, 10.2)  # a new command mid-move starts from where it is
+    assert servo.angle_deg(10.2) == pytest.approx(-15.0)
+    assert servo.settle_time_s(10.2) == pytest.approx(15.0 / 300.0)
