@@ -42,8 +42,10 @@ $(BUILD)/test_dani_proto: c/test_dani_proto.c $(CODEC) $(HOST) $(HEADERS) | $(BU
 $(BUILD)/bench_decoder: c/bench_decoder.c $(CODEC) $(HEADERS) | $(BUILD)
 	$(CC) $(STRICT) -O2 -o $@ c/bench_decoder.c $(CODEC)
 
+# Replaced atomically: a running mock keeps the library it loaded.
 $(BUILD)/libdani_fw_sim.so: $(FW) $(CODEC) $(FW_HEADERS) | $(BUILD)
-	$(CC) $(STRICT) -O2 -fPIC -shared -DDANI_FW_SIM=1 $(FW_INC) -o $@ $(FW) $(CODEC)
+	$(CC) $(STRICT) -O2 -fPIC -shared -DDANI_FW_SIM=1 $(FW_INC) -o $@.$$$$.tmp $(FW) $(CODEC) \
+		&& mv -f $@.$$$$.tmp $@
 
 $(BUILD)/test_dani_fw_board: firmware/test_dani_fw.c $(FW) $(CODEC) $(FW_HEADERS) | $(BUILD)
 	$(CC) $(STRICT) -O1 -g $(SAN) -DDANI_FW_SIM=0 $(FW_INC) -o $@ firmware/test_dani_fw.c $(FW) $(CODEC)

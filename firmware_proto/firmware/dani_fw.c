@@ -119,12 +119,16 @@ uint8_t dani_fw_tx_pop(dani_fw_t *fw, uint8_t *byte)
 uint16_t dani_fw_rx_put(dani_fw_t *fw, const uint8_t *data, uint16_t len)
 {
     uint16_t n = 0;
-    while (n < len && dani_fw_rx_push(fw, data[n])) {
-        n++;
+    uint8_t head = fw->rx_head;
+    while (n < len) {
+        uint8_t next = (uint8_t)((head + 1u) & RX_MASK);
+        if (next == fw->rx_tail) {
+            break; /* full: the rest stays with the caller */
+        }
+        fw->rx_ring[head] = data[n++];
+        head = next;
     }
-    if (n < len) {
-        fw->rx_overruns--; /* the byte that did not fit is the caller's, not lost */
-    }
+    fw->rx_head = head; /* publish after the bytes are stored */
     return n;
 }
 

@@ -540,6 +540,19 @@ static void test_rings(void)
 {
     unsigned i;
     unsigned pushed = 0;
+    uint8_t bulk[300];
+    uint8_t out[8];
+    setup(0);
+    memset(bulk, 0x55, sizeof bulk);
+    /* the bulk forms: what does not fit stays with the caller, nothing counts as lost */
+    CHECK(dani_fw_rx_put(&B.fw, bulk, sizeof bulk) == DANI_FW_RX_RING_SIZE - 1u);
+    CHECK(B.fw.rx_overruns == 0 && dani_fw_rx_room(&B.fw) == 0);
+    B.drain = 0;
+    poll_at(0);
+    CHECK(dani_fw_rx_push(&B.fw, 0)); /* ends the oversize run the 0x55 bytes made */
+    send_empty(DANI_MSG_HELLO_ID);
+    CHECK(dani_fw_tx_take(&B.fw, out, sizeof out) == sizeof out && out[sizeof out - 1] != 0);
+    CHECK(dani_fw_tx_pending(&B.fw) == DANI_WIRE_SIZE(DANI_MSG_HELLO_ACK_LEN) - sizeof out);
     setup(0);
     for (i = 0; i < 2u * DANI_FW_RX_RING_SIZE; i++) {
         pushed += dani_fw_rx_push(&B.fw, 0x55u);
