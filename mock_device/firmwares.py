@@ -21,7 +21,7 @@ else:
     AnyFirmware = object
 
 FIRMWARES = ("c", "python")
-DEFAULT_FIRMWARE = "python"
+DEFAULT_FIRMWARE = "c"
 
 
 def make_firmware(kind: str, config: FirmwareConfig, scene: Scene) -> AnyFirmware:

@@ -14,7 +14,8 @@ import pytest
 
 from dani_hil.protocol import modbus_map as mm
 from dani_hil.protocol.messages import SCHEMA_HASH, ErrorCode, ParamId, StatusFlag
-from mock_device.firmware import Firmware, FirmwareConfig
+from mock_device.board import FirmwareConfig
+from mock_device.firmwares import FIRMWARES, make_firmware
 from mock_device.modbus_server import RegisterDevice
 from mock_device.scene import load_scene
 
@@ -84,9 +85,15 @@ def test_values_round_trip_high_word_first() -> None:
 # ---- the mock's register device over the real firmware ------------------------------------
 
 
+@pytest.fixture(params=FIRMWARES)
+def kind(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
 class Device:
-    def __init__(self) -> None:
-        self.dev = RegisterDevice(Firmware(FirmwareConfig(seed=1), load_scene("paper-1")))
+    def __init__(self, kind: str) -> None:
+        firmware = make_firmware(kind, FirmwareConfig(seed=1), load_scene("paper-1"))
+        self.dev = RegisterDevice(firmware)
         self.t = 0.0
 
     def run(self, seconds: float, step: float = 0.01) -> None:
@@ -107,8 +114,8 @@ class Device:
         return StatusFlag(int(self.read(mm.STATUS)["flags"]))
 
 
-def test_identity_is_the_firmwares_hello_ack() -> None:
-    d = Device()
+def test_identity_is_the_firmwares_hello_ack(kind: str) -> None:
+    d = Device(kind)
     ident = d.read(mm.IDENTITY)
     assert ident["map_version"] == mm.MAP_VERSION
     assert ident["schema_hash"] == SCHEMA_HASH
@@ -116,8 +123,8 @@ def test_identity_is_the_firmwares_hello_ack() -> None:
     assert ident["wheel_radius_left_um"] == 116000
 
 
-def test_bad_addresses_and_values_are_exceptions() -> None:
-    d = Device()
+def test_bad_addresses_and_values_are_exceptions(kind: str) -> None:
+    d = Device(kind)
     assert d.dev.read("input", 30, 1, 0.0) == mm.ILLEGAL_ADDRESS  # a gap after IDENTITY
     assert d.dev.read("input", 0, 126, 0.0) == mm.ILLEGAL_ADDRESS
     assert d.dev.write(mm.TELEMETRY_START, [1], 0.0) == mm.ILLEGAL_ADDRESS  # not a holding reg
@@ -127,8 +134,8 @@ def test_bad_addresses_and_values_are_exceptions() -> None:
     assert d.read(mm.SWEEP)["angle_min_cdeg"] == -9000  # a refused write changes nothing
 
 
-def test_motion_needs_arm_and_refusals_name_the_reason() -> None:
-    d = Device()
+def test_motion_needs_arm_and_refusals_name_the_reason(kind: str) -> None:
+    d = Device(kind)
     assert d.write(mm.MOTOR, 1000, 1000) == mm.DEVICE_FAILURE
     assert d.read(mm.LAST_NACK)["error_code"] == ErrorCode.NOT_ARMED
     counts = d.read(mm.COUNTERS)
@@ -143,8 +150,8 @@ def test_motion_needs_arm_and_refusals_name_the_reason() -> None:
     assert d.read(mm.LAST_NACK)["error_code"] == ErrorCode.ESTOP_LATCHED
 
 
-def test_failsafe_trips_without_heartbeat_writes_and_not_with_them() -> None:
-    d = Device()
+def test_failsafe_trips_without_heartbeat_writes_and_not_with_them(kind: str) -> None:
+    d = Device(kind)
     d.write(mm.ARM, 1)
     d.write(mm.MOTOR, 2000, 2000)
     for i in range(10):  # 1 s with the heartbeat register written at 10 Hz
@@ -161,8 +168,8 @@ def test_failsafe_trips_without_heartbeat_writes_and_not_with_them() -> None:
     assert not d.flags() & StatusFlag.FAILSAFE
 
 
-def test_rings_keep_every_record_in_order() -> None:
-    d = Device()
+def test_rings_keep_every_record_in_order(kind: str) -> None:
+    d = Device(kind)
     d.run(1.5)  # 75 encoder samples (more than the ring holds), 18 sonar readings
     counts = d.read(mm.COUNTERS)
     n = int(counts["encoder_count"])
@@ -194,8 +201,8 @@ def test_rings_keep_every_record_in_order() -> None:
     assert 17 <= int(counts["sonar_count"]) <= 19
 
 
-def test_params_select_read_and_set() -> None:
-    d = Device()
+def test_params_select_read_and_set(kind: str) -> None:
+    d = Device(kind)
     assert d.write(mm.PARAM, ParamId.FAILSAFE_TIMEOUT_MS) is None
     assert d.read(mm.PARAM)["value"] == 250
     assert d.write(mm.PARAM, ParamId.STATUS_RATE_HZ, 0, 20) is None
