@@ -3,7 +3,8 @@
 It talks to the device frame by frame over the raw transport (no driver, so every answer is
 seen as sent): the handshake and schema hash, every command's ACK or NACK, the refusals
 (MOTOR_CMD while disarmed, values out of range, an unknown parameter and message), the
-failsafe's timeout measured on the device's own clock (STATUS stamps at 100 Hz bracket it), the
+failsafe's timeout measured on the device's own clock (each ARM dated by a TIME_SYNC_REQUEST
+in the same write, each trip bracketed by STATUS stamps at 100 Hz, four trips), the
 e-stop latch and re-arm, the message rates from the device's stamps, the sweep's angles, the
 quality of a four-timestamp time sync, and how the device takes corrupt frames between good
 ones (each must be dropped and counted, none may cost a good frame). The wheels turn only with
@@ -16,6 +17,7 @@ Device time converts to host time through HELLO_ACK.rtf_milli, so a fast mock ch
 from __future__ import annotations
 
 import itertools
+import math
 import statistics
 import time
 from collections.abc import Callable
@@ -54,7 +56,8 @@ from dani_hil.transport import Transport
 M = TypeVar("M", bound=Message)
 _U32 = 1 << 32
 DEFAULT_SWEEP = SweepConfig(-9000, 9000, 300, 80)  # PROTOCOL.md's power-up sweep
-FAILSAFE_TOLERANCE_MS = 2.0
+FAILSAFE_TOLERANCE_MS = 1.0  # the device's own stamps: a poll's worth of slack
+FAILSAFE_TRIPS = 4
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,22 @@ class RawLink:
 
         frame = self.wait(matches, device_s, start)
         return frame.message if frame is not None else None
+
+
+def _failsafe_bracket(
+    armed_us: int, flags: list[tuple[int, int]]
+) -> tuple[float, float, bool] | None:
+    """The ARM arrived at device time ``armed_us``; from the STATUS (stamp, flags) after it:
+    the timeout's bounds in ms (the trip lies between the last STATUS without FAILSAFE and the
+    first with it) and whether FAILSAFE stayed set; None if no STATUS shows the trip."""
+    after = [(t, f) for t, f in flags if _wrap_diff(t, armed_us) >= 0]
+    tripped = next((i for i, (_, f) in enumerate(after) if f & StatusFlag.FAILSAFE), None)
+    if not tripped:  # None, or FAILSAFE in the first STATUS: the trip is not bracketed
+        return None
+    lo = _wrap_diff(after[tripped - 1][0], armed_us) / 1e3
+    hi = _wrap_diff(after[tripped][0], armed_us) / 1e3
+    latched = all(f & StatusFlag.FAILSAFE for _, f in after[tripped:])
+    return lo, hi, latched
 
 
 def _describe(m: Message | None) -> str:
@@ -378,46 +397,45 @@ class Conformance:
         self.row("re-armed", rearmed, f"{len(flags)} STATUS", "ARMED set, ESTOP clear")
 
     def failsafe(self) -> None:
-        """ARM and then silence: the first STATUS with FAILSAFE against the ARM's, on the device
-        clock, with STATUS at 100 Hz: the timeout lies between two 10 ms brackets."""
+        """ARM and then silence, FAILSAFE_TRIPS times, each ARM dated on the device clock by a
+        TIME_SYNC_REQUEST in the same write: STATUS at 100 Hz brackets each trip within 10 ms,
+        and trips at different phases of the STATUS period narrow the bracket further."""
         link = self.link
         timeout = link.answer(ParamGet(ParamId.FAILSAFE_TIMEOUT_MS))
-        link.answer(ParamSet(ParamId.STATUS_RATE_HZ, 100))
         if not isinstance(timeout, ParamValue):
             self.row("failsafe timeout", False, "no PARAM_VALUE", "FAILSAFE_TIMEOUT_MS")
             return
-        link.answer(Estop())  # from a known state: disarmed, no failsafe running
-        start = link.mark()
-        link.run(0.05)
-        link.send(Arm())
-        link.run(timeout.value / 1000.0 + 0.6)
-        flags = self._flags(start)
+        link.answer(ParamSet(ParamId.STATUS_RATE_HZ, 100))
+        lo, hi = -math.inf, math.inf
+        trips = 0
+        latched = True
+        for k in range(FAILSAFE_TRIPS):
+            link.answer(Estop())  # from a known state: disarmed, no failsafe running
+            link.run(0.0037 * k)  # the ARM at another phase of the STATUS period
+            start = link.mark()
+            # ARM and a TIME_SYNC_REQUEST in one write: handled together, t2 dates the ARM
+            link.write(encode(Arm(), link.seq) + encode(TimeSyncRequest(0), link.seq + 1 & 0xFF))
+            link.seq = (link.seq + 2) & 0xFF
+            sync = link.wait(lambda f: isinstance(f.message, TimeSyncResponse), 0.5, start)
+            link.run(timeout.value / 1000.0 + 0.3)
+            if sync is None or not isinstance(sync.message, TimeSyncResponse):
+                continue
+            bracket = _failsafe_bracket(sync.message.t2_device_us, self._flags(start))
+            if bracket is None:
+                continue
+            trips += 1
+            lo, hi = max(lo, bracket[0]), min(hi, bracket[1])
+            latched = latched and bracket[2]
         link.answer(ParamSet(ParamId.STATUS_RATE_HZ, 20))
-        armed_at = next((i for i, (_, f) in enumerate(flags) if f & StatusFlag.ARMED), None)
-        tripped_at = next(
-            (
-                i
-                for i, (_, f) in enumerate(flags)
-                if f & StatusFlag.FAILSAFE and i > (armed_at or 0)
-            ),
-            None,
-        )
-        if armed_at is None or tripped_at is None or armed_at == 0:
-            self.row(
-                "failsafe timeout", False, "no ARMED -> FAILSAFE in STATUS", f"{timeout.value} ms"
-            )
+        if trips < FAILSAFE_TRIPS - 1:
+            measured = f"{trips} of {FAILSAFE_TRIPS} trips seen in STATUS"
+            self.row("failsafe timeout", False, measured, f"{timeout.value} ms")
             return
-        lo = _wrap_diff(flags[tripped_at - 1][0], flags[armed_at][0]) / 1e3
-        hi = _wrap_diff(flags[tripped_at][0], flags[armed_at - 1][0]) / 1e3
         tol = FAILSAFE_TOLERANCE_MS
-        ok = lo - tol <= timeout.value <= hi + tol and hi - lo <= 25.0
-        self.row(
-            "failsafe timeout", ok, f"{lo:.0f}..{hi:.0f} ms (device clock)", f"{timeout.value} ms"
-        )
-        latched = all(f & StatusFlag.FAILSAFE for _, f in flags[tripped_at:])
-        self.row(
-            "failsafe latched", latched, f"{len(flags) - tripped_at} STATUS", "FAILSAFE until ARM"
-        )
+        ok = lo - tol <= timeout.value <= hi + tol
+        measured = f"{lo:.1f}..{hi:.1f} ms over {trips} trips (device clock)"
+        self.row("failsafe timeout", ok, measured, f"{timeout.value} ms")
+        self.row("failsafe latched", latched, f"{trips} trips", "FAILSAFE until ARM")
         self.expect("MOTOR_CMD after failsafe", MotorCmd(0, 0), Nack, ErrorCode.FAILSAFE_LATCHED)
 
     def corrupt_frames(self) -> None:
