@@ -19,9 +19,10 @@ from __future__ import annotations
 import base64
 import json
 import logging
+import os
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -46,6 +47,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH
 from dani_hil.recording import channels as ch
+from dani_hil.recording import foxglove_channels as fg
 from dani_hil.robot.config import RobotConfig
 
 log = logging.getLogger(__name__)
@@ -65,13 +67,20 @@ RECORDED_EVENTS: tuple[type, ...] = (
 )
 
 
+Tap = Callable[[str, int, bytes], None]  # (topic, log_time_ns, JSON message): a live view
+
+
 class Recorder:
     """Writes one session to ``path`` (an MCAP file). Thread-safe: the driver's dispatcher,
-    the mission's thread and the flusher all write through one lock."""
+    the mission's thread and the flusher all write through one lock.
+
+    Besides its own channels it writes the same session in Foxglove's well-known schemas
+    (``foxglove_channels``); ``add_tap`` hands every JSON message to a live view too. With
+    ``path`` None it writes no file: only its taps see the session."""
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         *,
         url: str = "",
         config: RobotConfig | None = None,
@@ -79,8 +88,8 @@ class Recorder:
         flush_period_s: float = 0.05,
         health_period_s: float = 1.0,
     ) -> None:
-        self.path = Path(path)
-        if self.path.suffix.lower() != ".mcap":
+        self.path = Path(os.devnull if path is None else path)
+        if path is not None and self.path.suffix.lower() != ".mcap":
             raise ConfigError(f"a recording is an .mcap file, got {str(path)!r}")
         self.flush_period_s = flush_period_s
         self.health_period_s = health_period_s
@@ -94,11 +103,15 @@ class Recorder:
         self.messages = 0
         # One fixed offset: log_time (Unix ns) - driver time (monotonic ns).
         self._offset_ns = time.time_ns() - time.monotonic_ns()
+        self._taps: list[Tap] = []
+        self._tapped: dict[str, tuple[str, bytes]] = {}  # topic -> schema name, JSON schema
         try:
+            # no file: /dev/null, so the writer and the flusher run as they do with one
             self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 -- closed in close()
         except OSError as exc:
             raise ConfigError(f"cannot write the recording {self.path}: {exc}") from exc
-        self._writer = Writer(self._stream, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        compression = CompressionType.NONE if path is None else CompressionType.ZSTD
+        self._writer = Writer(self._stream, chunk_size=256 * 1024, compression=compression)
         self._writer.start(profile="", library=f"dani-hil {__version__}")
         header = {
             "tool_version": __version__,
@@ -119,13 +132,35 @@ class Recorder:
                 topic.strip("/"), "jsonschema", json.dumps(schema).encode()
             )
             self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
+            self._tapped[topic] = (topic.strip("/"), json.dumps(schema).encode())
+        self._register_foxglove()
         self._writer.flush()  # type: ignore[no-untyped-call]
         self._stream.flush()
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="recorder", daemon=True)
         self._flusher.start()
 
+    def _register_foxglove(self) -> None:
+        self.foxglove = fg.FoxgloveChannels(self._json, self._offset_ns)
+        known = fg.schemas()
+        schema_ids: dict[str, int] = {}
+        for topic, name in fg.TOPICS.items():
+            data = json.dumps(known[name]).encode()
+            if name not in schema_ids:
+                schema_ids[name] = self._writer.register_schema(name, "jsonschema", data)
+            self._channels[topic] = self._writer.register_channel(topic, "json", schema_ids[name])
+            self._tapped[topic] = (name, data)
+        self._log_handler = fg.FoxgloveLogHandler(self.foxglove, time.monotonic)
+        logging.getLogger("dani_hil").addHandler(self._log_handler)
+
     # ---- wiring ---------------------------------------------------------------------------
+
+    def add_tap(self, tap: Tap, advertise: Callable[[dict[str, tuple[str, bytes]]], None]) -> None:
+        """Hand every JSON message from now on to ``tap`` as well (it must not block: it runs on
+        the thread that recorded the message); ``advertise`` first gets every JSON channel's
+        topic, schema name and JSON schema."""
+        advertise(dict(self._tapped))
+        self._taps.append(tap)
 
     def attach(self, robot: Robot) -> None:
         """Subscribe to ``robot`` (raw bytes and decoded events); call before ``start()``."""
@@ -141,6 +176,7 @@ class Recorder:
     def record_settings(self, name: str, values: Mapping[str, object]) -> None:
         """Metadata the replay needs (e.g. the mission's start pose, grid and sweep knobs)."""
         self._metadata(name, {k: json.dumps(v) for k, v in values.items()})
+        self.foxglove.settings(name, values)
 
     def record_pose(self, t_s: float, mean: Sequence[float], cov: Any) -> None:
         """The estimated pose (x, y, yaw) and its 3x3 covariance at host time ``t_s``."""
@@ -151,6 +187,7 @@ class Recorder:
             {"t_s": t_s, "x_m": float(mean[0]), "y_m": float(mean[1]),
              "yaw_rad": float(mean[2]), "covariance": flat},
         )  # fmt: skip
+        self.foxglove.pose(t_s, float(mean[0]), float(mean[1]), float(mean[2]))
 
     def record_step(self, device_time_us: int) -> None:
         """The mission's control step ran right after the encoder sample of this time."""
@@ -162,6 +199,7 @@ class Recorder:
         fields but the two times): a run that stood still or turned back can be read later."""
         now = time.monotonic()
         self._json(ch.DECISIONS, now, {"t_s": now, "device_time_us": device_time_us, **decision})
+        self.foxglove.decision(now, decision.get("heading_rad"))
 
     def record_map(self, t_s: float, grid: Any) -> None:
         """A snapshot of an OccupancyGrid (float32 log-odds, base64, row 0 at the bottom)."""
@@ -174,10 +212,13 @@ class Recorder:
              "origin_xy_m": [float(v) for v in grid.origin_xy_m], "rows": rows, "cols": cols,
              "encoding": "float32-le-base64", "log_odds": base64.b64encode(log_odds).decode()},
         )  # fmt: skip
+        if self.foxglove.wants_map(t_s):
+            self.foxglove.map(t_s, grid.probability(), grid.resolution_m, grid.origin_xy_m)
 
     # ---- the listener ---------------------------------------------------------------------
 
     def on_event(self, event: Any) -> None:
+        self.foxglove.on_event(event)
         if isinstance(event, RawBytes):
             topic = ch.RAW_RX if event.direction == "rx" else ch.RAW_TX
             self._add(topic, event.t_s, event.data)
@@ -247,6 +288,7 @@ class Recorder:
         else:
             detail = repr(event)
         self._json(ch.EVENTS, t_s, {"t_s": t_s, "kind": type(event).__name__, "detail": detail})
+        self.foxglove.log_event(t_s, event, detail)
 
     def _record_health(self) -> None:
         robot = self._robot
@@ -276,6 +318,9 @@ class Recorder:
             self._writer.add_message(self._channels[topic], log_time, data, log_time)
             self.messages += 1
             self._dirty = True
+        if self._taps and topic in self._tapped:
+            for tap in self._taps:
+                tap(topic, log_time, data)
 
     def _metadata(self, name: str, values: dict[str, str]) -> None:
         with self._lock:
@@ -305,6 +350,7 @@ class Recorder:
 
     def close(self) -> None:
         """Unsubscribe, write the summary and close the file. Idempotent."""
+        logging.getLogger("dani_hil").removeHandler(self._log_handler)
         if self._unsubscribe is not None:
             self._unsubscribe()
             self._unsubscribe = None
