@@ -221,6 +221,7 @@ class Mission:
         self._sweep_after_us = 0
         self._failsafe_seen = False
         self._next_map_record_s = 0.0
+        self._next_pose_record_s = 0.0  # device s: poses recorded at >= 10 Hz (live views)
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
         self._unreachable_since_s: float | None = None
@@ -485,6 +486,10 @@ class Mission:
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
             if len(self._trajectory) % 5 == 1:
                 self._add_to_trail(pose.x_m, pose.y_m)
+            if self.recorder is not None and t >= self._next_pose_record_s:
+                # between control steps too (the static sweep, a braked host)
+                self._next_pose_record_s = t + 0.1
+                self.recorder.record_pose(time.monotonic(), pose, self._filter.cov)
         elif isinstance(event, SonarReading):
             if self._t0_us is None:
                 return  # no time base yet: readings before the first encoder sample
@@ -954,6 +959,7 @@ class Mission:
             return
         t_host = time.monotonic()
         recorder.record_pose(t_host, (pose.x_m, pose.y_m, pose.yaw_rad), cov)
+        self._next_pose_record_s = self._t_now_s + 0.1
         done = self._state is MissionState.DONE
         if self.grid is not None and (done or self._t_now_s >= self._next_map_record_s):
             self._next_map_record_s = self._t_now_s + 2.0  # device seconds

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
 from dani_hil.errors import DaniHilError
 
 
@@ -31,6 +32,7 @@ def build_parser() -> OneLineParser:
     )
     parser.add_argument("--no-map", action="store_true", help="telemetry only, no live map")
     parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the session")
+    add_foxglove_argument(parser)
     parser.add_argument(
         "--connect-timeout",
         type=float,
@@ -53,17 +55,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     from dani_hil.tui.monitor import MonitorController
 
     logging.basicConfig(level=logging.WARNING, filename=None)
+    recorder = live = None
     try:
         if args.config:
             load_robot_config(args.config)  # a bad file fails before anything is opened
-        recorder = None
+        live = open_live(args.foxglove, prog)
         if args.record is not None:
             from dani_hil.recording.recorder import recorder_for_cli
 
             recorder = recorder_for_cli(args.record, None, args.port, prog)
+        recorder = with_live(live, recorder, url=args.port, command=prog)
         opener = open_robot if recorder is None else recorder.open_robot
         robot = opener(args.port, connect_timeout_s=args.connect_timeout)
     except DaniHilError as exc:
+        for opened in (recorder, live):
+            if opened is not None:
+                opened.close()
         return fail(prog, str(exc), 1)
     try:
         # as `dani-hil run`: HELLO_ACK over the defaults, then the file over that; the teleop
@@ -75,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             live_map=not args.no_map,
             out_dir=Path(args.out),
             port_label=args.port,
+            foxglove=None if recorder is None else recorder.foxglove,
         )
         app = create_app(controller, mode="monitor")
         code = app.run()
@@ -84,4 +92,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         robot.close()  # stops a spawned mock; the controller already stopped the motors
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     return int(code or 0)

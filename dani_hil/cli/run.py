@@ -1,7 +1,7 @@
 """`dani-hil run`: one mission to a goal (static sweep map, then map, plan and drive).
 
 dani-hil run --port URL [--goal X,Y] [--start-pose X,Y,YAW_DEG] [--headless] [--out DIR]
-             [--max-time S] [--config FILE] [-v]
+             [--max-time S] [--config FILE] [--record FILE.mcap] [--foxglove [HOST:PORT]] [-v]
 
 On ``mock:SCENE?seed=N&rtf=X`` the goal and the start pose default to the scene's (so the map
 frame is the scene frame) and the map is scored against the scene's truth. In a terminal the
@@ -23,6 +23,7 @@ from pathlib import Path
 from types import FrameType
 
 from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
+from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
 from dani_hil.errors import ConfigError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
@@ -57,6 +58,7 @@ def build_parser() -> OneLineParser:
     p.add_argument("--config", type=Path, metavar="FILE", help="robot config TOML (calibrate)")
     record = "record the session to this MCAP file (default with --out: DIR/session.mcap)"
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
+    add_foxglove_argument(p)
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
 
@@ -136,10 +138,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = replace_settings(settings, wait_on_estop=True)
     from dani_hil.recording.recorder import recorder_for_cli
 
+    live = None
     try:
+        live = open_live(args.foxglove, PROG)
         recorder = recorder_for_cli(args.record, args.out, args.port, PROG)
     except ConfigError as exc:
+        if live is not None:
+            live.close()
         return fail(PROG, str(exc), 2)
+    recorder = with_live(live, recorder, url=args.port, command=PROG)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
     interrupted = False
     try:
@@ -164,6 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
     try:

@@ -54,6 +54,7 @@ from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
 from dani_hil.tui.telemetry import LOG_LEVELS, TelemetryState
 
 if TYPE_CHECKING:
+    from dani_hil.recording.foxglove_channels import FoxgloveChannels
     from dani_hil.tui.live_map import LiveMap, MapThread
 
 log = logging.getLogger(__name__)
@@ -120,8 +121,10 @@ class MonitorController:
         port_label: str = "",
         publish_hz: float = 10.0,
         mode: str = "monitor",
+        foxglove: FoxgloveChannels | None = None,
     ) -> None:
         self.robot = robot
+        self.foxglove = foxglove  # the recording's / live view's Foxglove channels: pose, map
         self.mode = mode
         self.config = config if config is not None else config_for(robot)
         note = ""
@@ -380,9 +383,15 @@ class MonitorController:
             self.state.set_link(self.link_view())
         except DaniHilError as exc:  # health() is local bookkeeping, but be safe
             log.debug("health: %s", exc)
-        if self.mapper is not None and (view := self.mapper.view()) is not None:
+        view = self.mapper.view() if self.mapper is not None else None
+        if view is not None:
             self.state.set_map(view)
         self._sink.publish(self.state.snapshot())
+        if self.foxglove is not None:
+            now, pose = time.monotonic(), self.odometry.pose
+            self.foxglove.pose(now, pose.x_m, pose.y_m, pose.yaw_rad)
+            if view is not None and self.foxglove.wants_map(now):
+                self.foxglove.map(now, view.probability, view.resolution_m, view.origin_xy_m)
 
     def _log(self, level: str, text: str) -> None:
         now = time.monotonic()
