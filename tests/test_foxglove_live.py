@@ -32,6 +32,7 @@ from dani_hil.foxglove.live import LiveView, parse_address
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.recording import channels as ch
 from dani_hil.recording import foxglove_channels as fg
+from dani_hil.recording.reader import read_recording
 from dani_hil.recording.recorder import Recorder
 
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -49,6 +50,7 @@ class FoxgloveClient:
         self.server_info: dict[str, Any] = {}
         self.channels: dict[str, dict[str, Any]] = {}  # topic -> advertised channel
         self._subscriptions: dict[int, str] = {}
+        self.server_time_ns: int | None = None
 
     def wait_advertised(self, topics: Iterable[str], timeout_s: float = 30.0) -> None:
         wanted = set(topics)
@@ -78,9 +80,11 @@ class FoxgloveClient:
                 frame = self.ws.recv(timeout=left)
             except (TimeoutError, ConnectionClosed):
                 return None
-            if isinstance(frame, bytes):
+            if isinstance(frame, bytes) and frame[0] == 2:  # Time: the playback clock
+                (self.server_time_ns,) = struct.unpack_from("<Q", frame, 1)
+            elif isinstance(frame, bytes):
                 opcode, sub_id, log_time = struct.unpack_from("<BIQ", frame)
-                assert opcode == 1
+                assert opcode == 1  # Message Data
                 return self._subscriptions[sub_id], log_time, json.loads(frame[13:])
         return None
 
@@ -279,3 +283,96 @@ def test_without_foxglove_sdk_the_error_is_one_line(tmp_path: Path) -> None:
     assert done.stderr == f"dani-hil run: error: {'the live view needs foxglove-sdk'}" + (
         ": pip install 'dani-hil[foxglove]'\n"
     )
+
+
+# ---- replay --foxglove ----------------------------------------------------------------------
+
+
+def test_replay_streams_the_recording_at_its_speed(live_run: Any) -> None:
+    _, _, out = live_run
+    session = out / "session.mcap"
+    recorded = read_recording(session)
+    proc = subprocess.Popen(
+        [*CLI, "replay", str(session), "--foxglove", "127.0.0.1:0", "--speed", "4"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stderr is not None and proc.stdout is not None
+    found = re.search(r"Foxglove live view on (ws://\S+)", proc.stderr.readline())
+    assert found
+    client = FoxgloveClient(found.group(1))
+    try:
+        client.wait_advertised([fg.POSE, fg.MAP, ch.ENCODERS])
+        assert ch.RAW_RX not in client.channels  # bytes stay in the file
+        client.subscribe([fg.POSE, fg.MAP])
+        got: list[tuple[str, int, Any]] = []
+        began = time.monotonic()
+        while (message := client.next_message(20.0)) is not None:
+            got.append(message)
+        wall_s = time.monotonic() - began
+    finally:
+        client.close()
+    assert proc.wait(60) == 0, proc.stderr.read()
+    report = json.loads(proc.stdout.read().strip().splitlines()[-1])
+    assert report["foxglove_messages_built"] == 0  # the run recorded them
+    poses = [m for m in recorded.topic(fg.POSE)]
+    assert [(t, body) for topic, t, body in got if topic == fg.POSE] == [
+        (m.log_time_ns, m.json()) for m in poses
+    ]
+    span_s = (poses[-1].log_time_ns - poses[0].log_time_ns) / 1e9
+    assert wall_s >= 0.9 * span_s / 4  # paced, not all at once
+    assert client.server_time_ns is not None and client.server_time_ns >= poses[0].log_time_ns
+
+
+def _without_foxglove_channels(src: Path, dst: Path) -> None:
+    """A copy of ``src`` as recorded before it had Foxglove channels."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.writer import Writer
+
+    from dani_hil.recording.reader import iter_records
+
+    with dst.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schemas: dict[int, int] = {0: 0}
+        channels: dict[int, int] = {}
+        for record in iter_records(src):
+            if isinstance(record, Schema):
+                schemas[record.id] = writer.register_schema(
+                    record.name, record.encoding, record.data
+                )
+            elif isinstance(record, Channel) and not record.topic.startswith("/foxglove/"):
+                channels[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, schemas[record.schema_id]
+                )
+            elif isinstance(record, Message) and record.channel_id in channels:
+                writer.add_message(
+                    channels[record.channel_id], record.log_time, record.data, record.publish_time
+                )
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+
+
+def test_an_older_recording_gets_its_foxglove_channels_built(live_run: Any, tmp_path: Path):
+    from dani_hil.foxglove.replay import add_foxglove_channels, read_json_channels
+    from tests.test_foxglove_channels import validate
+
+    _, _, out = live_run
+    old = tmp_path / "old.mcap"
+    _without_foxglove_channels(out / "session.mcap", old)
+    recorded = read_json_channels(old)
+    assert fg.MAP not in recorded.schemas
+    built = add_foxglove_channels(recorded)
+    assert built > 0
+    for topic, name in fg.TOPICS.items():
+        assert recorded.schemas[topic][0] == name
+    topics = {topic for topic, _, _ in recorded.messages}
+    assert {fg.MAP, fg.POSE, fg.TRUTH_POSE, fg.TF, fg.SONAR, fg.PLAN, fg.LOG} <= topics
+    for topic, log_time, data in recorded.messages:
+        if topic in fg.TOPICS:
+            body = json.loads(data)
+            validate(fg.TOPICS[topic], body)
+            stamped = [e["timestamp"] for e in body.get("entities", [])] or [body["timestamp"]]
+            assert all(t["sec"] * 10**9 + t["nsec"] == log_time for t in stamped)
+    times = [t for _, t, _ in recorded.messages]
+    assert times == sorted(times)

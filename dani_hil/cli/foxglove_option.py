@@ -22,14 +22,14 @@ def add_foxglove_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def open_live(address: str | None, command: str) -> LiveView | None:
+def open_live(address: str | None, command: str, *, playback: bool = False) -> LiveView | None:
     """With ``--foxglove``: the live view's server, announced on stderr (None without).
     ConfigError for a bad address, a busy port or a missing foxglove-sdk."""
     if address is None:
         return None
     from dani_hil.foxglove.live import LiveView, parse_address
 
-    live = LiveView(*parse_address(address))
+    live = LiveView(*parse_address(address), playback=playback)
     sys.stderr.write(f"{command}: Foxglove live view on {live.url}\n")
     sys.stderr.flush()
     return live

@@ -11,6 +11,7 @@ and drops the oldest beyond that, so a slow or stuck viewer costs the mission no
 from __future__ import annotations
 
 import logging
+import threading
 from typing import Any
 
 from dani_hil.errors import ConfigError
@@ -66,6 +67,7 @@ class LiveView:
 
         self._foxglove = foxglove
         self._context = foxglove.Context()
+        self.subscribed = threading.Event()  # a client subscribed to a channel
         self.host = host
         try:
             self._server = foxglove.start_server(
@@ -75,6 +77,7 @@ class LiveView:
                 context=self._context,
                 message_backlog_size=message_backlog_size,
                 capabilities=[Capability.Time] if playback else None,
+                server_listener=_Listener(self.subscribed),
             )
         except Exception as exc:  # the SDK's error for a busy port or a bad host
             raise ConfigError(f"cannot serve the live view on {host}:{port}: {exc}") from exc
@@ -132,3 +135,13 @@ class LiveView:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _Listener:
+    """foxglove.websocket.ServerListener: tells when a client subscribed."""
+
+    def __init__(self, subscribed: threading.Event) -> None:
+        self._subscribed = subscribed
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        self._subscribed.set()
