@@ -243,3 +243,30 @@ def test_replaying_a_run_with_foxglove_channels_gives_the_same_map(
     live, again = np.load(run_dir / "map.npz"), np.load(out / "map.npz")
     assert np.abs(live["log_odds"]).max() > 0
     assert np.array_equal(live["log_odds"], again["log_odds"])
+
+
+def test_the_layout_shows_what_the_session_records() -> None:
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+
+    def leaves(node: Any) -> list[str]:
+        return (
+            [node] if isinstance(node, str) else [*leaves(node["first"]), *leaves(node["second"])]
+        )
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
+    scene = next(v for k, v in panels.items() if k.startswith("3D!"))
+    assert {fg.MAP, fg.POSE, fg.SONAR, fg.TRAJECTORY, fg.PLAN} <= set(scene["topics"])
+    assert set(scene["topics"]) <= set(fg.TOPICS)
+    grid = fm.grid(0, np.zeros((1, 1)), 0.1, (0.0, 0.0))
+    assert scene["topics"][fg.MAP]["colorField"] in {f["name"] for f in grid["fields"]}
+    assert scene["followTf"] == fm.MAP_FRAME
+    plots = [v for k, v in panels.items() if k.startswith("Plot!")]
+    assert len(plots) >= 2
+    for plot in plots:
+        for path in plot["paths"]:
+            topic, field, *modifiers = path["value"].split(".")
+            assert topic in ch.SCHEMAS and field in ch.SCHEMAS[topic]["properties"], path
+            assert all(m.startswith("@") for m in modifiers)
+    (log_panel,) = [v for k, v in panels.items() if k.startswith("RosOut!")]
+    assert log_panel["topicToRender"] == fg.LOG
