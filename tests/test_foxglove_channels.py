@@ -13,6 +13,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -270,3 +271,42 @@ def test_the_layout_shows_what_the_session_records() -> None:
             assert all(m.startswith("@") for m in modifiers)
     (log_panel,) = [v for k, v in panels.items() if k.startswith("RosOut!")]
     assert log_panel["topicToRender"] == fg.LOG
+
+
+async def test_a_monitor_recording_has_the_odometry_pose_and_live_map(tmp_path: Path) -> None:
+    from dani_hil.protocol.messages import ParamId
+    from dani_hil.recording.recorder import Recorder
+    from dani_hil.tui.app import create_app
+    from dani_hil.tui.monitor import MonitorController
+
+    url = "mock:paper-1?seed=1&rtf=1"
+    path = tmp_path / "monitor.mcap"
+    recorder = Recorder(path, url=url, command="dani-hil monitor")
+    robot = recorder.open_robot(url, connect_timeout_s=20.0)
+    try:
+        robot.set_param(ParamId.FAILSAFE_TIMEOUT_MS, 2000)
+        controller = MonitorController(
+            robot, out_dir=tmp_path, port_label=url, foxglove=recorder.foxglove
+        )
+        app = create_app(controller)
+        async with app.run_test(size=(140, 42)) as pilot:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and (
+                app.model.map is None or recorder.foxglove.wants_map(time.monotonic())
+            ):
+                await pilot.pause(0.1)
+            await pilot.press("q")
+    finally:
+        robot.close()
+        recorder.close()
+    recording = read_recording(path)
+    poses = [m.json() for m in recording.topic(fg.POSE)]
+    grids = [m.json() for m in recording.topic(fg.MAP)]
+    assert len(poses) >= 5 and grids
+    for body in poses:
+        validate("foxglove.PoseInFrame", body)
+    for body in grids:
+        validate("foxglove.Grid", body)
+    transforms = {(b["parent_frame_id"], b["child_frame_id"])
+                  for b in (m.json() for m in recording.topic(fg.TF))}  # fmt: skip
+    assert transforms == {("map", "base_link"), ("base_link", "sonar")}

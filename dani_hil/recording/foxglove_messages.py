@@ -10,6 +10,7 @@ x forward, y left) and ``sonar`` (the transducer, x along the beam: the servo an
 from __future__ import annotations
 
 import base64
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -124,20 +125,30 @@ def scene_update(*entities: dict[str, Any]) -> dict[str, Any]:
     return {"deletions": [], "entities": list(entities)}
 
 
+@functools.lru_cache(maxsize=8)
+def _rim(beam_width_rad: float) -> tuple[tuple[float, float], ...]:
+    """Unit vectors across the beam, edge to edge (a cone's rim is these times the range)."""
+    half = 0.5 * beam_width_rad
+    step = beam_width_rad / CONE_SEGMENTS
+    return tuple((math.cos(-half + i * step), math.sin(-half + i * step))
+                 for i in range(CONE_SEGMENTS + 1))  # fmt: skip
+
+
+_FAN = [v for i in range(1, CONE_SEGMENTS + 1) for v in (0, i, i + 1)]  # apex, rim i, rim i+1
+
+
 def sonar_cone(t_ns: int, range_m: float, beam_width_rad: float, echo: bool) -> dict[str, Any]:
     """foxglove.SceneUpdate: one ping as a flat wedge in the sonar frame (apex at the
-    transducer, ``range_m`` long, the beam's full width), orange for an echo, grey without."""
-    half = 0.5 * beam_width_rad
-    angles = np.linspace(-half, half, CONE_SEGMENTS + 1)
-    rim = [_xyz(range_m * math.cos(a), range_m * math.sin(a)) for a in angles]
-    apex = _xyz(0.0, 0.0)
-    points = [p for i in range(CONE_SEGMENTS) for p in (apex, rim[i], rim[i + 1])]
+    transducer, ``range_m`` long, the beam's full width; a fan of triangles over the apex and
+    the rim), orange for an echo, grey without."""
+    r = float(range_m)
+    points = [_xyz(0.0, 0.0), *(_xyz(r * c, r * s) for c, s in _rim(float(beam_width_rad)))]
     wedge = {
         "pose": _pose(),
         "points": points,
         "color": _color(ECHO if echo else NO_ECHO),
         "colors": [],
-        "indices": [],
+        "indices": _FAN,
     }
     return scene_update(_entity(t_ns, SONAR_FRAME, "sonar", triangles=[wedge]))
 
