@@ -11,7 +11,8 @@ the messages and JSON bytes of each set, the CPU milliseconds (process time) to 
 Foxglove messages and to write each set, and the compressed size of each set.
 
 With ``--run``: headless missions on URL in this process (``dani-hil run --out``): a warm-up,
-one with the Foxglove channels switched off, one with them; the CPU seconds this process used
+then ``--rounds`` pairs: one with the Foxglove channels switched off, one with them (in turn,
+so a change in the machine's load shows as a spread); the CPU seconds this process used
 (the mock is another process) per device second for each.
 """
 
@@ -61,7 +62,7 @@ def _cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _runs(url: str, max_time_s: float) -> int:
+def _runs(url: str, max_time_s: float, rounds: int) -> int:
     import tempfile
 
     from dani_hil.cli import run
@@ -73,7 +74,8 @@ def _runs(url: str, max_time_s: float) -> int:
     names = ("on_event", "pose", "decision", "map", "log", "settings")
     kept = {name: getattr(fg.FoxgloveChannels, name) for name in names}
     # the first mission pays the imports and caches: measured, not compared
-    for label in ("warm-up", "without", "with the foxglove channels"):
+    labels = ["warm-up", *(["without", "with the foxglove channels"] * rounds)]
+    for label in labels:
         for name in names:
             setattr(fg.FoxgloveChannels, name, quiet if label == "without" else kept[name])
         with tempfile.TemporaryDirectory() as out:
@@ -97,9 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="best of N (default 3)")
     parser.add_argument("--run", metavar="URL", help="measure two missions on URL instead")
     parser.add_argument("--max-time", type=float, default=20.0, metavar="S")
+    parser.add_argument("--rounds", type=int, default=1, help="--run: pairs of missions")
     args = parser.parse_args(argv)
     if args.run:
-        return _runs(args.run, args.max_time)
+        return _runs(args.run, args.max_time, args.rounds)
     if args.recording is None:
         parser.error("give a recording or --run URL")
     source = read_json_channels(args.recording)
