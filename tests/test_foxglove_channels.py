@@ -97,7 +97,7 @@ def test_each_builder_writes_a_valid_message() -> None:
         ("foxglove.FrameTransform", fm.frame_transform(t_ns, "map", "base_link", 1, 2, 3)),
         ("foxglove.SceneUpdate", fm.sonar_cone(t_ns, 1.2, 0.26, echo=True)),
         ("foxglove.SceneUpdate", fm.sonar_cone(t_ns, 3.0, 0.26, echo=False)),
-        ("foxglove.LaserScan", fm.laser_scan(t_ns, 1.2)),
+        ("foxglove.LaserScan", fm.laser_scan(t_ns, 1.2, 0.26)),
         ("foxglove.SceneUpdate", fm.plan(t_ns, (0, 0, 0), 0.3, (2.0, 1.0))),
         ("foxglove.SceneUpdate", fm.plan(t_ns, None, None, None)),
         ("foxglove.SceneUpdate", fm.trajectory(t_ns, [(0, 0), (1, 0)], [(0, 0), (1, 0.1)])),

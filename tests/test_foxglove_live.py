@@ -253,7 +253,9 @@ def test_the_live_map_is_the_missions_grid(live_run: Any) -> None:
     assert matched >= 1
     times = np.array([t for t, _ in grids]) / 1e9
     assert len(times) < 2 or np.diff(times).min() >= 0.5 - 1e-6  # <= 2 Hz
-    assert (out / "map.npz").exists()  # the mission ran to its end beside the stuck client
+    # the mission ran to its end beside the stuck client
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_reason"] in ("max_time", "reached") and (out / "map.npz").exists()
 
 
 def test_live_poses_come_at_10_hz_or_more(live_run: Any) -> None:

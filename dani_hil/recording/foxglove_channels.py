@@ -210,7 +210,8 @@ class FoxgloveChannels:
                 SONAR, event.t_s, fm.sonar_cone(t_ns, event.range_m, self._beam_width_rad, echo)
             )
             if echo:
-                self._emit(SONAR_SCAN, event.t_s, fm.laser_scan(t_ns, event.range_m))
+                scan = fm.laser_scan(t_ns, event.range_m, self._beam_width_rad)
+                self._emit(SONAR_SCAN, event.t_s, scan)
 
 
 def _extend(path: list[tuple[float, float]], x_m: float, y_m: float) -> None:

@@ -34,6 +34,7 @@ TRUE_PATH = (0.2, 0.8, 0.2, 1.0)
 HEADING = (1.0, 0.2, 0.8, 1.0)
 GOAL = (0.9, 0.1, 0.1, 0.8)
 CONE_SEGMENTS = 6
+ECHO_ARC_POINTS = 5
 
 
 def stamp(t_ns: int) -> dict[str, int]:
@@ -153,16 +154,19 @@ def sonar_cone(t_ns: int, range_m: float, beam_width_rad: float, echo: bool) -> 
     return scene_update(_entity(t_ns, SONAR_FRAME, "sonar", triangles=[wedge]))
 
 
-def laser_scan(t_ns: int, range_m: float) -> dict[str, Any]:
-    """foxglove.LaserScan of one echo, along the sonar frame's x axis (the 3D panel keeps the
-    points for its decay time: the echoes trace the walls)."""
+def laser_scan(t_ns: int, range_m: float, beam_width_rad: float) -> dict[str, Any]:
+    """foxglove.LaserScan of one echo, as the arc of the beam at its range in the sonar frame
+    (the echo came from somewhere across the cone; the 3D panel keeps the points for its decay
+    time, so the echoes trace the walls). Several points: Foxglove spaces a scan's points by
+    (end - start) / (count - 1)."""
+    half = 0.5 * float(beam_width_rad)
     return {
         "timestamp": stamp(t_ns),
         "frame_id": SONAR_FRAME,
         "pose": _pose(),
-        "start_angle": 0.0,
-        "end_angle": 0.0,
-        "ranges": [float(range_m)],
+        "start_angle": -half,
+        "end_angle": half,
+        "ranges": [float(range_m)] * ECHO_ARC_POINTS,
         "intensities": [],
     }
 
