@@ -378,3 +378,15 @@ def test_an_older_recording_gets_its_foxglove_channels_built(live_run: Any, tmp_
             assert all(t["sec"] * 10**9 + t["nsec"] == log_time for t in stamped)
     times = [t for _, t, _ in recorded.messages]
     assert times == sorted(times)
+
+
+def test_replay_foxglove_takes_no_rebuild_options(tmp_path: Path) -> None:
+    for extra in (["--out", str(tmp_path / "x")], ["--set", "p_miss=0.4"]):
+        done = subprocess.run(
+            [*CLI, "replay", str(tmp_path / "none.mcap"), "--foxglove", *extra],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        assert done.returncode == 2
+        assert done.stderr == (
+            "dani-hil replay: error: --foxglove streams the recording: no --out or --set with it\n"
+        )

@@ -15,7 +15,8 @@ measured on the very runs it is meant to improve.
 ``--foxglove`` streams the recording's channels to Foxglove's live view instead, at ``--speed``
 (default 1: the recorded pace), building the Foxglove channels of an older recording on the
 way (dani_hil.foxglove.replay).
-Exit code: 0, 1 when the recording cannot be replayed, 2 for bad arguments or an unreadable file.
+Exit code: 0, 1 when the recording cannot be replayed, 2 for bad arguments or an unreadable file,
+130 when Ctrl-C ends a --foxglove stream.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError("--foxglove streams the recording: no --out or --set with it")
             report = stream_to_foxglove(args.file, args.foxglove, speed)
             print(json.dumps(report), flush=True)
-            return 0
+            return 130 if report.get("interrupted") else 0
         if args.out is not None and args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} exists and is not a directory")
         overrides = parse_settings(args.set)
