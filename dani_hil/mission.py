@@ -245,6 +245,8 @@ class Mission:
     def set_goal(self, x_m: float, y_m: float) -> None:
         with self._lock:
             self._goal = (float(x_m), float(y_m))
+        if self.recorder is not None:  # the recording (and a live view) show the new goal
+            self.recorder.record_settings("goal", {"goal_xy_m": [float(x_m), float(y_m)]})
 
     def set_paused(self, paused: bool) -> None:
         with self._lock:

@@ -147,6 +147,23 @@ def test_the_sonar_frame_turns_with_the_servo() -> None:
     assert max(rim) == pytest.approx(np.sin(0.15))
 
 
+def test_the_plan_shows_the_heading_from_the_pose_and_a_goal_set_while_running() -> None:
+    out: list[tuple[str, dict[str, Any]]] = []
+    channels = fg.FoxgloveChannels(lambda topic, _t, body: out.append((topic, body)), 0)
+    channels.settings("mission", {"goal_xy_m": [1.0, 2.0]})
+    channels.pose(1.0, 0.5, 0.5, 0.0)
+    channels.decision(1.1, 0.3)
+    heading, goal = [body for topic, body in out if topic == fg.PLAN][-1]["entities"]
+    (arrow,) = heading["arrows"]
+    assert arrow["pose"]["position"]["x"] == 0.5
+    assert arrow["pose"]["orientation"]["z"] == pytest.approx(np.sin(0.15))
+    assert goal["cylinders"][0]["pose"]["position"]["x"] == 1.0
+    channels.settings("goal", {"goal_xy_m": [4.0, 5.0]})  # the TUI moved it
+    channels.decision(1.2, None)  # the planner did not run: no arrow
+    heading, goal = [body for topic, body in out if topic == fg.PLAN][-1]["entities"]
+    assert not heading["arrows"] and goal["cylinders"][0]["pose"]["position"]["x"] == 4.0
+
+
 # ---- a real run --------------------------------------------------------------------------
 
 

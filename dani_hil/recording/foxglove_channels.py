@@ -127,8 +127,9 @@ class FoxgloveChannels:
                 self._beam_width_rad = event.info.sonar_beam_width_rad
 
     def settings(self, name: str, values: Mapping[str, object]) -> None:
-        """The mission's recorded settings: its goal and the robot configuration in force."""
-        if name != "mission":
+        """The mission's recorded settings: its goal and the robot configuration in force
+        (``mission``), a goal set while it runs (``goal``)."""
+        if name not in ("mission", "goal"):
             return
         goal, config = values.get("goal_xy_m"), values.get("robot_config")
         with self._lock:
@@ -145,10 +146,6 @@ class FoxgloveChannels:
                     )
                 if isinstance(model, Mapping) and "beam_width_rad" in model:
                     self._beam_width_rad = float(model["beam_width_rad"])
-
-    def set_goal(self, goal_xy_m: tuple[float, float] | None) -> None:
-        with self._lock:
-            self._goal = goal_xy_m
 
     def pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """The estimated pose: PoseInFrame, the map -> base_link transform, the path."""
