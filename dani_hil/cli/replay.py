@@ -2,6 +2,7 @@
 
 dani-hil replay FILE.mcap [--speed X|max] [--out DIR [--set NAME=VALUE ...]]
 dani-hil replay --info FILE.mcap
+dani-hil replay FILE.mcap --foxglove [HOST:PORT] [--speed X|max]
 
 Replay opens ``replay:FILE.mcap`` like any robot URL (the recorded received bytes go through
 the same decoder, link and driver), prints one JSON line with the link counters at the end
@@ -15,8 +16,11 @@ measured on the very runs it is meant to improve.
 Every chunk's CRC is checked: a damaged chunk is skipped (its messages are lost), every intact
 chunk after it is still read, and both ``--info`` and a replay say what was lost on one line
 of stderr; the result is partial and the exit code 1 unless ``--allow-damaged``.
+``--foxglove`` streams the recording's channels to Foxglove's live view instead, at ``--speed``
+(default 1: the recorded pace), building the Foxglove channels of an older recording on the
+way (dani_hil.foxglove.replay).
 Exit code: 0, 1 when the recording cannot be replayed or is damaged, 2 for bad arguments or an
-unreadable file.
+unreadable file, 130 when Ctrl-C ends a --foxglove stream.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging
+from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live
 from dani_hil.errors import ConfigError, DaniHilError
 
 PROG = "dani-hil replay"
@@ -53,9 +58,8 @@ def build_parser() -> OneLineParser:
     )
     p.add_argument(
         "--speed",
-        default="max",
         metavar="X|max",
-        help="replay speed (default max); e.g. --speed 2",
+        help="replay speed (default max; 1 with --foxglove); e.g. --speed 2",
     )
     p.add_argument(
         "--out",
@@ -80,6 +84,7 @@ def build_parser() -> OneLineParser:
         "--set p_miss=0.4",
     )
     add_verbose(p)
+    add_foxglove_argument(p)
     return p
 
 
@@ -131,17 +136,46 @@ def damaged(path: Path, damage: str, allow: bool) -> int:
     return 0 if allow else 1
 
 
+def stream_to_foxglove(path: Path, address: str, speed: float) -> dict[str, Any]:
+    """Serve ``path``'s channels live at ``speed``, from the moment a client subscribes
+    (Ctrl-C ends it early)."""
+    from dani_hil.foxglove.replay import add_foxglove_channels, read_json_channels, stream
+
+    recorded = read_json_channels(path)
+    built = add_foxglove_channels(recorded)
+    live = open_live(address, PROG, playback=True)
+    assert live is not None
+    try:
+        live.advertise(recorded.schemas)
+        sys.stderr.write(f"{PROG}: waiting for a Foxglove client to subscribe\n")
+        sys.stderr.flush()
+        while not live.subscribed.wait(0.2):
+            pass
+        report = stream(recorded, live, speed, on_time=live.broadcast_time)
+    except KeyboardInterrupt:
+        report = {"interrupted": True}
+    finally:
+        live.close()
+    return {**report, "foxglove_messages_built": built}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(PROG, args.verbose)
     try:
         from dani_hil.transport.replay import parse_speed
 
-        speed = parse_speed(args.speed)
+        speed = parse_speed(args.speed or ("1" if args.foxglove is not None else "max"))
         if args.info:
             text, damage = info_text(args.file)
             print(text, flush=True)
             return damaged(args.file, damage, args.allow_damaged) if damage else 0
+        if args.foxglove is not None:
+            if args.out is not None or args.set:
+                raise ConfigError("--foxglove streams the recording: no --out or --set with it")
+            report = stream_to_foxglove(args.file, args.foxglove, speed)
+            print(json.dumps(report), flush=True)
+            return 130 if report.get("interrupted") else 0
         if args.out is not None and args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} exists and is not a directory")
         overrides = parse_settings(args.set)

@@ -1,7 +1,7 @@
 """`dani-hil run`: one mission to a goal (static sweep map, then map, plan and drive).
 
 dani-hil run --port URL [--goal X,Y] [--start-pose X,Y,YAW_DEG] [--headless] [--out DIR]
-             [--max-time S] [--config FILE] [-v]
+             [--max-time S] [--config FILE] [--record FILE.mcap] [--foxglove [HOST:PORT]] [-v]
 
 On ``mock:SCENE?seed=N&rtf=X`` the goal and the start pose default to the scene's (so the map
 frame is the scene frame) and the map is scored against the scene's truth. In a terminal the
@@ -31,6 +31,7 @@ from dani_hil.cli.common import (
     port_of,
     setup_logging,
 )
+from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
 from dani_hil.errors import ConfigError, DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
@@ -94,6 +95,7 @@ def build_parser() -> OneLineParser:
         "e.g. --record run1.mcap"
     )
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
+    add_foxglove_argument(p)
     add_verbose(p)
     return p
 
@@ -176,10 +178,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = replace_settings(settings, wait_on_estop=True)
     from dani_hil.recording.recorder import recorder_for_cli
 
+    live = None
     try:
+        live = open_live(args.foxglove, PROG)
         recorder = recorder_for_cli(args.record, args.out, args.port, PROG)
     except ConfigError as exc:
+        if live is not None:
+            live.close()
         return fail(PROG, str(exc), 2)
+    recorder = with_live(live, recorder, url=args.port, command=PROG)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
     interrupted = False
     try:
@@ -204,6 +211,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
     # A failed recording was logged once when it stopped; it still makes the exit non-zero.
