@@ -19,7 +19,9 @@ import fcntl
 import os
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from dani_hil.protocol import PARAMS, BadFrame, Frame, encode
 from dani_hil.protocol.messages import ParamId, StatusFlag
@@ -204,29 +206,50 @@ class CFirmware:
         self.clock = self.board.clock
         self._lib = library()
         self._reading = (0, 0)
+        self._callback_error: BaseException | None = None
         self.now_us = self.clock.device_us(0.0)
         self._cfg = _c_config(self.wire)
         self._hal = _Hal(
             None,
-            _Micros(lambda _u: self.now_us % _U32),
-            _SetWheels(lambda _u, left, right: self.board.set_wheels(left, right)),
-            _ReadEncoders(self._read_encoders),
-            _U8Fn(self._drive_state),
-            _U16Fn(lambda _u: self.board.battery_mv()),
-            _Servo(lambda _u, angle: self.board.servo_command(angle)),
-            _VoidFn(self._sonar_start),
-            _SonarRead(self._sonar_read),
+            _Micros(self._guard(lambda _u: self.now_us % _U32)),
+            _SetWheels(self._guard(lambda _u, left, right: self.board.set_wheels(left, right))),
+            _ReadEncoders(self._guard(self._read_encoders)),
+            _U8Fn(self._guard(self._drive_state)),
+            _U16Fn(self._guard(lambda _u: self.board.battery_mv())),
+            _Servo(self._guard(lambda _u, angle: self.board.servo_command(angle))),
+            _VoidFn(self._guard(self._sonar_start)),
+            _SonarRead(self._guard(self._sonar_read)),
             None,
-            _Truth(self._truth_pose),
+            _Truth(self._guard(self._truth_pose)),
         )
         self._ctx = ctypes.create_string_buffer(self._lib.dani_fw_sizeof())
         self._tx = ctypes.create_string_buffer(_TX_BUFFER)
         self._pending = b""  # bytes sent, not yet a whole frame (never, in practice)
         self._out: list[bytes] = []
         self._lib.dani_fw_init(self._ctx, ctypes.byref(self._cfg), ctypes.byref(self._hal))
+        self._raise_callback_error()
         self._drain()
 
     # -- the HAL -----------------------------------------------------------------------------
+    def _guard(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """A HAL function for ctypes: an exception in it (which ctypes would print and turn
+        into a 0) is kept and raised after the core's poll returns."""
+
+        def call(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except BaseException as exc:  # re-raised after the poll
+                if self._callback_error is None:
+                    self._callback_error = exc
+                return 0
+
+        return call
+
+    def _raise_callback_error(self) -> None:
+        error, self._callback_error = self._callback_error, None
+        if error is not None:
+            raise error
+
     def _read_encoders(self, _user: object, left: object, right: object) -> None:
         le, ri = self.board.encoders()
         left[0] = le  # type: ignore[index]
@@ -258,6 +281,7 @@ class CFirmware:
             self.board.advance_to(self.clock.sim_s(t_us))
             self.now_us = t_us
         self._lib.dani_fw_poll(self._ctx)
+        self._raise_callback_error()
         self._drain()
 
     def _drain(self) -> None:

@@ -214,3 +214,14 @@ def test_same_seed_same_bytes_other_seed_other_bytes(kind: str) -> None:
 
     assert script(3) == script(3)
     assert script(3) != script(4)
+
+
+def test_an_error_in_the_c_firmwares_hal_is_raised_not_swallowed() -> None:
+    fw = make_firmware("c", FirmwareConfig(), load_scene("calib-square"))
+
+    def broken() -> int:
+        raise RuntimeError("battery sensor model failed")
+
+    fw.board.battery_mv = broken  # type: ignore[method-assign]
+    with pytest.raises(RuntimeError, match="battery sensor"):
+        fw.advance(0.2)  # the first STATUS reads the battery
