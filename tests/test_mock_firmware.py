@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 from collections import Counter
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -225,3 +226,19 @@ def test_an_error_in_the_c_firmwares_hal_is_raised_not_swallowed() -> None:
     fw.board.battery_mv = broken  # type: ignore[method-assign]
     with pytest.raises(RuntimeError, match="battery sensor"):
         fw.advance(0.2)  # the first STATUS reads the battery
+
+
+def test_no_c_compiler_is_one_error_line_naming_the_way_out(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mock_device import c_firmware
+    from mock_device.cli import main
+
+    monkeypatch.setattr(c_firmware, "LIBRARY", tmp_path / "libdani_fw_sim.so")  # not built
+    monkeypatch.setattr(c_firmware, "_LIB", None)
+    monkeypatch.setenv("CC", "no-such-cc")
+    with pytest.raises(c_firmware.FirmwareBuildError, match="no-such-cc"):
+        c_firmware.ensure_library()
+    assert main(["calib-square", "--firmware", "c"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--firmware python" in err[0] and "C compiler" in err[0]
