@@ -21,7 +21,7 @@ from dani_hil.mapping.files import save_npz
 from dani_hil.mapping.grid import OccupancyGrid
 
 #: Commands that name a robot.
-ROBOT_COMMANDS = ("probe", "run", "monitor", "calibrate")
+ROBOT_COMMANDS = ("probe", "check", "run", "monitor", "calibrate")
 #: `mock` passes its arguments to `python -m mock_device` (its own parser).
 PARSED = [name for name in COMMANDS if name != "mock"]
 

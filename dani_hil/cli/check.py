@@ -12,23 +12,49 @@ import json
 import sys
 from collections.abc import Sequence
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of, setup_logging
 from dani_hil.errors import DaniHilError
 
 PROG = "dani-hil check"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0])
-    parser.add_argument("url", help="/dev/ttyUSB0, serial://PATH?baud=N, socket://H:P, mock:SCENE")
-    parser.add_argument("--baud", type=int, default=None, help="baud rate (default 115200)")
+EXAMPLES = """examples:
+  dani-hil check --port "mock:paper-1?firmware=c"
+  dani-hil check --port /dev/ttyACM0 --json > check.json
+  dani-hil check /dev/ttyUSB0 --allow-motion      (the URL as the first argument works too)
+"""
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0], epilog=EXAMPLES)
+    add_port(parser, "/dev/ttyACM0")
+    parser.add_argument(
+        "url", nargs="?", metavar="URL", help="the robot URL, as --port; e.g. mock:paper-1"
+    )
+    parser.add_argument(
+        "--baud", type=int, default=None, help="baud rate (default 115200); e.g. --baud 57600"
+    )
     parser.add_argument(
         "--allow-motion",
         action="store_true",
-        help="also drive the wheels (about 1 rad/s for 1.5 s): lift the robot or give it room",
+        help="also drive the wheels (about 1 rad/s for 1.5 s): lift the robot or give it room;"
+        " e.g. --allow-motion",
     )
-    parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
+    parser.add_argument(
+        "--json", action="store_true", help="one JSON object instead of a table; e.g. --json"
+    )
+    add_verbose(parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
+    if args.url and args.port and args.url != args.port:
+        return fail(PROG, f"two robots named: {args.url!r} and --port {args.port!r}")
+    args.port = args.port or args.url
+    args.url = port_of(parser, args)
+    setup_logging(PROG, args.verbose)
     from dani_hil.conformance import check
     from dani_hil.transport import open_endpoint
 
