@@ -359,8 +359,8 @@ class Conformance:
             return
         start = link.mark()
         link.run(2.0)
-        angles = [m.servo_angle_cdeg for m in link.since(start, Sonar)]
         expected = [-3000, -2000, -1000, 0, 1000, 2000, 3000, 2000, 1000, 0, -1000, -2000]
+        angles = _after_in_flight([m.servo_angle_cdeg for m in link.since(start, Sonar)], -3000)
         ok = len(angles) >= len(expected) and angles[: len(expected)] == expected
         self.row(
             "sweep angles", ok, " ".join(str(a // 100) for a in angles[:12]), "-30..30..-20 by 10"
@@ -368,7 +368,7 @@ class Conformance:
         self.expect("SERVO_SET 20", ServoSet(2000), Ack)
         start = link.mark()
         link.run(1.0)
-        held = {m.servo_angle_cdeg for m in link.since(start, Sonar)}
+        held = set(_after_in_flight([m.servo_angle_cdeg for m in link.since(start, Sonar)], 2000))
         self.row("SERVO_SET hold", held == {2000}, str(sorted(held)), "[2000]")
         self.expect("SWEEP_CONFIG default", DEFAULT_SWEEP, Ack)
 
@@ -505,3 +505,9 @@ class Conformance:
 
 def check(transport: Transport, allow_motion: bool = False) -> list[Row]:
     return Conformance(RawLink(transport), allow_motion).run()
+
+
+def _after_in_flight(angles: list[int], first: int) -> list[int]:
+    """The readings after a command that aimed the servo at ``first``: a ping whose echo was
+    still out when the command was handled reports the angle it was taken at (one at most)."""
+    return angles[1:] if len(angles) > 1 and angles[0] != first else angles

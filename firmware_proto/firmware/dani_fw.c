@@ -362,7 +362,11 @@ static void sonar_collect(dani_fw_t *fw, uint32_t now)
     m.status = status;
     dani_sonar_pack(&m, p);
     send(fw, DANI_MSG_SONAR_ID, p, sizeof p);
-    sweep_step(fw, now);
+    /* A SWEEP_CONFIG or SERVO_SET handled while the echo was out has already aimed the servo:
+     * stepping on from there would skip the new sweep's first angle. */
+    if (fw->ping_angle_cdeg == fw->servo_target_cdeg) {
+        sweep_step(fw, now);
+    }
 }
 
 /* -- periodic tasks ------------------------------------------------------------------------ */
