@@ -18,7 +18,13 @@ from typing import NoReturn
 from mock_device.faults import FaultConfig, LinkFaults
 from mock_device.firmware import FirmwareConfig
 from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
-from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, SceneError, builtin_names, load_scene
+from mock_device.scene import (
+    DEFAULT_ROBOT_RADIUS_M,
+    Scene,
+    SceneError,
+    builtin_names,
+    load_scene,
+)
 from mock_device.sonar import ServoParams, SonarParams, SweepSettings
 
 PROG = "mock_device"
@@ -341,10 +347,14 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    if scene.robots and (args.modbus or args.modbus_tcp is not None or args.link is not None):
+        return _fail("a scene with [[robot]] tables serves framed ptys only (no --modbus, --link)")
     if args.exit_with_parent:
         from mock_device.lifetime import exit_with_parent
 
         exit_with_parent()
+    if scene.robots:
+        return _serve_world(args, config, scene, faults)
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 
@@ -352,6 +362,31 @@ def serve_main(argv: Sequence[str]) -> int:
     server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
     try:
         return server.run()
+    except OSError as exc:
+        return _fail(f"pty server failed: {exc}")
+
+
+def _serve_world(
+    args: argparse.Namespace, config: FirmwareConfig, scene: Scene, faults: FaultConfig
+) -> int:
+    """One pty per ``[[robot]]``, all on one clock; prints ``PORT <name> <path>`` per robot."""
+    import dataclasses
+
+    from mock_device.firmware import Firmware
+    from mock_device.server import PtyServer
+    from mock_device.world import World, robot_scene
+    from mock_device.world_server import WorldServer
+
+    firmwares = [
+        Firmware(dataclasses.replace(config, seed=args.seed + i), robot_scene(scene, robot))
+        for i, robot in enumerate(scene.robots)
+    ]
+    servers = [
+        PtyServer(fw, args.rtf, LinkFaults(faults, args.seed + i), label=robot.name)
+        for i, (fw, robot) in enumerate(zip(firmwares, scene.robots, strict=True))
+    ]
+    try:
+        return WorldServer(servers, World(scene, firmwares), args.rtf).run()
     except OSError as exc:
         return _fail(f"pty server failed: {exc}")
 

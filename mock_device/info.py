@@ -3,7 +3,9 @@
 The host (``dani-hil run`` on ``mock:``) learns where the robot starts and where the goal is
 from this output, since ``dani_hil`` never imports ``mock_device``. Keys: ``name``, ``room``
 (``width_m``, ``height_m``), ``start`` (``x_m``, ``y_m``, ``yaw_rad``), ``goal`` (``x_m``,
-``y_m``, or null when the scene has none), ``obstacles`` (count). Bad scenes: one line, exit 2.
+``y_m``, or null when the scene has none), ``obstacles`` (count), ``robots`` (the
+``[[robot]]`` tables: ``name``, ``start``, ``goal`` as above; empty for a one-robot scene).
+Bad scenes: one line, exit 2.
 """
 
 from __future__ import annotations
@@ -34,6 +36,16 @@ def scene_info(scene: Scene) -> dict[str, Any]:
         "start": {"x_m": scene.start.x_m, "y_m": scene.start.y_m, "yaw_rad": scene.start.yaw_rad},
         "goal": None if goal is None else {"x_m": goal[0], "y_m": goal[1]},
         "obstacles": len(scene.obstacles),
+        "robots": [
+            {
+                "name": r.name,
+                "start": {"x_m": r.start.x_m, "y_m": r.start.y_m, "yaw_rad": r.start.yaw_rad},
+                "goal": None
+                if r.goal_xy_m is None
+                else {"x_m": r.goal_xy_m[0], "y_m": r.goal_xy_m[1]},
+            }
+            for r in scene.robots
+        ],
     }
 
 

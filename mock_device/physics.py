@@ -113,6 +113,10 @@ class DiffDrive:
         self._travel_since_check_m = 0.0
         self._contact_cache: tuple[tuple[float, float], bool] = ((math.nan, math.nan), False)
         self._segments: FloatArray = scene.segments
+        # Other robots' bodies (multi-robot worlds, ``world.py``): centres and radius; empty alone.
+        self.other_bodies_xy: list[tuple[float, float]] = []
+        self.other_body_radius_m = 0.0
+        self.blocked_by_body: int | None = None  # index into other_bodies_xy of the last block
 
     # -- commands ----------------------------------------------------------------------------
     def set_wheel_targets(self, left_rad_s: float, right_rad_s: float) -> None:
@@ -147,9 +151,11 @@ class DiffDrive:
         if now_s - self.last_contact_s <= hold_s:
             return True
         touch = self.params.robot_radius_m + self.params.contact_tolerance_m
+        where = (self.state.x_m, self.state.y_m)
+        if self.other_bodies_xy and self._near_body(where[0], where[1], touch) is not None:
+            return True
         if self._clearance_m - self._travel_since_check_m > touch:
             return False
-        where = (self.state.x_m, self.state.y_m)
         if self._contact_cache[0] != where:  # one distance query per position
             d = min_distance(where[0], where[1], self._segments)
             self._contact_cache = (where, d <= touch)
@@ -218,8 +224,32 @@ class DiffDrive:
         s.wheel_angle_left_rad += dphi_l
         s.wheel_angle_right_rad += dphi_r
 
+    def _near_body(self, x: float, y: float, radius_m: float) -> int | None:
+        """The other robot whose body lies within ``radius_m`` of our centre (x, y), if any."""
+        reach = radius_m + self.other_body_radius_m
+        for i, (bx, by) in enumerate(self.other_bodies_xy):
+            if math.hypot(x - bx, y - by) < reach:
+                return i
+        return None
+
+    def _approached_body(self, nx: float, ny: float, radius_m: float) -> int | None:
+        """The other robot the step to (nx, ny) would enter; moving away from one already
+        touched is allowed, or two robots in contact would lock each other forever."""
+        reach = radius_m + self.other_body_radius_m
+        x, y = self.state.x_m, self.state.y_m
+        for i, (bx, by) in enumerate(self.other_bodies_xy):
+            d_new = math.hypot(nx - bx, ny - by)
+            if d_new < reach and d_new < math.hypot(x - bx, y - by):
+                return i
+        return None
+
     def _blocked(self, nx: float, ny: float, step_m: float) -> bool:
         radius = self.params.robot_radius_m
+        if self.other_bodies_xy:
+            body = self._approached_body(nx, ny, radius)
+            if body is not None:
+                self.blocked_by_body = body
+                return True
         travelled = self._travel_since_check_m + step_m
         if travelled < self._clearance_m - radius - 1e-6:
             self._travel_since_check_m = travelled

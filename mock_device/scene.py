@@ -43,6 +43,15 @@ class StartPose:
     yaw_rad: float
 
 
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot of a multi-robot scene (a ``[[robot]]`` table)."""
+
+    name: str
+    start: StartPose
+    goal_xy_m: tuple[float, float] | None
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
     """An immutable scene. ``obstacles`` are closed polygons (``(K, 2)`` vertex arrays)."""
@@ -53,6 +62,9 @@ class Scene:
     obstacles: tuple[FloatArray, ...]
     start: StartPose
     goal_xy_m: tuple[float, float] | None
+    #: ``[[robot]]`` tables; empty for a one-robot scene (``start``/``goal`` are the robot's).
+    #: With robots, ``start``/``goal_xy_m`` are the first robot's.
+    robots: tuple[RobotSpec, ...] = ()
     segments: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -91,7 +103,8 @@ class Scene:
 
 # -- loading ---------------------------------------------------------------------------------
 
-_TOP_KEYS = {"name", "description", "room", "box", "polygon", "start", "goal"}
+_TOP_KEYS = {"name", "description", "room", "box", "polygon", "start", "goal", "robot"}
+_ROBOT_KEYS = {"name", "start", "goal"}
 _ROOM_KEYS = {"width", "height"}
 _BOX_KEYS = {"x", "y", "w", "h", "yaw_deg"}
 _POLYGON_KEYS = {"points"}
@@ -170,6 +183,19 @@ def parse_scene(
         _check_keys(polygon, _POLYGON_KEYS, where, ctx)
         obstacles.append(_polygon_points(polygon, where, ctx))
 
+    robots = _robots(data, where)
+    if robots:
+        if "start" in data or "goal" in data:
+            raise SceneError(f"{where}: use either [start]/[goal] or [[robot]] tables, not both")
+        start, goal = robots[0].start, robots[0].goal_xy_m
+    else:
+        start, goal = _start_goal(data, where)
+    scene = Scene(name, width, height, tuple(obstacles), start, goal, robots)
+    _check_placement(scene, robot_radius_m, where)
+    return scene
+
+
+def _start_goal(data: dict[str, Any], where: str) -> tuple[StartPose, tuple[float, float] | None]:
     start_t = _table(data, "start", where, required=True)
     _check_keys(start_t, _START_KEYS, where, "[start]")
     start = StartPose(
@@ -182,16 +208,59 @@ def parse_scene(
         goal_t = _table(data, "goal", where, required=True)
         _check_keys(goal_t, _GOAL_KEYS, where, "[goal]")
         goal = (_number(goal_t, "x", where, "[goal]"), _number(goal_t, "y", where, "[goal]"))
+    return start, goal
 
-    scene = Scene(name, width, height, tuple(obstacles), start, goal)
-    _check_placement(scene, robot_radius_m, where)
-    return scene
+
+def _robots(data: dict[str, Any], where: str) -> tuple[RobotSpec, ...]:
+    """The ``[[robot]]`` tables: ``name``, ``start = [x, y, yaw_deg]``, ``goal = [x, y]``."""
+    robots: list[RobotSpec] = []
+    for i, table in enumerate(_array_of_tables(data, "robot", where)):
+        ctx = f"[[robot]] #{i + 1}"
+        _check_keys(table, _ROBOT_KEYS, where, ctx)
+        name = table.get("name")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise SceneError(f"{where}: {ctx} name must be a word of letters, digits or _")
+        if any(r.name == name for r in robots):
+            raise SceneError(f"{where}: {ctx} name {name!r} is used twice")
+        x, y, yaw_deg = _numbers(table, "start", 3, where, ctx)
+        goal = _numbers(table, "goal", 2, where, ctx) if "goal" in table else None
+        start = StartPose(x, y, math.radians(yaw_deg))
+        robots.append(RobotSpec(name, start, None if goal is None else (goal[0], goal[1])))
+    return tuple(robots)
+
+
+def _numbers(
+    table: dict[str, Any], key: str, count: int, where: str, ctx: str
+) -> tuple[float, ...]:
+    value = table.get(key)
+    ok = isinstance(value, list) and len(value) == count
+    ok = ok and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        for v in value  # type: ignore[union-attr]
+    )
+    if not ok:
+        raise SceneError(f"{where}: {ctx} {key} must be a list of {count} numbers")
+    return tuple(float(v) for v in value)  # type: ignore[union-attr]
 
 
 def _check_placement(scene: Scene, radius_m: float, where: str) -> None:
     places = [("start", scene.start.x_m, scene.start.y_m)]
     if scene.goal_xy_m is not None:
         places.append(("goal", *scene.goal_xy_m))
+    for r in scene.robots:
+        places.append((f"robot {r.name} start", r.start.x_m, r.start.y_m))
+        if r.goal_xy_m is not None:
+            places.append((f"robot {r.name} goal", *r.goal_xy_m))
+    starts = [(r.name, r.start.x_m, r.start.y_m) for r in scene.robots]
+    goals = [(r.name, *r.goal_xy_m) for r in scene.robots if r.goal_xy_m is not None]
+    for kind, spots in (("start", starts), ("goal", goals)):
+        for i, (a, ax, ay) in enumerate(spots):
+            for b, bx, by in spots[i + 1 :]:
+                if math.hypot(ax - bx, ay - by) < 2.0 * radius_m:
+                    raise SceneError(
+                        f"{where}: robots {a} and {b} overlap at their {kind}s "
+                        f"(closer than {2.0 * radius_m:g} m)"
+                    )
     for label, x, y in places:
         if not (0.0 < x < scene.width_m and 0.0 < y < scene.height_m):
             raise SceneError(

@@ -55,8 +55,10 @@ class PtyServer:
         faults: LinkFaults,
         link: Path | None = None,
         stdout: TextIO = sys.stdout,
+        label: str | None = None,
     ) -> None:
         self.firmware = firmware
+        self.label = label  # a robot's name in a multi-robot world: "PORT <label> <path>"
         self.rtf = rtf
         self.faults = faults
         self.link = link
@@ -96,7 +98,8 @@ class PtyServer:
             tmp.unlink(missing_ok=True)
             os.symlink(self.slave_path, tmp)
             os.replace(tmp, self.link)
-        self.stdout.write(f"PORT {self.slave_path}\n")
+        named = "" if self.label is None else f"{self.label} "
+        self.stdout.write(f"PORT {named}{self.slave_path}\n")
         self.stdout.flush()
         after = self.faults.config.disconnect_after_s
         self._disconnect_at = now + after if after is not None else math.inf
@@ -206,9 +209,7 @@ class PtyServer:
             for sig in (signal.SIGINT, signal.SIGTERM)
         }
         old_wakeup = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
-        self._real0 = time.monotonic()
-        self._open_pty(self._real0)
-        self.faults.start(self._real0)
+        self.start(time.monotonic())
         try:
             while not self._stop:
                 self._iterate(wake_r)
@@ -216,23 +217,37 @@ class PtyServer:
             signal.set_wakeup_fd(old_wakeup)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            self._close_pty()
+            self.close()
             os.close(wake_r)
             os.close(wake_w)
         return 0
+
+    # The loop in parts, so a multi-robot world (world_server.py) can run several servers on
+    # one select() and one simulated clock.
+    def start(self, now: float) -> None:
+        """Start the simulated clock at real time ``now`` and open the pty."""
+        self._real0 = now
+        self._open_pty(now)
+        self.faults.start(now)
+
+    def close(self) -> None:
+        self._close_pty()
+
+    def hold_clock(self, late_s: float) -> None:
+        """Pause the simulated clock by ``late_s`` real seconds (a late wake-up)."""
+        self._real0 += late_s
+        self.paused_s += late_s
+        self.firmware.note_watchdog()
 
     def _hold_clock_if_late(self, now: float) -> None:
         """Pause the simulated clock for a wake-up later than MAX_LATE_DEVICE_S (device time)."""
         late = now - self._wake_at - MAX_LATE_DEVICE_S / self.rtf
         if late > 0:
-            self._real0 += late
-            self.paused_s += late
-            self.firmware.note_watchdog()
+            self.hold_clock(late)
         self._wake_at = math.inf
 
-    def _iterate(self, wake_r: int) -> None:
-        now = time.monotonic()
-        self._hold_clock_if_late(now)
+    def prepare(self, now: float) -> float:
+        """Run everything due at real time ``now``; the real time of the next wake-up."""
         if now >= self._disconnect_at:
             self._disconnect(now)
         if now >= self._reconnect_at:
@@ -245,7 +260,7 @@ class PtyServer:
         self._queue(self.firmware.advance(sim), now)
         self._write()
         timer_at = self._real0 + self.firmware.next_event_s() / self.rtf
-        wake_at = min(
+        return min(
             max(timer_at, now + MIN_TIMER_WAKE_S),
             self._rx_delay.next_release(),
             self._tx_delay.next_release(),
@@ -253,15 +268,26 @@ class PtyServer:
             self._disconnect_at,
             self._reconnect_at,
         )
+
+    def fds(self) -> tuple[list[int], list[int]]:
+        """The pty master to wait on for reading, and for writing when output is queued."""
+        if self.master is None:
+            return [], []
+        return [self.master], [self.master] if self._tx else []
+
+    def service(self, readable: list[int], now: float) -> None:
+        """Read what the host wrote, if the pty master is among ``readable``."""
+        if self.master is not None and self.master in readable:
+            self._read(now)
+
+    def _iterate(self, wake_r: int) -> None:
+        now = time.monotonic()
+        self._hold_clock_if_late(now)
+        wake_at = self.prepare(now)
         self._wake_at = wake_at
         timeout = max(0.0, wake_at - time.monotonic())
-        readers = [wake_r]
-        writers: list[int] = []
-        if self.master is not None:
-            readers.append(self.master)
-            if self._tx:
-                writers.append(self.master)
-        readable, _writable, _ = select.select(readers, writers, [], timeout)
+        readers, writers = self.fds()
+        readable, _writable, _ = select.select([wake_r, *readers], writers, [], timeout)
         # Before anything runs on the clock: bytes that waited while we were not scheduled must
         # not find the failsafe already expired.
         now = time.monotonic()
@@ -269,5 +295,4 @@ class PtyServer:
         if wake_r in readable:
             with contextlib.suppress(BlockingIOError):
                 os.read(wake_r, 512)
-        if self.master is not None and self.master in readable:
-            self._read(now)
+        self.service(readable, now)
