@@ -91,6 +91,7 @@ from dani_hil.planning import (
     heading_to_twist,
     motion_is_safe,
 )
+from dani_hil.planning.others import stamp_bodies
 from dani_hil.protocol.messages import SonarStatus, StatusFlag
 from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D
@@ -226,6 +227,9 @@ class Mission:
         self._unreachable_since_s: float | None = None
         self._lagged_steps = 0  # control steps braked because the host was behind
         self._lag_warned_s = -math.inf
+        #: Other robots' (x, y) in the map frame (a fleet: ``dani_hil.fleet``): the planner keeps
+        #: clear of them as of obstacles; they are not written into the map. None: alone.
+        self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -761,6 +765,10 @@ class Mission:
         pose = self._filter.pose
         goal = self.goal_xy_m
         prob = self._planning_probability(self.grid)
+        if self.other_robots_xy is not None:
+            prob = stamp_bodies(prob, self.grid.resolution_m, self.grid.origin_xy_m,
+                                self.other_robots_xy(), self.settings.planner.robot_radius_m,
+                                (pose.x_m, pose.y_m))  # fmt: skip
         decision = self._navigator.step(
             prob,
             self.grid.resolution_m,

@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("dani_hil.cli.replay", "replay a recorded session (MCAP): map, counts, --info"),
     "monitor": ("dani_hil.cli.monitor", "terminal UI: telemetry, live map, teleop, e-stop"),
     "calibrate": ("dani_hil.cli.calibrate", "calibrate odometry (UMBmark) or the sonar (Fig. 5)"),
+    "fleet": ("dani_hil.cli.fleet", "many robots, one map over Zenoh: merge, up (docs/fleet.md)"),
 }
 
 

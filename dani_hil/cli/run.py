@@ -57,6 +57,13 @@ def build_parser() -> OneLineParser:
     p.add_argument("--config", type=Path, metavar="FILE", help="robot config TOML (calibrate)")
     record = "record the session to this MCAP file (default with --out: DIR/session.mcap)"
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
+    f = p.add_argument_group("fleet (docs/fleet.md; needs pip install 'dani-hil[fleet]')")
+    f.add_argument("--fleet", metavar="NAME", help="publish this run on the fleet NAME (headless)")
+    f.add_argument("--robot-id", metavar="ID", help="this robot's name in the fleet")
+    f.add_argument("--zenoh", nargs="+", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")  # fmt: skip
+    f.add_argument("--zenoh-listen", nargs="+", default=[], metavar="ENDPOINT",
+                   help="endpoints to accept peers on (default tcp/127.0.0.1:0)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     return p
 
@@ -131,7 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         return fail(PROG, f"--out {args.out} exists and is not a directory", 2)
 
+    if (args.fleet is None) != (args.robot_id is None):
+        return fail(PROG, "--fleet and --robot-id go together", 2)
     use_tui = not args.headless and sys.stdout.isatty() and sys.stdin.isatty()
+    use_tui = use_tui and args.fleet is None
     if use_tui:
         settings = replace_settings(settings, wait_on_estop=True)
     from dani_hil.recording.recorder import recorder_for_cli
@@ -141,6 +151,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         return fail(PROG, str(exc), 2)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
+    publisher = None
+    if args.fleet is not None:
+        from dani_hil.fleet.publisher import attach_publisher
+
+        try:
+            publisher = attach_publisher(
+                mission, args.fleet, args.robot_id, args.zenoh, args.zenoh_listen
+            )
+        except ConfigError as exc:
+            if recorder is not None:
+                recorder.close()
+            return fail(PROG, str(exc), 2)
     interrupted = False
     try:
         if use_tui:
@@ -170,6 +192,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         report = _report(result, scene, args.out, mission)
     except (OSError, ConfigError) as exc:
         return fail(PROG, f"cannot write the results: {exc}", 1)
+    if publisher is not None:
+        publisher.finish(report)
+        publisher.close()
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")

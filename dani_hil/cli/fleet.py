@@ -1,0 +1,167 @@
+"""`dani-hil fleet`: many robots, one map (docs/fleet.md).
+
+dani-hil fleet merge --fleet NAME [--zenoh EP...] [--zenoh-listen EP...] --out DIR
+                     [--expect N] [--every S] [--stale S]
+dani-hil fleet merge A.mcap B.mcap ... --out DIR          # offline, from recordings
+dani-hil fleet up SCENE [--rtf X] [--seed N] [--out DIR] [--max-time S]
+
+The live merge writes DIR's map files every --every seconds, on SIGUSR2 and at the end (SIGINT,
+SIGTERM, or once --expect robots are done), then prints one JSON line. Exit codes: 0 done,
+1 a robot or the merge failed, 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.errors import ConfigError
+
+PROG = "dani-hil fleet"
+log = logging.getLogger(__name__)
+
+
+def _zenoh_args(p: OneLineParser) -> None:
+    p.add_argument("--zenoh", nargs="+", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoints to connect to (tcp/HOST:PORT)")  # fmt: skip
+    p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="ENDPOINT",
+                   help="endpoints to accept peers on (default tcp/127.0.0.1:0)")  # fmt: skip
+
+
+def merge_parser() -> OneLineParser:
+    p = OneLineParser(prog=f"{PROG} merge", description="Merge a fleet's maps, live or offline.")
+    p.add_argument("recordings", nargs="*", type=Path, metavar="FILE.mcap",
+                   help="merge these recordings offline instead of a live fleet")  # fmt: skip
+    p.add_argument("--fleet", metavar="NAME", help="the live fleet to merge")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="merged map files")
+    p.add_argument("--expect", type=int, metavar="N", help="end once N robots are done")
+    p.add_argument("--every", type=float, metavar="S", help="also write every S real seconds")
+    p.add_argument("--stale", type=float, default=2.0, metavar="S",
+                   help="a robot silent this long is stale (default 2)")  # fmt: skip
+    p.add_argument("--max-wait", type=float, metavar="S", help="give up after S real seconds")
+    _zenoh_args(p)
+    p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
+    return p
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def merge_offline(args: Any) -> int:
+    from dani_hil.fleet.merge import merge_grids
+    from dani_hil.fleet.merger import write_merged
+    from dani_hil.fleet.offline import recorded_grids
+
+    try:
+        grids = recorded_grids(args.recordings)
+        merged = merge_grids(grids)
+        write_merged(merged, args.out)
+    except ConfigError as exc:
+        return fail(f"{PROG} merge", str(exc), 2)
+    except OSError as exc:
+        return fail(f"{PROG} merge", f"cannot write {args.out}: {exc}", 1)
+    print(json.dumps({"robots": sorted(grids), "shape": list(merged.shape),
+                      "origin_xy_m": list(merged.origin_xy_m), "out": str(args.out)}))  # fmt: skip
+    return 0
+
+
+def merge_live(args: Any) -> int:
+    from dani_hil.fleet.merger import FleetMerger, write_merged
+    from dani_hil.fleet.zsession import DEFAULT_LISTEN, open_session
+
+    prog = f"{PROG} merge"
+    try:
+        session = open_session(args.zenoh_listen or [DEFAULT_LISTEN], args.zenoh)
+        merger = FleetMerger(session, args.fleet, stale_s=args.stale)
+    except ConfigError as exc:
+        return fail(prog, str(exc), 2)
+    stop = threading.Event()
+    write_now = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    signal.signal(signal.SIGUSR2, lambda *_: write_now.set())
+
+    def write() -> None:
+        grid, _robots = merger.snapshot()
+        if grid is not None:
+            write_merged(grid, args.out)
+
+    merger.start()
+    started = time.monotonic()
+    next_write = started + args.every if args.every else float("inf")
+    try:
+        while not stop.wait(0.1):
+            if args.expect is not None:
+                _grid, robots = merger.snapshot()
+                done = [r for r in robots.values() if r.done and r.summary is not None]
+                if len(done) >= args.expect:
+                    break
+            if write_now.is_set() or time.monotonic() >= next_write:
+                write_now.clear()
+                write()
+                if args.every:
+                    next_write = time.monotonic() + args.every
+            if args.max_wait is not None and time.monotonic() - started > args.max_wait:
+                break
+        merger.flush()  # what arrived last is in the written map
+        write()
+    except OSError as exc:
+        return fail(prog, f"cannot write {args.out}: {exc}", 1)
+    finally:
+        merger.close()
+        session.close()  # type: ignore[no-untyped-call]
+    grid, robots = merger.snapshot()
+    report = {
+        "robots": {
+            name: {"state": v.state.get("state"), "exit_reason": v.state.get("exit_reason"),
+                   "stale": v.stale, "map_seq": v.map_seq,
+                   "reached_goal": None if v.summary is None else v.summary.get("reached_goal")}
+            for name, v in sorted(robots.items())
+        },
+        "merged_shape": None if grid is None else list(grid.shape),
+        "bytes_in": merger.bytes_in,
+        "merge_latency_p50_s": _percentile(merger.latencies_s, 0.5),
+        "merge_latency_p99_s": _percentile(merger.latencies_s, 0.99),
+        "merge_latency_n": len(merger.latencies_s),
+    }  # fmt: skip
+    print(json.dumps(report), flush=True)
+    if grid is None:
+        return fail(prog, "no robot sent a map", 1)
+    return 0
+
+
+def merge_main(argv: Sequence[str]) -> int:
+    args = merge_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="dani-hil: %(message)s", stream=sys.stderr)  # fmt: skip
+    if args.recordings and args.fleet is not None:
+        return fail(f"{PROG} merge", "give recordings or --fleet, not both", 2)
+    if args.recordings:
+        return merge_offline(args)
+    if args.fleet is None:
+        return fail(f"{PROG} merge", "give --fleet NAME (live) or recordings (offline)", 2)
+    return merge_live(args)
+
+
+def main(argv: Sequence[str]) -> int:
+    args = list(argv)
+    if args and args[0] == "merge":
+        return merge_main(args[1:])
+    if args and args[0] == "up":
+        from dani_hil.fleet.up import main as up_main
+
+        return up_main(args[1:])
+    sys.stderr.write(f"{PROG}: error: expected a sub-command: merge, up\n")
+    return 2
