@@ -42,7 +42,7 @@ def dani_hil(*args: str) -> subprocess.Popen[str]:
 def test_host_publishes_and_a_late_merger_matches_the_offline_merge(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run = dani_hil("run", "--port", "mock:paper-2?seed=3&rtf=3", "--headless",
-                   "--max-time", "14", "--out", str(tmp_path / "r1"), "--fleet", "t",
+                   "--max-time", "10", "--out", str(tmp_path / "r1"), "--fleet", "t",
                    "--robot-id", "r1", "--zenoh-listen", endpoint)  # fmt: skip
     session = open_session([], [endpoint])
     lock = threading.Lock()

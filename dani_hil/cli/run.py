@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
 from dani_hil.errors import ConfigError
@@ -28,6 +29,10 @@ from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.sim_scene import mock_scene_of, scene_info, truth_map
+
+if TYPE_CHECKING:
+    from dani_hil.fleet.publisher import FleetPublisher
+    from dani_hil.recording.recorder import Recorder
 
 PROG = "dani-hil run"
 log = logging.getLogger(__name__)
@@ -163,6 +168,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             if recorder is not None:
                 recorder.close()
             return fail(PROG, str(exc), 2)
+    try:
+        return _run_and_report(args, mission, recorder, scene, use_tui, publisher)
+    finally:
+        if publisher is not None:  # a session left open can hang the interpreter's exit
+            publisher.close()
+
+
+def _run_and_report(
+    args: argparse.Namespace,
+    mission: Mission,
+    recorder: Recorder | None,
+    scene: str | None,
+    use_tui: bool,
+    publisher: FleetPublisher | None,
+) -> int:
     interrupted = False
     try:
         if use_tui:
@@ -194,7 +214,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(PROG, f"cannot write the results: {exc}", 1)
     if publisher is not None:
         publisher.finish(report)
-        publisher.close()
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")

@@ -70,6 +70,7 @@ class FleetPublisher:
         self._summary: dict[str, Any] | None = None
         self._others: dict[str, tuple[float, float, float]] = {}  # robot -> x, y, wall time
         self._stop = threading.Event()
+        self._closed = False
         self.bytes_out = 0
         self.puts = 0
         self._thread = threading.Thread(target=self._run, name="fleet-publisher", daemon=True)
@@ -227,7 +228,10 @@ class FleetPublisher:
         time.sleep(linger_s)
 
     def close(self) -> None:
-        """Undeclare and close the session."""
+        """Undeclare and close the session (once)."""
+        if self._closed:
+            return
+        self._closed = True
         self._stop.set()
         for q in self._queryables:
             q.undeclare()  # type: ignore[no-untyped-call]

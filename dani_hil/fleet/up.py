@@ -111,14 +111,18 @@ def host_command(robot: RobotPlan, port: str, fleet: str, endpoint: str, out: Pa
     return argv
 
 
-def _stop(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        return proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
+def _stop_all(procs: Sequence[subprocess.Popen[str]], timeout_s: float = 10.0) -> None:
+    """SIGTERM to every process still running, then SIGKILL to those not gone in time."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def _brief(summary: dict[str, object] | None) -> dict[str, object]:
@@ -137,6 +141,11 @@ def main(argv: Sequence[str]) -> int:
         robots = scene_robots(args.scene)
     except ConfigError as exc:
         return fail(PROG, str(exc), 2)
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt  # the children are stopped in the finally below
+
+    signal.signal(signal.SIGTERM, interrupt)
     out: Path | None = args.out
     merged_dir = out / "merged" if out is not None else Path(tempfile.mkdtemp(prefix="fleet-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -183,9 +192,8 @@ def main(argv: Sequence[str]) -> int:
     except subprocess.TimeoutExpired:
         return fail(PROG, "the merger did not end after the robots", 1)
     finally:
-        for proc in procs:
-            _stop(proc)
-        _stop(mock)
+        _stop_all([*procs[1:], procs[0]] if procs else [])  # hosts first: their final maps
+        _stop_all([mock])
         if mock.stdout is not None:
             mock.stdout.close()
     report = {

@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Fleet cost for 2, 4, 8 robots: host CPU per robot, Zenoh bytes per robot per second, merge
+latency (a map change on a host until the merged map holds it) p50/p99.
+
+    .venv/bin/python scripts/bench_fleet.py [--robots 2 4 8] [--rtf 1] [--max-time 12]
+
+Each size runs a generated scene (one lane per robot, 1.5 m apart, a box in every other lane)
+in the multi-robot mock, one `dani-hil run --fleet` host per robot for --max-time device
+seconds, and the live merger; CPU is each host's user+system time (wait4), bytes are what the
+merger received (every put and query reply, payloads only), per robot and real second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from dani_hil.fleet.up import (  # noqa: E402
+    dani_hil,
+    free_port,
+    host_command,
+    read_ports,
+    scene_robots,
+)
+
+
+def scene_text(count: int) -> str:
+    height = 1.5 * count
+    lines = [f'name = "bench-{count}"', "[room]", "width = 5.0", f"height = {height}"]
+    for i in range(count):
+        y = 0.75 + 1.5 * i
+        if i % 2:
+            lines += ["[[box]]", "x = 2.5", f"y = {y - 0.55}", "w = 0.5", "h = 0.3"]
+        lines += ["[[robot]]", f'name = "r{i + 1}"', f"start = [0.6, {y}, 0.0]",
+                  f"goal = [4.4, {y}]"]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, object]:
+    scene = tmp / f"bench-{count}.toml"
+    scene.write_text(scene_text(count))
+    robots = scene_robots(str(scene))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    mock = subprocess.Popen(
+        [sys.executable, "-m", "mock_device", str(scene), "--rtf", repr(rtf),
+         "--failsafe-timeout-ms", "1000", "--exit-with-parent"],
+        stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        ports = read_ports(mock, count, 60.0)
+        merger = subprocess.Popen(
+            dani_hil("fleet", "merge", "--fleet", "bench", "--zenoh-listen", endpoint,
+                     "--out", str(tmp / f"merged-{count}"), "--expect", str(count)),
+            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+        )  # fmt: skip
+        started = time.monotonic()
+        hosts = [
+            subprocess.Popen(
+                host_command(r, ports[r.name], "bench", endpoint, None, max_time),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                stdin=subprocess.DEVNULL,
+            )
+            for r in robots
+        ]
+        cpu = []
+        for host in hosts:  # wait4: the child's own CPU time, not the whole process tree's
+            _pid, status, usage = os.wait4(host.pid, 0)
+            host.returncode = os.waitstatus_to_exitcode(status)
+            cpu.append(usage.ru_utime + usage.ru_stime)
+        wall = time.monotonic() - started
+        out, _err = merger.communicate(timeout=120)
+    finally:
+        mock.terminate()
+        mock.wait(timeout=30)
+        if mock.stdout is not None:
+            mock.stdout.close()
+    report = json.loads(out.strip().splitlines()[-1])
+    return {
+        "robots": count,
+        "cpu_s_per_robot": round(statistics.mean(cpu), 2),
+        "cpu_s_per_robot_per_device_s": round(statistics.mean(cpu) / max_time, 3),
+        "zenoh_bytes_per_robot_per_s": round(report["bytes_in"] / count / wall),
+        "merge_latency_p50_ms": round(1000 * (report["merge_latency_p50_s"] or float("nan")), 1),
+        "merge_latency_p99_ms": round(1000 * (report["merge_latency_p99_s"] or float("nan")), 1),
+        "merge_latency_samples": report["merge_latency_n"],
+        "wall_s": round(wall, 1),
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robots", type=int, nargs="+", default=[2, 4, 8])
+    p.add_argument("--rtf", type=float, default=1.0)
+    p.add_argument("--max-time", type=float, default=12.0, help="device seconds per run")
+    args = p.parse_args()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+        for count in args.robots:
+            row = run_size(count, args.rtf, args.max_time, Path(tmp))
+            print(json.dumps(row), flush=True)
+            results.append(row)
+    print("robots  cpu-s/robot  cpu-s/device-s  bytes/robot/s  merge p50 ms  merge p99 ms")
+    for r in results:
+        print(f"{r['robots']:>6}  {r['cpu_s_per_robot']:>11}  "
+              f"{r['cpu_s_per_robot_per_device_s']:>14}  {r['zenoh_bytes_per_robot_per_s']:>13}  "
+              f"{r['merge_latency_p50_ms']:>12}  {r['merge_latency_p99_ms']:>12}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
