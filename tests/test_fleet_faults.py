@@ -1,0 +1,115 @@
+"""Fleet faults with real processes: a host killed mid-run is marked stale with its last map
+kept while the other robot goes on; a merger stopped and restarted on the same endpoint is
+redialled by the host and catches up through its queryable."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dani_hil.fleet.up import host_command, read_ports, scene_robots
+from dani_hil.fleet.zsession import open_session
+
+pytest.importorskip("zenoh")
+import zenoh
+
+pytestmark = pytest.mark.timeout(180)
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = "tests/scenes/fleet-short.toml"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def popen(argv: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True)  # fmt: skip
+
+
+def merger(endpoint: str, out: Path, *extra: str) -> subprocess.Popen[str]:
+    cli = [sys.executable, "-m", "dani_hil.cli.main", "fleet", "merge", "--fleet", "t"]
+    return popen([*cli, "--zenoh-listen", endpoint, "--out", str(out), "--stale", "1", *extra])
+
+
+def test_killed_host_goes_stale_and_a_restarted_merger_catches_up(tmp_path: Path) -> None:
+    merge_ep = f"tcp/127.0.0.1:{free_port()}"
+    watch_ep = f"tcp/127.0.0.1:{free_port()}"
+    robots = {r.name: r for r in scene_robots(SCENE)}
+    watch = open_session([watch_ep], [])
+    seen: dict[str, int] = {}
+    lock = threading.Lock()
+
+    def on_map(sample: zenoh.Sample) -> None:
+        robot = str(sample.key_expr).split("/")[2]
+        with lock:
+            seen[robot] = seen.get(robot, 0) + 1
+
+    sub = watch.declare_subscriber("dani/t/*/map/delta", on_map)
+    mock = subprocess.Popen([sys.executable, "-m", "mock_device", SCENE, "--failsafe-timeout-ms",
+                             "1000"], stdout=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+    procs: list[subprocess.Popen[str]] = [mock]
+    try:
+        ports = read_ports(mock, 3, 30.0)
+        first = merger(merge_ep, tmp_path / "first")
+        procs.append(first)
+        hosts = {}
+        for name in ("r1", "r2"):
+            argv = host_command(robots[name], ports[name], "t", merge_ep, tmp_path, 14.0)
+            hosts[name] = popen([*argv, "--zenoh", merge_ep, watch_ep])  # the last --zenoh wins
+        procs += hosts.values()
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            with lock:
+                if min(seen.get("r1", 0), seen.get("r2", 0)) >= 3:
+                    break
+            time.sleep(0.2)
+        else:
+            pytest.fail(f"hosts did not put maps: {seen}")
+        hosts["r2"].send_signal(signal.SIGKILL)
+        hosts["r2"].wait()
+        time.sleep(2.5)  # > --stale 1
+        first.send_signal(signal.SIGTERM)  # writes its map, reports, leaves
+        first_out, _ = first.communicate(timeout=30)
+        assert hosts["r1"].poll() is None  # the other robot goes on
+        restarted = merger(merge_ep, tmp_path / "second", "--expect", "1", "--max-wait", "120")
+        procs.append(restarted)
+        out, err = restarted.communicate(timeout=150)
+        assert restarted.returncode == 0, err[-2000:]
+        r1_out, r1_err = hosts["r1"].communicate(timeout=60)
+    finally:
+        sub.undeclare()
+        watch.close()
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(timeout=20)
+    assert hosts["r1"].returncode in (0, 1), r1_err[-2000:]
+    assert json.loads(r1_out.strip().splitlines()[-1])["exit_reason"] in ("reached", "max_time")
+    before = json.loads(first_out.strip().splitlines()[-1])["robots"]
+    assert before["r2"]["stale"] is True and before["r2"]["map_seq"] >= 2  # its map kept
+    assert before["r1"]["stale"] is False
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["robots"]["r1"]["state"] == "done" and not report["robots"]["r1"]["stale"]
+    assert "r2" not in report["robots"]  # gone before the second merger came up
+    # The restarted merger holds exactly r1's last map: the offline merge of its recording.
+    offline = subprocess.run(
+        [sys.executable, "-m", "dani_hil.cli.main", "fleet", "merge",
+         str(tmp_path / "r1" / "session.mcap"), "--out", str(tmp_path / "offline")],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert offline.returncode == 0, offline.stderr
+    live = np.load(tmp_path / "second" / "map.npz")["log_odds"]
+    assert live.tobytes() == np.load(tmp_path / "offline" / "map.npz")["log_odds"].tobytes()
