@@ -1,6 +1,7 @@
-"""Fleet faults with real processes: a host killed mid-run is marked stale with its last map
-kept while the other robot goes on; a merger stopped and restarted on the same endpoint is
-redialled by the host and catches up through its queryable."""
+"""A fleet with real processes on loopback: what a host puts (pose rate, changed cells, the
+map queryable); a host killed mid-run is marked stale with its last map kept while the other
+robot goes on; a merger stopped and restarted on the same endpoint is redialled by the host
+and catches up through its queryable."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dani_hil.fleet import keys
+from dani_hil.fleet.codec import MapDelta, MapSnapshot, decode_map
 from dani_hil.fleet.up import host_command, read_ports, scene_robots
 from dani_hil.fleet.zsession import open_session
 
@@ -50,14 +53,19 @@ def test_killed_host_goes_stale_and_a_restarted_merger_catches_up(tmp_path: Path
     robots = {r.name: r for r in scene_robots(SCENE)}
     watch = open_session([watch_ep], [])
     seen: dict[str, int] = {}
+    r1_puts: list[tuple[float, str, bytes]] = []
     lock = threading.Lock()
 
-    def on_map(sample: zenoh.Sample) -> None:
-        robot = str(sample.key_expr).split("/")[2]
+    def on_put(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        robot = key.split("/")[2]
         with lock:
-            seen[robot] = seen.get(robot, 0) + 1
+            if key.endswith("/map/delta"):
+                seen[robot] = seen.get(robot, 0) + 1
+            if robot == "r1":
+                r1_puts.append((time.monotonic(), key, sample.payload.to_bytes()))
 
-    sub = watch.declare_subscriber("dani/t/*/map/delta", on_map)
+    sub = watch.declare_subscriber("dani/t/**", on_put)
     mock = subprocess.Popen([sys.executable, "-m", "mock_device", SCENE, "--failsafe-timeout-ms",
                              "1000"], stdout=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
     procs: list[subprocess.Popen[str]] = [mock]
@@ -78,6 +86,10 @@ def test_killed_host_goes_stale_and_a_restarted_merger_catches_up(tmp_path: Path
             time.sleep(0.2)
         else:
             pytest.fail(f"hosts did not put maps: {seen}")
+        # The queryable answers with the whole map.
+        replies = [r.ok for r in watch.get(keys.robot_key("t", "r1", keys.MAP), timeout=5)]
+        snap = decode_map(replies[0].payload.to_bytes()) if replies and replies[0] else None
+        assert isinstance(snap, MapSnapshot) and snap.grid.shape[0] > 10
         hosts["r2"].send_signal(signal.SIGKILL)
         hosts["r2"].wait()
         time.sleep(2.5)  # > --stale 1
@@ -98,6 +110,13 @@ def test_killed_host_goes_stale_and_a_restarted_merger_catches_up(tmp_path: Path
                 proc.wait(timeout=20)
     assert hosts["r1"].returncode in (0, 1), r1_err[-2000:]
     assert json.loads(r1_out.strip().splitlines()[-1])["exit_reason"] in ("reached", "max_time")
+    with lock:
+        poses = [t for t, k, _d in r1_puts if k.endswith("/pose")]
+        maps = [(t, decode_map(d)) for t, k, d in r1_puts if k.endswith("/map/delta")]
+    assert len(poses) / (poses[-1] - poses[0]) >= 10.0  # >= 10 Hz, real time
+    assert np.diff([t for t, _m in maps[:-1]]).min() > 0.4  # <= 2 Hz (the final map at once)
+    assert any(isinstance(m, MapDelta) and m.index.size < m.shape[0] * m.shape[1] / 4
+               for _t, m in maps)  # changed cells only  # fmt: skip
     before = json.loads(first_out.strip().splitlines()[-1])["robots"]
     assert before["r2"]["stale"] is True and before["r2"]["map_seq"] >= 2  # its map kept
     assert before["r1"]["stale"] is False
