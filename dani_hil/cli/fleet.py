@@ -4,6 +4,7 @@ dani-hil fleet merge --fleet NAME [--zenoh EP...] [--zenoh-listen EP...] --out D
                      [--expect N] [--every S] [--stale S]
 dani-hil fleet merge A.mcap B.mcap ... --out DIR          # offline, from recordings
 dani-hil fleet up SCENE [--rtf X] [--seed N] [--out DIR] [--max-time S]
+dani-hil fleet monitor --fleet NAME [--zenoh EP...] [--zenoh-listen EP...]   # the TUI
 
 The live merge writes DIR's map files every --every seconds, on SIGUSR2 and at the end (SIGINT,
 SIGTERM, or once --expect robots are done), then prints one JSON line. Exit codes: 0 done,
@@ -155,13 +156,40 @@ def merge_main(argv: Sequence[str]) -> int:
     return merge_live(args)
 
 
+def monitor_main(argv: Sequence[str]) -> int:
+    p = OneLineParser(prog=f"{PROG} monitor", description="The merged map and every robot.")
+    p.add_argument("--fleet", required=True, metavar="NAME")
+    p.add_argument("--stale", type=float, default=2.0, metavar="S", help="default 2")
+    _zenoh_args(p)
+    args = p.parse_args(argv)
+    from dani_hil.fleet.merger import FleetMerger
+    from dani_hil.fleet.zsession import DEFAULT_LISTEN, open_session
+
+    try:
+        session = open_session(args.zenoh_listen or [DEFAULT_LISTEN], args.zenoh)
+        merger = FleetMerger(session, args.fleet, stale_s=args.stale)
+    except ConfigError as exc:
+        return fail(f"{PROG} monitor", str(exc), 2)
+    from dani_hil.fleet.monitor import FleetMonitor
+
+    merger.start()
+    try:
+        FleetMonitor(merger).run()
+    finally:
+        merger.close()
+        session.close()  # type: ignore[no-untyped-call]
+    return 0
+
+
 def main(argv: Sequence[str]) -> int:
     args = list(argv)
     if args and args[0] == "merge":
         return merge_main(args[1:])
+    if args and args[0] == "monitor":
+        return monitor_main(args[1:])
     if args and args[0] == "up":
         from dani_hil.fleet.up import main as up_main
 
         return up_main(args[1:])
-    sys.stderr.write(f"{PROG}: error: expected a sub-command: merge, up\n")
+    sys.stderr.write(f"{PROG}: error: expected a sub-command: merge, monitor, up\n")
     return 2
