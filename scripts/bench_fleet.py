@@ -6,8 +6,9 @@ latency (a map change on a host until the merged map holds it) p50/p99.
 
 Each size runs a generated scene (one lane per robot, 1.5 m apart, a box in every other lane)
 in the multi-robot mock, one `dani-hil run --fleet` host per robot for --max-time device
-seconds, and the live merger; CPU is each host's user+system time (wait4), bytes are what the
-merger received (every put and query reply, payloads only), per robot and real second.
+seconds, and the live merger; CPU is each host's user+system time (wait4) for its whole run,
+start-up imports included; bytes are the payloads the merger received (every put and query
+reply) per robot and real second between its first and last sample.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, ob
         "robots": count,
         "cpu_s_per_robot": round(statistics.mean(cpu), 2),
         "cpu_s_per_robot_per_device_s": round(statistics.mean(cpu) / max_time, 3),
-        "zenoh_bytes_per_robot_per_s": round(report["bytes_in"] / count / wall),
+        "zenoh_bytes_per_robot_per_s": round(report["bytes_in"] / count / report["receiving_s"]),
         "merge_latency_p50_ms": round(1000 * (report["merge_latency_p50_s"] or float("nan")), 1),
         "merge_latency_p99_ms": round(1000 * (report["merge_latency_p99_s"] or float("nan")), 1),
         "merge_latency_samples": report["merge_latency_n"],

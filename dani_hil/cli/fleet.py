@@ -133,6 +133,8 @@ def merge_live(args: Any) -> int:
         },
         "merged_shape": None if grid is None else list(grid.shape),
         "bytes_in": merger.bytes_in,
+        "receiving_s": None if merger.first_put_s is None or merger.last_put_s is None
+        else round(merger.last_put_s - merger.first_put_s, 3),
         "merge_latency_p50_s": _percentile(merger.latencies_s, 0.5),
         "merge_latency_p99_s": _percentile(merger.latencies_s, 0.99),
         "merge_latency_n": len(merger.latencies_s),

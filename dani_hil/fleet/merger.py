@@ -61,6 +61,8 @@ class FleetMerger:
         self.merged: OccupancyGrid | None = None
         self.latencies_s: list[float] = []  # a map change on a robot -> in the merged map
         self.bytes_in = 0
+        self.first_put_s: float | None = None  # time.monotonic() of the first and last sample
+        self.last_put_s: float | None = None
         self.on_change: Callable[[FleetMerger], None] | None = None
         self._inbox: queue.Queue[tuple[str, str, bytes]] = queue.Queue()
         self._lock = threading.Lock()
@@ -133,6 +135,9 @@ class FleetMerger:
             view.last_seen = time.monotonic()
             view.stale = False
             self.bytes_in += len(data)
+            if self.first_put_s is None:
+                self.first_put_s = view.last_seen
+            self.last_put_s = view.last_seen
         try:
             if leaf == keys.POSE:
                 pose = decode_json(data)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import select
 import signal
 import socket
@@ -77,19 +78,25 @@ def free_port() -> int:
 
 
 def read_ports(proc: subprocess.Popen[str], count: int, timeout_s: float) -> dict[str, str]:
-    """``PORT <name> <path>`` lines of the multi-robot mock."""
+    """``PORT <name> <path>`` lines of the multi-robot mock (read byte-wise from the pipe:
+    a buffered reader would swallow the next lines where select() cannot see them)."""
     assert proc.stdout is not None
+    fd = proc.stdout.fileno()
     ports: dict[str, str] = {}
     deadline = time.monotonic() + timeout_s
+    line = b""
     while len(ports) < count:
         left = deadline - time.monotonic()
-        ready, _, _ = select.select([proc.stdout], [], [], max(0.0, left))
-        line = proc.stdout.readline() if ready else ""
-        parts = line.split()
-        if not parts:
+        ready, _, _ = select.select([fd], [], [], max(0.0, left))
+        chunk = os.read(fd, 1) if ready else b""
+        if not chunk:
             raise ConfigError("the mock printed no PORT lines (see its error above)")
-        if len(parts) == 3 and parts[0] == "PORT":
-            ports[parts[1]] = parts[2]
+        line += chunk
+        if chunk == b"\n":
+            parts = line.decode(errors="replace").split()
+            if len(parts) == 3 and parts[0] == "PORT":
+                ports[parts[1]] = parts[2]
+            line = b""
     return ports
 
 
