@@ -3,6 +3,10 @@ stamped into the planner's view."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -21,6 +25,8 @@ from dani_hil.fleet.codec import (
 from dani_hil.fleet.merge import merge_grids, sample_onto
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.planning.others import stamp_bodies
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_key_space() -> None:
@@ -98,3 +104,28 @@ def test_other_robots_are_stamped_near_this_one_only() -> None:
     assert int((near == 1.0).sum()) == 12  # centres within 0.2 m of (1.0, 1.0)
     far = stamp_bodies(prob, 0.1, (0.0, 0.0), [(1.9, 1.9)], 0.2, (0.0, 0.0), reach_m=1.0)
     assert far is prob
+
+
+def _cli(code: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """The CLI in a fresh interpreter after ``code`` (e.g. hiding zenoh)."""
+    script = f"{code}\nfrom dani_hil.cli.main import main\nraise SystemExit(main({list(args)!r}))"
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, cwd=ROOT, stdin=subprocess.DEVNULL)  # fmt: skip
+
+
+HIDE_ZENOH = "import sys; sys.modules['zenoh'] = None  # import zenoh raises ImportError"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("run", "--port", "/dev/null", "--goal", "1,1", "--fleet", "f", "--robot-id", "r1"),
+         "the fleet needs eclipse-zenoh: pip install 'dani-hil[fleet]'"),
+        (("fleet", "merge", "--fleet", "f", "--out", "x"), "the fleet needs eclipse-zenoh"),
+    ],
+)  # fmt: skip
+def test_fleet_options_fail_with_one_line(args: tuple[str, ...], message: str) -> None:
+    done = _cli(HIDE_ZENOH, *args)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0]
