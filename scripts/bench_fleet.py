@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from dani_hil.fleet.up import (  # noqa: E402
     dani_hil,
+    finish_merger,
     free_port,
     host_command,
     read_ports,
@@ -80,7 +81,8 @@ def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, ob
             host.returncode = os.waitstatus_to_exitcode(status)
             cpu.append(usage.ru_utime + usage.ru_stime)
         wall = time.monotonic() - started
-        out, _err = merger.communicate(timeout=120)
+        finish_merger(merger)
+        out, _err = merger.communicate(timeout=60)
     finally:
         mock.terminate()
         mock.wait(timeout=30)
@@ -96,6 +98,8 @@ def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, ob
         "merge_latency_p99_ms": round(1000 * (report["merge_latency_p99_s"] or float("nan")), 1),
         "merge_latency_samples": report["merge_latency_n"],
         "wall_s": round(wall, 1),
+        "robots_reporting": sum(1 for r in report["robots"].values() if r["state"] == "done"),
+        "host_exit_codes": sorted(h.returncode for h in hosts),
     }
 
 

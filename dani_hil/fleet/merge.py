@@ -5,7 +5,8 @@ coordinates, so its grid's cells already have building coordinates, on a lattice
 (a grid is centred on its robot's start). The merged grid lies on the building lattice (cell
 edges at whole multiples of the resolution from (0, 0)) covering every robot's map; each
 merged cell takes, from every robot, the log-odds of the robot's cell under its centre, and
-adds them (independent evidence adds in log-odds), clamped to the sensor model's bounds.
+adds them (independent evidence adds in log-odds), clamped to the sensor model's bounds; the
+result is cropped to the observed cells (plus two cells).
 """
 
 from __future__ import annotations
@@ -74,4 +75,19 @@ def merge_grids(
     for name in sorted(grids):
         total += sample_onto(grids[name], (ox, oy), (rows, cols), resolution)
     merged = np.clip(total, lo, hi).astype(np.float32)
-    return OccupancyGrid(merged, resolution, (ox, oy))
+    return crop_to_known(OccupancyGrid(merged, resolution, (ox, oy)))
+
+
+def crop_to_known(grid: OccupancyGrid, margin_cells: int = 2) -> OccupancyGrid:
+    """The smallest part of ``grid`` holding every observed cell, plus a margin (the robots'
+    grids grow in blocks, so most of their union is unknown)."""
+    rows = np.flatnonzero((grid.log_odds != 0).any(axis=1))
+    cols = np.flatnonzero((grid.log_odds != 0).any(axis=0))
+    if rows.size == 0:
+        return grid
+    r0, r1 = max(0, rows[0] - margin_cells), min(grid.shape[0], rows[-1] + 1 + margin_cells)
+    c0, c1 = max(0, cols[0] - margin_cells), min(grid.shape[1], cols[-1] + 1 + margin_cells)
+    res = grid.resolution_m
+    ox, oy = (round(v / res) for v in grid.origin_xy_m)  # on the building lattice already
+    origin = ((ox + int(c0)) * res, (oy + int(r0)) * res)
+    return OccupancyGrid(grid.log_odds[r0:r1, c0:c1].copy(), res, origin)

@@ -132,6 +132,17 @@ def _stop_all(procs: Sequence[subprocess.Popen[str]], timeout_s: float = 10.0) -
             proc.wait()
 
 
+def finish_merger(merger: subprocess.Popen[str], grace_s: float = 10.0) -> int:
+    """The merger's exit code once every host has ended: it ends by itself when all robots
+    reported done; a host that ended without its summary (it never got going) would leave it
+    waiting, so after ``grace_s`` it gets SIGTERM (it still writes its map and reports)."""
+    try:
+        return merger.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        merger.send_signal(signal.SIGTERM)
+        return merger.wait(timeout=60)
+
+
 def _brief(summary: dict[str, object] | None) -> dict[str, object]:
     summary = summary or {}
     return {k: summary.get(k) for k in ("reached_goal", "collisions", "exit_reason")}
@@ -190,14 +201,12 @@ def main(argv: Sequence[str]) -> int:
             assert proc.stdout is not None
             text = proc.stdout.read().strip().splitlines()
             summaries[name] = json.loads(text[-1]) if text else None
-        merge_code = merger.wait(timeout=60)
+        merge_code = finish_merger(merger)
         assert merger.stdout is not None
         merge_lines = merger.stdout.read().strip().splitlines()
         merge_report = json.loads(merge_lines[-1]) if merge_lines else None
     except KeyboardInterrupt:
         return 130
-    except subprocess.TimeoutExpired:
-        return fail(PROG, "the merger did not end after the robots", 1)
     finally:
         _stop_all([*procs[1:], procs[0]] if procs else [])  # hosts first: their final maps
         _stop_all([mock])
