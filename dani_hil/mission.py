@@ -222,6 +222,7 @@ class Mission:
         self._sweep_after_us = 0
         self._failsafe_seen = False
         self._next_map_record_s = 0.0
+        self._next_pose_record_s = 0.0  # device s: poses recorded at >= 10 Hz (live views)
         self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
         self._unreachable_since_s: float | None = None
@@ -248,6 +249,8 @@ class Mission:
     def set_goal(self, x_m: float, y_m: float) -> None:
         with self._lock:
             self._goal = (float(x_m), float(y_m))
+        if self.recorder is not None:  # the recording (and a live view) show the new goal
+            self.recorder.record_settings("goal", {"goal_xy_m": [float(x_m), float(y_m)]})
 
     def set_paused(self, paused: bool) -> None:
         with self._lock:
@@ -489,6 +492,10 @@ class Mission:
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
             if len(self._trajectory) % 5 == 1:
                 self._add_to_trail(pose.x_m, pose.y_m)
+            if self.recorder is not None and t >= self._next_pose_record_s:
+                # between control steps too (the static sweep, a braked host)
+                self._next_pose_record_s = t + 0.1
+                self.recorder.record_pose(time.monotonic(), pose, self._filter.cov)
         elif isinstance(event, SonarReading):
             if self._t0_us is None:
                 return  # no time base yet: readings before the first encoder sample
@@ -962,6 +969,7 @@ class Mission:
             return
         t_host = time.monotonic()
         recorder.record_pose(t_host, (pose.x_m, pose.y_m, pose.yaw_rad), cov)
+        self._next_pose_record_s = self._t_now_s + 0.1
         done = self._state is MissionState.DONE
         if self.grid is not None and (done or self._t_now_s >= self._next_map_record_s):
             self._next_map_record_s = self._t_now_s + 2.0  # device seconds

@@ -13,10 +13,12 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
+from dani_hil.errors import ConfigError
+from mock_device.board import FirmwareConfig
 from mock_device.faults import FaultConfig, LinkFaults
-from mock_device.firmware import FirmwareConfig
+from mock_device.firmwares import DEFAULT_FIRMWARE, FIRMWARES
 from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
 from mock_device.scene import (
     DEFAULT_ROBOT_RADIUS_M,
@@ -26,6 +28,9 @@ from mock_device.scene import (
     load_scene,
 )
 from mock_device.sonar import ServoParams, SonarParams, SweepSettings
+
+if TYPE_CHECKING:
+    from mock_device.world import World
 
 PROG = "mock_device"
 
@@ -47,11 +52,24 @@ def _scene_help() -> str:
     return f"built-in name ({', '.join(builtin_names())}), random:SEED, or a TOML file"
 
 
+SERVE_EXAMPLES = """examples:
+  python -m mock_device paper-1 --rtf 10 --link /tmp/dani
+  python -m mock_device random:7 --seed 3 --ber 1e-4 --drop 0.01
+  python -m mock_device my-room.toml --modbus-tcp 127.0.0.1:5020
+"""
+TRUTH_EXAMPLES = """examples:
+  python -m mock_device truth paper-1 --out truth/paper-1
+  python -m mock_device truth my-room.toml --resolution 0.05 --out truth/my-room
+"""
+
+
 def serve_parser() -> _Parser:
     p = _Parser(
         prog=PROG,
         description="Emulated DaNI 2.0 robot on a pty. Prints 'PORT <path>' first, serves "
         "until SIGINT/SIGTERM. 'python -m mock_device truth SCENE ...' writes a truth map.",
+        epilog=SERVE_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", metavar="SCENE", help=_scene_help())
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -62,6 +80,13 @@ def serve_parser() -> _Parser:
         action="store_true",
         help="stop when the process that started this one is gone (a host that starts the "
         "mock for a mock: URL passes it)",
+    )
+    p.add_argument(
+        "--firmware",
+        choices=FIRMWARES,
+        default=DEFAULT_FIRMWARE,
+        help="c: the C core (firmware_proto/firmware, built when stale) in the loop; python: "
+        f"its executable specification (default {DEFAULT_FIRMWARE})",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
     f = p.add_argument_group("faults (all off by default, seeded)")
@@ -220,11 +245,23 @@ def truth_parser() -> _Parser:
         prog=f"{PROG} truth",
         description="Write a scene's true occupancy map "
         "(truth.pgm + truth.yaml, ROS map_server format).",
+        epilog=TRUTH_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", metavar="SCENE", help=_scene_help())
-    p.add_argument("--resolution", type=float, default=0.1, metavar="M", help="default 0.1")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
-    p.add_argument("--robot-radius", type=float, default=DEFAULT_ROBOT_RADIUS_M, metavar="M")
+    p.add_argument(
+        "--resolution", type=float, default=0.1, metavar="M", help="cell size (default 0.1)"
+    )
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="folder for truth.pgm + truth.yaml"
+    )
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=DEFAULT_ROBOT_RADIUS_M,
+        metavar="M",
+        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M})",
+    )
     return p
 
 
@@ -250,9 +287,9 @@ def build_config(args: argparse.Namespace) -> FirmwareConfig | str:
             -90 <= args.sweep_min <= args.sweep_max <= 90,
             "need -90 <= --sweep-min <= --sweep-max <= 90",
         ),
-        (args.sweep_step > 0, "--sweep-step must be positive"),
+        (args.sweep_step >= 0.01, "--sweep-step must be at least 0.01"),
         (20 <= args.sample_period_ms <= 10000, "--sample-period-ms must be in 20..10000"),
-        (args.slew > 0, "--slew must be positive"),
+        (0.01 <= args.slew <= 655, "--slew must be in 0.01..655 deg/s"),
         (abs(args.clock_drift_ppm) < 10000, "--clock-drift-ppm must be below 10000"),
         (20 <= args.failsafe_timeout_ms <= 10000, "--failsafe-timeout-ms must be in 20..10000"),
     ]
@@ -309,7 +346,7 @@ def truth_main(argv: Sequence[str]) -> int:
     try:
         scene = load_scene(args.scene, args.robot_radius)
         yaml = write_truth(scene, args.resolution, args.out)
-    except SceneError as exc:
+    except ConfigError as exc:  # a SceneError, or the truth map over the cell limit
         return _fail(str(exc))
     except OSError as exc:
         return _fail(f"cannot write to {args.out}: {exc.strerror or exc}")
@@ -318,7 +355,8 @@ def truth_main(argv: Sequence[str]) -> int:
 
 
 def serve_main(argv: Sequence[str]) -> int:
-    from mock_device.firmware import Firmware
+    from mock_device.c_firmware import FirmwareBuildError
+    from mock_device.firmwares import make_firmware
     from mock_device.server import PtyServer
 
     args = serve_parser().parse_args(argv)
@@ -349,44 +387,62 @@ def serve_main(argv: Sequence[str]) -> int:
         return _fail(str(exc))
     if scene.robots and (args.modbus or args.modbus_tcp is not None or args.link is not None):
         return _fail("a scene with [[robot]] tables serves framed ptys only (no --modbus, --link)")
+    parent_gone = None
+    try:
+        if scene.robots:
+            world = _world(args.firmware, config, scene)
+        else:
+            firmware = make_firmware(args.firmware, config, scene)
+    except FirmwareBuildError as exc:
+        return _fail(str(exc))
     if args.exit_with_parent:
-        from mock_device.lifetime import exit_with_parent
+        from mock_device.lifetime import exit_with_parent, remove_host_folder
 
-        exit_with_parent()
+        parent_gone = exit_with_parent()
     if scene.robots:
-        return _serve_world(args, config, scene, faults)
+        return _serve_world(args, world, faults)
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 
-        return serve_args(args, Firmware(config, scene), faults)
-    server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
+        return serve_args(args, firmware, faults)
+    server = PtyServer(firmware, args.rtf, LinkFaults(faults, args.seed), args.link)
     try:
         return server.run()
     except OSError as exc:
         return _fail(f"pty server failed: {exc}")
+    finally:
+        if parent_gone is not None and parent_gone.is_set() and args.link is not None:
+            remove_host_folder(args.link)
 
 
-def _serve_world(
-    args: argparse.Namespace, config: FirmwareConfig, scene: Scene, faults: FaultConfig
-) -> int:
-    """One pty per ``[[robot]]``, all on one clock; prints ``PORT <name> <path>`` per robot."""
+def _world(kind: str, config: FirmwareConfig, scene: Scene) -> World:
+    """One firmware per ``[[robot]]`` (seeds ``--seed + i``), each at its own start."""
     import dataclasses
 
-    from mock_device.firmware import Firmware
-    from mock_device.server import PtyServer
+    from mock_device.firmwares import make_firmware
     from mock_device.world import World, robot_scene
-    from mock_device.world_server import WorldServer
 
     firmwares = [
-        Firmware(dataclasses.replace(config, seed=args.seed + i), robot_scene(scene, robot))
-        for i, robot in enumerate(scene.robots)
+        make_firmware(
+            kind, dataclasses.replace(config, seed=config.seed + i), robot_scene(scene, r)
+        )
+        for i, r in enumerate(scene.robots)
     ]
+    return World(scene, firmwares)
+
+
+def _serve_world(args: argparse.Namespace, world: World, faults: FaultConfig) -> int:
+    """One pty per ``[[robot]]``, all on one clock; prints ``PORT <name> <path>`` per robot."""
+    from mock_device.server import PtyServer
+    from mock_device.world_server import WorldServer
+
+    robots = world.scene.robots
     servers = [
         PtyServer(fw, args.rtf, LinkFaults(faults, args.seed + i), label=robot.name)
-        for i, (fw, robot) in enumerate(zip(firmwares, scene.robots, strict=True))
+        for i, (fw, robot) in enumerate(zip(world.firmwares, robots, strict=True))
     ]
     try:
-        return WorldServer(servers, World(scene, firmwares), args.rtf).run()
+        return WorldServer(servers, world, args.rtf).run()
     except OSError as exc:
         return _fail(f"pty server failed: {exc}")
 

@@ -12,26 +12,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Protocol
 
 import numpy as np
 
+from mock_device.firmwares import AnyFirmware
 from mock_device.geometry import FloatArray, polygon_edges
-from mock_device.physics import DiffDrive
 from mock_device.scene import RobotSpec, Scene
-from mock_device.sonar import SonarModel
 
 FOOTPRINT_SIDES = 16
-
-
-class WorldFirmware(Protocol):
-    """What the world needs of a firmware: its body and its sonar."""
-
-    @property
-    def physics(self) -> DiffDrive: ...
-
-    @property
-    def sonar(self) -> SonarModel: ...
 
 
 def robot_scene(scene: Scene, robot: RobotSpec) -> Scene:
@@ -53,28 +41,28 @@ def footprint_segments(centres_xy: Sequence[tuple[float, float]], radius_m: floa
 class World:
     """The robots of one scene; call :meth:`sync` before a robot's firmware runs."""
 
-    def __init__(self, scene: Scene, firmwares: Sequence[WorldFirmware]) -> None:
+    def __init__(self, scene: Scene, firmwares: Sequence[AnyFirmware]) -> None:
         self.scene = scene
         self.firmwares = list(firmwares)
 
     def positions(self) -> list[tuple[float, float]]:
-        return [(f.physics.state.x_m, f.physics.state.y_m) for f in self.firmwares]
+        return [(f.board.physics.state.x_m, f.board.physics.state.y_m) for f in self.firmwares]
 
     def sync(self, index: int) -> None:
         """Show robot ``index`` the others where they stand now, and pass on a contact it
         made with one of them since the last sync (both robots report COLLISION)."""
         me = self.firmwares[index]
         others = [i for i in range(len(self.firmwares)) if i != index]
-        body = me.physics.blocked_by_body
+        body = me.board.physics.blocked_by_body
         if body is not None:
-            hit = self.firmwares[others[body]].physics
+            hit = self.firmwares[others[body]].board.physics
             hit.last_contact_s = max(hit.last_contact_s, hit.time_s)
-            me.physics.blocked_by_body = None
+            me.board.physics.blocked_by_body = None
         where = self.positions()
         centres = [where[i] for i in others]
-        me.physics.other_bodies_xy = centres
-        me.physics.other_body_radius_m = max(
-            (self.firmwares[i].physics.params.robot_radius_m for i in others), default=0.0
+        me.board.physics.other_bodies_xy = centres
+        me.board.physics.other_body_radius_m = max(
+            (self.firmwares[i].board.physics.params.robot_radius_m for i in others), default=0.0
         )
-        extra = footprint_segments(centres, me.physics.other_body_radius_m)
-        me.sonar.segments = np.vstack([self.scene.segments, extra])
+        extra = footprint_segments(centres, me.board.physics.other_body_radius_m)
+        me.board.sonar.segments = np.vstack([self.scene.segments, extra])

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dani_hil.protocol.messages import TruthPose
-from mock_device.firmware import Firmware, FirmwareConfig
+from mock_device.board import FirmwareConfig
+from mock_device.firmware import Firmware
 from mock_device.physics import RobotParams
 from mock_device.scene import SceneError, load_scene, parse_scene
 from mock_device.sonar import SonarParams
@@ -74,10 +75,10 @@ def _world(text: str) -> tuple[World, list[Firmware]]:
 def test_sonar_echoes_from_the_other_robot_body() -> None:
     world, (a, _b) = _world(_two("[1.0, 2.0, 0]", "[2.0, 2.0, 0]"))
     rng = np.random.default_rng(0)
-    alone = a.sonar.measure(1.0, 2.0, 0.0, 0.0, rng, noise=False)
+    alone = a.board.sonar.measure(1.0, 2.0, 0.0, 0.0, rng, noise=False)
     assert alone.range_m == pytest.approx(3.0)  # nothing within range but b
     world.sync(0)
-    seen = a.sonar.measure(1.0, 2.0, 0.0, 0.0, rng, noise=False)
+    seen = a.board.sonar.measure(1.0, 2.0, 0.0, 0.0, rng, noise=False)
     assert seen.range_m == pytest.approx(0.8, abs=0.01)  # b's body, 1 m away, radius 0.2
 
 

@@ -19,6 +19,7 @@ from dani_hil.cli.common import OneLineParser
 COMMANDS: dict[str, tuple[str, str]] = {
     "ports": ("dani_hil.cli.ports", "list serial ports (VID:PID, serial number, by-id path)"),
     "probe": ("dani_hil.cli.probe", "connect to a robot URL, print device info and link health"),
+    "check": ("dani_hil.cli.check", "conformance run of a device against PROTOCOL.md (pass/fail)"),
     "mock": ("dani_hil.cli.mock", "run the emulated robot on a pty (python -m mock_device)"),
     "protocol": ("dani_hil.cli.protocol", "decode/encode protocol byte streams as JSON lines"),
     "map": ("dani_hil.cli.map", "show, convert and evaluate saved occupancy maps"),
@@ -30,12 +31,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version_text() -> str:
+    """The package version, and the protocol version and schema hash that a firmware's
+    HELLO_ACK must carry for the link to come up."""
+    from dani_hil.protocol.messages import PROTOCOL_VERSION, SCHEMA_HASH
+
+    return (
+        f"dani-hil {__version__}\n"
+        f"protocol version {PROTOCOL_VERSION}, schema hash 0x{SCHEMA_HASH:08X} "
+        "(a firmware's HELLO_ACK must carry both)"
+    )
+
+
 def build_parser() -> OneLineParser:
     parser = OneLineParser(
         prog="dani-hil",
         description="Hardware-in-the-loop bridge and driver for DaNI-class sonar robots.",
     )
-    parser.add_argument("--version", action="version", version=f"dani-hil {__version__}")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=version_text(),
+        help="print the package version and the protocol a firmware must speak, then exit",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_module, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)

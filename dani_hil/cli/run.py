@@ -1,7 +1,7 @@
 """`dani-hil run`: one mission to a goal (static sweep map, then map, plan and drive).
 
 dani-hil run --port URL [--goal X,Y] [--start-pose X,Y,YAW_DEG] [--headless] [--out DIR]
-             [--max-time S] [--config FILE] [-v]
+             [--max-time S] [--config FILE] [--record FILE.mcap] [--foxglove [HOST:PORT]] [-v]
 
 On ``mock:SCENE?seed=N&rtf=X`` the goal and the start pose default to the scene's (so the map
 frame is the scene frame) and the map is scored against the scene's truth. In a terminal the
@@ -21,18 +21,22 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING
 
-from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
-from dani_hil.errors import ConfigError
+from dani_hil.cli.common import (
+    OneLineParser,
+    StopOnSignals,
+    add_port,
+    add_verbose,
+    fail,
+    port_of,
+    setup_logging,
+)
+from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
+from dani_hil.errors import ConfigError, DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.sim_scene import mock_scene_of, scene_info, truth_map
-
-if TYPE_CHECKING:
-    from dani_hil.fleet.publisher import FleetPublisher
-    from dani_hil.recording.recorder import Recorder
 
 PROG = "dani-hil run"
 log = logging.getLogger(__name__)
@@ -49,18 +53,47 @@ def _floats(text: str, count: int, what: str) -> tuple[float, ...]:
     return values
 
 
+EXAMPLES = """examples:
+  dani-hil run --port mock:paper-1?seed=3&rtf=10 --out out/run1
+  dani-hil run --port /dev/ttyUSB0 --goal 3.5,1.2 --config robot.toml --max-time 300
+  DANI_HIL_PORT=/dev/ttyUSB0 dani-hil run --goal 2,0 --headless -v
+"""
+
+
 def build_parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Run a mission: map, plan and drive to a goal.")
-    urls = "device path, serial://, socket://, hwgrep://, mock:SCENE?seed=N&rtf=X"
-    p.add_argument("--port", required=True, metavar="URL", help=urls)
-    p.add_argument("--goal", metavar="X,Y", help="goal in the map frame, m (mock: the scene's)")
-    start = "where the robot stands (default 0,0,0; mock: the scene's start)"
+    p = OneLineParser(
+        prog=PROG, description="Run a mission: map, plan and drive to a goal.", epilog=EXAMPLES
+    )
+    add_port(p, "mock:paper-1?seed=3&rtf=10")
+    p.add_argument(
+        "--goal", metavar="X,Y", help="goal in the map frame, m (mock: the scene's); e.g. 3.5,1.2"
+    )
+    start = "where the robot stands (default 0,0,0; mock: the scene's start); e.g. 0.5,2,90"
     p.add_argument("--start-pose", metavar="X,Y,YAW_DEG", help=start)
-    p.add_argument("--headless", action="store_true", help="no TUI (default without a terminal)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="write map, trajectory, summary here")
-    p.add_argument("--max-time", type=float, metavar="S", help="device (simulated) seconds")
-    p.add_argument("--config", type=Path, metavar="FILE", help="robot config TOML (calibrate)")
-    record = "record the session to this MCAP file (default with --out: DIR/session.mcap)"
+    p.add_argument(
+        "--headless",
+        action="store_true",
+        help="no TUI (default without a terminal); e.g. --headless",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write map, trajectory, summary here; e.g. --out out/run1",
+    )
+    p.add_argument(
+        "--max-time", type=float, metavar="S", help="device (simulated) seconds; e.g. 120"
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="robot config TOML (from calibrate); e.g. --config robot.toml",
+    )
+    record = (
+        "record the session to this MCAP file (default with --out: DIR/session.mcap); "
+        "e.g. --record run1.mcap"
+    )
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
     f = p.add_argument_group("fleet (docs/fleet.md; needs pip install 'dani-hil[fleet]')")
     f.add_argument("--fleet", metavar="NAME", help="publish this run on the fleet NAME (headless)")
@@ -69,7 +102,8 @@ def build_parser() -> OneLineParser:
                    help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")  # fmt: skip
     f.add_argument("--zenoh-listen", nargs="+", default=[], metavar="ENDPOINT",
                    help="endpoints to accept peers on (default tcp/127.0.0.1:0)")  # fmt: skip
-    p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
+    add_foxglove_argument(p)
+    add_verbose(p)
     return p
 
 
@@ -114,7 +148,7 @@ def _report(
     result: MissionResult, scene: str | None, out: Path | None, mission: Mission
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
-    from dani_hil.mission_report import summary, write_outputs
+    from dani_hil.mission_report import OutputsNotWritten, summary, write_outputs
 
     scores = None
     if scene is not None and result.grid is not None:
@@ -122,18 +156,21 @@ def _report(
             scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
+    report = summary(result, scores)
     if out is not None and result.grid is not None:
-        write_outputs(out, result, scores, mission.sensor_model)
-    return summary(result, scores)
+        try:
+            write_outputs(out, result, scores, mission.sensor_model)
+        except OutputsNotWritten:
+            print(json.dumps(report), flush=True)  # the results still reach the user
+            raise
+    return report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="dani-hil: %(message)s",
-        stream=sys.stderr,
-    )
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    port_of(parser, args)
+    setup_logging(PROG, args.verbose)
     try:
         settings, scene = _settings(args, args.port)
         if args.config is not None:
@@ -146,18 +183,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if (args.fleet is None) != (args.robot_id is None):
         return fail(PROG, "--fleet and --robot-id go together", 2)
     use_tui = not args.headless and sys.stdout.isatty() and sys.stdin.isatty()
-    use_tui = use_tui and args.fleet is None
+    use_tui = use_tui and args.fleet is None  # a fleet host runs headless
     if use_tui:
         settings = replace_settings(settings, wait_on_estop=True)
     from dani_hil.recording.recorder import recorder_for_cli
 
+    live = None
     try:
+        live = open_live(args.foxglove, PROG)
         recorder = recorder_for_cli(args.record, args.out, args.port, PROG)
     except ConfigError as exc:
+        if live is not None:
+            live.close()
         return fail(PROG, str(exc), 2)
+    recorder = with_live(live, recorder, url=args.port, command=PROG)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
     publisher = None
     if args.fleet is not None:
+        import atexit
+
         from dani_hil.fleet.publisher import attach_publisher
 
         try:
@@ -168,21 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if recorder is not None:
                 recorder.close()
             return fail(PROG, str(exc), 2)
-    try:
-        return _run_and_report(args, mission, recorder, scene, use_tui, publisher)
-    finally:
-        if publisher is not None:  # a session left open can hang the interpreter's exit
-            publisher.close()
-
-
-def _run_and_report(
-    args: argparse.Namespace,
-    mission: Mission,
-    recorder: Recorder | None,
-    scene: str | None,
-    use_tui: bool,
-    publisher: FleetPublisher | None,
-) -> int:
+        atexit.register(publisher.close)  # on every path: an open session can hang the exit
     interrupted = False
     try:
         if use_tui:
@@ -206,14 +236,19 @@ def _run_and_report(
     finally:
         if recorder is not None:
             recorder.close()
+        if live is not None:
+            live.close()
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
+    # A failed recording was logged once when it stopped; it still makes the exit non-zero.
+    recording_failed = recorder is not None and recorder.failure is not None
     try:
         report = _report(result, scene, args.out, mission)
-    except (OSError, ConfigError) as exc:
-        return fail(PROG, f"cannot write the results: {exc}", 1)
+    except (OSError, DaniHilError) as exc:
+        return fail(PROG, f"cannot write the results in {args.out}: {exc}", 1)
     if publisher is not None:
         publisher.finish(report)
+        publisher.close()
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")
@@ -224,4 +259,4 @@ def _run_and_report(
         )
     if interrupted:
         return 130
-    return 0 if result.reached_goal else 1
+    return 0 if result.reached_goal and not recording_failed else 1

@@ -30,7 +30,7 @@ from dani_hil.driver import (
     TruthPoseReport,
 )
 from dani_hil.driver.robot import robot_for_endpoint
-from dani_hil.errors import ConfigError
+from dani_hil.errors import ConfigError, LocalError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import HelloAck
 from dani_hil.recording import channels as ch
@@ -83,13 +83,11 @@ class MissionReplay:
         self, plan: MissionPlan, url: str, overrides: Mapping[str, Any] | None = None
     ) -> None:
         from dani_hil.mission import Mission, MissionSettings
+        from dani_hil.mission_settings import checked_overrides
 
         s = plan.settings
         names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
-        changes = dict(overrides or {})
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise ConfigError(f"unknown mission setting(s) {', '.join(unknown)}")
+        changes = checked_overrides(overrides or {})
         start = s["start_pose"]
         recorded = {k: v for k, v in s.items() if k in names}
         try:
@@ -100,7 +98,7 @@ class MissionReplay:
             )
             self.mission = Mission(url, settings)
             self.mission.prepare_offline(RobotConfig.from_toml_dict(s["robot_config"]))
-        except (TypeError, ValueError) as exc:  # an override of the wrong type
+        except (TypeError, ValueError, LocalError) as exc:  # an override out of its range
             raise ConfigError(f"mission settings: {exc}") from None
         self.plan = plan
         self._started = False
@@ -108,6 +106,7 @@ class MissionReplay:
         self._sweep: list[SonarReading] = []
         self._next_step = 0
         self.steps_done = 0
+        self.steps_lost = 0  # recorded steps whose encoder sample is not in the recording
 
     def feed(self, event: Any) -> None:
         plan = self.plan
@@ -115,7 +114,8 @@ class MissionReplay:
             return
         if not self._started:
             # the live mission's queue began with the encoder sample that set its time base
-            if not (isinstance(event, EncoderReading) and event.device_time_us == plan.t0_us):
+            # (or, if a damaged chunk lost it, the first one after it)
+            if not (isinstance(event, EncoderReading) and event.device_time_us >= plan.t0_us):
                 return
             self._started = True
         kind = _KIND[type(event)]
@@ -127,11 +127,15 @@ class MissionReplay:
             assert plan.sweep_first_us is not None and plan.sweep_last_us is not None
             if plan.sweep_first_us <= event.device_time_us <= plan.sweep_last_us:
                 self._sweep.append(event)
-            if event.device_time_us == plan.sweep_last_us:
+            if event.device_time_us >= plan.sweep_last_us:  # > : its last reading was lost
                 self.mission.integrate_static_sweep(self._sweep)
                 self._swept = True
         elif isinstance(event, EncoderReading):
             steps = plan.steps_us
+            # Steps whose encoder sample a damaged chunk lost are passed over, not waited for.
+            while self._next_step < len(steps) and steps[self._next_step] < event.device_time_us:
+                self._next_step += 1
+                self.steps_lost += 1
             if self._next_step < len(steps) and event.device_time_us == steps[self._next_step]:
                 self._next_step += 1
                 self.steps_done += 1
@@ -205,9 +209,18 @@ def replay_session(
         "recorded_s": endpoint.chunks[-1][0] - endpoint.chunks[0][0],
         "wall_time_s": time.monotonic() - wall_start,
         "complete": recording.complete,
+        "partial": recording.partial,
     }
+    if recording.partial:
+        report["damage"] = recording.damage_text()
+        report["damaged_chunks"] = [
+            {"chunk": c.number, "messages_lost": c.messages_lost, "reason": c.reason}
+            for c in recording.damaged
+        ]
     if replay is not None and out is not None:
         report["steps"] = replay.steps_done
+        if replay.steps_lost:
+            report["steps_lost"] = replay.steps_lost
         report["outputs"] = [str(p) for p in _write_outputs(replay, out, url, wall_start)]
     return report
 
