@@ -13,15 +13,24 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from dani_hil.errors import ConfigError
 from mock_device.board import FirmwareConfig
 from mock_device.faults import FaultConfig, LinkFaults
 from mock_device.firmwares import DEFAULT_FIRMWARE, FIRMWARES
 from mock_device.physics import NOMINAL_GEOMETRY, PAPER_TURN_RATIO, Geometry, RobotParams
-from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, SceneError, builtin_names, load_scene
+from mock_device.scene import (
+    DEFAULT_ROBOT_RADIUS_M,
+    Scene,
+    SceneError,
+    builtin_names,
+    load_scene,
+)
 from mock_device.sonar import ServoParams, SonarParams, SweepSettings
+
+if TYPE_CHECKING:
+    from mock_device.world import World
 
 PROG = "mock_device"
 
@@ -376,15 +385,22 @@ def serve_main(argv: Sequence[str]) -> int:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         return _fail(str(exc))
+    if scene.robots and (args.modbus or args.modbus_tcp is not None or args.link is not None):
+        return _fail("a scene with [[robot]] tables serves framed ptys only (no --modbus, --link)")
     parent_gone = None
     try:
-        firmware = make_firmware(args.firmware, config, scene)
+        if scene.robots:
+            world = _world(args.firmware, config, scene)
+        else:
+            firmware = make_firmware(args.firmware, config, scene)
     except FirmwareBuildError as exc:
         return _fail(str(exc))
     if args.exit_with_parent:
         from mock_device.lifetime import exit_with_parent, remove_host_folder
 
         parent_gone = exit_with_parent()
+    if scene.robots:
+        return _serve_world(args, world, faults)
     if args.modbus or args.modbus_tcp is not None:
         from mock_device.modbus_server import serve_args
 
@@ -397,6 +413,38 @@ def serve_main(argv: Sequence[str]) -> int:
     finally:
         if parent_gone is not None and parent_gone.is_set() and args.link is not None:
             remove_host_folder(args.link)
+
+
+def _world(kind: str, config: FirmwareConfig, scene: Scene) -> World:
+    """One firmware per ``[[robot]]`` (seeds ``--seed + i``), each at its own start."""
+    import dataclasses
+
+    from mock_device.firmwares import make_firmware
+    from mock_device.world import World, robot_scene
+
+    firmwares = [
+        make_firmware(
+            kind, dataclasses.replace(config, seed=config.seed + i), robot_scene(scene, r)
+        )
+        for i, r in enumerate(scene.robots)
+    ]
+    return World(scene, firmwares)
+
+
+def _serve_world(args: argparse.Namespace, world: World, faults: FaultConfig) -> int:
+    """One pty per ``[[robot]]``, all on one clock; prints ``PORT <name> <path>`` per robot."""
+    from mock_device.server import PtyServer
+    from mock_device.world_server import WorldServer
+
+    robots = world.scene.robots
+    servers = [
+        PtyServer(fw, args.rtf, LinkFaults(faults, args.seed + i), label=robot.name)
+        for i, (fw, robot) in enumerate(zip(world.firmwares, robots, strict=True))
+    ]
+    try:
+        return WorldServer(servers, world, args.rtf).run()
+    except OSError as exc:
+        return _fail(f"pty server failed: {exc}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
