@@ -158,3 +158,32 @@ def test_start_pose_and_time_checks() -> None:
     estimate = pose_filter.estimate()
     assert estimate.t_s == 5.0 and estimate.pose == start
     np.testing.assert_array_equal(estimate.cov, np.eye(3) * 1e-4)
+
+
+def test_a_sample_implying_an_impossible_wheel_speed_is_rejected_and_counted() -> None:
+    left, right = random_ticks(5, 200)
+    skipped, corrupted = PoseFilter(CONFIG), PoseFilter(CONFIG)
+    for k in range(left.size):
+        t = 0.02 * k
+        if k == 100:  # one injected frame: the left count jumps by 10^6 ticks
+            assert corrupted.update_encoders(t, int(left[k]) + 10**6, int(right[k])) == skipped.pose
+            continue
+        expected = skipped.update_encoders(t, int(left[k]), int(right[k]))
+        got = corrupted.update_encoders(t, int(left[k]), int(right[k]))
+    assert corrupted.rejected_samples == 1 and skipped.rejected_samples == 0
+    # not integrated: the same as a filter that never saw that frame
+    assert got == expected
+    assert np.array_equal(corrupted.cov, skipped.cov)
+    assert abs(got.x_m) < 10.0
+
+
+def test_counts_that_really_jumped_become_the_reference_after_three_samples() -> None:
+    pose_filter = PoseFilter(CONFIG)
+    pose_filter.update_encoders(0.0, 0, 0)
+    for k in range(1, 4):  # the device restarted its counters at a far value
+        pose_filter.update_encoders(0.02 * k, 5_000_000 + k, 5_000_000 + k)
+    assert pose_filter.rejected_samples == 3
+    pose = pose_filter.update_encoders(0.1, 5_000_000 + 10, 5_000_000 + 10)
+    travel = 7 * (GEOMETRY.metres_per_tick_left + GEOMETRY.metres_per_tick_right) / 2
+    assert pose.x_m == pytest.approx(travel, rel=1e-6)
+    assert pose_filter.rejected_samples == 3

@@ -149,6 +149,12 @@ class PoseHistory:
         return PoseEstimate(float(t_s), Pose2D(*(float(v) for v in mean)), cov)
 
 
+#: Ticks any sample may move beyond the plausible speed (counts are sampled, not interpolated).
+QUANTISATION_TICKS = 4
+#: Implausible samples in a row after which the counts are taken as the new reference.
+REBASE_AFTER_REJECTED = 3
+
+
 def _load_ekf() -> Any:
     from filterpy.kalman import ExtendedKalmanFilter  # slow import, deferred on purpose
 
@@ -169,8 +175,12 @@ class PoseFilter:
         start: Pose2D = ORIGIN,
         start_cov: ArrayLike | None = None,
         history_capacity: int = 4096,
+        plausible_speed_factor: float = 4.0,
     ) -> None:
         self.config = config
+        self.plausible_speed_factor = plausible_speed_factor
+        self.rejected_samples = 0  # encoder samples implying an impossible wheel speed
+        self._rejected_in_a_row = 0
         self.history = PoseHistory(history_capacity)
         self._ekf = _load_ekf()(dim_x=3, dim_z=3)
         # the EKF's mean propagation is our exact-arc step; predict() then only propagates P
@@ -218,7 +228,9 @@ class PoseFilter:
 
     # -- encoder steps ------------------------------------------------------------------
     def update_encoders(self, t_s: float, left_ticks: int, right_ticks: int) -> Pose2D:
-        """Advance by one cumulative (wrapping i32) encoder sample taken at ``t_s``."""
+        """Advance by one cumulative (wrapping i32) encoder sample taken at ``t_s``. A sample
+        implying a wheel speed beyond ``plausible_speed_factor`` x the configured limit is
+        rejected (``rejected_samples``); three in a row become the new reference."""
         if self._ticks is None or self._t_s is None:
             self._ticks = (left_ticks, right_ticks)
             self._t_s = t_s
@@ -230,6 +242,17 @@ class PoseFilter:
             )
         d_left = tick_delta(left_ticks, self._ticks[0])
         d_right = tick_delta(right_ticks, self._ticks[1])
+        if not self._plausible(t_s - self._t_s, max(abs(d_left), abs(d_right))):
+            self.rejected_samples += 1
+            self._rejected_in_a_row += 1
+            if self._rejected_in_a_row < REBASE_AFTER_REJECTED:
+                return self._pose  # a corrupted frame: the next good sample counts from here
+            # the counts really jumped (a device restarted its counters): count from them on
+            self._ticks = (left_ticks, right_ticks)
+            self._t_s = t_s
+            self._rejected_in_a_row = 0
+            return self._pose
+        self._rejected_in_a_row = 0
         self._ticks = (left_ticks, right_ticks)
         self._t_s = t_s
         geometry = self.config.geometry
@@ -238,6 +261,14 @@ class PoseFilter:
         )
         self.history.append(t_s, np.array(self._pose), self._ekf.P)
         return self._pose
+
+    def _plausible(self, dt_s: float, most_ticks: int) -> bool:
+        """A step of ``most_ticks`` (the larger wheel's) in ``dt_s`` is within
+        ``plausible_speed_factor`` times the configured wheel speed limit (plus a few ticks of
+        quantisation): a corrupted or injected frame that jumps 10^6 ticks is not travel."""
+        limit_rad_s = self.plausible_speed_factor * self.config.limits.max_wheel_speed_rad_s
+        ticks_per_rad = self.config.geometry.ticks_per_rev / (2.0 * math.pi)
+        return most_ticks <= limit_rad_s * max(dt_s, 0.0) * ticks_per_rad + QUANTISATION_TICKS
 
     def _predict(self, ds_left: float, ds_right: float) -> None:
         before = self._pose
