@@ -75,6 +75,7 @@ from dani_hil.mission_mapping import (
 )
 from dani_hil.mission_settings import (
     ExitReason,
+    HostReport,
     MissionProgress,
     MissionResult,
     MissionSettings,
@@ -109,6 +110,11 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: Real seconds the stop path spends putting the telemetry still queued into the trajectory.
+QUEUED_TELEMETRY_BUDGET_S = 0.1
+#: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
+MAX_STEP_TIMES = 100_000
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
@@ -225,7 +231,14 @@ class Mission:
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
         self._unreachable_since_s: float | None = None
         self._lagged_steps = 0  # control steps braked because the host was behind
-        self._lag_warned_s = -math.inf
+        self._step_shed = 0  # readings the current control step dropped
+        self._shed_readings = 0  # readings of far-behind steps dropped, not fused
+        self._max_lag_s = 0.0  # the largest lag of a control step's sample (device s)
+        self._step_ms: list[float] = []  # each control step's real duration
+        self._behind_warned = False
+        self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
+        self._wall_deadline = math.inf  # host time at which max_time_s x (1 / rtf) is past
+        self._cpu_at_start = 0.0
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -269,6 +282,7 @@ class Mission:
         but re-raises KeyboardInterrupt after the motors are stopped and the result is kept in
         ``self.result``."""
         wall_start = time.monotonic()
+        self._cpu_at_start = time.process_time()
         reason, detail = ExitReason.ERROR, ""
         error: BaseException | None = None
         motors_stopped = False
@@ -282,8 +296,11 @@ class Mission:
                 elif robot is None:
                     robot = open_robot(self.url, connect_timeout_s=self.connect_timeout_s)
                 self.robot = robot
+                self._rtf = robot.link.rtf
                 self._prepare(robot)  # slow imports (filterpy) before telemetry queues up
-                events = robot.events(_EVENT_TYPES, maxsize=200_000)
+                # Bounded: a host that cannot follow the device loses the newest events (the
+                # driver counts them) instead of holding an ever-growing backlog.
+                events = robot.events(_EVENT_TYPES, maxsize=self.settings.event_queue_size)
                 robot.set_heartbeat(True)
                 self._setup(robot)
                 self._static_sweep(robot, events)
@@ -338,7 +355,9 @@ class Mission:
         kinds = (EncoderReading, SonarReading, TruthPoseReport)
         if self._filter is None:
             return
-        for _ in range(100_000):
+        # A host far behind may hold many seconds of telemetry: a stop must stay prompt.
+        budget_end = time.monotonic() + QUEUED_TELEMETRY_BUDGET_S
+        while time.monotonic() < budget_end:
             try:
                 event = events.get_nowait()
             except queue.Empty:
@@ -390,6 +409,14 @@ class Mission:
     def integrate_covered(self) -> None:
         """What every control step fuses first: the pending readings the pose history covers."""
         self._integrate(self._take_covered_readings())
+
+    def shed_covered(self) -> None:
+        """What a step far behind does instead: drop those readings (counted, not fused)."""
+        shed = len(self._take_covered_readings())
+        self._shed_readings += shed
+        self._step_shed = shed
+        if shed:
+            self._sonar_before = None  # the next batch's neighbour is not what was dropped
 
     def offline_result(self, reason: str, detail: str, wall_start: float) -> MissionResult:
         """The result of a replayed mission (the recorded exit reason; no motors to stop)."""
@@ -455,8 +482,8 @@ class Mission:
             if after is not None:
                 after(event)
             # A host that only just keeps up never sees an empty queue: a stop request (q in
-            # the TUI, Ctrl-C's handler) must still end the loop at once.
-            if self._stop_request is not None:
+            # the TUI, Ctrl-C's handler) or the real-time bound must still end the loop at once.
+            if self._stop_request is not None or time.monotonic() >= self._wall_deadline:
                 break
             try:
                 event = events.get_nowait()
@@ -469,7 +496,15 @@ class Mission:
             request = self._stop_request
         if request is not None:
             raise _Stop(*request)
-        silent = time.monotonic() - self._last_encoder_wall
+        now = time.monotonic()
+        if now >= self._wall_deadline:
+            # the device time handled lags the device's own: the bound holds in real time too
+            raise _Stop(
+                ExitReason.MAX_TIME,
+                f"--max-time {self.settings.max_time_s:g} s reached by real time x rtf "
+                f"{self._rtf:g} (the host had handled {self._t_now_s:.1f} s of device time)",
+            )
+        silent = now - self._last_encoder_wall
         if silent > self.settings.telemetry_timeout_s:
             what = "link lost" if not self._linked else "no encoder telemetry"
             raise _Stop(ExitReason.LINK_LOST, f"{what} for {silent:.1f} s")
@@ -477,6 +512,9 @@ class Mission:
     def _handle(self, robot: Robot, event: object) -> None:
         if isinstance(event, EncoderReading):
             self._last_encoder_wall = time.monotonic()
+            if self._t0_us is None and robot is not None and self.settings.max_time_s is not None:
+                # event.t_s: when the device took it, on the host's clock (the time sync)
+                self._wall_deadline = event.t_s + self.settings.max_time_s / self._rtf
             t = self._device_s(event.device_time_us)
             assert self._filter is not None
             pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
@@ -717,13 +755,18 @@ class Mission:
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
-            lag = robot.device_lag_s(event.device_time_us)
+            lag = _queue_lag_s(robot, event)
+            if lag is not None:
+                self._max_lag_s = max(self._max_lag_s, lag)
             self._step_decision = None
+            self._step_shed = 0
             try:
                 if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
                     self._lagging_step(robot, lag)
                 else:
                     self._control_step(robot)
+                    if len(self._step_ms) < MAX_STEP_TIMES:
+                        self._step_ms.append(1000 * (time.monotonic() - began))
             finally:
                 if self.recorder is not None:
                     self.recorder.record_decision(event.device_time_us, self._decision_record())
@@ -734,14 +777,26 @@ class Mission:
 
     def _lagging_step(self, robot: Robot, lag_s: float) -> None:
         """A control step the host reached too late: fuse its readings (the map stays what a
-        replay rebuilds), brake, and skip the planner so that the host catches up."""
-        self.integrate_covered()
-        if self._lagged_steps == 0 or self._t_now_s - self._lag_warned_s >= 10.0:
+        replay rebuilds), brake, and skip the planner so that the host catches up. Further
+        behind than ``shed_lag_s`` it drops its readings instead of fusing them (the robot
+        stands braked: what it sees meanwhile is what it saw), recorded per step so a replay
+        drops the same ones."""
+        s = self.settings
+        far_behind = s.shed_lag_s is not None and lag_s > s.shed_lag_s
+        if far_behind:
+            self.shed_covered()
+        else:
+            self.integrate_covered()
+        if not self._behind_warned:
+            shed = (
+                "" if s.shed_lag_s is None else f", dropping its readings beyond {s.shed_lag_s:g} s"
+            )
             log.warning(
-                "host %.2f s behind the robot (max_step_lag_s %g): braking until it catches up",
-                lag_s, self.settings.max_step_lag_s,
+                "host %.2f s behind the robot (max_step_lag_s %g): braking until it catches up%s"
+                " (said once; the summary counts the steps)",
+                lag_s, s.max_step_lag_s, shed,
             )  # fmt: skip
-            self._lag_warned_s = self._t_now_s
+            self._behind_warned = True
         self._lagged_steps += 1
         self._detail = f"host {lag_s:.2f} s behind the robot: braking until it catches up"
         self._command(robot, 0.0, 0.0)
@@ -931,6 +986,7 @@ class Mission:
             "heading_rad": None if d is None or d.heading_rad is None else float(d.heading_rad),
             "left_rad_s": float(left),
             "right_rad_s": float(right),
+            "shed_readings": self._step_shed,
         }
 
     def _recorded_settings(self) -> dict[str, object]:
@@ -1042,15 +1098,20 @@ class Mission:
             except Exception:  # an observer must never stop the robot loop
                 log.exception("progress observer raised")
 
-    def _reported_grid(self) -> OccupancyGrid | None:
-        """The map the run reports: rebuilt without the readings that looked through walls,
-        its free frontier trimmed (each as the settings ask)."""
+    def _reported_grid(self, rebuild: bool = True) -> OccupancyGrid | None:
+        """The map the run reports: rebuilt without the readings that looked through walls
+        (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
         s = self.settings
         grid = self.grid
         if grid is None:
             return None
         model, config = self._model, self.config
-        if s.occluded_wall_log_odds is not None and model is not None and config is not None:
+        if (
+            rebuild
+            and s.occluded_wall_log_odds is not None
+            and model is not None
+            and config is not None
+        ):
             try:
                 grid, dropped = self._fused.rebuild(grid, config, model, self._no_echo_model, s)
                 log.info("reported map: %d readings that looked through walls left out", dropped)
@@ -1074,7 +1135,10 @@ class Mission:
         if self._filter is not None and self._filter.t_s is not None:
             final = self._filter.pose
         sim_truth = bool(self._truth)
-        grid = self._reported_grid()
+        # An interrupted run reports its live grid: the rebuild fuses every batch again (about
+        # a second for a whole mission), and a stop must be prompt.
+        rebuild = reason is not ExitReason.INTERRUPTED
+        grid = self._reported_grid(rebuild)
         return MissionResult(
             reached_goal=reason is ExitReason.REACHED,
             exit_reason=reason.value,
@@ -1094,4 +1158,42 @@ class Mission:
             sim_truth=sim_truth,
             error=error,
             lagged_steps=self._lagged_steps,
+            host=self._host_report("rebuilt" if rebuild else "live"),
         )
+
+    def _host_report(self, reported_map: str) -> HostReport:
+        steps = np.array(self._step_ms) if self._step_ms else np.zeros(1)
+        return HostReport(
+            cpu_s=time.process_time() - self._cpu_at_start,
+            peak_rss_mb=_peak_rss_mb(),
+            braked_steps=self._lagged_steps,
+            shed_readings=self._shed_readings,
+            events_dropped=0 if self.robot is None else self.robot.events_dropped,
+            rejected_encoder_samples=0 if self._filter is None else self._filter.rejected_samples,
+            max_lag_s=self._max_lag_s,
+            step_ms_p50=float(np.percentile(steps, 50)),
+            step_ms_p99=float(np.percentile(steps, 99)),
+            rtf=self._rtf,
+            reported_map=reported_map,
+        )
+
+
+def _queue_lag_s(robot: Robot, sample: EncoderReading) -> float | None:
+    """Device seconds between ``sample`` and the newest encoder sample the driver has read: how
+    far behind the telemetry this host is. Exact at any rate, and unlike the time sync's
+    extrapolation not fooled by a device clock that pauses (the mock holds its clock when the
+    host does not read); None before the driver has a sample."""
+    newest = robot.state.encoders
+    if newest is None:
+        return None
+    return max(0.0, (newest.device_time_us - sample.device_time_us) * 1e-6)
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak resident set size (MB; 0 where the platform does not say)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return 0.0
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb / 1024.0

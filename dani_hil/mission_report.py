@@ -37,6 +37,22 @@ SUMMARY_KEYS = (
     "path_length_m",
     "readings",
     "exit_reason",
+    "host",
+)
+#: summary["host"]: how the host kept up (HostReport's fields).
+HOST_KEYS = (
+    "cpu_s",
+    "cpu_s_per_device_s",
+    "peak_rss_mb",
+    "braked_steps",
+    "shed_readings",
+    "events_dropped",
+    "rejected_encoder_samples",
+    "max_lag_s",
+    "step_ms_p50",
+    "step_ms_p99",
+    "rtf",
+    "reported_map",
 )
 MAP_KEYS = ("occupied_precision", "occupied_recall", "occupied_f1", "free_accuracy", "coverage")
 
@@ -51,10 +67,33 @@ def summary(result: MissionResult, scores: MapScores | None) -> dict[str, Any]:
         "path_length_m": round(float(result.path_length_m), 3),
         "readings": int(result.readings),
         "exit_reason": str(result.exit_reason),
+        "host": host_summary(result),
     }
     if scores is not None:
         out["map"] = {key: getattr(scores, key) for key in MAP_KEYS}
     return out
+
+
+def host_summary(result: MissionResult) -> dict[str, Any] | None:
+    """``summary["host"]``: the run's host figures, rounded (None without them)."""
+    host = result.host
+    if host is None:
+        return None
+    device_s = float(result.sim_time_s)
+    return {
+        "cpu_s": round(host.cpu_s, 3),
+        "cpu_s_per_device_s": round(host.cpu_s / device_s, 5) if device_s > 0 else None,
+        "peak_rss_mb": round(host.peak_rss_mb, 1),
+        "braked_steps": host.braked_steps,
+        "shed_readings": host.shed_readings,
+        "events_dropped": host.events_dropped,
+        "rejected_encoder_samples": host.rejected_encoder_samples,
+        "max_lag_s": round(host.max_lag_s, 3),
+        "step_ms_p50": round(host.step_ms_p50, 3),
+        "step_ms_p99": round(host.step_ms_p99, 3),
+        "rtf": host.rtf,
+        "reported_map": host.reported_map,
+    }
 
 
 def trajectory_csv(result: MissionResult) -> str:

@@ -14,7 +14,7 @@ from enum import Enum, StrEnum
 import numpy as np
 import numpy.typing as npt
 
-from dani_hil.errors import LocalError
+from dani_hil.errors import ConfigError, LocalError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.planning import Decision, PlannerParams
 from dani_hil.robot.config import RobotConfig
@@ -156,12 +156,22 @@ class MissionSettings:
     # near range. Measured on recorded runs (README, "Running a mission").
     explained_silence_margin_m: float | None = 0.3
     telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
-    # A control step whose encoder sample is older than this (device seconds, by the time sync)
-    # when the host gets to it brakes instead of planning: a host that fell behind (a loaded
-    # machine, or an rtf it cannot keep up with) must not drive on where the robot was. It still
-    # fuses its readings (the map is the same), and skipping the planner lets it catch up.
-    # None disables.
+    # A control step whose encoder sample is older than this (device seconds behind the newest
+    # sample the driver has read) when the host gets to it brakes instead of planning: a host
+    # that fell behind (a loaded machine, or an rtf it cannot keep up with) must not drive on
+    # where the robot was. It still fuses its readings (the map is the same), and skipping the
+    # planner lets it catch up. None disables.
     max_step_lag_s: float | None = 0.3
+    # A braked step further behind than this (device seconds) drops its readings instead of
+    # fusing them, so a host far behind catches up (the robot stands braked meanwhile; the
+    # summary counts them, the recording marks the steps). None: always fuse.
+    shed_lag_s: float | None = 2.0
+    # Telemetry events the mission's queue holds (about 4 s at rtf 50): beyond it the driver
+    # drops the newest and counts them, rather than holding an ever-growing backlog.
+    event_queue_size: int = 20_000
+    # The grid may not start larger than this (start and goal with map_margin_m): a goal far
+    # outside any plausible map is refused before the robot moves (memory grows with cells).
+    max_map_cells: int = 250_000
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
     unreachable_confirm_s: float = 5.0
     wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
@@ -251,6 +261,32 @@ class MissionSettings:
             )
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
+        shed = self.shed_lag_s
+        if shed is not None and not (math.isfinite(shed) and shed > 0):
+            raise LocalError(f"MissionSettings.shed_lag_s must be positive or None, got {shed!r}")
+        for name in ("event_queue_size", "max_map_cells"):
+            if not getattr(self, name) >= 1:
+                raise LocalError(
+                    f"MissionSettings.{name} must be >= 1, got {getattr(self, name)!r}"
+                )
+        self.check_map_size(self.goal_xy_m)
+
+    def check_map_size(self, goal_xy_m: tuple[float, float]) -> None:
+        """ConfigError (one line) when the grid covering the start and ``goal_xy_m`` (with
+        ``map_margin_m``) would exceed ``max_map_cells``."""
+        sx, sy = self.start_pose.x_m, self.start_pose.y_m
+        gx, gy = goal_xy_m
+        if not all(math.isfinite(v) for v in (sx, sy, gx, gy)):
+            raise ConfigError(f"goal {goal_xy_m!r} and start ({sx!r}, {sy!r}) must be finite")
+        span = 2.0 * self.map_margin_m
+        cells = math.ceil((abs(gx - sx) + span) / self.resolution_m) * math.ceil(
+            (abs(gy - sy) + span) / self.resolution_m
+        )
+        if cells > self.max_map_cells:
+            raise ConfigError(
+                f"goal ({gx:g}, {gy:g}) is {math.hypot(gx - sx, gy - sy):.1f} m from the start: "
+                f"its map would have {cells} cells, over max_map_cells {self.max_map_cells}"
+            )
 
 
 @dataclass(frozen=True)
@@ -309,6 +345,24 @@ class MissionResult:
     sim_truth: bool  # the device reported true poses (a simulator)
     error: BaseException | None = None
     lagged_steps: int = 0  # control steps braked because the host was behind (max_step_lag_s)
+    host: HostReport | None = None  # how the host kept up (None: no live run)
+
+
+@dataclass(frozen=True)
+class HostReport:
+    """How the host kept up with the device during a live run (summary.json's ``host``)."""
+
+    cpu_s: float  # this process's CPU seconds over the run (every thread)
+    peak_rss_mb: float
+    braked_steps: int  # control steps braked because the host was behind (max_step_lag_s)
+    shed_readings: int  # readings dropped by steps further behind than shed_lag_s
+    events_dropped: int  # telemetry the driver dropped: the mission's queue was full
+    rejected_encoder_samples: int  # implausible wheel speeds (PoseFilter)
+    max_lag_s: float  # the largest lag of a control step's sample (device s)
+    step_ms_p50: float  # real duration of the control steps that planned
+    step_ms_p99: float
+    rtf: float
+    reported_map: str  # "rebuilt", or "live" when the run was interrupted
 
 
 def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import logging
 import math
 import os
 import select
 import signal
 import sys
+import termios
 import time
 import tty
 from collections import deque
@@ -36,6 +38,10 @@ from mock_device.firmware import Firmware
 log = logging.getLogger("mock_device.server")
 
 TX_BUFFER_LIMIT = 65536  # about 0.5 s of telemetry at --rtf 50
+# In a session (after a HELLO), this much output the host has not read yet holds the simulated
+# clock until the host reads on: a host slower than the rtf slows the device (as a real UART's
+# baud rate caps the stream) instead of losing its replies in the overflow.
+TX_HOLD_BYTES = 2048
 READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
@@ -45,6 +51,9 @@ MAX_LATE_DEVICE_S = 0.1
 # simulated times, only their frames leave up to 1 ms later (a 115200 baud UART needs 2 ms per
 # frame anyway). Incoming bytes still wake the loop at once.
 MIN_TIMER_WAKE_S = 0.001
+MAX_TURN_REAL_S = 0.005  # simulated time one turn of the loop may catch up, in real seconds
+HOLD_POLL_S = 0.05  # while held for the reader: a backstop wake-up besides the pty's
+HELLO_REPEAT_S = 1.0  # a HELLO this soon after the last one repeats it (the host retries)
 
 
 class PtyServer:
@@ -76,9 +85,16 @@ class PtyServer:
         self._reconnect_at = math.inf
         self._wake_at = math.inf
         self.paused_s = 0.0  # real seconds the simulated clock was held back in total
+        self.held_for_reader_s = 0.0  # of which while the host had not read TX_HOLD_BYTES
+        self._session = False  # a HELLO arrived on this pty: someone reads
+        self._held_at: float | None = None
+        self._sim_done = 0.0  # the simulated time the firmware was last advanced to
+        self._last_hello_at = -math.inf
 
     # -- clocks ------------------------------------------------------------------------------
     def sim_time(self, now_real: float) -> float:
+        if self._held_at is not None:  # the clock stands still for the reader
+            now_real = min(now_real, self._held_at)
         return (now_real - self._real0) * self.rtf
 
     # -- pty lifecycle -----------------------------------------------------------------------
@@ -112,6 +128,7 @@ class PtyServer:
             link.unlink()
         self._tx.clear()
         self._tx_bytes = self._tx_offset = 0
+        self._session = False
         self._rx_delay.clear()
         self._tx_delay.clear()
 
@@ -160,20 +177,27 @@ class PtyServer:
                 self._tx_offset = 0
 
     def _feed(self, data: bytes, now: float) -> None:
-        sim = self.sim_time(now)
+        self._cap_advance(now)
+        sim = self._sim_done = max(self._sim_done, self.sim_time(now))
         for item in self.decoder.feed(data):
             if isinstance(item, Frame) and isinstance(item.message, Hello):
-                self._drop_queued()
+                # The first HELLO of a handshake drops the stale output; its repeats must not
+                # drop the HELLO_ACK a slow reader has yet to read.
+                if now - self._last_hello_at >= HELLO_REPEAT_S:
+                    self._drop_queued()
+                self._last_hello_at = now
+                self._session = True
             self._queue(self.firmware.receive(item, sim), now)
         self._write()
 
     def _drop_queued(self) -> None:
-        """Forget output the host has not read, except the rest of a frame already started."""
-        head = self._tx[0][self._tx_offset :] if self._tx and self._tx_offset else b""
+        """Forget output the host has not read: ours, and what waits in the pty for the host
+        (a slow reader would otherwise read seconds of stale telemetry before the HELLO_ACK)."""
+        if self.slave is not None:
+            with contextlib.suppress(OSError):
+                termios.tcflush(self.slave, termios.TCIFLUSH)
         self._tx.clear()
         self._tx_bytes = self._tx_offset = 0
-        if head:
-            self._append_tx(head)
 
     def _read(self, now: float) -> None:
         assert self.master is not None
@@ -230,6 +254,40 @@ class PtyServer:
             self.firmware.note_watchdog()
         self._wake_at = math.inf
 
+    def _hold_for_reader(self, now: float) -> bool:
+        """True while the host is TX_HOLD_BYTES behind in a session: the simulated clock stands
+        still (its origin moves on by the time held once the host has read on)."""
+        if self._session and self._unread_bytes() > TX_HOLD_BYTES:
+            if self._held_at is None:
+                self._held_at = now
+            return True
+        if self._held_at is not None:
+            self._real0 += now - self._held_at
+            self.paused_s += now - self._held_at
+            self.held_for_reader_s += now - self._held_at
+            self._held_at = None
+        return False
+
+    def _cap_advance(self, now: float) -> None:
+        """At most MAX_TURN_REAL_S x rtf (or MAX_LATE_DEVICE_S) of simulated time per turn of
+        the loop: a simulation slower than the rtf (a high rtf, a loaded machine) runs as fast
+        as it can, still answering the host between steps, instead of ever longer catch-ups
+        that leave its input unread for seconds (a HELLO went unanswered at rtf 500)."""
+        most = max(MAX_LATE_DEVICE_S, MAX_TURN_REAL_S * self.rtf)
+        behind = self.sim_time(now) - self._sim_done - most
+        if behind > 0:
+            self._real0 += behind / self.rtf
+            self.paused_s += behind / self.rtf
+
+    def _unread_bytes(self) -> int:
+        """Output the host has not read: ours, and what waits in the pty (FIONREAD)."""
+        pending = self._tx_bytes - self._tx_offset
+        if self.slave is not None:
+            with contextlib.suppress(OSError):
+                buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
+                pending += int.from_bytes(buf, sys.byteorder)
+        return pending
+
     def _iterate(self, wake_r: int) -> None:
         now = time.monotonic()
         self._hold_clock_if_late(now)
@@ -241,10 +299,15 @@ class PtyServer:
             self._feed(data, now)
         for data in self._tx_delay.release(now):
             self._append_tx(data)
-        sim = self.sim_time(now)
-        self._queue(self.firmware.advance(sim), now)
+        held = self._hold_for_reader(now)
+        if not held:
+            self._cap_advance(now)
+            self._sim_done = max(self._sim_done, self.sim_time(now))
+            self._queue(self.firmware.advance(self._sim_done), now)
         self._write()
         timer_at = self._real0 + self.firmware.next_event_s() / self.rtf
+        if held:  # wake when the host reads (the master turns writable), not on the clock
+            timer_at = now + HOLD_POLL_S
         wake_at = min(
             max(timer_at, now + MIN_TIMER_WAKE_S),
             self._rx_delay.next_release(),
@@ -253,7 +316,7 @@ class PtyServer:
             self._disconnect_at,
             self._reconnect_at,
         )
-        self._wake_at = wake_at
+        self._wake_at = math.inf if held else wake_at
         timeout = max(0.0, wake_at - time.monotonic())
         readers = [wake_r]
         writers: list[int] = []

@@ -19,11 +19,13 @@ import math
 import signal
 import sys
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import FrameType
 
 from dani_hil.cli.common import OneLineParser, StopOnSignals, fail
 from dani_hil.errors import ConfigError
+from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
@@ -98,8 +100,23 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, handler)
 
 
+def _truth_in_background(scene: str | None, resolution_m: float) -> Future[OccupancyGrid] | None:
+    """The scene's truth map, asked of the mock while the mission runs (a subprocess: seconds on
+    a loaded machine), so a run that ends (or is stopped) reports at once."""
+    if scene is None:
+        return None
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="truth-map")
+    future = pool.submit(truth_map, scene, resolution_m)
+    pool.shutdown(wait=False)
+    return future
+
+
 def _report(
-    result: MissionResult, scene: str | None, out: Path | None, mission: Mission
+    result: MissionResult,
+    scene: str | None,
+    out: Path | None,
+    mission: Mission,
+    truth: Future[OccupancyGrid] | None = None,
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
     from dani_hil.mission_report import summary, write_outputs
@@ -107,7 +124,11 @@ def _report(
     scores = None
     if scene is not None and result.grid is not None:
         try:
-            scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
+            res = result.grid.resolution_m
+            known = truth.result() if truth is not None else None
+            if known is None or known.resolution_m != res:
+                known = truth_map(scene, res)
+            scores = evaluate_map(result.grid, known)
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     if out is not None and result.grid is not None:
@@ -141,6 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         return fail(PROG, str(exc), 2)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
+    truth = _truth_in_background(scene, settings.resolution_m)
     interrupted = False
     try:
         if use_tui:
@@ -167,16 +189,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     if result.config is None and result.exit_reason in (ExitReason.LINK_LOST, ExitReason.ERROR):
         return fail(PROG, result.detail or "could not connect", 1)  # never got going
     try:
-        report = _report(result, scene, args.out, mission)
+        report = _report(result, scene, args.out, mission, truth)
     except (OSError, ConfigError) as exc:
         return fail(PROG, f"cannot write the results: {exc}", 1)
     print(json.dumps(report), flush=True)
     if result.exit_reason == ExitReason.ERROR and result.detail:
         sys.stderr.write(f"{PROG}: error: {result.detail}\n")
     if result.lagged_steps:
+        host = result.host
+        dropped = ""
+        if host is not None and (host.shed_readings or host.events_dropped):
+            dropped = (
+                f"; {host.shed_readings} sonar readings dropped unfused and"
+                f" {host.events_dropped} telemetry events lost to the full queue"
+            )
         sys.stderr.write(
             f"{PROG}: warning: {result.lagged_steps} control steps braked because this host fell"
-            " behind the robot (a loaded machine, or an rtf too high for it)\n"
+            f" behind the robot (a loaded machine, or an rtf too high for it){dropped}\n"
         )
     if interrupted:
         return 130

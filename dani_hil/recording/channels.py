@@ -110,6 +110,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "heading_rad": {"type": ["number", "null"]},
             "left_rad_s": _NUM,
             "right_rad_s": _NUM,
+            "shed_readings": _INT,  # readings the step dropped, far behind (not fused)
         }
     ),
 }

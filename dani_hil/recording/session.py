@@ -55,6 +55,7 @@ class MissionPlan:
     sweep_last_us: int | None = None
     steps_us: list[int] = field(default_factory=list)
     end: dict[str, Any] = field(default_factory=dict)
+    shed_steps_us: frozenset[int] = frozenset()  # steps that dropped their readings
 
     @classmethod
     def from_recording(cls, recording: Recording) -> MissionPlan | None:
@@ -66,6 +67,11 @@ class MissionPlan:
             return None
         sweep = decoded("static_sweep")
         steps = [m.json()["device_time_us"] for m in recording.topic(ch.STEPS)]
+        shed = frozenset(
+            d["device_time_us"]
+            for d in (m.json() for m in recording.topic(ch.DECISIONS))
+            if d.get("shed_readings")
+        )
         return cls(
             settings,
             sweep.get("t0_us"),
@@ -73,6 +79,7 @@ class MissionPlan:
             sweep.get("last_us"),
             steps,
             decoded("mission_end"),
+            shed,
         )
 
 
@@ -135,7 +142,10 @@ class MissionReplay:
             if self._next_step < len(steps) and event.device_time_us == steps[self._next_step]:
                 self._next_step += 1
                 self.steps_done += 1
-                self.mission.integrate_covered()
+                if event.device_time_us in plan.shed_steps_us:
+                    self.mission.shed_covered()
+                else:
+                    self.mission.integrate_covered()
 
 
 def replay_session(
