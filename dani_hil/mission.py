@@ -239,6 +239,8 @@ class Mission:
         self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
         self._wall_deadline = math.inf  # host time at which max_time_s x (1 / rtf) is past
         self._cpu_at_start = 0.0
+        self._navigation_cpu: list[float] = []  # process CPU s at the loop's start (and end)
+        self._navigation_t_s: list[float] = []  # device s at the same moments
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -297,7 +299,7 @@ class Mission:
                     robot = open_robot(self.url, connect_timeout_s=self.connect_timeout_s)
                 self.robot = robot
                 self._rtf = robot.link.rtf
-                self._prepare(robot)  # slow imports (filterpy) before telemetry queues up
+                self._prepare(robot)  # the slow parts before telemetry queues up
                 # Bounded: a host that cannot follow the device loses the newest events (the
                 # driver counts them) instead of holding an ever-growing backlog.
                 events = robot.events(_EVENT_TYPES, maxsize=self.settings.event_queue_size)
@@ -321,6 +323,9 @@ class Mission:
                 log.exception("mission failed")
                 reason, detail, error = ExitReason.ERROR, f"{type(exc).__name__}: {exc}", exc
             finally:
+                if len(self._navigation_cpu) == 1:
+                    self._navigation_cpu.append(time.process_time())
+                    self._navigation_t_s.append(self._t_now_s)
                 self._state = MissionState.STOPPING
                 if robot is not None:
                     motors_stopped = self._stop_motors(robot)
@@ -738,6 +743,8 @@ class Mission:
         s = self.settings
         self._state = MissionState.NAVIGATING
         next_control_s = self._t_now_s
+        self._navigation_cpu.append(time.process_time())
+        self._navigation_t_s.append(self._t_now_s)
 
         def after(event: object) -> None:
             # A control step runs right after the encoder sample that reaches its deadline
@@ -1163,8 +1170,14 @@ class Mission:
 
     def _host_report(self, reported_map: str) -> HostReport:
         steps = np.array(self._step_ms) if self._step_ms else np.zeros(1)
+        per_device_s = None
+        if len(self._navigation_cpu) == 2:
+            device_s = self._navigation_t_s[1] - self._navigation_t_s[0]
+            if device_s > 0:
+                per_device_s = (self._navigation_cpu[1] - self._navigation_cpu[0]) / device_s
         return HostReport(
             cpu_s=time.process_time() - self._cpu_at_start,
+            cpu_s_per_device_s=per_device_s,
             peak_rss_mb=_peak_rss_mb(),
             braked_steps=self._lagged_steps,
             shed_readings=self._shed_readings,

@@ -79,10 +79,10 @@ def host_summary(result: MissionResult) -> dict[str, Any] | None:
     host = result.host
     if host is None:
         return None
-    device_s = float(result.sim_time_s)
+    per_device_s = host.cpu_s_per_device_s
     return {
         "cpu_s": round(host.cpu_s, 3),
-        "cpu_s_per_device_s": round(host.cpu_s / device_s, 5) if device_s > 0 else None,
+        "cpu_s_per_device_s": None if per_device_s is None else round(per_device_s, 5),
         "peak_rss_mb": round(host.peak_rss_mb, 1),
         "braked_steps": host.braked_steps,
         "shed_readings": host.shed_readings,

@@ -352,7 +352,9 @@ class MissionResult:
 class HostReport:
     """How the host kept up with the device during a live run (summary.json's ``host``)."""
 
-    cpu_s: float  # this process's CPU seconds over the run (every thread)
+    cpu_s: float  # this process's CPU seconds over the run (every thread, connection included)
+    # CPU seconds per device second while navigating (the loop; no start-up, no reporting)
+    cpu_s_per_device_s: float | None
     peak_rss_mb: float
     braked_steps: int  # control steps braked because the host was behind (max_step_lag_s)
     shed_readings: int  # readings dropped by steps further behind than shed_lag_s

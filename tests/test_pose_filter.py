@@ -1,4 +1,4 @@
-"""PoseFilter (filterpy EKF) and PoseHistory: mean is odometry, covariance grows with travel."""
+"""PoseFilter (an EKF) and PoseHistory: mean is odometry, covariance grows with travel."""
 
 from __future__ import annotations
 

@@ -182,9 +182,12 @@ class PoseFilter:
         self.rejected_samples = 0  # encoder samples implying an impossible wheel speed
         self._rejected_in_a_row = 0
         self.history = PoseHistory(history_capacity)
-        self._ekf = _load_ekf()(dim_x=3, dim_z=3)
-        # the EKF's mean propagation is our exact-arc step; predict() then only propagates P
-        self._ekf.predict_x = self._take_predicted_mean
+        # The mean is our exact-arc step and the prediction propagates P with filterpy's own
+        # formula, here (filterpy, and the scipy.stats it imports, cost seconds of start-up and
+        # tens of microseconds per sample); filterpy's EKF only for fuse_pose, loaded then.
+        self._x = np.zeros((3, 1))
+        self._P = np.zeros((3, 3))
+        self._ekf: Any = None
         self._pose = start
         self._set_state(start, np.zeros((3, 3)) if start_cov is None else start_cov)
         self._ticks: tuple[int, int] | None = None
@@ -197,7 +200,7 @@ class PoseFilter:
 
     @property
     def cov(self) -> Covariance:
-        return np.array(self._ekf.P, dtype=np.float64)
+        return np.array(self._P, dtype=np.float64)
 
     @property
     def t_s(self) -> float | None:
@@ -213,18 +216,15 @@ class PoseFilter:
         """Set the pose (e.g. the start pose of a run); the tick reference is kept."""
         self._set_state(pose, np.zeros((3, 3)) if cov is None else cov)
         if self._t_s is not None:
-            self.history.append(self._t_s, np.array(pose), self._ekf.P)
+            self.history.append(self._t_s, np.array(pose), self._P)
 
     def _set_state(self, pose: Pose2D, cov: ArrayLike) -> None:
         p = np.array(cov, dtype=np.float64)
         if p.shape != (3, 3):
             raise LocalError(f"pose covariance must be 3x3, got shape {p.shape}")
         self._pose = Pose2D(float(pose[0]), float(pose[1]), float(pose[2]))
-        self._ekf.x = np.array(self._pose, dtype=np.float64).reshape(3, 1)
-        self._ekf.P = p
-
-    def _take_predicted_mean(self, u: Any = 0) -> None:
-        self._ekf.x = u
+        self._x = np.array(self._pose, dtype=np.float64).reshape(3, 1)
+        self._P = p
 
     # -- encoder steps ------------------------------------------------------------------
     def update_encoders(self, t_s: float, left_ticks: int, right_ticks: int) -> Pose2D:
@@ -234,7 +234,7 @@ class PoseFilter:
         if self._ticks is None or self._t_s is None:
             self._ticks = (left_ticks, right_ticks)
             self._t_s = t_s
-            self.history.append(t_s, np.array(self._pose), self._ekf.P)
+            self.history.append(t_s, np.array(self._pose), self._P)
             return self._pose
         if t_s < self._t_s:
             raise LocalError(
@@ -259,7 +259,7 @@ class PoseFilter:
         self._predict(
             d_left * geometry.metres_per_tick_left, d_right * geometry.metres_per_tick_right
         )
-        self.history.append(t_s, np.array(self._pose), self._ekf.P)
+        self.history.append(t_s, np.array(self._pose), self._P)
         return self._pose
 
     def _plausible(self, dt_s: float, most_ticks: int) -> bool:
@@ -294,9 +294,9 @@ class PoseFilter:
         var_r = (
             noise.random_var_m2_per_m * abs(ds_right) + (noise.systematic_m_per_m * ds_right) ** 2
         )
-        self._ekf.F = F
-        self._ekf.Q = (G * np.array([var_l, var_r])) @ G.T
-        self._ekf.predict(u=np.array(after, dtype=np.float64).reshape(3, 1))
+        Q = (G * np.array([var_l, var_r])) @ G.T
+        self._x = np.array(after, dtype=np.float64).reshape(3, 1)
+        self._P = np.dot(F, self._P).dot(F.T) + Q  # filterpy's EKF.predict, term for term
         self._pose = after
 
     # -- other measurements -------------------------------------------------------------
@@ -315,8 +315,12 @@ class PoseFilter:
             r[2, 0] = float(wrap_angle_closed_high(r[2, 0]))
             return r
 
+        if self._ekf is None:
+            self._ekf = _load_ekf()(dim_x=3, dim_z=3)
+        self._ekf.x, self._ekf.P = self._x, self._P
         self._ekf.update(z, lambda _x: np.eye(3), lambda x: x, R=R, residual=residual)
-        x = self._ekf.x.ravel()
+        self._x, self._P = self._ekf.x, self._ekf.P
+        x = self._x.ravel()
         self._pose = Pose2D(float(x[0]), float(x[1]), float(x[2]))
-        self.history.append(self._t_s, np.array(self._pose), self._ekf.P)
+        self.history.append(self._t_s, np.array(self._pose), self._P)
         return self._pose
