@@ -113,6 +113,10 @@ log = logging.getLogger(__name__)
 
 #: Real seconds the stop path spends putting the telemetry still queued into the trajectory.
 QUEUED_TELEMETRY_BUDGET_S = 0.1
+#: --max-time in real time: max_time_s / rtf times this, plus this slack (s), from the first
+#: encoder sample (the device time bound ends a run that keeps up first).
+REAL_TIME_FACTOR = 2.0
+REAL_TIME_SLACK_S = 3.0
 #: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
 MAX_STEP_TIMES = 100_000
 
@@ -302,7 +306,11 @@ class Mission:
                 self._prepare(robot)  # the slow parts before telemetry queues up
                 # Bounded: a host that cannot follow the device loses the newest events (the
                 # driver counts them) instead of holding an ever-growing backlog.
-                events = robot.events(_EVENT_TYPES, maxsize=self.settings.event_queue_size)
+                events = robot.events(
+                    _EVENT_TYPES,
+                    maxsize=self.settings.event_queue_size,
+                    hold_reader_above=self.settings.reader_hold_events,
+                )
                 robot.set_heartbeat(True)
                 self._setup(robot)
                 self._static_sweep(robot, events)
@@ -331,6 +339,8 @@ class Mission:
                     motors_stopped = self._stop_motors(robot)
                 if events is not None:
                     self._handle_queued_telemetry(events)
+                    if robot is not None:
+                        robot.release_reader_hold(events)
         except KeyboardInterrupt as exc:  # a second Ctrl-C while stopping: stop again
             if robot is not None:
                 motors_stopped = self._stop_motors(robot)
@@ -518,8 +528,11 @@ class Mission:
         if isinstance(event, EncoderReading):
             self._last_encoder_wall = time.monotonic()
             if self._t0_us is None and robot is not None and self.settings.max_time_s is not None:
-                # event.t_s: when the device took it, on the host's clock (the time sync)
-                self._wall_deadline = event.t_s + self.settings.max_time_s / self._rtf
+                # event.t_s: when the device took it, on the host's clock (the time sync). A
+                # backstop: the device may run at half its rtf (a loaded machine, or the mock
+                # holding its clock for a slow reader) before this ends the run first.
+                real_s = REAL_TIME_FACTOR * self.settings.max_time_s / self._rtf
+                self._wall_deadline = event.t_s + real_s + REAL_TIME_SLACK_S
             t = self._device_s(event.device_time_us)
             assert self._filter is not None
             pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
@@ -1188,6 +1201,7 @@ class Mission:
             step_ms_p99=float(np.percentile(steps, 99)),
             rtf=self._rtf,
             reported_map=reported_map,
+            reader_held_s=0.0 if self.robot is None else self.robot.reader_held_s,
         )
 
 
@@ -1196,7 +1210,7 @@ def _queue_lag_s(robot: Robot, sample: EncoderReading) -> float | None:
     far behind the telemetry this host is. Exact at any rate, and unlike the time sync's
     extrapolation not fooled by a device clock that pauses (the mock holds its clock when the
     host does not read); None before the driver has a sample."""
-    newest = robot.state.encoders
+    newest = robot.newest_encoders
     if newest is None:
         return None
     return max(0.0, (newest.device_time_us - sample.device_time_us) * 1e-6)

@@ -53,6 +53,7 @@ HOST_KEYS = (
     "step_ms_p99",
     "rtf",
     "reported_map",
+    "reader_held_s",
 )
 MAP_KEYS = ("occupied_precision", "occupied_recall", "occupied_f1", "free_accuracy", "coverage")
 
@@ -93,6 +94,7 @@ def host_summary(result: MissionResult) -> dict[str, Any] | None:
         "step_ms_p99": round(host.step_ms_p99, 3),
         "rtf": host.rtf,
         "reported_map": host.reported_map,
+        "reader_held_s": round(host.reader_held_s, 3),
     }
 
 

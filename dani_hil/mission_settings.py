@@ -169,6 +169,10 @@ class MissionSettings:
     # Telemetry events the mission's queue holds (about 4 s at rtf 50): beyond it the driver
     # drops the newest and counts them, rather than holding an ever-growing backlog.
     event_queue_size: int = 20_000
+    # On a device whose clock the host's reading paces (the mock), the driver's reader waits
+    # while this many telemetry events wait for the mission (about 0.2 s of device time): the
+    # device then runs at the mission's pace instead of ahead of it (Robot.events). None: off.
+    reader_hold_events: int | None = 20
     # The grid may not start larger than this (start and goal with map_margin_m): a goal far
     # outside any plausible map is refused before the robot moves (memory grows with cells).
     max_map_cells: int = 250_000
@@ -264,6 +268,11 @@ class MissionSettings:
         shed = self.shed_lag_s
         if shed is not None and not (math.isfinite(shed) and shed > 0):
             raise LocalError(f"MissionSettings.shed_lag_s must be positive or None, got {shed!r}")
+        if self.reader_hold_events is not None and not self.reader_hold_events >= 1:
+            raise LocalError(
+                f"MissionSettings.reader_hold_events must be >= 1 or None, got "
+                f"{self.reader_hold_events!r}"
+            )
         for name in ("event_queue_size", "max_map_cells"):
             if not getattr(self, name) >= 1:
                 raise LocalError(
@@ -365,6 +374,7 @@ class HostReport:
     step_ms_p99: float
     rtf: float
     reported_map: str  # "rebuilt", or "live" when the run was interrupted
+    reader_held_s: float = 0.0  # real seconds the driver's reader waited for the mission
 
 
 def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:

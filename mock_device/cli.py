@@ -50,6 +50,8 @@ def serve_parser() -> _Parser:
     p.add_argument("scene", metavar="SCENE", help=_scene_help())
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--rtf", type=float, default=1.0, help="real-time factor (default 1)")
+    pace = "in a session, hold the simulated clock while the host leaves output unread"
+    p.add_argument("--pace-by-reader", action="store_true", help=pace)
     p.add_argument("--link", type=Path, help="also keep a symlink to the pty at this path")
     p.add_argument(
         "--exit-with-parent",
@@ -349,7 +351,10 @@ def serve_main(argv: Sequence[str]) -> int:
         from mock_device.modbus_server import serve_args
 
         return serve_args(args, Firmware(config, scene), faults)
-    server = PtyServer(Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link)
+    server = PtyServer(
+        Firmware(config, scene), args.rtf, LinkFaults(faults, args.seed), args.link,
+        pace_by_reader=args.pace_by_reader,
+    )  # fmt: skip
     try:
         return server.run()
     except OSError as exc:

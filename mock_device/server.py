@@ -38,10 +38,12 @@ from mock_device.firmware import Firmware
 log = logging.getLogger("mock_device.server")
 
 TX_BUFFER_LIMIT = 65536  # about 0.5 s of telemetry at --rtf 50
-# In a session (after a HELLO), this much output the host has not read yet holds the simulated
+# With --pace-by-reader (the host's mock: transport asks for it), in a session (after a HELLO),
+# this much output (about 0.15 s of device time, less than the
+# failsafe timeout) the host has not read yet holds the simulated
 # clock until the host reads on: a host slower than the rtf slows the device (as a real UART's
 # baud rate caps the stream) instead of losing its replies in the overflow.
-TX_HOLD_BYTES = 2048
+TX_HOLD_BYTES = 256
 READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
@@ -64,6 +66,8 @@ class PtyServer:
         faults: LinkFaults,
         link: Path | None = None,
         stdout: TextIO = sys.stdout,
+        *,
+        pace_by_reader: bool = False,
     ) -> None:
         self.firmware = firmware
         self.rtf = rtf
@@ -86,6 +90,7 @@ class PtyServer:
         self._wake_at = math.inf
         self.paused_s = 0.0  # real seconds the simulated clock was held back in total
         self.held_for_reader_s = 0.0  # of which while the host had not read TX_HOLD_BYTES
+        self.pace_by_reader = pace_by_reader  # hold the clock for a slow reader (TX_HOLD_BYTES)
         self._session = False  # a HELLO arrived on this pty: someone reads
         self._held_at: float | None = None
         self._sim_done = 0.0  # the simulated time the firmware was last advanced to
@@ -257,7 +262,7 @@ class PtyServer:
     def _hold_for_reader(self, now: float) -> bool:
         """True while the host is TX_HOLD_BYTES behind in a session: the simulated clock stands
         still (its origin moves on by the time held once the host has read on)."""
-        if self._session and self._unread_bytes() > TX_HOLD_BYTES:
+        if self.pace_by_reader and self._session and self._unread_bytes() > TX_HOLD_BYTES:
             if self._held_at is None:
                 self._held_at = now
             return True

@@ -9,6 +9,12 @@ subprocess (the mock on a pty, device time at ``rtf``). Per scene: reached_goal,
 exit_reason, occupied_f1 (and the other map scores), known area (coverage x the true free area,
 m², from the map file's free/occupied cells), sim and wall time. The last stdout line is
 ``{"rtf": ..., "config": ..., "scenes": {name: {...}}, "summary": {...}}``.
+
+Host figures (``host_*``, from each run's ``summary.json``): CPU seconds per device second while
+navigating, braked steps (the host fell behind), readings shed, control step p50/p99 (ms), the
+largest queue lag (device s) and peak RSS (MB); overall, CPU per device second weighted by
+device time. ``--clean-rtf 5,10,20,50`` also runs the first scene at each rtf from the lowest,
+up to the first that brakes a step, and reports the highest clean one (``summary.clean_rtf``).
 """
 
 from __future__ import annotations
@@ -37,9 +43,56 @@ def known_area_m2(out_dir: Path) -> float | None:
     return area_of(load_npz(path)[0])
 
 
-def run_scene(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any]:
+def host_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """How the host kept up in one run (``summary.json``'s ``host``), for the scene's row."""
+    host = summary.get("host") or {}
+    keys = ("cpu_s_per_device_s", "braked_steps", "shed_readings", "events_dropped",
+            "step_ms_p50", "step_ms_p99", "max_lag_s", "peak_rss_mb")  # fmt: skip
+    return {f"host_{k}": host.get(k) for k in keys}
+
+
+def host_overall(ok: list[dict[str, Any]]) -> dict[str, Any]:
+    """The host figures over every run: CPU per device second weighted by device time, the
+    step percentiles' worst, the braked steps summed, the largest lag and peak RSS."""
+    timed = [r for r in ok if r.get("host_cpu_s_per_device_s") is not None]
+    device_s = sum(r["sim_time_s"] for r in timed)
+    cpu = sum(r["host_cpu_s_per_device_s"] * r["sim_time_s"] for r in timed)
+
+    def worst(key: str) -> float | None:
+        values = [r[key] for r in ok if r.get(key) is not None]
+        return max(values) if values else None
+
+    return {
+        "host_cpu_s_per_device_s": round(cpu / device_s, 5) if device_s > 0 else None,
+        "host_braked_steps": sum(r.get("host_braked_steps") or 0 for r in ok),
+        "host_shed_readings": sum(r.get("host_shed_readings") or 0 for r in ok),
+        "host_step_ms_p50_max": worst("host_step_ms_p50"),
+        "host_step_ms_p99_max": worst("host_step_ms_p99"),
+        "host_max_lag_s": worst("host_max_lag_s"),
+        "host_peak_rss_mb": worst("host_peak_rss_mb"),
+    }
+
+
+def clean_rtf_search(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any]:
+    """The highest rtf of ``args.clean_rtf`` (tried from the lowest) at which ``scene`` runs
+    with no braked step; stops at the first rtf that brakes."""
+    tried: dict[str, int | None] = {}
+    best = None
+    for rtf in sorted(float(x) for x in args.clean_rtf.split(",")):
+        row = run_scene(scene, args, root / f"clean_rtf_{rtf:g}", rtf)
+        braked = row.get("host_braked_steps")
+        tried[f"{rtf:g}"] = braked
+        if "error" in row or braked is None or braked > 0:
+            break
+        best = rtf
+    return {"scene": scene, "highest_clean_rtf": best, "braked_steps_by_rtf": tried}
+
+
+def run_scene(
+    scene: str, args: argparse.Namespace, root: Path, rtf: float | None = None
+) -> dict[str, Any]:
     out = root / scene.replace(":", "_").replace("/", "_")
-    url = f"mock:{scene}?seed={args.seed}&rtf={args.rtf:g}"
+    url = f"mock:{scene}?seed={args.seed}&rtf={args.rtf if rtf is None else rtf:g}"
     cmd = [sys.executable, "-m", "dani_hil.cli.main", "run", "--port", url, "--headless"]
     cmd += ["--out", str(out), "--max-time", f"{args.max_time:g}"]
     if args.config:
@@ -73,6 +126,7 @@ def run_scene(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any
         "wall_time_s": summary["wall_time_s"],
         "process_wall_s": round(wall, 3),
         "exit_code": done.returncode,
+        **host_figures(summary),
     }
 
 
@@ -86,6 +140,10 @@ def main() -> int:
     p.add_argument("--timeout", type=float, default=600.0, help="real seconds per run")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (mind the cores)")
     p.add_argument("--out", type=Path, help="keep every run's files here")
+    clean_help = (
+        "also search the highest rtf with no braked step on the first scene, e.g. 5,10,20,50"
+    )
+    p.add_argument("--clean-rtf", metavar="RTF,...", help=clean_help)
     args = p.parse_args()
     scenes = args.scenes.split(",") if args.scenes else DEFAULT_SCENES
     with tempfile.TemporaryDirectory(prefix="bench-mission-") as tmp:
@@ -99,6 +157,7 @@ def main() -> int:
                 results[scene] = future.result()
                 print(scene, json.dumps(results[scene]), flush=True)
         total_wall = time.monotonic() - began
+        clean = clean_rtf_search(scenes[0], args, root) if args.clean_rtf else None
     ok = [r for r in results.values() if "error" not in r]
     f1s = [r["occupied_f1"] for r in ok if r["occupied_f1"] is not None]
     summary = {
@@ -113,7 +172,10 @@ def main() -> int:
         "f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
         "sim_time_s": round(sum(r["sim_time_s"] for r in ok), 2),
         "wall_time_s": round(total_wall, 2),
+        **host_overall(ok),
     }
+    if clean is not None:
+        summary["clean_rtf"] = clean
     # the paper's ordering, when the run holds its three scenes (--scenes may leave them out)
     known = {s: results.get(s, {}).get("known_area_m2") for s in ("paper-1", "paper-2", "paper-3")}
     if all(v is not None for v in known.values()):

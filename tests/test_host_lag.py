@@ -40,13 +40,20 @@ class Run:
             text=True,
         )  # fmt: skip
         self.lines: list[tuple[float, str]] = []
+        self.out: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        self._out_reader = threading.Thread(target=self._read_stdout, daemon=True)
+        self._out_reader.start()
 
     def _read(self) -> None:
         assert self.proc.stderr is not None
         for line in self.proc.stderr:
             self.lines.append((time.monotonic(), line))
+
+    def _read_stdout(self) -> None:
+        assert self.proc.stdout is not None
+        self.out.extend(self.proc.stdout)
 
     def wait_for_line(self, needle: str, timeout_s: float = 120.0) -> float:
         deadline = time.monotonic() + timeout_s
@@ -62,14 +69,15 @@ class Run:
 
     def wait_exit(self, timeout_s: float = 120.0) -> tuple[int, dict[str, object], float]:
         try:
-            out, _ = self.proc.communicate(timeout=timeout_s)
+            self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            self.proc.communicate()
+            self.proc.wait()
             pytest.fail(f"no exit within {timeout_s:g} s")
         ended = time.monotonic()
         self._reader.join(5.0)
-        summary: dict[str, object] = json.loads(out.strip().splitlines()[-1])
+        self._out_reader.join(5.0)
+        summary: dict[str, object] = json.loads(self.out[-1])
         return self.proc.returncode, summary, ended
 
     def stderr(self) -> str:

@@ -167,9 +167,10 @@ def test_max_time_stops_the_motors() -> None:
 
 
 def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
-    """The mission thread stalls for 0.6 s of real time (3 s of device time) while driving: the
-    steps it then reaches late brake instead of steering on stale poses, and once it has
-    caught up it drives on to the goal."""
+    """The mission thread stalls for 2 s of real time while driving: the driver's reader holds
+    the device for half of it (HOLD_READER_MAX_S at a time, then it reads freely as long), so
+    the host falls about 5 s of device time behind; the steps it then reaches late brake
+    instead of steering on stale poses, and once it has caught up it drives on to the goal."""
     seen: list[tuple[str, tuple[float, float]]] = []
     stalled = threading.Event()
 
@@ -179,7 +180,7 @@ def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
         driving = progress.state is MissionState.NAVIGATING and any(progress.wheel_cmd_rad_s)
         if driving and progress.t_s > 5.0 and not stalled.is_set():
             stalled.set()
-            time.sleep(0.6)  # in the mission's own thread: the host falls behind
+            time.sleep(2.0)  # in the mission's own thread: the host falls behind
 
     with open_robot(f"mock:paper-1?rtf={MISSION_RTF}") as robot:
         settings = paper1_settings(max_time_s=120.0)
@@ -190,8 +191,9 @@ def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
     assert settings.max_step_lag_s is not None
     late = [i for i, (detail, _) in enumerate(seen) if "behind the robot" in detail]
     assert len(late) == result.lagged_steps and all(seen[i][1] == (0.0, 0.0) for i in late)
-    # the stall's own run of late steps: about (3 s - max lag) / control period of them
-    first = late[0]
+    # the stall's own run of late steps (the longest): about (5 s - max lag) / period of them
+    runs = [i for i in late if i - 1 not in late]
+    first = max(runs, key=lambda i: next(j for j in range(i, len(seen) + 1) if j not in late) - i)
     end = next(i for i in range(first, len(seen)) if "behind the robot" not in seen[i][0])
     assert end - first >= 15
     assert any(any(cmd) for _, cmd in seen[end:])  # driving again once caught up

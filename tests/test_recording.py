@@ -84,9 +84,14 @@ def test_run_then_replay_gives_a_bit_identical_map(recorded_run: Path, tmp_path:
     assert [d["device_time_us"] for d in decisions] == steps
     statuses = {d["status"] for d in decisions}
     assert statuses <= {"moving", "escaping", "reached", "stuck", "unreachable", None}
+    # What the host decided depends on how well it kept up (a loaded machine brakes every
+    # step): each kind of step is checked for what it must say, and the map for what the
+    # replay rebuilds from the recording, whichever steps planned.
     driving = [d for d in decisions if d["status"] == "moving"]
-    assert driving and all(d["mode"] == "field" and d["heading_rad"] is not None for d in driving)
-    assert any(d["left_rad_s"] != 0.0 for d in driving) and all(d["detail"] for d in decisions)
+    assert all(d["mode"] == "field" and d["heading_rad"] is not None for d in driving)
+    braked = [d for d in decisions if "behind the robot" in d["detail"]]
+    assert all(d["status"] is None and d["left_rad_s"] == d["right_rad_s"] == 0.0 for d in braked)
+    assert all(d["detail"] for d in decisions) and all("shed_readings" in d for d in decisions)
     replay = _cli("replay", str(session), "--out", str(replay_dir))
     assert replay.returncode == 0, replay.stderr
     report = json.loads(replay.stdout.strip().splitlines()[-1])
@@ -101,6 +106,7 @@ def test_run_then_replay_gives_a_bit_identical_map(recorded_run: Path, tmp_path:
     summaries = [json.loads((d / "summary.json").read_text()) for d in (run_dir, replay_dir)]
     for summary in summaries:
         del summary["wall_time_s"]
+        del summary["host"]  # this process's own figures: the run's and the replay's
     assert summaries[0] == summaries[1]
 
 

@@ -110,6 +110,8 @@ from dani_hil.transport import Endpoint, Transport, open_endpoint
 
 log = logging.getLogger(__name__)
 _STOP = object()  # tells the dispatcher that close() has queued the last event
+HOLD_READER_MAX_S = 0.5  # the longest the reader waits for a slow consumer at a time
+HOLD_READER_POLL_S = 0.002
 
 Listener = Callable[[Any], None]
 
@@ -190,6 +192,11 @@ class Robot:
         self.reconnects = 0
         self.listener_errors = 0
         self.events_dropped = 0
+        # (queue, events): the reader waits while a consumer holds more than that (events())
+        self._hold_reader: list[tuple[queue.Queue[Any], int]] = []
+        self._reader_resumed_at = -math.inf
+        self._hold_free_until = -math.inf
+        self.reader_held_s = 0.0  # real seconds the reader waited for its consumers in total
         self._raw_wanted = False
         self._frames_wanted = False
         self._info: DeviceInfo | None = None
@@ -281,10 +288,23 @@ class Robot:
         self._frames_wanted = any(s.types and FrameReceived in s.types for s in self._subs)
 
     def events(
-        self, types: Iterable[type] | None = None, maxsize: int = 10_000
+        self,
+        types: Iterable[type] | None = None,
+        maxsize: int = 10_000,
+        *,
+        hold_reader_above: int | None = None,
     ) -> queue.Queue[Any]:
-        """A queue that receives events (for a consumer in another thread, e.g. a TUI worker)."""
+        """A queue that receives events (for a consumer in another thread, e.g. a TUI worker).
+
+        ``hold_reader_above``: on a device whose clock the host's reading paces (the mock,
+        rtf != 1: it holds its clock while the host leaves its output unread), the reader
+        waits while this queue and the dispatcher's hold more than this many events, so the
+        device runs at the consumer's pace instead of ahead of it. It never waits while a
+        command waits for its answer, nor longer than ``HOLD_READER_MAX_S`` at a time (then it
+        reads freely for as long)."""
         q: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
+        if hold_reader_above is not None:
+            self._hold_reader.append((q, hold_reader_above))
 
         def put(event: Any) -> None:
             try:
@@ -294,6 +314,11 @@ class Robot:
 
         self.subscribe(put, types)
         return q
+
+    def release_reader_hold(self, q: queue.Queue[Any]) -> None:
+        """The consumer of ``q`` (an ``events(hold_reader_above=...)`` queue) is done with it:
+        the reader no longer waits for it."""
+        self._hold_reader = [(held, n) for held, n in self._hold_reader if held is not q]
 
     def _emit(self, event: Event) -> None:
         # The subscribers at emit time go with the event: one that subscribes later (after
@@ -354,6 +379,12 @@ class Robot:
                 self._truth,
                 self._device_heartbeat,
             )
+
+    @property
+    def newest_encoders(self) -> EncoderReading | None:
+        """The newest encoder sample read, without the driver's lock (which the reader holds
+        while it decodes): for a control loop measuring how far behind it is."""
+        return self._encoders
 
     def health(self) -> RobotHealth:
         with self._lock:
@@ -597,6 +628,7 @@ class Robot:
             self._flush()
             self._wake.notify_all()
         while not self._closing.is_set():
+            self._wait_for_consumers()
             try:
                 data = transport.read()
             except LinkLost as exc:
@@ -621,13 +653,43 @@ class Robot:
                 return failure
         return "closed", None
 
+    def _wait_for_consumers(self) -> None:
+        """Leave the device's output unread while a consumer that asked for it
+        (``events(hold_reader_above=...)``) is behind; see there."""
+        if (
+            not self._hold_reader
+            or self.link.rtf == 1.0
+            or self._connection is not ConnectionState.LINKED
+        ):
+            return
+        began = self.clock()
+        if began < self._hold_free_until:
+            return
+        while (
+            not self._closing.is_set()
+            and not self._waiters
+            and self.clock() - began < HOLD_READER_MAX_S
+            and any(q.qsize() + self._events.qsize() > n for q, n in self._hold_reader)
+        ):
+            self._closing.wait(HOLD_READER_POLL_S)
+        held = self.clock() - began
+        if held > HOLD_READER_POLL_S / 2:
+            self.reader_held_s += held
+            self._reader_resumed_at = self.clock()
+        if held >= HOLD_READER_MAX_S:
+            # a consumer stuck this long is behind for real: read freely for as long (its
+            # lag brake takes over) rather than pace the device by a consumer that is not there
+            self._hold_free_until = self.clock() + HOLD_READER_MAX_S
+
     def _session_failure(self, now: float) -> tuple[str, BaseException | None] | None:
         """Why the current session must end (caller holds the lock), or None."""
         if self.link.state is LinkState.FAILED:
             return self._handshake_failure or ("handshake failed", None)
         if self.link.state is LinkState.LINKED and self.link.last_heard_s is not None:
             silence = max(self.silence_timeout_s, 2.5 / self.link.rtf)  # device HEARTBEAT is 1 Hz
-            if now - self.link.last_heard_s > silence:
+            # the device's silence while the reader left it unread (holding it) is not its own
+            heard = max(self.link.last_heard_s, self._reader_resumed_at)
+            if now - heard > silence:
                 error = LinkLost(f"device silent for {now - self.link.last_heard_s:.2f} s")
                 return str(error), error
         return None

@@ -66,6 +66,8 @@ class MockEndpoint:
         self.url = url
         self.argv = mock_command(url, "LINK", launcher)  # validates before anything starts
         self.argv[-2:-2] = ["--exit-with-parent"]  # a host killed outright leaves no mock behind
+        # the device runs at the pace the host reads it (dani_hil.driver: Robot.events)
+        self.argv[-2:-2] = ["--pace-by-reader"]
         self._dir = tempfile.mkdtemp(prefix="dani-hil-mock-")
         self.link_path = os.path.join(self._dir, "link")
         self.argv[-1] = self.link_path
