@@ -170,9 +170,9 @@ class MissionSettings:
     # drops the newest and counts them, rather than holding an ever-growing backlog.
     event_queue_size: int = 20_000
     # On a device whose clock the host's reading paces (the mock), the driver's reader waits
-    # while this many telemetry events wait for the mission (about 0.2 s of device time): the
+    # while this many telemetry events wait for the mission (about 0.1 s of device time): the
     # device then runs at the mission's pace instead of ahead of it (Robot.events). None: off.
-    reader_hold_events: int | None = 20
+    reader_hold_events: int | None = 10
     # The grid may not start larger than this (start and goal with map_margin_m): a goal far
     # outside any plausible map is refused before the robot moves (memory grows with cells).
     max_map_cells: int = 250_000

@@ -53,7 +53,7 @@ MAX_LATE_DEVICE_S = 0.1
 # simulated times, only their frames leave up to 1 ms later (a 115200 baud UART needs 2 ms per
 # frame anyway). Incoming bytes still wake the loop at once.
 MIN_TIMER_WAKE_S = 0.001
-MAX_TURN_REAL_S = 0.005  # simulated time one turn of the loop may catch up, in real seconds
+MAX_TURN_REAL_S = 0.002  # simulated time one turn of the loop may catch up, in real seconds
 HOLD_POLL_S = 0.05  # while held for the reader: a backstop wake-up besides the pty's
 HELLO_REPEAT_S = 1.0  # a HELLO this soon after the last one repeats it (the host retries)
 
