@@ -114,9 +114,10 @@ log = logging.getLogger(__name__)
 #: Real seconds the stop path spends putting the telemetry still queued into the trajectory.
 QUEUED_TELEMETRY_BUDGET_S = 0.1
 #: --max-time in real time: max_time_s / rtf times this, plus this slack (s), from the first
-#: encoder sample (the device time bound ends a run that keeps up first).
-REAL_TIME_FACTOR = 2.0
-REAL_TIME_SLACK_S = 3.0
+#: encoder sample (the device time bound ends a run that keeps up first; a device paced by a
+#: slow host may run at a quarter of its rtf before this ends the run).
+REAL_TIME_FACTOR = 4.0
+REAL_TIME_SLACK_S = 2.0
 #: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
 MAX_STEP_TIMES = 100_000
 
@@ -529,8 +530,8 @@ class Mission:
             self._last_encoder_wall = time.monotonic()
             if self._t0_us is None and robot is not None and self.settings.max_time_s is not None:
                 # event.t_s: when the device took it, on the host's clock (the time sync). A
-                # backstop: the device may run at half its rtf (a loaded machine, or the mock
-                # holding its clock for a slow reader) before this ends the run first.
+                # backstop: the device may run at a quarter of its rtf (a loaded machine, or the
+                # mock holding its clock for a slow reader) before this ends the run first.
                 real_s = REAL_TIME_FACTOR * self.settings.max_time_s / self._rtf
                 self._wall_deadline = event.t_s + real_s + REAL_TIME_SLACK_S
             t = self._device_s(event.device_time_us)
