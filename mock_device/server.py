@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import logging
 import math
 import os
 import select
 import signal
 import sys
+import termios
 import time
 import tty
 from collections import deque
@@ -37,6 +39,13 @@ log = logging.getLogger("mock_device.server")
 
 TX_BUFFER_LIMIT = 65536  # about 0.5 s of telemetry at --rtf 50
 READ_CHUNK = 65536
+# With --pace-by-reader (the host's mock: transport asks for it), in a session (after a HELLO),
+# this much output (about 0.15 s of device time, less than the
+# failsafe timeout) the host has not read yet holds the simulated
+# clock until the host reads on: a host slower than the rtf slows the device (as a real UART's
+# baud rate caps the stream) instead of losing its replies in the overflow.
+TX_HOLD_BYTES = 256
+READ_CHUNK = 65536
 # When the loop wakes later than planned (the machine did not schedule it), up to this much
 # DEVICE time is let through; beyond it the simulated clock pauses instead of jumping, so bytes
 # the host wrote meanwhile are not judged late by the failsafe. STATUS then raises WATCHDOG.
@@ -45,6 +54,9 @@ MAX_LATE_DEVICE_S = 0.1
 # simulated times, only their frames leave up to 1 ms later (a 115200 baud UART needs 2 ms per
 # frame anyway). Incoming bytes still wake the loop at once.
 MIN_TIMER_WAKE_S = 0.001
+MAX_TURN_REAL_S = 0.002  # simulated time one turn of the loop may catch up, in real seconds
+HOLD_POLL_S = 0.05  # while held for the reader: a backstop wake-up besides the pty's
+HELLO_REPEAT_S = 1.0  # a HELLO this soon after the last one repeats it (the host retries)
 
 
 class PtyServer:
@@ -56,6 +68,8 @@ class PtyServer:
         link: Path | None = None,
         stdout: TextIO = sys.stdout,
         label: str | None = None,
+        *,
+        pace_by_reader: bool = False,
     ) -> None:
         self.firmware = firmware
         self.label = label  # a robot's name in a multi-robot world: "PORT <label> <path>"
@@ -78,9 +92,17 @@ class PtyServer:
         self._reconnect_at = math.inf
         self._wake_at = math.inf
         self.paused_s = 0.0  # real seconds the simulated clock was held back in total
+        self.held_for_reader_s = 0.0  # of which while the host had not read TX_HOLD_BYTES
+        self.pace_by_reader = pace_by_reader  # hold the clock for a slow reader (TX_HOLD_BYTES)
+        self._session = False  # a HELLO arrived on this pty: someone reads
+        self._held_at: float | None = None
+        self._sim_done = 0.0  # the simulated time the firmware was last advanced to
+        self._last_hello_at = -math.inf
 
     # -- clocks ------------------------------------------------------------------------------
     def sim_time(self, now_real: float) -> float:
+        if self._held_at is not None:  # the clock stands still for the reader
+            now_real = min(now_real, self._held_at)
         return (now_real - self._real0) * self.rtf
 
     # -- pty lifecycle -----------------------------------------------------------------------
@@ -115,6 +137,7 @@ class PtyServer:
             link.unlink()
         self._tx.clear()
         self._tx_bytes = self._tx_offset = 0
+        self._session = False
         self._rx_delay.clear()
         self._tx_delay.clear()
 
@@ -163,22 +186,29 @@ class PtyServer:
                 self._tx_offset = 0
 
     def _feed(self, data: bytes, now: float) -> None:
+        self._cap_advance(now)
+        sim = self._sim_done = max(self._sim_done, self.sim_time(now))
         # The firmware decodes for itself (the C core has its own decoder); this decoder only
-        # spots a HELLO, so output the host left unread is dropped before the HELLO_ACK.
+        # spots a HELLO. The first HELLO of a handshake drops the output the host left unread;
+        # its repeats must not drop the HELLO_ACK a slow reader has yet to read.
         if any(
             isinstance(i, Frame) and isinstance(i.message, Hello) for i in self.decoder.feed(data)
         ):
-            self._drop_queued()
-        self._queue(self.firmware.feed(data, self.sim_time(now)), now)
+            if now - self._last_hello_at >= HELLO_REPEAT_S:
+                self._drop_queued()
+            self._last_hello_at = now
+            self._session = True
+        self._queue(self.firmware.feed(data, sim), now)
         self._write()
 
     def _drop_queued(self) -> None:
-        """Forget output the host has not read, except the rest of a frame already started."""
-        head = self._tx[0][self._tx_offset :] if self._tx and self._tx_offset else b""
+        """Forget output the host has not read: ours, and what waits in the pty for the host
+        (a slow reader would otherwise read seconds of stale telemetry before the HELLO_ACK)."""
+        if self.slave is not None:
+            with contextlib.suppress(OSError):
+                termios.tcflush(self.slave, termios.TCIFLUSH)
         self._tx.clear()
         self._tx_bytes = self._tx_offset = 0
-        if head:
-            self._append_tx(head)
 
     def _read(self, now: float) -> None:
         assert self.master is not None
@@ -248,6 +278,40 @@ class PtyServer:
             self.hold_clock(late)
         self._wake_at = math.inf
 
+    def _hold_for_reader(self, now: float) -> bool:
+        """True while the host is TX_HOLD_BYTES behind in a session: the simulated clock stands
+        still (its origin moves on by the time held once the host has read on)."""
+        if self.pace_by_reader and self._session and self._unread_bytes() > TX_HOLD_BYTES:
+            if self._held_at is None:
+                self._held_at = now
+            return True
+        if self._held_at is not None:
+            self._real0 += now - self._held_at
+            self.paused_s += now - self._held_at
+            self.held_for_reader_s += now - self._held_at
+            self._held_at = None
+        return False
+
+    def _cap_advance(self, now: float) -> None:
+        """At most MAX_TURN_REAL_S x rtf (or MAX_LATE_DEVICE_S) of simulated time per turn of
+        the loop: a simulation slower than the rtf (a high rtf, a loaded machine) runs as fast
+        as it can, still answering the host between steps, instead of ever longer catch-ups
+        that leave its input unread for seconds (a HELLO went unanswered at rtf 500)."""
+        most = max(MAX_LATE_DEVICE_S, MAX_TURN_REAL_S * self.rtf)
+        behind = self.sim_time(now) - self._sim_done - most
+        if behind > 0:
+            self._real0 += behind / self.rtf
+            self.paused_s += behind / self.rtf
+
+    def _unread_bytes(self) -> int:
+        """Output the host has not read: ours, and what waits in the pty (FIONREAD)."""
+        pending = self._tx_bytes - self._tx_offset
+        if self.slave is not None:
+            with contextlib.suppress(OSError):
+                buf = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
+                pending += int.from_bytes(buf, sys.byteorder)
+        return pending
+
     def prepare(self, now: float) -> float:
         """Run everything due at real time ``now``; the real time of the next wake-up."""
         if now >= self._disconnect_at:
@@ -258,10 +322,15 @@ class PtyServer:
             self._feed(data, now)
         for data in self._tx_delay.release(now):
             self._append_tx(data)
-        sim = self.sim_time(now)
-        self._queue(self.firmware.advance(sim), now)
+        held = self._hold_for_reader(now)
+        if not held:
+            self._cap_advance(now)
+            self._sim_done = max(self._sim_done, self.sim_time(now))
+            self._queue(self.firmware.advance(self._sim_done), now)
         self._write()
         timer_at = self._real0 + self.firmware.next_event_s() / self.rtf
+        if held:  # wake when the host reads (the master turns writable), not on the clock
+            timer_at = now + HOLD_POLL_S
         return min(
             max(timer_at, now + MIN_TIMER_WAKE_S),
             self._rx_delay.next_release(),
@@ -286,7 +355,8 @@ class PtyServer:
         now = time.monotonic()
         self._hold_clock_if_late(now)
         wake_at = self.prepare(now)
-        self._wake_at = wake_at
+        # while held for the reader, a late wake-up is no reason to pause the clock again
+        self._wake_at = math.inf if self._held_at is not None else wake_at
         timeout = max(0.0, wake_at - time.monotonic())
         readers, writers = self.fds()
         readable, _writable, _ = select.select([wake_r, *readers], writers, [], timeout)

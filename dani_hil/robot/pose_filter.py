@@ -149,6 +149,12 @@ class PoseHistory:
         return PoseEstimate(float(t_s), Pose2D(*(float(v) for v in mean)), cov)
 
 
+#: Ticks any sample may move beyond the plausible speed (counts are sampled, not interpolated).
+QUANTISATION_TICKS = 4
+#: Implausible samples in a row after which the counts are taken as the new reference.
+REBASE_AFTER_REJECTED = 3
+
+
 def _load_ekf() -> Any:
     from filterpy.kalman import ExtendedKalmanFilter  # slow import, deferred on purpose
 
@@ -169,12 +175,19 @@ class PoseFilter:
         start: Pose2D = ORIGIN,
         start_cov: ArrayLike | None = None,
         history_capacity: int = 4096,
+        plausible_speed_factor: float = 4.0,
     ) -> None:
         self.config = config
+        self.plausible_speed_factor = plausible_speed_factor
+        self.rejected_samples = 0  # encoder samples implying an impossible wheel speed
+        self._rejected_in_a_row = 0
         self.history = PoseHistory(history_capacity)
-        self._ekf = _load_ekf()(dim_x=3, dim_z=3)
-        # the EKF's mean propagation is our exact-arc step; predict() then only propagates P
-        self._ekf.predict_x = self._take_predicted_mean
+        # The mean is our exact-arc step and the prediction propagates P with filterpy's own
+        # formula, here (filterpy, and the scipy.stats it imports, cost seconds of start-up and
+        # tens of microseconds per sample); filterpy's EKF only for fuse_pose, loaded then.
+        self._x = np.zeros((3, 1))
+        self._P = np.zeros((3, 3))
+        self._ekf: Any = None
         self._pose = start
         self._set_state(start, np.zeros((3, 3)) if start_cov is None else start_cov)
         self._ticks: tuple[int, int] | None = None
@@ -187,7 +200,7 @@ class PoseFilter:
 
     @property
     def cov(self) -> Covariance:
-        return np.array(self._ekf.P, dtype=np.float64)
+        return np.array(self._P, dtype=np.float64)
 
     @property
     def t_s(self) -> float | None:
@@ -203,26 +216,25 @@ class PoseFilter:
         """Set the pose (e.g. the start pose of a run); the tick reference is kept."""
         self._set_state(pose, np.zeros((3, 3)) if cov is None else cov)
         if self._t_s is not None:
-            self.history.append(self._t_s, np.array(pose), self._ekf.P)
+            self.history.append(self._t_s, np.array(pose), self._P)
 
     def _set_state(self, pose: Pose2D, cov: ArrayLike) -> None:
         p = np.array(cov, dtype=np.float64)
         if p.shape != (3, 3):
             raise LocalError(f"pose covariance must be 3x3, got shape {p.shape}")
         self._pose = Pose2D(float(pose[0]), float(pose[1]), float(pose[2]))
-        self._ekf.x = np.array(self._pose, dtype=np.float64).reshape(3, 1)
-        self._ekf.P = p
-
-    def _take_predicted_mean(self, u: Any = 0) -> None:
-        self._ekf.x = u
+        self._x = np.array(self._pose, dtype=np.float64).reshape(3, 1)
+        self._P = p
 
     # -- encoder steps ------------------------------------------------------------------
     def update_encoders(self, t_s: float, left_ticks: int, right_ticks: int) -> Pose2D:
-        """Advance by one cumulative (wrapping i32) encoder sample taken at ``t_s``."""
+        """Advance by one cumulative (wrapping i32) encoder sample taken at ``t_s``. A sample
+        implying a wheel speed beyond ``plausible_speed_factor`` x the configured limit is
+        rejected (``rejected_samples``); three in a row become the new reference."""
         if self._ticks is None or self._t_s is None:
             self._ticks = (left_ticks, right_ticks)
             self._t_s = t_s
-            self.history.append(t_s, np.array(self._pose), self._ekf.P)
+            self.history.append(t_s, np.array(self._pose), self._P)
             return self._pose
         if t_s < self._t_s:
             raise LocalError(
@@ -230,14 +242,33 @@ class PoseFilter:
             )
         d_left = tick_delta(left_ticks, self._ticks[0])
         d_right = tick_delta(right_ticks, self._ticks[1])
+        if not self._plausible(t_s - self._t_s, max(abs(d_left), abs(d_right))):
+            self.rejected_samples += 1
+            self._rejected_in_a_row += 1
+            if self._rejected_in_a_row < REBASE_AFTER_REJECTED:
+                return self._pose  # a corrupted frame: the next good sample counts from here
+            # the counts really jumped (a device restarted its counters): count from them on
+            self._ticks = (left_ticks, right_ticks)
+            self._t_s = t_s
+            self._rejected_in_a_row = 0
+            return self._pose
+        self._rejected_in_a_row = 0
         self._ticks = (left_ticks, right_ticks)
         self._t_s = t_s
         geometry = self.config.geometry
         self._predict(
             d_left * geometry.metres_per_tick_left, d_right * geometry.metres_per_tick_right
         )
-        self.history.append(t_s, np.array(self._pose), self._ekf.P)
+        self.history.append(t_s, np.array(self._pose), self._P)
         return self._pose
+
+    def _plausible(self, dt_s: float, most_ticks: int) -> bool:
+        """A step of ``most_ticks`` (the larger wheel's) in ``dt_s`` is within
+        ``plausible_speed_factor`` times the configured wheel speed limit (plus a few ticks of
+        quantisation): a corrupted or injected frame that jumps 10^6 ticks is not travel."""
+        limit_rad_s = self.plausible_speed_factor * self.config.limits.max_wheel_speed_rad_s
+        ticks_per_rad = self.config.geometry.ticks_per_rev / (2.0 * math.pi)
+        return most_ticks <= limit_rad_s * max(dt_s, 0.0) * ticks_per_rad + QUANTISATION_TICKS
 
     def _predict(self, ds_left: float, ds_right: float) -> None:
         before = self._pose
@@ -263,9 +294,9 @@ class PoseFilter:
         var_r = (
             noise.random_var_m2_per_m * abs(ds_right) + (noise.systematic_m_per_m * ds_right) ** 2
         )
-        self._ekf.F = F
-        self._ekf.Q = (G * np.array([var_l, var_r])) @ G.T
-        self._ekf.predict(u=np.array(after, dtype=np.float64).reshape(3, 1))
+        Q = (G * np.array([var_l, var_r])) @ G.T
+        self._x = np.array(after, dtype=np.float64).reshape(3, 1)
+        self._P = np.dot(F, self._P).dot(F.T) + Q  # filterpy's EKF.predict, term for term
         self._pose = after
 
     # -- other measurements -------------------------------------------------------------
@@ -284,8 +315,12 @@ class PoseFilter:
             r[2, 0] = float(wrap_angle_closed_high(r[2, 0]))
             return r
 
+        if self._ekf is None:
+            self._ekf = _load_ekf()(dim_x=3, dim_z=3)
+        self._ekf.x, self._ekf.P = self._x, self._P
         self._ekf.update(z, lambda _x: np.eye(3), lambda x: x, R=R, residual=residual)
-        x = self._ekf.x.ravel()
+        self._x, self._P = self._ekf.x, self._ekf.P
+        x = self._x.ravel()
         self._pose = Pose2D(float(x[0]), float(x[1]), float(x[2]))
-        self.history.append(self._t_s, np.array(self._pose), self._ekf.P)
+        self.history.append(self._t_s, np.array(self._pose), self._P)
         return self._pose
