@@ -24,9 +24,27 @@ M = TypeVar("M", bound=Message)
 
 def read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
     """One stdout line of ``proc`` within ``timeout_s`` ('' at EOF or timeout)."""
+    lines = read_lines(proc, 1, timeout_s)
+    return lines[0] if lines else ""
+
+
+def read_lines(proc: subprocess.Popen[str], count: int, timeout_s: float) -> list[str]:
+    """Up to ``count`` stdout lines of ``proc`` within ``timeout_s``, read from the pipe itself:
+    select() on the text wrapper misses lines its buffer already holds (several PORT lines
+    written at once)."""
     assert proc.stdout is not None
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    return proc.stdout.readline() if ready else ""
+    fd = proc.stdout.fileno()
+    data = b""
+    deadline = time.monotonic() + timeout_s
+    while data.count(b"\n") < count:
+        ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+        if not ready:
+            break
+        chunk = os.read(fd, 1)  # a byte at a time: nothing past the lines asked for is taken
+        if not chunk:
+            break
+        data += chunk
+    return [line + "\n" for line in data.decode().split("\n")[:count] if line]
 
 
 def spawn(*args: str) -> subprocess.Popen[str]:

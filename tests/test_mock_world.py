@@ -15,7 +15,7 @@ from mock_device.physics import RobotParams
 from mock_device.scene import SceneError, load_scene, parse_scene
 from mock_device.sonar import SonarParams
 from mock_device.world import World, footprint_segments, robot_scene
-from tests.mock_link import MockLink, read_line, spawn
+from tests.mock_link import MockLink, read_lines, spawn
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -108,7 +108,7 @@ def test_driving_into_another_robot_stops_and_both_report_collision() -> None:
 def test_one_process_serves_one_pty_per_robot() -> None:
     proc = spawn("fleet-3", "--rtf", "5")
     try:
-        lines = [read_line(proc, 20.0).split() for _ in range(3)]
+        lines = [line.split() for line in read_lines(proc, 3, 20.0)]
         assert [line[:2] for line in lines] == [["PORT", "r1"], ["PORT", "r2"], ["PORT", "r3"]]
         scene = load_scene("fleet-3")
         for (_port, _name, path), robot in zip(lines, scene.robots, strict=True):
