@@ -1,12 +1,32 @@
 /* Tests of the firmware core against a scripted HAL: frames in through the RX ring, frames out
  * of the TX ring decoded by the codec, time stepped to each event as a simulator does.
- * Built twice by the Makefile: as a board (DANI_FW_SIM=0) and as the mock's (DANI_FW_SIM=1). */
+ * Built three times by the Makefile: as a board (DANI_FW_SIM=0) and as the mock's
+ * (DANI_FW_SIM=1) on the host, and as the board on a simulated ATmega2560 (avr/test_shim.c).
+ *
+ * The frames that come out are checked as they arrive, not logged: 8 KB of RAM holds no log of
+ * a 10 s run. The bench keeps, per message id, the count and the last frame; a test that checks
+ * a sequence (the sweep's angles) sets a hook that sees each frame as it is decoded. */
 #include <stdio.h>
 #include <string.h>
 
 #include "dani_fw.h"
 
-#define MAX_GOT 2048
+#define N_IDS 12 /* slots for the message ids a device sends (11 in the schema) */
+
+typedef struct seen {
+    uint8_t msg_id;
+    unsigned count;
+    dani_frame_t last;
+} seen_t;
+
+/* A point in the output: what came out after it (mark_now(), or ALL). */
+typedef struct mark {
+    unsigned count[N_IDS];
+} mark_t;
+
+static const mark_t ALL; /* the mark of setup(): every frame since */
+
+typedef void (*frame_hook_t)(const dani_frame_t *f, uint32_t at);
 
 typedef struct bench {
     uint32_t now;
@@ -24,9 +44,10 @@ typedef struct bench {
     dani_hal_t hal;
     dani_fw_t fw;
     dani_decoder_t dec;
-    dani_frame_t got[MAX_GOT];
-    uint32_t got_at[MAX_GOT]; /* device time at which each frame came out */
-    unsigned n_got;
+    seen_t seen[N_IDS];
+    unsigned n_seen;
+    unsigned n_got;    /* frames decoded since setup() */
+    frame_hook_t hook; /* sees each frame and the device time it came out at; reset by setup() */
     uint8_t host_seq;
 } bench_t;
 
@@ -91,14 +112,48 @@ static void h_truth(void *u, int32_t *x, int32_t *y, int32_t *yaw)
 }
 #endif
 
+/* The slot of `id`, or N_IDS when it has none (and `add` is 0 or the slots are full). */
+static unsigned slot_of(uint8_t id, int add)
+{
+    unsigned i;
+    for (i = 0; i < B.n_seen; i++) {
+        if (B.seen[i].msg_id == id) {
+            return i;
+        }
+    }
+    if (!add) {
+        return N_IDS;
+    }
+    if (B.n_seen == N_IDS) {
+        failures++;
+        printf("%s: message id %u: more than %u ids, raise N_IDS\n", __FILE__, (unsigned)id,
+               (unsigned)N_IDS);
+        return N_IDS;
+    }
+    B.seen[B.n_seen].msg_id = id;
+    return B.n_seen++;
+}
+
+static void got(const dani_frame_t *f)
+{
+    unsigned i = slot_of(f->msg_id, 1);
+    if (i < N_IDS) {
+        B.seen[i].count++;
+        B.seen[i].last = *f;
+    }
+    B.n_got++;
+    if (B.hook != NULL) {
+        B.hook(f, B.now);
+    }
+}
+
 static void drain(void)
 {
     uint8_t byte;
     while (dani_fw_tx_pop(&B.fw, &byte)) {
         dani_frame_t f;
-        if (dani_decoder_push(&B.dec, byte, &f) == DANI_RX_FRAME && B.n_got < MAX_GOT) {
-            B.got_at[B.n_got] = B.now;
-            B.got[B.n_got++] = f;
+        if (dani_decoder_push(&B.dec, byte, &f) == DANI_RX_FRAME) {
+            got(&f);
         }
     }
 }
@@ -223,29 +278,35 @@ static void send_servo(int16_t angle)
     host_send(DANI_MSG_SERVO_SET_ID, p, sizeof p);
 }
 
-static unsigned count(uint8_t id, unsigned from)
+static mark_t mark_now(void)
 {
-    unsigned n = 0;
+    mark_t m;
     unsigned i;
-    for (i = from; i < B.n_got; i++) {
-        n += B.got[i].msg_id == id;
+    memset(&m, 0, sizeof m);
+    for (i = 0; i < B.n_seen; i++) {
+        m.count[i] = B.seen[i].count;
     }
-    return n;
+    return m;
 }
 
-/* The last frame with `id` at or after index `from`, or NULL. */
-static const dani_frame_t *last(uint8_t id, unsigned from)
+/* Frames with `id` since `from`. */
+static unsigned count(uint8_t id, const mark_t *from)
 {
-    unsigned i = B.n_got;
-    while (i-- > from) {
-        if (B.got[i].msg_id == id) {
-            return &B.got[i];
-        }
-    }
-    return NULL;
+    unsigned i = slot_of(id, 0);
+    return i < N_IDS ? B.seen[i].count - from->count[i] : 0u;
 }
 
-static uint8_t nack_code(unsigned from)
+/* The last frame with `id` since `from`, or NULL. */
+static const dani_frame_t *last(uint8_t id, const mark_t *from)
+{
+    unsigned i = slot_of(id, 0);
+    if (i == N_IDS || B.seen[i].count == from->count[i]) {
+        return NULL;
+    }
+    return &B.seen[i].last;
+}
+
+static uint8_t nack_code(const mark_t *from)
 {
     const dani_frame_t *f = last(DANI_MSG_NACK_ID, from);
     dani_nack_t m;
@@ -259,7 +320,7 @@ static uint8_t nack_code(unsigned from)
 static uint16_t last_flags(void)
 {
     dani_status_t s;
-    const dani_frame_t *f = last(DANI_MSG_STATUS_ID, 0);
+    const dani_frame_t *f = last(DANI_MSG_STATUS_ID, &ALL);
     if (f == NULL) {
         return 0xFFFFu;
     }
@@ -273,7 +334,7 @@ static void test_hello(void)
     const dani_frame_t *f;
     setup(1000u);
     send_empty(DANI_MSG_HELLO_ID); /* an empty HELLO reads as zeros: answered all the same */
-    f = last(DANI_MSG_HELLO_ACK_ID, 0);
+    f = last(DANI_MSG_HELLO_ACK_ID, &ALL);
     CHECK(f != NULL);
     if (f == NULL) {
         return;
@@ -295,34 +356,34 @@ static void test_rates(uint32_t t0)
 {
     setup(t0);
     run_to(t0 + 10000000uL);
-    CHECK(count(DANI_MSG_ENCODERS_ID, 0) == 500);
-    CHECK(count(DANI_MSG_STATUS_ID, 0) == 100);
-    CHECK(count(DANI_MSG_HEARTBEAT_ID, 0) == 10);
-    CHECK(count(DANI_MSG_SONAR_ID, 0) == 125);
+    CHECK(count(DANI_MSG_ENCODERS_ID, &ALL) == 500);
+    CHECK(count(DANI_MSG_STATUS_ID, &ALL) == 100);
+    CHECK(count(DANI_MSG_HEARTBEAT_ID, &ALL) == 10);
+    CHECK(count(DANI_MSG_SONAR_ID, &ALL) == 125);
 #if DANI_FW_SIM
-    CHECK(count(DANI_MSG_TRUTH_POSE_ID, 0) == 500);
+    CHECK(count(DANI_MSG_TRUTH_POSE_ID, &ALL) == 500);
 #else
-    CHECK(count(DANI_MSG_TRUTH_POSE_ID, 0) == 0);
+    CHECK(count(DANI_MSG_TRUTH_POSE_ID, &ALL) == 0);
 #endif
     CHECK(B.fw.tx_dropped == 0);
 }
 
 static void test_motor_refused_and_clamped(void)
 {
-    unsigned mark;
+    mark_t mark;
     setup(0);
     send_motor(100, 100);
-    CHECK(nack_code(0) == DANI_ERROR_CODE_NOT_ARMED);
-    mark = B.n_got;
+    CHECK(nack_code(&ALL) == DANI_ERROR_CODE_NOT_ARMED);
+    mark = mark_now();
     run_to(100000uL);
     send_motor(100, 100); /* within 200 ms of the last NACK: silent */
-    CHECK(count(DANI_MSG_NACK_ID, mark) == 0);
+    CHECK(count(DANI_MSG_NACK_ID, &mark) == 0);
     run_to(200000uL);
     send_motor(100, 100);
-    CHECK(count(DANI_MSG_NACK_ID, mark) == 1);
+    CHECK(count(DANI_MSG_NACK_ID, &mark) == 1);
     CHECK(B.wheel_left == 0 && B.wheel_right == 0);
     send_empty(DANI_MSG_ARM_ID);
-    CHECK(last(DANI_MSG_ACK_ID, 0) != NULL);
+    CHECK(last(DANI_MSG_ACK_ID, &ALL) != NULL);
     send_param_set(DANI_PARAM_MAX_WHEEL_SPEED_MRAD_S, 5000);
     send_motor(9000, -32768);
     CHECK(B.wheel_left == 5000 && B.wheel_right == -5000);
@@ -332,7 +393,7 @@ static void test_motor_refused_and_clamped(void)
 
 static void test_failsafe(void)
 {
-    unsigned mark;
+    mark_t mark;
     setup(5000u);
     send_empty(DANI_MSG_ARM_ID);
     send_motor(1000, 1000);
@@ -341,14 +402,14 @@ static void test_failsafe(void)
     CHECK(B.wheel_left == 1000 && (B.fw.state & DANI_FW_ARMED));
     run_to(5000u + 250000uL);
     CHECK(B.wheel_left == 0 && !(B.fw.state & DANI_FW_ARMED));
-    CHECK(last(DANI_MSG_LOG_ID, 0) != NULL &&
-          memcmp(last(DANI_MSG_LOG_ID, 0)->payload + 1, "failsafe: no command for 250 ms, motors off",
-                 44) == 0);
+    CHECK(last(DANI_MSG_LOG_ID, &ALL) != NULL &&
+          memcmp(last(DANI_MSG_LOG_ID, &ALL)->payload + 1,
+                 "failsafe: no command for 250 ms, motors off", 44) == 0);
     run_to(400000uL);
     CHECK(last_flags() & DANI_STATUS_FLAG_FAILSAFE);
-    mark = B.n_got;
+    mark = mark_now();
     send_motor(1000, 1000);
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_FAILSAFE_LATCHED && B.wheel_left == 0);
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_FAILSAFE_LATCHED && B.wheel_left == 0);
     /* a HEARTBEAT feeds the timer as a MOTOR_CMD does; a new timeout counts from now */
     send_empty(DANI_MSG_ARM_ID);
     send_param_set(DANI_PARAM_FAILSAFE_TIMEOUT_MS, 100);
@@ -366,18 +427,18 @@ static void test_failsafe(void)
 
 static void test_estop(void)
 {
-    unsigned mark;
+    mark_t mark;
     setup(0);
     send_empty(DANI_MSG_ARM_ID);
     send_motor(500, 500);
     send_empty(DANI_MSG_ESTOP_ID);
     CHECK(B.wheel_left == 0 && (B.fw.state & DANI_FW_ESTOP));
     run_to(1000000uL); /* latched: no failsafe while disarmed */
-    CHECK(last(DANI_MSG_LOG_ID, 0) == NULL);
+    CHECK(last(DANI_MSG_LOG_ID, &ALL) == NULL);
     CHECK((last_flags() & (DANI_STATUS_FLAG_ESTOP | DANI_STATUS_FLAG_ARMED)) == DANI_STATUS_FLAG_ESTOP);
-    mark = B.n_got;
+    mark = mark_now();
     send_motor(500, 500);
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_ESTOP_LATCHED && B.wheel_left == 0);
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_ESTOP_LATCHED && B.wheel_left == 0);
     send_empty(DANI_MSG_ARM_ID);
     send_motor(500, 500);
     CHECK(B.wheel_left == 500);
@@ -387,34 +448,34 @@ static void test_estop(void)
 
 static void test_params(void)
 {
-    unsigned mark;
+    mark_t mark;
     uint8_t p[2] = {99, 0};
     dani_param_value_t v;
     setup(0);
     host_send(DANI_MSG_PARAM_GET_ID, p, 2);
-    CHECK(nack_code(0) == DANI_ERROR_CODE_UNKNOWN_PARAM);
-    mark = B.n_got;
+    CHECK(nack_code(&ALL) == DANI_ERROR_CODE_UNKNOWN_PARAM);
+    mark = mark_now();
     send_param_set(DANI_PARAM_FAILSAFE_TIMEOUT_MS, 19);
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_BAD_VALUE);
-    mark = B.n_got;
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_BAD_VALUE);
+    mark = mark_now();
     send_param_set(DANI_PARAM_ENCODER_RATE_HZ, 100);
-    CHECK(last(DANI_MSG_PARAM_VALUE_ID, mark) != NULL);
-    dani_param_value_unpack(last(DANI_MSG_PARAM_VALUE_ID, mark)->payload, &v);
+    CHECK(last(DANI_MSG_PARAM_VALUE_ID, &mark) != NULL);
+    dani_param_value_unpack(last(DANI_MSG_PARAM_VALUE_ID, &mark)->payload, &v);
     CHECK(v.param_id == DANI_PARAM_ENCODER_RATE_HZ && v.value == 100);
-    mark = B.n_got;
+    mark = mark_now();
     run_to(1000000uL);
-    CHECK(count(DANI_MSG_ENCODERS_ID, mark) == 100);
+    CHECK(count(DANI_MSG_ENCODERS_ID, &mark) == 100);
     p[0] = DANI_PARAM_TRUTH_RATE_HZ;
-    mark = B.n_got;
+    mark = mark_now();
     host_send(DANI_MSG_PARAM_GET_ID, p, 2);
 #if DANI_FW_SIM
-    CHECK(last(DANI_MSG_PARAM_VALUE_ID, mark) != NULL);
-    mark = B.n_got;
+    CHECK(last(DANI_MSG_PARAM_VALUE_ID, &mark) != NULL);
+    mark = mark_now();
     send_param_set(DANI_PARAM_TRUTH_RATE_HZ, 0);
     run_to(2000000uL);
-    CHECK(count(DANI_MSG_TRUTH_POSE_ID, mark) == 0);
+    CHECK(count(DANI_MSG_TRUTH_POSE_ID, &mark) == 0);
 #else
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_UNKNOWN_PARAM);
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_UNKNOWN_PARAM);
 #endif
 }
 
@@ -427,11 +488,11 @@ static void test_time_sync_and_unknown(void)
     req.t1_host_us = 0xDEADBEEFuL;
     dani_time_sync_request_pack(&req, p);
     host_send(DANI_MSG_TIME_SYNC_REQUEST_ID, p, sizeof p);
-    CHECK(last(DANI_MSG_TIME_SYNC_RESPONSE_ID, 0) != NULL);
-    dani_time_sync_response_unpack(last(DANI_MSG_TIME_SYNC_RESPONSE_ID, 0)->payload, &m);
+    CHECK(last(DANI_MSG_TIME_SYNC_RESPONSE_ID, &ALL) != NULL);
+    dani_time_sync_response_unpack(last(DANI_MSG_TIME_SYNC_RESPONSE_ID, &ALL)->payload, &m);
     CHECK(m.t1_host_us == 0xDEADBEEFuL && m.t2_device_us == 0xFFFFFFF0uL && m.t3_device_us == 4u);
     send_empty(DANI_MSG_ACK_ID); /* a device-to-host message */
-    CHECK(nack_code(0) == DANI_ERROR_CODE_UNKNOWN_MESSAGE);
+    CHECK(nack_code(&ALL) == DANI_ERROR_CODE_UNKNOWN_MESSAGE);
 }
 
 static int16_t sonar_angle(const dani_frame_t *f)
@@ -441,70 +502,96 @@ static int16_t sonar_angle(const dani_frame_t *f)
     return s.servo_angle_cdeg;
 }
 
+/* What the sweep test's hooks check of the SONAR frames as they come out. */
+static struct {
+    int16_t expect; /* the angle of the next reading */
+    int dir;
+    unsigned n; /* readings seen */
+    uint32_t first_at; /* device time of the first */
+} W;
+
+static const int16_t sweep_order[] = {-1000, 0, 1000, 1500, 500, -500, -1000, 0};
+
+/* Back and forth from -90 to 90 by 3 degrees. */
+static void hook_sweep(const dani_frame_t *f, uint32_t at)
+{
+    (void)at;
+    if (f->msg_id != DANI_MSG_SONAR_ID) {
+        return;
+    }
+    CHECK(sonar_angle(f) == W.expect);
+    if (W.expect == 9000) {
+        W.dir = -1;
+    }
+    W.expect = (int16_t)(W.expect + W.dir * 300);
+}
+
+/* Held at -90. */
+static void hook_hold(const dani_frame_t *f, uint32_t at)
+{
+    if (f->msg_id != DANI_MSG_SONAR_ID) {
+        return;
+    }
+    CHECK(sonar_angle(f) == -9000);
+    if (W.n++ == 0) {
+        W.first_at = at;
+    }
+}
+
+/* The first readings of a narrower sweep, in sweep_order. */
+static void hook_order(const dani_frame_t *f, uint32_t at)
+{
+    (void)at;
+    if (f->msg_id != DANI_MSG_SONAR_ID || W.n >= 8u) {
+        return;
+    }
+    CHECK(sonar_angle(f) == sweep_order[W.n]);
+    W.n++;
+}
+
 static void test_sweep(void)
 {
-    unsigned i;
-    unsigned mark;
-    int16_t expect = -9000;
-    int dir = 1;
+    mark_t mark;
     setup(0);
+    W.expect = -9000;
+    W.dir = 1;
+    B.hook = hook_sweep;
     run_to(61u * 80000uL); /* one ping per 80 ms: -90 .. 90 by 3, then back */
-    CHECK(count(DANI_MSG_SONAR_ID, 0) == 61);
-    for (i = 0; i < B.n_got; i++) {
-        if (B.got[i].msg_id != DANI_MSG_SONAR_ID) {
-            continue;
-        }
-        CHECK(sonar_angle(&B.got[i]) == expect);
-        if (expect == 9000) {
-            dir = -1;
-        }
-        expect = (int16_t)(expect + dir * 300);
-    }
+    B.hook = NULL;
+    CHECK(count(DANI_MSG_SONAR_ID, &ALL) == 61);
     /* hold at -90 from +90: the next ping waits for the servo to get there */
     send_servo(-9000);
-    mark = B.n_got;
-    CHECK(last(DANI_MSG_ACK_ID, 0) != NULL && B.servo == -9000);
+    CHECK(last(DANI_MSG_ACK_ID, &ALL) != NULL && B.servo == -9000);
     {
         uint32_t t = B.now;
         uint32_t travel = B.fw.servo_travel_us;
+        W.n = 0;
+        B.hook = hook_hold;
         run_to(t + 3000000uL);
-        for (i = mark; i < B.n_got; i++) {
-            if (B.got[i].msg_id == DANI_MSG_SONAR_ID) {
-                CHECK(sonar_angle(&B.got[i]) == -9000);
-            }
-        }
+        B.hook = NULL;
         CHECK(travel > 80000uL);
-        for (i = mark; i < B.n_got && B.got[i].msg_id != DANI_MSG_SONAR_ID; i++) {
-        }
-        CHECK(i < B.n_got && B.got_at[i] == t + travel);
+        CHECK(W.n > 0u && W.first_at == t + travel);
     }
-    mark = B.n_got;
+    mark = mark_now();
     send_sweep(-3000, 3000, 0, 80); /* step 0 */
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_BAD_VALUE);
-    mark = B.n_got;
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_BAD_VALUE);
+    mark = mark_now();
     send_sweep(-3000, 3000, 1000, 19); /* faster than the PING))) */
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_BAD_VALUE);
-    mark = B.n_got;
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_BAD_VALUE);
+    mark = mark_now();
     send_sweep(-9100, 3000, 1000, 50);
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_BAD_VALUE);
-    mark = B.n_got;
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_BAD_VALUE);
+    mark = mark_now();
     send_servo(-9001);
-    CHECK(nack_code(mark) == DANI_ERROR_CODE_BAD_VALUE);
-    mark = B.n_got;
+    CHECK(nack_code(&mark) == DANI_ERROR_CODE_BAD_VALUE);
+    mark = mark_now();
+    W.n = 0;
+    B.hook = hook_order;
     send_sweep(-1000, 1500, 1000, 50);
-    CHECK(last(DANI_MSG_ACK_ID, mark) != NULL);
+    CHECK(last(DANI_MSG_ACK_ID, &mark) != NULL);
     run_to(B.now + 2000000uL);
-    {
-        static const int16_t order[] = {-1000, 0, 1000, 1500, 500, -500, -1000, 0};
-        unsigned k = 0;
-        for (i = mark; i < B.n_got && k < 8u; i++) {
-            if (B.got[i].msg_id == DANI_MSG_SONAR_ID) {
-                CHECK(sonar_angle(&B.got[i]) == order[k]);
-                k++;
-            }
-        }
-        CHECK(k == 8u);
-    }
+    B.hook = NULL;
+    CHECK(W.n == 8u);
 }
 
 static void test_async_sonar(void)
@@ -513,11 +600,11 @@ static void test_async_sonar(void)
     setup(0);
     B.sonar_async = 1;
     run_to(80000uL);
-    CHECK(count(DANI_MSG_SONAR_ID, 0) == 0 && B.pings == 1);
+    CHECK(count(DANI_MSG_SONAR_ID, &ALL) == 0 && B.pings == 1);
     CHECK(dani_fw_next_due_us(&B.fw) == 80000uL); /* waiting for the echo: poll again */
     poll_at(98000uL);
-    CHECK(count(DANI_MSG_SONAR_ID, 0) == 1);
-    dani_sonar_unpack(last(DANI_MSG_SONAR_ID, 0)->payload, &s);
+    CHECK(count(DANI_MSG_SONAR_ID, &ALL) == 1);
+    dani_sonar_unpack(last(DANI_MSG_SONAR_ID, &ALL)->payload, &s);
     CHECK(s.device_time_us == 80000uL && s.servo_angle_cdeg == -9000 && B.servo == -8700);
 }
 
@@ -528,11 +615,11 @@ static void test_collision_and_watchdog(void)
     B.drive = DANI_HAL_CONTACT | DANI_HAL_MOVING;
     dani_fw_note_watchdog(&B.fw);
     run_to(250000uL);
-    CHECK(count(DANI_MSG_LOG_ID, 0) == 1);
+    CHECK(count(DANI_MSG_LOG_ID, &ALL) == 1);
     CHECK((last_flags() & (DANI_STATUS_FLAG_COLLISION | DANI_STATUS_FLAG_MOVING |
                            DANI_STATUS_FLAG_WATCHDOG)) == 0x2Cu);
     run_to(350000uL);
-    CHECK(count(DANI_MSG_LOG_ID, 0) == 1); /* once per contact */
+    CHECK(count(DANI_MSG_LOG_ID, &ALL) == 1); /* once per contact */
     CHECK(!(last_flags() & DANI_STATUS_FLAG_WATCHDOG));
 }
 
@@ -571,8 +658,10 @@ static void test_rings(void)
     CHECK(B.dec.bad_total == 0 && B.dec.seq_gaps == 1 && B.n_got > 12u);
 }
 
-int main(void)
+int main(int argc, char **argv)
 {
+    (void)argc;
+    (void)argv;
     test_hello();
     test_rates(12500000uL);
     test_rates(0xFFFFFFFFuL - 3000000uL); /* across the clock's wrap */
