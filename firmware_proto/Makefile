@@ -137,6 +137,14 @@ $(AVR_BUILD)/test_dani_proto.elf: c/test_dani_proto.c avr/test_shim.c $(CODEC) $
 		$(CODEC) $(HOST)
 	@$(call AVR_PRINT_SIZE,$(AVR_TEST_MCU))
 
+# The firmware core's tests as a board builds the core (DANI_FW_SIM=0).
+$(AVR_BUILD)/test_dani_fw.elf: firmware/test_dani_fw.c avr/test_shim.c $(FW) $(CODEC) $(FW_HEADERS) | $(AVR_BUILD)
+	$(AVR_CC) -mmcu=$(AVR_TEST_MCU) $(AVR_STRICT) -DDANI_FW_SIM=0 $(FW_INC) -Dmain=dani_test_main \
+		-c -o $(@:.elf=.o) firmware/test_dani_fw.c
+	$(AVR_CC) -mmcu=$(AVR_TEST_MCU) $(AVR_STRICT) -DDANI_FW_SIM=0 $(FW_INC) $(AVR_LD) -o $@ $(@:.elf=.o) \
+		avr/test_shim.c $(FW) $(CODEC)
+	@$(call AVR_PRINT_SIZE,$(AVR_TEST_MCU))
+
 $(BUILD)/avr_run: avr/sim/avr_run.c avr/sim/avr_stack.c avr/sim/avr_stack.h | $(BUILD)
 	$(CC) $(SIM_CFLAGS) -Iavr/sim -o $@ avr/sim/avr_run.c avr/sim/avr_stack.c $(SIM_LIBS)
 
@@ -165,11 +173,12 @@ $(BUILD)/avr_robot: avr/sim/avr_robot.c avr/sim/avr_stack.c avr/sim/avr_stack.h 
 
 avr-robot: $(AVR_BUILD)/dani_fw_atmega2560.elf $(AVR_BUILD)/dani_fw_atmega328p.elf $(BUILD)/avr_robot
 
-avr: $(AVR_BUILD)/test_dani_proto.elf $(foreach b,$(AVR_BOARDS),$(AVR_BUILD)/dani_fw_$(b).elf $(AVR_BUILD)/dani_fw_$(b).hex)
+avr: $(AVR_BUILD)/test_dani_proto.elf $(AVR_BUILD)/test_dani_fw.elf $(foreach b,$(AVR_BOARDS),$(AVR_BUILD)/dani_fw_$(b).elf $(AVR_BUILD)/dani_fw_$(b).hex)
 
 avr-test: avr $(BUILD)/avr_run
 	$(BUILD)/avr_run -m $(AVR_TEST_MCU) -s $(AVR_BUILD)/test_dani_proto.elf \
 		vectors/messages.vec vectors/hostile.vec
+	$(BUILD)/avr_run -m $(AVR_TEST_MCU) -s $(AVR_BUILD)/test_dani_fw.elf
 
 clean:
 	rm -rf $(BUILD)

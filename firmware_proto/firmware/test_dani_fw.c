@@ -55,12 +55,21 @@ static bench_t B;
 static unsigned failures;
 static unsigned checks;
 
+/* On the AVR the text of each check stays in flash: avr-libc would copy it to RAM. */
+#ifdef __AVR__
+#include <avr/pgmspace.h>
+#define CHECK_FAILED(text)                                                                     \
+    printf_P(PSTR("%S:%d: CHECK failed: %S\n"), PSTR(__FILE__), __LINE__, PSTR(text))
+#else
+#define CHECK_FAILED(text) printf("%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, text)
+#endif
+
 #define CHECK(cond)                                                                            \
     do {                                                                                       \
         checks++;                                                                              \
         if (!(cond)) {                                                                         \
             failures++;                                                                        \
-            printf("%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond);                   \
+            CHECK_FAILED(#cond);                                                               \
         }                                                                                      \
     } while (0)
 
