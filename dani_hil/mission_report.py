@@ -5,7 +5,10 @@ rising edges of the device's COLLISION flag), ``sim_time_s`` (device seconds), `
 ``path_length_m`` (estimated trajectory), ``readings`` (int, sonar readings received),
 ``exit_reason`` (string, ``mission.ExitReason``), and on a simulator with a known scene ``map``:
 ``occupied_precision``, ``occupied_recall``, ``occupied_f1``, ``free_accuracy``, ``coverage``
-(``mapping.evaluate.evaluate_map``, the code of ``dani-hil map eval``).
+(``mapping.evaluate.evaluate_map``, the code of ``dani-hil map eval``), and with the scene's
+geometry also the strict scores ``strict_precision``, ``strict_recall``, ``strict_f1``,
+``surface_distance_median_m``, ``surface_distance_p90_m``, ``surface_within_0_05_m``,
+``surface_within_0_10_m`` (``mapping.evaluate.evaluate_strict``).
 
 ``trajectory.csv``: ``t_s`` (device seconds since the first encoder sample), the estimated pose
 ``x_m, y_m, yaw_rad`` at every encoder sample, and the true pose ``true_x_m, true_y_m,
@@ -39,6 +42,15 @@ SUMMARY_KEYS = (
     "exit_reason",
 )
 MAP_KEYS = ("occupied_precision", "occupied_recall", "occupied_f1", "free_accuracy", "coverage")
+STRICT_KEYS = (
+    "strict_precision",
+    "strict_recall",
+    "strict_f1",
+    "surface_distance_median_m",
+    "surface_distance_p90_m",
+    "surface_within_0_05_m",
+    "surface_within_0_10_m",
+)
 
 
 def summary(result: MissionResult, scores: MapScores | None) -> dict[str, Any]:
@@ -54,6 +66,8 @@ def summary(result: MissionResult, scores: MapScores | None) -> dict[str, Any]:
     }
     if scores is not None:
         out["map"] = {key: getattr(scores, key) for key in MAP_KEYS}
+        if scores.strict is not None:
+            out["map"].update({key: getattr(scores.strict, key) for key in STRICT_KEYS})
     return out
 
 

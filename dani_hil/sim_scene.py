@@ -19,6 +19,7 @@ from urllib.parse import unquote
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.files import load_ros
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.truth_geometry import SceneGeometry, geometry_path_for, load_geometry
 
 TIMEOUT_S = 60.0
 
@@ -81,10 +82,17 @@ def scene_info(scene: str) -> SceneInfo:
         raise ConfigError(f"mock_device info {scene}: unexpected output ({exc})") from None
 
 
-def truth_map(scene: str, resolution_m: float) -> OccupancyGrid:
-    """The scene's true occupancy grid at ``resolution_m`` (written by the mock, read back)."""
+def scene_truth(scene: str, resolution_m: float) -> tuple[OccupancyGrid, SceneGeometry]:
+    """The scene's true occupancy grid at ``resolution_m`` and its geometry (walls and
+    obstacle polygons, for the strict scores), written by the mock and read back."""
     if not (math.isfinite(resolution_m) and resolution_m > 0):
         raise ConfigError(f"resolution must be positive, got {resolution_m!r}")
     with tempfile.TemporaryDirectory(prefix="dani-hil-truth-") as tmp:
         _mock_cli(["truth", scene, "--resolution", repr(resolution_m), "--out", tmp])
-        return load_ros(Path(tmp) / "truth.yaml")
+        yaml = Path(tmp) / "truth.yaml"
+        return load_ros(yaml), load_geometry(geometry_path_for(yaml))
+
+
+def truth_map(scene: str, resolution_m: float) -> OccupancyGrid:
+    """The scene's true occupancy grid at ``resolution_m`` (written by the mock, read back)."""
+    return scene_truth(scene, resolution_m)[0]

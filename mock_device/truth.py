@@ -3,11 +3,15 @@
 A cell is occupied (0) when its closed square touches a wall or obstacle edge or its centre is
 inside solid (an obstacle or beyond the walls); every other cell is free (254). The grid has a
 one-cell border around the room; image row 0 is the top (largest y); ``origin`` is the
-lower-left corner of the lower-left pixel. Written atomically (temp file + os.replace).
+lower-left corner of the lower-left pixel. Beside them ``STEM.geometry.json`` holds the
+scene's geometry (room size and obstacle polygons, the format of
+``dani_hil.mapping.truth_geometry``) for the strict scores, which need the true surface rather
+than a grid. Written atomically (temp file + os.replace).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tempfile
@@ -61,8 +65,18 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
+def geometry_json(scene: Scene) -> str:
+    """The scene's room and obstacle polygons as JSON (``{"room_m": ..., "obstacles": ...}``)."""
+    data = {
+        "room_m": [scene.width_m, scene.height_m],
+        "obstacles": [np.asarray(p, float).tolist() for p in scene.obstacles],
+    }
+    return json.dumps(data)
+
+
 def write_truth(scene: Scene, resolution_m: float, out_dir: Path, stem: str = "truth") -> Path:
-    """Write ``stem.pgm`` and ``stem.yaml`` into ``out_dir``; returns the YAML path."""
+    """Write ``stem.pgm``, ``stem.yaml`` and ``stem.geometry.json`` into ``out_dir``; returns
+    the YAML path."""
     occupied, origin = truth_grid(scene, resolution_m)
     image = np.where(occupied, OCCUPIED, FREE).astype(np.uint8)[::-1]  # row 0 at the top
     height, width = image.shape
@@ -80,4 +94,5 @@ def write_truth(scene: Scene, resolution_m: float, out_dir: Path, stem: str = "t
         "mode: trinary\n"
     )
     _atomic_write(yaml, text.encode("ascii"))
+    _atomic_write(out_dir / f"{stem}.geometry.json", geometry_json(scene).encode("ascii"))
     return yaml

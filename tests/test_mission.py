@@ -23,7 +23,7 @@ import pytest
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
 from dani_hil.errors import DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettings, MissionState
-from dani_hil.mission_report import MAP_KEYS, SUMMARY_KEYS
+from dani_hil.mission_report import MAP_KEYS, STRICT_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.odometry import Pose2D
 
@@ -92,7 +92,7 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     summary = json.loads((out / "summary.json").read_text())
     assert summary == last_json(done.stdout)
     assert set(summary) == {*SUMMARY_KEYS, "map"}
-    assert set(summary["map"]) == set(MAP_KEYS)
+    assert set(summary["map"]) == {*MAP_KEYS, *STRICT_KEYS}
     assert isinstance(summary["collisions"], int) and isinstance(summary["readings"], int)
     assert summary["sim_time_s"] > 0 and summary["wall_time_s"] > 0
     # the map is scored against the scene's truth, with the same code as `dani-hil map eval`
@@ -108,6 +108,8 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     scores = json.loads(evaluated.stdout)
     for key in MAP_KEYS:
         assert summary["map"][key] == scores[key], key
+    for key in STRICT_KEYS:  # the strict scores, from the geometry the mock wrote beside
+        assert summary["map"][key] == scores["strict"][key], key
     assert summary["map"]["occupied_f1"] >= 0.8
     # trajectory: estimated and true pose (simulator), device time from 0
     lines = (out / "trajectory.csv").read_text().splitlines()

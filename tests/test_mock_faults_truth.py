@@ -93,7 +93,11 @@ def test_truth_files_are_ros_map_server_format(tmp_path: Path) -> None:
     assert "origin: [-0.05, -0.05, 0.0]\n" in yaml and "mode: trinary\n" in yaml
     assert "negate: 0\n" in yaml and "occupied_thresh: 0.65\n" in yaml
     assert "free_thresh: 0.196\n" in yaml
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["truth.pgm", "truth.yaml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "truth.geometry.json",
+        "truth.pgm",
+        "truth.yaml",
+    ]
     del maxval
 
 

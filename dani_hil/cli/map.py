@@ -2,7 +2,10 @@
 
 dani-hil map show FILE [--width N] [--color auto|always|never]
 dani-hil map convert IN OUT          (formats by suffix: .yaml/.pgm, .npz, .png)
-dani-hil map eval MAP --truth TRUTH  (prints the scores as JSON)
+dani-hil map eval MAP --truth TRUTH [--geometry FILE]  (prints the scores as JSON)
+
+The strict scores (``"strict"``) need the scene's geometry: ``--geometry``, or by default the
+``TRUTH-stem.geometry.json`` the mock writes beside its truth map when there is one.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from dani_hil.mapping.files import (
     save_map,
 )
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.truth_geometry import geometry_path_for, load_geometry
 
 PROG = "dani-hil map"
 PLAIN_CHARS = {OCCUPIED: "#", FREE: ".", UNKNOWN: " "}
@@ -49,6 +53,10 @@ def build_parser() -> OneLineParser:
     ev = sub.add_parser("eval", help="score a map against a ground-truth map (JSON)")
     ev.add_argument("map")
     ev.add_argument("--truth", required=True)
+    ev.add_argument(
+        "--geometry",
+        help="scene geometry JSON for the strict scores (default: TRUTH's .geometry.json)",
+    )
     ev.add_argument("--occupied-thresh", type=float, default=OCCUPIED_THRESH)
     ev.add_argument("--free-thresh", type=float, default=FREE_THRESH)
     return parser
@@ -117,10 +125,22 @@ def _convert(source: str, target: str) -> int:
     return 0
 
 
-def _eval(map_path: str, truth_path: str, occupied_thresh: float, free_thresh: float) -> int:
+def _eval(
+    map_path: str,
+    truth_path: str,
+    geometry_path: str | None,
+    occupied_thresh: float,
+    free_thresh: float,
+) -> int:
     if not 0.0 < free_thresh <= occupied_thresh < 1.0:
         raise ConfigError("need 0 < --free-thresh <= --occupied-thresh < 1")
-    scores = evaluate_map(load_map(map_path), load_map(truth_path), occupied_thresh, free_thresh)
+    beside = geometry_path_for(truth_path)
+    if geometry_path is None and beside.is_file():
+        geometry_path = str(beside)
+    geometry = None if geometry_path is None else load_geometry(geometry_path)
+    scores = evaluate_map(
+        load_map(map_path), load_map(truth_path), occupied_thresh, free_thresh, geometry
+    )
     print(json.dumps(scores.to_dict()))
     return 0
 
@@ -132,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _show(args.file, args.width, args.color)
         if args.action == "convert":
             return _convert(args.input, args.output)
-        return _eval(args.map, args.truth, args.occupied_thresh, args.free_thresh)
+        return _eval(args.map, args.truth, args.geometry, args.occupied_thresh, args.free_thresh)
     except ConfigError as exc:
         return fail(PROG, str(exc), 1)
     except OSError as exc:

@@ -27,7 +27,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
-from dani_hil.sim_scene import mock_scene_of, scene_info, truth_map
+from dani_hil.sim_scene import mock_scene_of, scene_info, scene_truth
 
 PROG = "dani-hil run"
 log = logging.getLogger(__name__)
@@ -107,7 +107,8 @@ def _report(
     scores = None
     if scene is not None and result.grid is not None:
         try:
-            scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
+            truth, geometry = scene_truth(scene, result.grid.resolution_m)
+            scores = evaluate_map(result.grid, truth, geometry=geometry)
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     if out is not None and result.grid is not None:

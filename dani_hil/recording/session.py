@@ -226,7 +226,7 @@ def _has_handshake(endpoint: ReplayEndpoint) -> bool:
 def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float) -> list[Path]:
     from dani_hil.mapping.evaluate import evaluate_map
     from dani_hil.mission_report import write_outputs
-    from dani_hil.sim_scene import mock_scene_of, truth_map
+    from dani_hil.sim_scene import mock_scene_of, scene_truth
 
     end = replay.plan.end
     reason = str(end.get("exit_reason", "interrupted"))
@@ -235,7 +235,8 @@ def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float
     scene = mock_scene_of(url)
     if scene is not None and result.grid is not None:
         try:
-            scores = evaluate_map(result.grid, truth_map(scene, result.grid.resolution_m))
+            truth, geometry = scene_truth(scene, result.grid.resolution_m)
+            scores = evaluate_map(result.grid, truth, geometry=geometry)
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     return write_outputs(out, result, scores, replay.mission._model)
