@@ -9,7 +9,8 @@ its ``session.mcap``). Every recording is replayed (``dani-hil replay FILE --out
 the same telemetry, pose filter and map update as the mission, the recorded trajectory), and
 its map scored against the mock scene's truth. The trajectories stay the recorded ones, so this
 measures a mapper change on fixed paths in seconds; ``bench_mission.py`` then measures it with
-the paths it causes. Per run: occupied_f1, precision, recall, coverage, known area, and the
+the paths it causes. Per run: occupied_f1, precision, recall, coverage, known area, the strict
+F1/precision/recall and share of occupied cells within 0.10 m of the true surface, and the
 true wall cells the map holds as free (``free_on_walls``); the last line is
 ``{"settings": {...}, "runs": {name: {...}}, "summary": {...}}`` (paper known areas per RUNS).
 """
@@ -24,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 PAPER = ("paper-1", "paper-2", "paper-3")
+#: The strict map figures kept per run (the mission summary's, ``mission_report.STRICT_KEYS``).
+STRICT = ("strict_f1", "strict_precision", "strict_recall", "surface_within_0_10_m")
 
 
 def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
@@ -45,6 +48,7 @@ def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
             "occupied_recall": scores.get("occupied_recall"),
             "coverage": scores.get("coverage"),
             "known_area_m2": known_area_m2(grid),
+            **{key: scores.get(key) for key in STRICT},
         }
         # true wall cells the map holds as free: walls erased by grazing or mirrored beams
         scene = mock_scene_of(read_recording(mcap, topics=set()).header.get("url", ""))
@@ -88,6 +92,11 @@ def main() -> int:
         "coverage_mean": mean_of(results, "coverage"),
         "known_area_mean_m2": mean_of(results, "known_area_m2"),
         "free_on_walls_total": sum(r.get("free_on_walls", 0) for r in results.values()),
+        **{f"{key}_mean": mean_of(results, key) for key in STRICT},
+        "strict_f1_min": min(
+            (r["strict_f1"] for r in results.values() if r.get("strict_f1") is not None),
+            default=None,
+        ),
     }
     known: dict[str, dict[str, float]] = {}
     for runs in args.runs:

@@ -6,9 +6,11 @@
 
 Each scene runs as a real ``dani-hil run --port mock:SCENE?seed=S&rtf=R --headless --out DIR``
 subprocess (the mock on a pty, device time at ``rtf``). Per scene: reached_goal, collisions,
-exit_reason, occupied_f1 (and the other map scores), known area (coverage x the true free area,
-m², from the map file's free/occupied cells), sim and wall time. The last stdout line is
-``{"rtf": ..., "config": ..., "scenes": {name: {...}}, "summary": {...}}``.
+exit_reason, occupied_f1 (and the other map scores), the strict map scores and the distance of
+the occupied cells to the true surface (``mapping.evaluate.evaluate_strict``), known area
+(coverage x the true free area, m², from the map file's free/occupied cells), sim and wall
+time. The last stdout line is ``{"rtf": ..., "config": ..., "scenes": {name: {...}},
+"summary": {...}, "strict": {...}}`` (``strict``: the strict figures over all runs).
 """
 
 from __future__ import annotations
@@ -35,6 +37,50 @@ def known_area_m2(out_dir: Path) -> float | None:
     if not path.exists():
         return None
     return area_of(load_npz(path)[0])
+
+
+#: The mission summary's strict map figures (``mission_report.STRICT_KEYS``), copied per run.
+STRICT_KEYS = (
+    "strict_precision",
+    "strict_recall",
+    "strict_f1",
+    "surface_distance_median_m",
+    "surface_distance_p90_m",
+    "surface_within_0_05_m",
+    "surface_within_0_10_m",
+)
+
+
+def strict_row(scores: dict[str, Any]) -> dict[str, Any]:
+    """A run's strict figures from its summary's ``map`` (None where it has none)."""
+    return {key: scores.get(key) for key in STRICT_KEYS}
+
+
+def strict_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The strict figures over runs: means, the lowest F1, runs with F1 >= 0.9 and runs with
+    >= 90 % of their occupied cells within 0.10 m of the true surface."""
+
+    def values(key: str) -> list[float]:
+        return [float(r[key]) for r in runs if r.get(key) is not None]
+
+    def mean(key: str) -> float | None:
+        got = values(key)
+        return round(sum(got) / len(got), 4) if got else None
+
+    f1s, near = values("strict_f1"), values("surface_within_0_10_m")
+    return {
+        "scored": len(f1s),
+        "strict_f1_mean": mean("strict_f1"),
+        "strict_f1_min": min(f1s) if f1s else None,
+        "strict_f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
+        "strict_precision_mean": mean("strict_precision"),
+        "strict_recall_mean": mean("strict_recall"),
+        "surface_distance_median_m_mean": mean("surface_distance_median_m"),
+        "surface_distance_p90_m_mean": mean("surface_distance_p90_m"),
+        "surface_within_0_05_m_mean": mean("surface_within_0_05_m"),
+        "surface_within_0_10_m_mean": mean("surface_within_0_10_m"),
+        "surface_within_0_10_m_at_least_0.9": sum(1 for v in near if v >= 0.9),
+    }
 
 
 def run_scene(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any]:
@@ -68,6 +114,7 @@ def run_scene(scene: str, args: argparse.Namespace, root: Path) -> dict[str, Any
         "occupied_recall": scores.get("occupied_recall"),
         "free_accuracy": scores.get("free_accuracy"),
         "coverage": scores.get("coverage"),
+        **strict_row(scores),
         "known_area_m2": known_area_m2(out),
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
@@ -122,7 +169,18 @@ def main() -> int:
             known["paper-2"] < known["paper-1"] and known["paper-3"] < known["paper-1"]  # type: ignore[operator]
         )
     config = str(args.config) if args.config else None
-    print(json.dumps({"rtf": args.rtf, "config": config, "scenes": results, "summary": summary}))
+    strict = strict_summary(ok)
+    print(
+        json.dumps(
+            {
+                "rtf": args.rtf,
+                "config": config,
+                "scenes": results,
+                "summary": summary,
+                "strict": strict,
+            }
+        )
+    )
     return 0
 
 
