@@ -20,7 +20,9 @@ deadline; if the host fell behind, missed periods are skipped, never run in a bu
 Safety, in this order every period: the planner only offers steps that keep the robot's centre
 ``radius + margin`` away from occupied cells; the commanded motion (one period of travel plus a
 stopping distance) is checked again with ``planning.motion_is_safe``; forward speed is zeroed
-while a recent sonar echo lies in front of the robot closer than ``stop_distance_m``; wheel
+while a recent sonar echo lies in front of the robot closer than ``stop_distance_m``, or when
+the motion would bring the robot within its radius + ``echo_guard_margin_m`` of a recent echo
+(``planning.echoes_block_motion``, in the robot's own frame: it trusts neither map nor pose); wheel
 speeds are clipped to the configured and the device's limit. On every way out (goal, error,
 KeyboardInterrupt, timeout) the wheels are zeroed and STOP is sent *before* anything else
 (``try/finally``); then the heartbeat stops, so the device's failsafe holds the robot too.
@@ -48,7 +50,6 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.driver import (
     CommandRefused,
     Connected,
@@ -61,7 +62,7 @@ from dani_hil.driver import (
     open_robot,
 )
 from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
-from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets
+from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
 from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid, logistic
 from dani_hil.mapping.occlusion import wall_end_caps
@@ -88,6 +89,7 @@ from dani_hil.planning import (
     NavStatus,
     PlannerParams,
     TwistLimits,
+    echoes_block_motion,
     heading_to_twist,
     motion_is_safe,
 )
@@ -201,7 +203,8 @@ class Mission:
         self._pending_sonar: list[SonarReading] = []
         self._fused = ReportedMap()  # every batch fused, for the reported map
         self._sonar_before: SonarReading | None = None  # the last reading mapped
-        self._front_echoes: list[tuple[float, float, float]] = []  # (t_s, x_m, y_m) world
+        # (t_s, x_m, y_m, servo_rad): recent echoes, world frame, for the front stop and guard
+        self._front_echoes: list[tuple[float, float, float, float]] = []
         self._trajectory: list[TrajectoryRow] = []
         self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
         self._trail_len = 0
@@ -629,12 +632,11 @@ class Mission:
         self._fused.add(
             FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
         )
-        # echoes for the front-stop check, in the world frame
-        front = (np.abs(servo) <= self.settings.front_half_angle_rad) & ~no_echo
-        for i in np.flatnonzero(front):
+        # echoes for the front stop and the echo guard, in the world frame
+        for i in np.flatnonzero(~no_echo):
             ex = sx[i] + rng[i] * math.cos(syaw[i])
             ey = sy[i] + rng[i] * math.sin(syaw[i])
-            self._front_echoes.append((float(t[i]), float(ex), float(ey)))
+            self._front_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i])))
         last = len(readings) - 1
         end_r = rng[last] if not no_echo[last] else self._model.max_range_m
         self._last_beam = (
@@ -669,12 +671,13 @@ class Mission:
     ) -> tuple[IntArray, FloatArray]:
         """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
         off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
-        edge is placed toward the ping that agrees with it (``edge_offsets``). The last reading
+        edge is placed toward the ping that agrees with it (``edge_offsets``), one on an
+        oblique face toward the nearer neighbour (``slope_offsets``). The last reading
         mapped and the next one pending count as neighbours while moving."""
         s = self.settings
         sigmas = s.echo_confirm_sigmas
         offsets = np.zeros(len(readings))
-        if sigmas is None and s.echo_edge_offset_rad is None:
+        if sigmas is None and s.echo_edge_offset_rad is None and s.echo_slope_offset_rad is None:
             return status, offsets
         assert self._model is not None
         before = [] if static or self._sonar_before is None else [self._sonar_before]
@@ -686,10 +689,14 @@ class Mission:
         tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
         tolerance = tolerance + s.echo_confirm_m
         ours = slice(len(before), len(before) + len(readings))
+        angles = np.array([r.angle_rad for r in seq])
         if s.echo_edge_offset_rad is not None:
-            angles = np.array([r.angle_rad for r in seq])
             offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
                                    s.echo_edge_offset_rad)[ours]  # fmt: skip
+        if s.echo_slope_offset_rad is not None:
+            slope = slope_offsets(z, echo, angles, s.echo_slope_min_m, s.echo_edge_jump_m,
+                                  s.echo_slope_offset_rad)[ours]  # fmt: skip
+            offsets = np.where(offsets == 0.0, slope, offsets)
         if sigmas is None:
             return status, offsets
         lone = echo & ~confirmed_echoes(z, echo, tolerance)
@@ -795,7 +802,7 @@ class Mission:
         if decision.passage:  # the navigator found the way through a narrower passage
             checked = checked.through_passages()
             v = min(v, self.settings.passage_speed_m_s)
-        v = self._safe_speed(prob, pose, v, checked)
+        v = self._safe_speed(prob, pose, v, checked, omega)
         left, right = self._wheels(v, omega)
         log.debug(
             "t %.2f pose (%.2f, %.2f, %.0f deg) %s heading %.0f deg v %.2f w %.2f: %s",
@@ -825,7 +832,7 @@ class Mission:
         )
 
     def _safe_speed(
-        self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams
+        self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams, omega: float = 0.0
     ) -> float:
         """Forward speed after the safety checks (map look-ahead with the keep-out of
         ``checked``, unknown space ahead, sonar front stop)."""
@@ -845,8 +852,8 @@ class Mission:
             # never echoed (specular, or not yet swept) is never driven into.
             self._detail = "space ahead not yet seen free: turning/waiting for the sweep"
             return 0.0
-        if self._front_blocked(pose):
-            self._detail = f"sonar echo closer than {s.stop_distance_m:g} m ahead: turning only"
+        if self._front_blocked(pose, v, omega, ahead):
+            self._detail = "a recent sonar echo blocks the motion (robot frame): turning only"
             return 0.0
         return v
 
@@ -878,24 +885,34 @@ class Mission:
         unknown = np.abs(prob[r_lo:r_hi, c_lo:c_hi] - 0.5) <= planner.unknown_band
         return bool((near & forward & unknown).any())
 
-    def _front_blocked(self, pose: Pose2D) -> bool:
+    def _front_blocked(self, pose: Pose2D, v: float, omega: float, ahead_m: float) -> bool:
+        """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
+        ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``), both
+        in the robot's frame: each echo moved by the odometry since its reading."""
         s = self.settings
-        keep_after = self._t_now_s - s.front_memory_s
-        self._front_echoes = [e for e in self._front_echoes if e[0] >= keep_after]
+        guard = s.echo_guard_margin_m
+        memory = s.front_memory_s if guard is None else max(s.front_memory_s, s.echo_guard_memory_s)
+        self._front_echoes = [e for e in self._front_echoes if e[0] >= self._t_now_s - memory]
         if not self._front_echoes:
             return False
         assert self.config is not None
         mount = self.config.sonar_mount
+        echoes = np.array(self._front_echoes)
         c, si = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        ox = pose.x_m + c * mount.sonar_offset_x_m - si * mount.sonar_offset_y_m
-        oy = pose.y_m + si * mount.sonar_offset_x_m + c * mount.sonar_offset_y_m
-        pts = np.array([(e[1], e[2]) for e in self._front_echoes])
-        dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
-        dist = np.hypot(dx, dy)
-        bearing = np.arctan2(dy, dx) - pose.yaw_rad
-        bearing = wrap_angle_closed_low(bearing)
-        near = (dist < s.stop_distance_m) & (np.abs(bearing) <= s.front_half_angle_rad)
-        return bool(near.any())
+        dx, dy = echoes[:, 1] - pose.x_m, echoes[:, 2] - pose.y_m
+        local = np.column_stack([c * dx + si * dy, -si * dx + c * dy])
+        sensor = (mount.sonar_offset_x_m, mount.sonar_offset_y_m)
+        front = (echoes[:, 0] >= self._t_now_s - s.front_memory_s) & (
+            np.abs(echoes[:, 3]) <= s.front_half_angle_rad
+        )
+        if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor, s.stop_distance_m,
+                               s.front_half_angle_rad):  # fmt: skip
+            return True
+        if guard is None:
+            return False
+        keep_out = s.planner.robot_radius_m + guard
+        recent = echoes[:, 0] >= self._t_now_s - s.echo_guard_memory_s
+        return echoes_block_motion(local[recent], v, omega, ahead_m, keep_out)
 
     def _wheels(self, v: float, omega: float) -> tuple[float, float]:
         """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""

@@ -51,6 +51,7 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
         sigma_theta_rad=model.sigma_theta_rad,
         sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
         sigma_d_per_m=model.sigma_d_growth_m_per_m,
+        range_footprint_cells=settings.range_footprint_cells,
         no_echo_free_range_m=min(settings.out_of_range_free_m, model.max_range_m),
         servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
         outside_window="downweight" if settings.outside_window == "downweight" else "drop",

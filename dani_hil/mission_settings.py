@@ -58,6 +58,12 @@ class MissionSettings:
     stop_distance_m: float = 0.3
     front_half_angle_rad: float = math.radians(20.0)
     front_memory_s: float = 3.0  # echoes older than this (device time) no longer block
+    # The last line of defence (planning.echoes_block_motion), in the robot's own frame: no
+    # forward motion that brings the centre within radius + this margin of a recent echo
+    # (closer than it stands), whatever the map and the pose say. Echoes are kept this long
+    # (device s): the sweep comes back to a side about every 5 s. None: off.
+    echo_guard_margin_m: float | None = 0.04
+    echo_guard_memory_s: float = 6.0
     lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
     resolution_m: float = 0.1
     map_margin_m: float = 1.5  # initial grid covers start and goal with this margin
@@ -85,6 +91,9 @@ class MissionSettings:
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (README, "Running a mission").
     p_hit: float = 0.9
+    # The cell footprint's share of the echo's depth σ, in cells (the sensor model's
+    # range_footprint_cells): how far in front of its range one echo raises cells.
+    range_footprint_cells: float = 0.5
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
@@ -114,6 +123,13 @@ class MissionSettings:
     # the axis). On the axis, corners reach a cell or more into the gaps beside them.
     echo_edge_offset_rad: float | None = math.radians(4.0)
     echo_edge_jump_m: float = 0.2
+    # An echo on a face met obliquely (the ranges of the pings before and after it change
+    # steadily by echo_slope_min_m or more, each within echo_edge_jump_m of it) came from
+    # the cone's edge on the side the face comes nearer: its bump is placed this far off the
+    # axis that way (dani_hil.mapping.echoes.slope_offsets; None: on the axis). On the axis it
+    # is drawn on an arc in front of the face, a cell or two at 1-2 m.
+    echo_slope_offset_rad: float | None = None
+    echo_slope_min_m: float = 0.04
     # The reported map (summary scores, --out files) drops the free cells on the frontier of the
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
@@ -188,6 +204,16 @@ class MissionSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
+        if self.echo_guard_margin_m is not None and not self.echo_guard_margin_m >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_guard_margin_m must be >= 0 or None, got "
+                f"{self.echo_guard_margin_m!r}"
+            )
+        if not self.echo_guard_memory_s >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_guard_memory_s must be >= 0, got "
+                f"{self.echo_guard_memory_s!r}"
+            )
         if self.echo_confirm_sigmas is not None and not self.echo_confirm_sigmas > 0:
             raise LocalError(
                 f"MissionSettings.echo_confirm_sigmas must be positive or None, got "
@@ -211,6 +237,15 @@ class MissionSettings:
         if edge is not None and not (math.isfinite(edge) and 0 <= edge < 0.5 * math.pi):
             raise LocalError(
                 f"MissionSettings.echo_edge_offset_rad must be in [0, pi/2) or None, got {edge!r}"
+            )
+        slope = self.echo_slope_offset_rad
+        if slope is not None and not 0 <= slope < math.pi / 2:
+            raise LocalError(
+                f"MissionSettings.echo_slope_offset_rad must be in [0, pi/2) or None, got {slope!r}"
+            )
+        if not self.echo_slope_min_m >= 0:
+            raise LocalError(
+                f"MissionSettings.echo_slope_min_m must be >= 0, got {self.echo_slope_min_m!r}"
             )
         if not self.echo_edge_jump_m >= 0:
             raise LocalError(

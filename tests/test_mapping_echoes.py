@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets
+from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
 from dani_hil.protocol import SonarStatus
@@ -108,3 +108,22 @@ def test_an_offset_bump_lies_off_the_axis_and_inside_the_cone(sensors: int) -> N
     peak = np.unravel_index(np.argmax(grid.log_odds), grid.log_odds.shape)
     peak_y = grid.origin_xy_m[1] + (peak[0] + 0.5) * grid.resolution_m
     assert 0.1 < peak_y < 0.2  # 1.5 m x tan 6 deg = 0.16 m off the axis, not on it
+
+
+def test_slope_offsets_point_to_where_an_oblique_face_comes_nearer() -> None:
+    # A sweep in +3 degree steps over a face whose range grows with the angle (its normal lies
+    # toward the smaller angles), then a flat stretch, a jump to another surface, a silence.
+    z = [1.00, 1.05, 1.10, 1.15, 1.15, 1.15, 1.60, 1.61, 1.62, 1.63]
+    echo = [True] * 9 + [False]
+    angles = np.radians(np.arange(10) * 3.0)
+    out = np.degrees(slope_offsets(z, echo, angles, 0.04, 0.2, np.radians(5.0)))
+    # readings 1 and 2: steady growth by 0.10 m: toward the smaller angles; 3: 1.10 -> 1.15
+    # is only 0.05 m but steady (>= 0.04); 4: flat; 5, 6: beside the jump; 7: 0.02 m only;
+    # 8: its next ping is silent; the ends have one neighbour
+    assert out.round(6).tolist() == [0, -5, -5, -5, 0, 0, 0, 0, 0, 0]
+    # the same sweep taken the other way round: the offsets follow the angles
+    back = np.radians(np.arange(10)[::-1] * 3.0)
+    assert np.degrees(slope_offsets(z, echo, back, 0.04, 0.2, np.radians(5.0)))[1] == 5.0
+    # a change below min_change_m or one that turns back is no slope
+    assert not slope_offsets([1.0, 1.02, 1.04], [True] * 3, angles[:3], 0.05, 0.2, 0.1).any()
+    assert not slope_offsets([1.0, 1.1, 1.0], [True] * 3, angles[:3], 0.04, 0.2, 0.1).any()

@@ -319,6 +319,10 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
     [
         ({"echo_edge_offset_rad": -0.01}, "echo_edge_offset_rad"),
         ({"echo_edge_jump_m": -0.1}, "echo_edge_jump_m"),
+        ({"echo_slope_offset_rad": -0.01}, "echo_slope_offset_rad"),
+        ({"echo_slope_min_m": -0.01}, "echo_slope_min_m"),
+        ({"echo_guard_margin_m": -0.01}, "echo_guard_margin_m"),
+        ({"echo_guard_memory_s": -1.0}, "echo_guard_memory_s"),
         ({"passage_speed_m_s": 0.0}, "passage_speed_m_s"),
         ({"free_cone_half_width_rad": 0.2}, "free_cone_half_width_rad"),
         ({"free_cone_half_width_rad": 0.0}, "free_cone_half_width_rad"),

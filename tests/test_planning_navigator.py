@@ -22,10 +22,10 @@ from dani_hil.planning import (
     candidate_headings,
     choose_heading,
     command_for,
+    echoes_block_motion,
     motion_is_safe,
     obstacle_mask,
     paper_potential,
-    sonar_blocks_motion,
 )
 
 RES = 0.1
@@ -232,15 +232,38 @@ def test_a_robot_pressed_against_a_wall_is_led_round_it_not_through_it() -> None
     assert crossed and all(min(a[0], b[0]) > 2.3 for a, b in crossed)  # past its end only
 
 
-def test_sonar_echo_close_ahead_blocks_motion_and_far_or_aside_does_not() -> None:
-    stop = 0.3
-    p = PlannerParams()
-    assert sonar_blocks_motion(0.2, 0.0, 0.0, p.sonar_stop_distance_m, p.sonar_stop_half_angle_rad)
-    assert sonar_blocks_motion(0.2, math.radians(10), 0.0, stop)
-    assert not sonar_blocks_motion(0.4, 0.0, 0.0, stop)
-    assert not sonar_blocks_motion(0.2, math.radians(80), 0.0, stop)
-    assert sonar_blocks_motion(0.2, math.radians(80), math.radians(70), stop)
-    assert not sonar_blocks_motion(math.inf, 0.0, 0.0, stop)
+def test_echoes_in_the_robot_frame_block_forward_motion_into_them() -> None:
+    keep_out = 0.24  # radius 0.2 + margin 0.04
+    wall_ahead = np.array([[0.45, y] for y in np.linspace(-0.3, 0.3, 7)])
+    # 0.2 m of travel brings the centre to 0.25 m of the wall ahead: allowed; 0.25 m: not
+    assert not echoes_block_motion(wall_ahead, 0.2, 0.0, 0.2, keep_out)
+    assert echoes_block_motion(wall_ahead, 0.2, 0.0, 0.25, keep_out)
+    # turning in place and backing off are never blocked
+    assert not echoes_block_motion(wall_ahead, 0.0, 1.0, 0.25, keep_out)
+    assert not echoes_block_motion(wall_ahead, -0.1, 0.0, 0.25, keep_out)
+    # a wall 0.3 m to the left, ahead and beside: straight on passes it, an arc into it does not
+    wall_left = np.array([[x, 0.3] for x in np.linspace(-0.5, 1.0, 16)])
+    assert not echoes_block_motion(wall_left, 0.2, 0.0, 0.3, keep_out)
+    assert echoes_block_motion(wall_left, 0.2, 1.0, 0.3, keep_out)
+    assert not echoes_block_motion(wall_left, 0.2, -1.0, 0.3, keep_out)  # away from it
+    # already closer than the keep-out (0.22 m): along the wall or away, but not closer
+    close = wall_left - [0.0, 0.08]
+    assert not echoes_block_motion(close, 0.2, 0.0, 0.3, keep_out)
+    assert not echoes_block_motion(close, 0.2, -1.0, 0.3, keep_out)
+    assert echoes_block_motion(close, 0.2, 0.5, 0.3, keep_out)
+    assert not echoes_block_motion(np.zeros((0, 2)), 0.2, 0.0, 0.3, keep_out)
+
+
+def test_the_front_stop_in_the_robot_frame() -> None:
+    # an echo 0.25 m ahead of the sensor, 10 deg off: the front stop (0.3 m, 20 deg) holds
+    echo = np.array([[0.25 * math.cos(0.17), 0.25 * math.sin(0.17)]])
+    front = {"stop_distance_m": 0.3, "front_half_angle_rad": math.radians(20)}
+    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
+    assert not echoes_block_motion(echo * 1.5, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
+    # seen from a sensor mounted 0.1 m to the left it lies 13 deg to the right: still ahead
+    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.1), **front)
+    aside = np.array([[0.0, 0.25]])  # 90 deg to the left
+    assert not echoes_block_motion(aside, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
 
 
 def test_non_finite_pose_is_a_caller_error() -> None:

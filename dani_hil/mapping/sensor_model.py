@@ -6,11 +6,12 @@ gets the log-odds increment ``l_sensor(r, θ)`` (``l0 = 0``, the prior being p =
 
 - Widths (all in metres, ``res`` the cell size, ``σp`` the pose uncertainty handed in)::
 
-      σd     = sqrt((sigma_d0_m + sigma_d_per_m * z)² + σp² + (res/2)²)
+      σd     = sqrt((sigma_d0_m + sigma_d_per_m * z)² + σp² + (f res)²)
       σθ(r)  = sqrt(sigma_theta_rad² + (σp² + (res/2)²) / r²)
 
-  The ``res/2`` terms stand for the cell's footprint, so a cell that the echo point falls in
-  always gets a sizeable share even when σd or r·σθ is much smaller than a cell.
+  The ``res/2`` and ``f res`` terms stand for the cell's footprint, so a cell that the echo
+  point falls in always gets a sizeable share even when σd or r·σθ is much smaller than a
+  cell; ``f = range_footprint_cells`` (0.5; a uniform cell's own σ is 0.29).
 - Outside the cone (``|θ| > cone_half_width_rad``): 0 (untouched).
 - Free before the echo (``r < z - k σd``, ``k = bump_half_width_sigmas``):
   ``l_miss = logit(p_miss)`` (p = 0.4 by default); when ``free_half_width_rad`` is set, only
@@ -64,6 +65,9 @@ class SensorModelParams:
     angular_model: Literal["gaussian_2d", "range_1d"] = "gaussian_2d"
     sigma_d0_m: float = 0.01
     sigma_d_per_m: float = 0.01
+    #: The cell footprint's share of σd, in cells: the bump's depth (k σd each way) and where
+    #: the free part ends. At 0.5 the bump of one echo spans two cells in front of its range.
+    range_footprint_cells: float = 0.5
     confidence: float = 0.8
     bump_half_width_sigmas: float = 2.0
     p_hit: float = 0.7
@@ -95,6 +99,8 @@ class SensorModelParams:
             raise bad(f"angular_model must be gaussian_2d or range_1d, got {self.angular_model!r}")
         if self.sigma_d0_m < 0 or self.sigma_d_per_m < 0:
             raise bad("sigma_d0_m and sigma_d_per_m must be >= 0")
+        if not 0 < self.range_footprint_cells <= 1:
+            raise bad("range_footprint_cells must be in (0, 1]")
         if not 0 < self.confidence <= 1:
             raise bad("confidence must be in (0, 1]")
         if not self.bump_half_width_sigmas > 0:
@@ -171,7 +177,8 @@ def sigma_d_m(
     z = np.asarray(range_m, np.float64)
     sp = np.asarray(sigma_pose_m, np.float64)
     base = params.sigma_d0_m + params.sigma_d_per_m * z
-    out: FloatArray = np.sqrt(base * base + sp * sp + 0.25 * resolution_m * resolution_m)
+    foot = params.range_footprint_cells * resolution_m
+    out: FloatArray = np.sqrt(base * base + sp * sp + foot * foot)
     return out
 
 

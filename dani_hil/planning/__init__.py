@@ -20,10 +20,10 @@ from dani_hil.planning.navfn import NavigationFunction, free_space
 from dani_hil.planning.navigator import Decision, Navigator, NavStatus
 from dani_hil.planning.params import Attraction, PlannerParams, UnknownPolicy
 from dani_hil.planning.safety import (
+    echoes_block_motion,
     motion_is_safe,
     safe_steps,
     segment_clearance_m,
-    sonar_blocks_motion,
 )
 
 __all__ = [
@@ -44,6 +44,7 @@ __all__ = [
     "choose_heading",
     "command_for",
     "cover_points",
+    "echoes_block_motion",
     "free_space",
     "heading_to_twist",
     "motion_is_safe",
@@ -54,5 +55,4 @@ __all__ = [
     "resultant_force",
     "safe_steps",
     "segment_clearance_m",
-    "sonar_blocks_motion",
 ]

@@ -5,7 +5,9 @@ about to command. A step is sampled every half cell along its segment; it is saf
 distance to the nearest obstacle cell stays above ``keep_out_m`` all along. A robot that already
 stands inside the keep-out zone (map update, drift) may only take steps that never bring it
 closer than it is, so it can back out instead of freezing (even from an apparent contact, such
-as a spurious occupied cell under the robot).
+as a spurious occupied cell under the robot). ``echoes_block_motion`` is the check that trusts
+neither map nor pose: recent sonar echoes in the robot's own frame against the commanded motion,
+with the same rule for a robot already too close.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.planning.fields import NearestObstacles
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, obstacle_mask
 from dani_hil.planning.params import PlannerParams
@@ -52,20 +53,52 @@ def safe_steps(
     return ok
 
 
-def sonar_blocks_motion(
-    range_m: float,
-    beam_rad: float,
-    motion_rad: float,
-    stop_distance_m: float,
-    half_cone_rad: float = math.radians(30.0),
+def echoes_block_motion(
+    echoes_xy_m: FloatArray,
+    v_m_s: float,
+    omega_rad_s: float,
+    ahead_m: float,
+    keep_out_m: float,
+    sensor_xy_m: tuple[float, float] = (0.0, 0.0),
+    stop_distance_m: float = 0.0,
+    front_half_angle_rad: float = 0.0,
 ) -> bool:
-    """True when a valid sonar echo says stop: closer than ``stop_distance_m`` and within
-    ``half_cone_rad`` of the direction of motion (both angles in the robot's body frame, 0 =
-    straight ahead). Pass only readings with an echo; no-echo readings never block."""
-    if not math.isfinite(range_m) or range_m < 0:
+    """The last line of defence, in the robot's own frame (x ahead, y left, metres): True
+    when recent sonar echoes say the commanded motion must not go forward, whatever the map
+    and the absolute pose say.
+
+    ``echoes_xy_m`` (N, 2): where recent echoes came from, relative to the robot now (each
+    reading's sensor pose moved by the odometry since: over a few seconds that is good even
+    with a wrong geometry, while the map and the absolute pose may be off by much more).
+    Blocked when moving forward (``v_m_s > 0``) and either
+
+    - an echo lies closer than ``stop_distance_m`` to the sensor (at ``sensor_xy_m``) within
+      ``front_half_angle_rad`` of straight ahead (the front stop), or
+    - the robot's centre, driven ``ahead_m`` along the arc of ``(v, omega)``, comes closer
+      than ``keep_out_m`` (its radius plus a margin) to an echo, and closer than it stands
+      now: a robot already that close may still move away or along, so it can back out.
+
+    A disc turning in place sweeps no new space: ``v_m_s <= 0`` is never blocked here."""
+    pts = np.asarray(echoes_xy_m, dtype=np.float64).reshape(-1, 2)
+    if v_m_s <= 0.0 or pts.shape[0] == 0:
         return False
-    off_axis = wrap_angle_closed_low(beam_rad - motion_rad)
-    return range_m < stop_distance_m and abs(off_axis) <= half_cone_rad
+    sx, sy = sensor_xy_m
+    dx, dy = pts[:, 0] - sx, pts[:, 1] - sy
+    front = np.abs(np.arctan2(dy, dx)) <= front_half_angle_rad
+    if bool((front & (np.hypot(dx, dy) < stop_distance_m)).any()):
+        return True
+    # the centre's path: an arc of curvature omega / v, sampled every 2 cm
+    steps = max(2, math.ceil(ahead_m / 0.02) + 1)
+    s = np.linspace(0.0, ahead_m, steps)
+    heading = (omega_rad_s / v_m_s) * s
+    curved = np.abs(heading) > 1e-9
+    safe_k = np.where(curved, heading, 1.0)
+    x = np.where(curved, np.sin(heading) * s / safe_k, s)
+    y = np.where(curved, (1.0 - np.cos(heading)) * s / safe_k, 0.0)
+    dist = np.hypot(pts[:, 0][:, None] - x[None, :], pts[:, 1][:, None] - y[None, :])
+    here = float(dist[:, 0].min())
+    along = float(dist.min())
+    return along < keep_out_m and along < here - 1e-9
 
 
 def motion_is_safe(
