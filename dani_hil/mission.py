@@ -1074,7 +1074,7 @@ class Mission:
             except Exception:  # the run's map must still be written: report the live grid
                 log.exception("reported map: rebuild failed, the live grid is reported")
         if s.trim_free_frontier:
-            grid = trim_free_frontier(grid)
+            grid = trim_free_frontier(grid, s.free_frontier_passes)
         return grid
 
     def _result(

@@ -134,6 +134,8 @@ class MissionSettings:
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
     trim_free_frontier: bool = True
+    # How many rings of that frontier the reported map drops (frontier.trim_free_frontier).
+    free_frontier_passes: int = 1
     # The reported map is rebuilt from the run's batches without the readings whose beam looks
     # through a cell the live grid ends up holding at this log-odds or more (about two echoes;
     # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing beams that erased a
@@ -204,6 +206,11 @@ class MissionSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
+        if not (isinstance(self.free_frontier_passes, int) and self.free_frontier_passes >= 1):
+            raise LocalError(
+                f"MissionSettings.free_frontier_passes must be an integer >= 1, got "
+                f"{self.free_frontier_passes!r}"
+            )
         if self.echo_guard_margin_m is not None and not self.echo_guard_margin_m >= 0:
             raise LocalError(
                 f"MissionSettings.echo_guard_margin_m must be >= 0 or None, got "

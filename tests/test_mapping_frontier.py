@@ -68,3 +68,26 @@ def test_a_free_region_enclosed_by_known_cells_is_kept_whole() -> None:
     grid = grid_of(["#####", "#...#", "#...#", "#...#", "#####"])
     assert not free_frontier(grid).any()
     np.testing.assert_array_equal(trim_free_frontier(grid).log_odds, grid.log_odds)
+
+
+def test_two_passes_leave_two_cells_before_an_unseen_boundary_unknown() -> None:
+    # a room drawn on three sides; its right side never echoed (unknown beyond the free cells)
+    grid = grid_of([
+        "#######   ",
+        "#.......  ",
+        "#........ ",
+        "#........ ",
+        "#.......  ",
+        "#######   ",
+    ])  # fmt: skip
+    assert drawn(trim_free_frontier(grid, passes=2)) == [
+        "#######   ",
+        "#.....    ",
+        "#......   ",
+        "#......   ",
+        "#.....    ",
+        "#######   ",
+    ]
+    # beside a drawn wall nothing goes, however many passes
+    walled = grid_of(["#####", "#...#", "#...#", "#####"])
+    assert drawn(trim_free_frontier(walled, passes=3)) == drawn(walled)

@@ -8,7 +8,9 @@ three unknown neighbours). Dropping them keeps a saved map from claiming free sp
 against a wall it never saw. A free cell with a single unknown neighbour stays: that is a
 pinhole between two sonar rays inside the free region, not its edge. Measured with
 scripts/bench_mission.py (README, "Running a mission"). The live grid, which the planner reads,
-keeps every cell.
+keeps every cell. More than one pass (``passes``) leaves the free cells within that many
+cells of an unseen boundary unknown: the strict scores count a wall as missed when the map
+claims free space within two cells of it with no occupied cell near.
 """
 
 from __future__ import annotations
@@ -44,8 +46,13 @@ def free_frontier(grid: OccupancyGrid) -> NDArray[np.bool_]:
     return frontier
 
 
-def trim_free_frontier(grid: OccupancyGrid) -> OccupancyGrid:
-    """A copy of ``grid`` whose frontier free cells are unknown again (log-odds 0)."""
+def trim_free_frontier(grid: OccupancyGrid, passes: int = 1) -> OccupancyGrid:
+    """A copy of ``grid`` whose frontier free cells are unknown again (log-odds 0), ``passes``
+    times over (each pass takes the frontier the one before left)."""
     out = grid.copy()
-    out.log_odds[free_frontier(grid)] = 0.0
+    for _ in range(passes):
+        frontier = free_frontier(out)
+        if not frontier.any():
+            break
+        out.log_odds[frontier] = 0.0
     return out
