@@ -90,6 +90,7 @@ from dani_hil.planning import (
     PlannerParams,
     TwistLimits,
     echoes_block_motion,
+    echoes_in_robot_frame,
     heading_to_twist,
     motion_is_safe,
 )
@@ -898,9 +899,7 @@ class Mission:
         assert self.config is not None
         mount = self.config.sonar_mount
         echoes = np.array(self._front_echoes)
-        c, si = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        dx, dy = echoes[:, 1] - pose.x_m, echoes[:, 2] - pose.y_m
-        local = np.column_stack([c * dx + si * dy, -si * dx + c * dy])
+        local = echoes_in_robot_frame(echoes[:, 1:3], pose.x_m, pose.y_m, pose.yaw_rad)
         sensor = (mount.sonar_offset_x_m, mount.sonar_offset_y_m)
         front = (echoes[:, 0] >= self._t_now_s - s.front_memory_s) & (
             np.abs(echoes[:, 3]) <= s.front_half_angle_rad

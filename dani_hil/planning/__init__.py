@@ -21,6 +21,7 @@ from dani_hil.planning.navigator import Decision, Navigator, NavStatus
 from dani_hil.planning.params import Attraction, PlannerParams, UnknownPolicy
 from dani_hil.planning.safety import (
     echoes_block_motion,
+    echoes_in_robot_frame,
     motion_is_safe,
     safe_steps,
     segment_clearance_m,
@@ -45,6 +46,7 @@ __all__ = [
     "command_for",
     "cover_points",
     "echoes_block_motion",
+    "echoes_in_robot_frame",
     "free_space",
     "heading_to_twist",
     "motion_is_safe",

@@ -53,6 +53,18 @@ def safe_steps(
     return ok
 
 
+def echoes_in_robot_frame(
+    echoes_xy_m: FloatArray, pose_x_m: float, pose_y_m: float, pose_yaw_rad: float
+) -> FloatArray:
+    """Echo points (N, 2) placed with the pose estimate at each reading's time, in the frame
+    of the robot at the estimate now (x ahead, y left): only the odometry between the two
+    counts, not where the estimate puts the robot in the world."""
+    pts = np.asarray(echoes_xy_m, dtype=np.float64).reshape(-1, 2)
+    c, s = math.cos(pose_yaw_rad), math.sin(pose_yaw_rad)
+    dx, dy = pts[:, 0] - pose_x_m, pts[:, 1] - pose_y_m
+    return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
+
+
 def echoes_block_motion(
     echoes_xy_m: FloatArray,
     v_m_s: float,
