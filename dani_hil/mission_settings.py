@@ -92,8 +92,11 @@ class MissionSettings:
     # Measured with scripts/bench_mission.py (README, "Running a mission").
     p_hit: float = 0.9
     # The cell footprint's share of the echo's depth σ, in cells (the sensor model's
-    # range_footprint_cells): how far in front of its range one echo raises cells.
-    range_footprint_cells: float = 0.5
+    # range_footprint_cells): how far in front of its range one echo raises cells. At 0.5 a
+    # wall on a cell edge was drawn on the second cell in front as well; at 0.25 (a uniform
+    # cell's own σ is 0.29) paper-1..3's replayed maps went from 89 to 96 % of occupied cells
+    # within 0.10 m of the surface (docs/map-accuracy.md).
+    range_footprint_cells: float = 0.25
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
@@ -134,8 +137,10 @@ class MissionSettings:
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
     trim_free_frontier: bool = True
-    # How many rings of that frontier the reported map drops (frontier.trim_free_frontier).
-    free_frontier_passes: int = 1
+    # How many rings of that frontier the reported map drops (frontier.trim_free_frontier):
+    # two leave the free cells within two cells of a boundary never echoed unknown, so the map
+    # does not claim free space beside a wall it never drew (docs/map-accuracy.md).
+    free_frontier_passes: int = 2
     # The reported map is rebuilt from the run's batches without the readings whose beam looks
     # through a cell the live grid ends up holding at this log-odds or more (about two echoes;
     # dani_hil.mission_mapping.ReportedMap): mirror bounces and grazing beams that erased a
