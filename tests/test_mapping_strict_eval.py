@@ -143,3 +143,25 @@ def test_the_mock_writes_the_geometry_and_map_eval_reads_it(tmp_path: Path) -> N
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert explicit.returncode == 1 and len(explicit.stderr.strip().splitlines()) == 1
+
+
+NEW_SCENES = ("grazing-wall", "two-rooms", "hall-boxes", "split-room")
+
+
+@pytest.mark.parametrize("name", NEW_SCENES)
+def test_the_scene_files_for_new_shapes_are_solvable_and_their_solid_lies_in_the_truth(
+    name: str,
+) -> None:
+    from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, load_scene, path_exists
+    from mock_device.truth import geometry_json, truth_grid
+
+    scene = load_scene(str(Path(__file__).parent / "scenes" / f"{name}.toml"))
+    assert path_exists(scene, DEFAULT_ROBOT_RADIUS_M + 0.05)
+    geometry = SceneGeometry.from_dict(json.loads(geometry_json(scene)))
+    touched, origin = truth_grid(scene, 0.1)
+    solid = solid_cells(geometry, touched.shape, 0.1, origin)
+    # the strict solid is the truth grid's occupied cells less those that only touch an edge;
+    # the truth grid samples edges every res / 8 and misses a cell an edge clips by less (the
+    # oblique wall clips two corners by 2 mm), which the exact test counts
+    assert int((solid & ~touched).sum()) <= 2
+    assert 0 < int((touched & ~solid).sum()) < int(touched.sum())
