@@ -633,7 +633,14 @@ class Mission:
         self._fused.add(
             FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
         )
-        # echoes for the front stop and the echo guard, in the world frame
+        # echoes for the front stop and the echo guard, in the world frame (kept while young
+        # enough for either, also while the robot stands and nothing reads them)
+        s = self.settings
+        memory = s.front_memory_s
+        if s.echo_guard_margin_m is not None:
+            memory = max(memory, s.echo_guard_memory_s)
+        young = float(t[-1]) - memory
+        self._front_echoes = [e for e in self._front_echoes if e[0] >= young]
         for i in np.flatnonzero(~no_echo):
             ex = sx[i] + rng[i] * math.cos(syaw[i])
             ey = sy[i] + rng[i] * math.sin(syaw[i])
