@@ -93,10 +93,11 @@ class MissionSettings:
     p_hit: float = 0.9
     # The cell footprint's share of the echo's depth σ, in cells (the sensor model's
     # range_footprint_cells): how far in front of its range one echo raises cells. At 0.5 a
-    # wall on a cell edge was drawn on the second cell in front as well; at 0.25 (a uniform
-    # cell's own σ is 0.29) paper-1..3's replayed maps went from 89 to 96 % of occupied cells
-    # within 0.10 m of the surface (docs/map-accuracy.md).
-    range_footprint_cells: float = 0.25
+    # wall on a cell edge was drawn on the second cell in front as well; at 0.35 paper-1..3's
+    # replayed maps went from 89 to 93 % of occupied cells within 0.10 m of the surface. Below
+    # that an echo on a cell edge raises both cells too little (0.25: 96 %, but ten echoes no
+    # longer outweigh three mirror bounces through the wall): docs/map-accuracy.md.
+    range_footprint_cells: float = 0.35
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
