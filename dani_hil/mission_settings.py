@@ -61,8 +61,11 @@ class MissionSettings:
     # The last line of defence (planning.echoes_block_motion), in the robot's own frame: no
     # forward motion that brings the centre within radius + this margin of a recent echo
     # (closer than it stands), whatever the map and the pose say. Echoes are kept this long
-    # (device s): the sweep comes back to a side about every 5 s. None: off.
-    echo_guard_margin_m: float | None = 0.04
+    # (device s): the sweep comes back to a side about every 5 s. None: off. At 0.04 an
+    # uncalibrated run (split-room) was stopped 0.3 s before touching a wall and touched it
+    # while braking and turning; 0.06 keeps the guard's keep-out (0.26 m) inside the planner's
+    # passage keep-out (radius + passage_margin_m, 0.27 m).
+    echo_guard_margin_m: float | None = 0.06
     echo_guard_memory_s: float = 6.0
     lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
     resolution_m: float = 0.1
