@@ -23,7 +23,7 @@ import pytest
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
 from dani_hil.errors import DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettings, MissionState
-from dani_hil.mission_report import HOST_KEYS, MAP_KEYS, SUMMARY_KEYS
+from dani_hil.mission_report import HOST_KEYS, MAP_KEYS, STRICT_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.odometry import Pose2D
 from mock_device.firmwares import FIRMWARES
@@ -95,7 +95,7 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     assert summary == last_json(done.stdout)
     assert set(summary) == {*SUMMARY_KEYS, "map"}
     assert set(summary["host"]) == set(HOST_KEYS)
-    assert set(summary["map"]) == set(MAP_KEYS)
+    assert set(summary["map"]) == {*MAP_KEYS, *STRICT_KEYS}
     assert isinstance(summary["collisions"], int) and isinstance(summary["readings"], int)
     assert summary["sim_time_s"] > 0 and summary["wall_time_s"] > 0
     # the map is scored against the scene's truth, with the same code as `dani-hil map eval`
@@ -111,6 +111,8 @@ def test_paper1_writes_every_file_with_the_exact_summary_keys(
     scores = json.loads(evaluated.stdout)
     for key in MAP_KEYS:
         assert summary["map"][key] == scores[key], key
+    for key in STRICT_KEYS:  # the strict scores, from the geometry the mock wrote beside
+        assert summary["map"][key] == scores["strict"][key], key
     assert summary["map"]["occupied_f1"] >= 0.8
     # trajectory: estimated and true pose (simulator), device time from 0
     lines = (out / "trajectory.csv").read_text().splitlines()
@@ -322,6 +324,10 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
     [
         ({"echo_edge_offset_rad": -0.01}, "echo_edge_offset_rad"),
         ({"echo_edge_jump_m": -0.1}, "echo_edge_jump_m"),
+        ({"echo_slope_offset_rad": -0.01}, "echo_slope_offset_rad"),
+        ({"echo_slope_min_m": -0.01}, "echo_slope_min_m"),
+        ({"echo_guard_margin_m": -0.01}, "echo_guard_margin_m"),
+        ({"echo_guard_memory_s": -1.0}, "echo_guard_memory_s"),
         ({"passage_speed_m_s": 0.0}, "passage_speed_m_s"),
         ({"free_cone_half_width_rad": 0.2}, "free_cone_half_width_rad"),
         ({"free_cone_half_width_rad": 0.0}, "free_cone_half_width_rad"),

@@ -2,7 +2,10 @@
 
 dani-hil map show FILE [--width N] [--color auto|always|never]
 dani-hil map convert IN OUT          (formats by suffix: .yaml/.pgm, .npz, .png)
-dani-hil map eval MAP --truth TRUTH  (prints the scores as JSON)
+dani-hil map eval MAP --truth TRUTH [--geometry FILE]  (prints the scores as JSON)
+
+The strict scores (``"strict"``) need the scene's geometry: ``--geometry``, or by default the
+``TRUTH-stem.geometry.json`` the mock writes beside its truth map when there is one.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from dani_hil.mapping.files import (
     save_map,
 )
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.truth_geometry import geometry_path_for, load_geometry
 
 PROG = "dani-hil map"
 PLAIN_CHARS = {OCCUPIED: "#", FREE: ".", UNKNOWN: " "}
@@ -83,6 +87,11 @@ def build_parser() -> OneLineParser:
     )
     ev.add_argument("map", help="the map to score; e.g. out/run1/map.npz")
     ev.add_argument("--truth", required=True, help="the true map; e.g. --truth truth/paper-1.yaml")
+    ev.add_argument(
+        "--geometry",
+        help="scene geometry JSON for the strict scores (default: TRUTH's .geometry.json); "
+        "e.g. --geometry truth/paper-1.geometry.json",
+    )
     ev.add_argument(
         "--occupied-thresh",
         type=float,
@@ -168,10 +177,22 @@ def _convert(source: str, target: str, palette: str = "paper") -> int:
     return 0
 
 
-def _eval(map_path: str, truth_path: str, occupied_thresh: float, free_thresh: float) -> int:
+def _eval(
+    map_path: str,
+    truth_path: str,
+    geometry_path: str | None,
+    occupied_thresh: float,
+    free_thresh: float,
+) -> int:
     if not 0.0 < free_thresh <= occupied_thresh < 1.0:
         raise ConfigError("need 0 < --free-thresh <= --occupied-thresh < 1")
-    scores = evaluate_map(load_map(map_path), load_map(truth_path), occupied_thresh, free_thresh)
+    beside = geometry_path_for(truth_path)
+    if geometry_path is None and beside.is_file():
+        geometry_path = str(beside)
+    geometry = None if geometry_path is None else load_geometry(geometry_path)
+    scores = evaluate_map(
+        load_map(map_path), load_map(truth_path), occupied_thresh, free_thresh, geometry
+    )
     print(json.dumps(scores.to_dict()))
     return 0
 
@@ -184,7 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _show(args.file, args.width, args.color)
         if args.action == "convert":
             return _convert(args.input, args.output, args.palette)
-        return _eval(args.map, args.truth, args.occupied_thresh, args.free_thresh)
+        return _eval(args.map, args.truth, args.geometry, args.occupied_thresh, args.free_thresh)
     except ConfigError as exc:
         return fail(PROG, str(exc), 1)
     except OSError as exc:

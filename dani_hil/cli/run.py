@@ -35,12 +35,15 @@ from dani_hil.cli.common import (
 from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
 from dani_hil.errors import ConfigError, DaniHilError
 from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.truth_geometry import SceneGeometry
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
-from dani_hil.sim_scene import mock_scene_of, scene_info, truth_map
+from dani_hil.sim_scene import mock_scene_of, scene_info, scene_truth
 
 PROG = "dani-hil run"
+
+SceneTruth = tuple[OccupancyGrid, SceneGeometry]  # the true grid and the walls it came from
 log = logging.getLogger(__name__)
 
 
@@ -146,13 +149,13 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, handler)
 
 
-def _truth_in_background(scene: str | None, resolution_m: float) -> Future[OccupancyGrid] | None:
+def _truth_in_background(scene: str | None, resolution_m: float) -> Future[SceneTruth] | None:
     """The scene's truth map, asked of the mock while the mission runs (a subprocess: seconds on
     a loaded machine), so a run that ends (or is stopped) reports at once."""
     if scene is None:
         return None
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="truth-map")
-    future = pool.submit(truth_map, scene, resolution_m)
+    future = pool.submit(scene_truth, scene, resolution_m)
     pool.shutdown(wait=False)
     return future
 
@@ -162,7 +165,7 @@ def _report(
     scene: str | None,
     out: Path | None,
     mission: Mission,
-    truth: Future[OccupancyGrid] | None = None,
+    truth: Future[SceneTruth] | None = None,
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
     from dani_hil.mission_report import OutputsNotWritten, summary, write_outputs
@@ -172,9 +175,9 @@ def _report(
         try:
             res = result.grid.resolution_m
             known = truth.result() if truth is not None else None
-            if known is None or known.resolution_m != res:
-                known = truth_map(scene, res)
-            scores = evaluate_map(result.grid, known)
+            if known is None or known[0].resolution_m != res:
+                known = scene_truth(scene, res)
+            scores = evaluate_map(result.grid, known[0], geometry=known[1])
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
     report = summary(result, scores)
