@@ -291,6 +291,7 @@ def test_the_layout_shows_what_the_session_records() -> None:
 
 
 async def test_a_monitor_recording_has_the_odometry_pose_and_live_map(tmp_path: Path) -> None:
+    from dani_hil.driver import EncoderReading
     from dani_hil.protocol.messages import ParamId
     from dani_hil.recording.recorder import Recorder
     from dani_hil.tui.app import create_app
@@ -305,11 +306,16 @@ async def test_a_monitor_recording_has_the_odometry_pose_and_live_map(tmp_path: 
         controller = MonitorController(
             robot, out_dir=tmp_path, port_label=url, foxglove=recorder.foxglove
         )
+        samples: list[EncoderReading] = []
+        robot.subscribe(samples.append, [EncoderReading])
         app = create_app(controller)
         async with app.run_test(size=(140, 42)) as pilot:
             deadline = time.monotonic() + 30
+            # a map, and 1.2 s of device time (60 encoder samples) for the poses
             while time.monotonic() < deadline and (
-                app.model.map is None or recorder.foxglove.wants_map(time.monotonic())
+                app.model.map is None
+                or recorder.foxglove.wants_map(time.monotonic())
+                or len(samples) < 60
             ):
                 await pilot.pause(0.1)
             await pilot.press("q")

@@ -18,6 +18,7 @@ from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError, ReplayReadOnly
 from dani_hil.mapping.files import load_npz
 from dani_hil.mapping.frontier import free_frontier, trim_free_frontier
+from dani_hil.mission_settings import MissionSettings
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.messages import Heartbeat
 from dani_hil.recording import channels as ch
@@ -119,7 +120,8 @@ def test_replay_set_rebuilds_the_map_with_other_settings(recorded_run: Path, tmp
     grid, _ = load_npz(untrimmed / "map.npz")
     # the run reported the map without its free frontier; the rebuild keeps the frontier
     assert free_frontier(grid).sum() > 10
-    assert np.array_equal(trim_free_frontier(grid).log_odds, live.log_odds)
+    passes = MissionSettings.free_frontier_passes  # the default the run was recorded with
+    assert np.array_equal(trim_free_frontier(grid, passes).log_odds, live.log_odds)
     for bad, message in (
         (["--out", str(tmp_path / "x"), "--set", "no_such_setting=1"], "unknown mission setting"),
         (["--out", str(tmp_path / "x"), "--set", "p_miss"], "expected NAME=VALUE"),
@@ -222,12 +224,16 @@ def test_the_reader_keeps_everything_before_a_cut(tmp_path: Path) -> None:
     data = path.read_bytes()
     whole = [m.data for m in read_recording(path).topic(ch.RAW_RX)]
     assert whole == frames
-    for cut in (len(data) // 3, len(data) // 2, len(data) - 200, len(data) - 1):
+    # The footer's summary_start (the summary repeats every schema, the Foxglove ones too, so
+    # it can be most of a short file): cuts before it tear the data section.
+    summary_start = int.from_bytes(data[-28:-20], "little")
+    assert 0 < summary_start < len(data)
+    for cut in (summary_start // 3, summary_start // 2, len(data) - 200, len(data) - 1):
         torn = tmp_path / f"cut{cut}.mcap"
         torn.write_bytes(data[:cut])
         recording = read_recording(torn)
         kept = [m.data for m in recording.topic(ch.RAW_RX)]
-        if cut < len(data) // 2 + 1:
+        if cut <= summary_start // 2:
             assert not recording.complete and recording.torn
         assert kept == frames[: len(kept)]
         assert len(kept) % 25 == 0  # whole chunks only
@@ -363,7 +369,7 @@ def test_a_recording_without_the_handshake_is_refused_at_once(tmp_path: Path) ->
 def test_replay_set_with_a_bad_value_is_one_line_and_exit_2(recorded_run: Path, tmp_path: Path):
     session = recorded_run / "session.mcap"
     for setting, message in (
-        ("resolution_m=1e-6", "over the limit of"),
+        ("resolution_m=1e-6", "over max_map_cells"),
         ("resolution_m=0", "resolution_m must be positive"),
         ("p_miss=abc", "mission setting p_miss='abc': expected a number"),
         ("trim_free_frontier=1", "expected true/false"),

@@ -13,43 +13,82 @@ SIGTERM, or once --expect robots are done), then prints one JSON line. Exit code
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import signal
-import sys
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging
 from dani_hil.errors import ConfigError
 
 PROG = "dani-hil fleet"
 log = logging.getLogger(__name__)
 
 
-def _zenoh_args(p: OneLineParser) -> None:
+EXAMPLES = """examples:
+  dani-hil fleet up fleet-3 --out out/fleet
+  dani-hil fleet merge --fleet lab --zenoh-listen tcp/127.0.0.1:7447 --out out/merged --expect 3
+  dani-hil fleet merge out/fleet/r1/session.mcap out/fleet/r2/session.mcap --out out/offline
+  dani-hil fleet monitor --fleet lab --zenoh tcp/127.0.0.1:7447
+"""
+
+
+def _zenoh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh", nargs="+", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoints to connect to (tcp/HOST:PORT)")  # fmt: skip
+                   help="Zenoh endpoints to connect to (tcp/HOST:PORT); "
+                   "e.g. --zenoh tcp/127.0.0.1:7447")  # fmt: skip
     p.add_argument("--zenoh-listen", nargs="+", default=[], metavar="ENDPOINT",
-                   help="endpoints to accept peers on (default tcp/127.0.0.1:0)")  # fmt: skip
+                   help="endpoints to accept peers on (default tcp/127.0.0.1:0); "
+                   "e.g. --zenoh-listen tcp/0.0.0.0:7447")  # fmt: skip
 
 
-def merge_parser() -> OneLineParser:
-    p = OneLineParser(prog=f"{PROG} merge", description="Merge a fleet's maps, live or offline.")
+def _merge_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("recordings", nargs="*", type=Path, metavar="FILE.mcap",
-                   help="merge these recordings offline instead of a live fleet")  # fmt: skip
-    p.add_argument("--fleet", metavar="NAME", help="the live fleet to merge")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="merged map files")
-    p.add_argument("--expect", type=int, metavar="N", help="end once N robots are done")
-    p.add_argument("--every", type=float, metavar="S", help="also write every S real seconds")
+                   help="merge these recordings offline instead of a live fleet; "
+                   "e.g. out/fleet/r1/session.mcap")  # fmt: skip
+    p.add_argument("--fleet", metavar="NAME", help="the live fleet to merge; e.g. --fleet lab")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="merged map files; e.g. --out out/merged")  # fmt: skip
+    p.add_argument("--expect", type=int, metavar="N",
+                   help="end once N robots are done; e.g. --expect 3")  # fmt: skip
+    p.add_argument("--every", type=float, metavar="S",
+                   help="also write every S real seconds; e.g. --every 10")  # fmt: skip
     p.add_argument("--stale", type=float, default=2.0, metavar="S",
-                   help="a robot silent this long is stale (default 2)")  # fmt: skip
-    p.add_argument("--max-wait", type=float, metavar="S", help="give up after S real seconds")
+                   help="a robot silent this long is stale (default 2); "
+                   "e.g. --stale 5")  # fmt: skip
+    p.add_argument("--max-wait", type=float, metavar="S",
+                   help="give up after S real seconds; e.g. --max-wait 600")  # fmt: skip
     _zenoh_args(p)
-    p.add_argument("-v", "--verbose", action="store_true", help="log to stderr")
+    add_verbose(p)
+
+
+def _monitor_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fleet", required=True, metavar="NAME",
+                   help="the fleet to watch; e.g. --fleet lab")  # fmt: skip
+    p.add_argument("--stale", type=float, default=2.0, metavar="S",
+                   help="a robot silent this long is stale (default 2); "
+                   "e.g. --stale 5")  # fmt: skip
+    _zenoh_args(p)
+    add_verbose(p)
+
+
+def build_parser() -> OneLineParser:
+    from dani_hil.fleet.up import add_options as up_options
+
+    p = OneLineParser(prog=PROG, description="Many robots, one map (docs/fleet.md).",
+                      epilog=EXAMPLES)  # fmt: skip
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, text, options in (
+        ("merge", "merge a fleet's maps, live or offline", _merge_options),
+        ("monitor", "the merged map and every robot (TUI)", _monitor_options),
+        ("up", "the multi-robot mock, one host per robot and the merger", up_options),
+    ):
+        options(sub.add_parser(name, help=text, description=text, epilog=EXAMPLES))
     return p
 
 
@@ -145,10 +184,8 @@ def merge_live(args: Any) -> int:
     return 0
 
 
-def merge_main(argv: Sequence[str]) -> int:
-    args = merge_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="dani-hil: %(message)s", stream=sys.stderr)  # fmt: skip
+def merge_main(args: argparse.Namespace) -> int:
+    setup_logging(f"{PROG} merge", args.verbose)
     if args.recordings and args.fleet is not None:
         return fail(f"{PROG} merge", "give recordings or --fleet, not both", 2)
     if args.recordings:
@@ -158,12 +195,7 @@ def merge_main(argv: Sequence[str]) -> int:
     return merge_live(args)
 
 
-def monitor_main(argv: Sequence[str]) -> int:
-    p = OneLineParser(prog=f"{PROG} monitor", description="The merged map and every robot.")
-    p.add_argument("--fleet", required=True, metavar="NAME")
-    p.add_argument("--stale", type=float, default=2.0, metavar="S", help="default 2")
-    _zenoh_args(p)
-    args = p.parse_args(argv)
+def monitor_main(args: argparse.Namespace) -> int:
     from dani_hil.fleet.merger import FleetMerger
     from dani_hil.fleet.zsession import DEFAULT_LISTEN, open_session
 
@@ -184,14 +216,13 @@ def monitor_main(argv: Sequence[str]) -> int:
 
 
 def main(argv: Sequence[str]) -> int:
-    args = list(argv)
-    if args and args[0] == "merge":
-        return merge_main(args[1:])
-    if args and args[0] == "monitor":
-        return monitor_main(args[1:])
-    if args and args[0] == "up":
-        from dani_hil.fleet.up import main as up_main
+    args = build_parser().parse_args(list(argv))
+    if args.command == "merge":
+        return merge_main(args)
+    if args.command == "monitor":
+        setup_logging(f"{PROG} monitor", args.verbose)
+        return monitor_main(args)
+    from dani_hil.fleet.up import run as up_run
 
-        return up_main(args[1:])
-    sys.stderr.write(f"{PROG}: error: expected a sub-command: merge, monitor, up\n")
-    return 2
+    setup_logging(f"{PROG} up", args.verbose)
+    return up_run(args)

@@ -101,12 +101,19 @@ def build_parser() -> OneLineParser:
     )
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
     f = p.add_argument_group("fleet (docs/fleet.md; needs pip install 'dani-hil[fleet]')")
-    f.add_argument("--fleet", metavar="NAME", help="publish this run on the fleet NAME (headless)")
-    f.add_argument("--robot-id", metavar="ID", help="this robot's name in the fleet")
+    f.add_argument(
+        "--fleet",
+        metavar="NAME",
+        help="publish this run on the fleet NAME (headless); e.g. --fleet lab",
+    )
+    f.add_argument(
+        "--robot-id", metavar="ID", help="this robot's name in the fleet; e.g. --robot-id r1"
+    )
     f.add_argument("--zenoh", nargs="+", default=[], metavar="ENDPOINT",
                    help="Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")  # fmt: skip
     f.add_argument("--zenoh-listen", nargs="+", default=[], metavar="ENDPOINT",
-                   help="endpoints to accept peers on (default tcp/127.0.0.1:0)")  # fmt: skip
+                   help="endpoints to accept peers on (default tcp/127.0.0.1:0); "
+                   "e.g. --zenoh-listen tcp/0.0.0.0:7447")  # fmt: skip
     add_foxglove_argument(p)
     add_verbose(p)
     return p

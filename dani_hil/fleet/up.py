@@ -9,6 +9,7 @@ goal; 1 otherwise; 2 bad arguments.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from dani_hil.cli.common import OneLineParser, fail
+from dani_hil.cli.common import add_verbose, fail
 from dani_hil.errors import ConfigError
 
 PROG = "dani-hil fleet up"
@@ -37,17 +38,23 @@ class RobotPlan:
     goal: tuple[float, float]
 
 
-def build_parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Mock, one host per robot and the merger.")
-    p.add_argument("scene", metavar="SCENE", help="a scene with [[robot]] tables (fleet-3)")
-    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="the mock's seed (default 0)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="DIR/<robot>/ and DIR/merged/")
-    p.add_argument("--fleet", default="up", metavar="NAME", help="fleet name (default up)")
-    p.add_argument("--max-time", type=float, metavar="S", help="each run's device-time limit")
+def add_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", metavar="SCENE",
+                   help="a scene with [[robot]] tables; e.g. fleet-3")  # fmt: skip
+    p.add_argument("--rtf", type=float, default=1.0,
+                   help="real-time factor (default 1); e.g. --rtf 2")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0,
+                   help="the mock's seed (default 0); e.g. --seed 3")  # fmt: skip
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="DIR/<robot>/ and DIR/merged/; e.g. --out out/fleet")  # fmt: skip
+    p.add_argument("--fleet", default="up", metavar="NAME",
+                   help="fleet name (default up); e.g. --fleet lab")  # fmt: skip
+    p.add_argument("--max-time", type=float, metavar="S",
+                   help="each run's device-time limit; e.g. --max-time 300")  # fmt: skip
     p.add_argument("--failsafe-timeout-ms", type=int, default=1000, metavar="MS",
-                   help="the mock's failsafe (default 1000: hosts share the CPU)")  # fmt: skip
-    return p
+                   help="the mock's failsafe (default 1000: hosts share the CPU); "
+                   "e.g. --failsafe-timeout-ms 500")  # fmt: skip
+    add_verbose(p)
 
 
 def scene_robots(scene: str) -> list[RobotPlan]:
@@ -148,8 +155,8 @@ def _brief(summary: dict[str, object] | None) -> dict[str, object]:
     return {k: summary.get(k) for k in ("reached_goal", "collisions", "exit_reason")}
 
 
-def main(argv: Sequence[str]) -> int:
-    args = build_parser().parse_args(argv)
+def run(args: argparse.Namespace) -> int:
+    """``dani-hil fleet up`` with its parsed arguments (dani_hil.cli.fleet parses them)."""
     if not (math.isfinite(args.rtf) and 0 < args.rtf <= 100):
         return fail(PROG, "--rtf must be in (0, 100]", 2)
     try:
