@@ -27,6 +27,7 @@ import termios
 import time
 import tty
 from collections import deque
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TextIO
 
@@ -57,6 +58,28 @@ MIN_TIMER_WAKE_S = 0.001
 MAX_TURN_REAL_S = 0.002  # simulated time one turn of the loop may catch up, in real seconds
 HOLD_POLL_S = 0.05  # while held for the reader: a backstop wake-up besides the pty's
 HELLO_REPEAT_S = 1.0  # a HELLO this soon after the last one repeats it (the host retries)
+
+
+@contextlib.contextmanager
+def stop_signals(request_stop: Callable[[], None]) -> Iterator[int]:
+    """SIGINT and SIGTERM call ``request_stop`` and wake a select() loop: yields the read end
+    of the wake-up pipe (signal.set_wakeup_fd) to wait on; restores both on the way out."""
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    previous = {
+        sig: signal.signal(sig, lambda *_: request_stop())
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    old_wakeup = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
+    try:
+        yield wake_r
+    finally:
+        signal.set_wakeup_fd(old_wakeup)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        os.close(wake_r)
+        os.close(wake_w)
 
 
 class PtyServer:
@@ -233,25 +256,13 @@ class PtyServer:
         self._stop = True
 
     def run(self) -> int:
-        wake_r, wake_w = os.pipe()
-        os.set_blocking(wake_r, False)
-        os.set_blocking(wake_w, False)
-        previous = {
-            sig: signal.signal(sig, lambda *_: self.request_stop())
-            for sig in (signal.SIGINT, signal.SIGTERM)
-        }
-        old_wakeup = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
-        self.start(time.monotonic())
-        try:
-            while not self._stop:
-                self._iterate(wake_r)
-        finally:
-            signal.set_wakeup_fd(old_wakeup)
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-            self.close()
-            os.close(wake_r)
-            os.close(wake_w)
+        with stop_signals(self.request_stop) as wake_r:
+            self.start(time.monotonic())
+            try:
+                while not self._stop:
+                    self._iterate(wake_r)
+            finally:
+                self.close()
         return 0
 
     # The loop in parts, so a multi-robot world (world_server.py) can run several servers on

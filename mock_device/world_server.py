@@ -11,10 +11,9 @@ import contextlib
 import math
 import os
 import select
-import signal
 import time
 
-from mock_device.server import MAX_LATE_DEVICE_S, PtyServer
+from mock_device.server import MAX_LATE_DEVICE_S, PtyServer, stop_signals
 from mock_device.world import World
 
 
@@ -30,28 +29,16 @@ class WorldServer:
         self._stop = True
 
     def run(self) -> int:
-        wake_r, wake_w = os.pipe()
-        os.set_blocking(wake_r, False)
-        os.set_blocking(wake_w, False)
-        previous = {
-            sig: signal.signal(sig, lambda *_: self.request_stop())
-            for sig in (signal.SIGINT, signal.SIGTERM)
-        }
-        old_wakeup = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
-        now = time.monotonic()
-        for server in self.servers:
-            server.start(now)
-        try:
-            while not self._stop:
-                self._iterate(wake_r)
-        finally:
-            signal.set_wakeup_fd(old_wakeup)
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+        with stop_signals(self.request_stop) as wake_r:
+            now = time.monotonic()
             for server in self.servers:
-                server.close()
-            os.close(wake_r)
-            os.close(wake_w)
+                server.start(now)
+            try:
+                while not self._stop:
+                    self._iterate(wake_r)
+            finally:
+                for server in self.servers:
+                    server.close()
         return 0
 
     def _hold_clock_if_late(self, now: float) -> None:
