@@ -12,7 +12,14 @@ import json
 import sys
 from collections.abc import Sequence
 
-from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of, setup_logging
+from dani_hil.cli.common import (
+    OneLineParser,
+    add_port_or_url,
+    add_verbose,
+    fail,
+    port_or_url,
+    setup_logging,
+)
 from dani_hil.errors import DaniHilError
 
 PROG = "dani-hil check"
@@ -27,13 +34,7 @@ EXAMPLES = """examples:
 
 def build_parser() -> OneLineParser:
     parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0], epilog=EXAMPLES)
-    add_port(parser, "/dev/ttyACM0")
-    parser.add_argument(
-        "url", nargs="?", metavar="URL", help="the robot URL, as --port; e.g. mock:paper-1"
-    )
-    parser.add_argument(
-        "--baud", type=int, default=None, help="baud rate (default 115200); e.g. --baud 57600"
-    )
+    add_port_or_url(parser, "/dev/ttyACM0")
     parser.add_argument(
         "--allow-motion",
         action="store_true",
@@ -50,10 +51,7 @@ def build_parser() -> OneLineParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.url and args.port and args.url != args.port:
-        return fail(PROG, f"two robots named: {args.url!r} and --port {args.port!r}")
-    args.port = args.port or args.url
-    args.url = port_of(parser, args)
+    port_or_url(parser, args)
     setup_logging(PROG, args.verbose)
     from dani_hil.conformance import check
     from dani_hil.transport import open_endpoint

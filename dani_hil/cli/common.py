@@ -50,6 +50,28 @@ def port_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
     return str(url)
 
 
+def add_port_or_url(parser: argparse.ArgumentParser, example: str) -> None:
+    """``--port URL`` or the URL as the first argument, and ``--baud`` (probe, check);
+    ``port_or_url`` reads them back."""
+    add_port(parser, example)
+    parser.add_argument(
+        "url", nargs="?", metavar="URL", help="the robot URL, as --port; e.g. mock:paper-1"
+    )
+    parser.add_argument(
+        "--baud", type=int, default=None, help="baud rate (default 115200); e.g. --baud 57600"
+    )
+
+
+def port_or_url(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """The robot URL of ``add_port_or_url``'s arguments (a one-line error for two different
+    ones, or none and no ``$DANI_HIL_PORT``); ``args.port`` and ``args.url`` both hold it."""
+    if args.url and args.port and args.url != args.port:
+        parser.error(f"two robots named: {args.url!r} and --port {args.port!r}")
+    args.port = args.port or args.url
+    args.url = port_of(parser, args)
+    return str(args.url)
+
+
 def add_verbose(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-v",

@@ -13,7 +13,14 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, add_port, add_verbose, fail, port_of, setup_logging
+from dani_hil.cli.common import (
+    OneLineParser,
+    add_port_or_url,
+    add_verbose,
+    fail,
+    port_or_url,
+    setup_logging,
+)
 from dani_hil.errors import ConfigError, DaniHilError
 
 PROG = "dani-hil probe"
@@ -41,13 +48,7 @@ EXAMPLES = """examples:
 
 def build_parser() -> OneLineParser:
     parser = OneLineParser(prog=PROG, description=__doc__.splitlines()[0], epilog=EXAMPLES)
-    add_port(parser, "/dev/ttyUSB0")
-    parser.add_argument(
-        "url", nargs="?", metavar="URL", help="the robot URL, as --port; e.g. mock:paper-1"
-    )
-    parser.add_argument(
-        "--baud", type=int, default=None, help="baud rate (default 115200); e.g. --baud 57600"
-    )
+    add_port_or_url(parser, "/dev/ttyUSB0")
     parser.add_argument(
         "--seconds", type=float, default=1.0, help="traffic to watch (default 1); e.g. --seconds 5"
     )
@@ -64,11 +65,7 @@ def build_parser() -> OneLineParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.url and args.port and args.url != args.port:
-        return fail(PROG, f"two robots named: {args.url!r} and --port {args.port!r}")
-    args.port = args.port or args.url
-    port_of(parser, args)
-    args.url = args.port
+    port_or_url(parser, args)
     setup_logging(PROG, args.verbose)
     if args.seconds < 0 or args.timeout <= 0:
         return fail(PROG, "--seconds must be >= 0 and --timeout > 0")
