@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -70,11 +71,13 @@ def assert_one_recording_warning(stderr: str) -> None:
 def test_a_full_disk_stops_the_recording_not_the_results(
     small_disk: Callable[[str], Path], tmp_path: Path
 ) -> None:
-    """The recording on a 100 KB disk, the results elsewhere: all of them are written."""
-    record = small_disk("100k") / "session.mcap"
+    """The recording on a 200 KB disk, the results elsewhere: all of them are written. (The
+    disk holds ~8 s of device time; the cut-back to a whole flush 64 KiB before the end keeps
+    a few hundred messages even when a loaded machine makes one flush hold seconds.)"""
+    record = small_disk("200k") / "session.mcap"
     out = tmp_path / "out"
     run = cli("run", "--port", URL, "--headless", "--record", str(record), "--out", str(out),
-              "--max-time", "6")  # fmt: skip
+              "--max-time", "15")  # fmt: skip
     assert run.returncode == 1
     assert_one_recording_warning(run.stderr)
     assert ": error: " not in run.stderr
@@ -91,9 +94,9 @@ def test_a_full_disk_stops_the_recording_not_the_results(
 def test_a_recording_that_fills_the_disk_leaves_room_for_the_map(
     small_disk: Callable[[str], Path],
 ) -> None:
-    """Recording and results on one 100 KB disk: the recording gives back its last 64 KiB."""
-    out = small_disk("100k") / "out"
-    run = cli("run", "--port", URL, "--headless", "--out", str(out), "--max-time", "6")
+    """Recording and results on one 200 KB disk: the recording gives back its last 64 KiB."""
+    out = small_disk("200k") / "out"
+    run = cli("run", "--port", URL, "--headless", "--out", str(out), "--max-time", "15")
     assert run.returncode == 1
     assert_one_recording_warning(run.stderr)
     assert json.loads(run.stdout.splitlines()[0])["exit_reason"] == "max_time"
@@ -133,3 +136,30 @@ def test_a_device_that_takes_no_data_fails_before_the_mission(tmp_path: Path) ->
     run = cli("run", "--port", URL, "--headless", "--record", str(full), "--max-time", "1")
     assert run.returncode == 2
     assert run.stderr.count("\n") == 1 and "No space left on device" in run.stderr
+
+
+def test_the_warning_of_a_full_disk_does_not_block_the_recorder(
+    small_disk: Callable[[str], Path],
+) -> None:
+    """The recorder's own log view (/foxglove/log) hears the warning it logs when the disk
+    fills: every thread still gets through the recorder afterwards."""
+    recorder = Recorder(small_disk("100k") / "session.mcap", url=URL, flush_period_s=0.01)
+
+    def record_until_full() -> None:
+        pose = [0.0, 0.0, 0.0]
+        cov = [[0.0] * 3 for _ in range(3)]
+        for i in range(200_000):
+            if recorder.failure is not None:
+                break
+            recorder.record_pose(i * 0.01, pose, cov)
+        recorder.record_settings("after", {"still": "answers"})
+
+    writer = threading.Thread(target=record_until_full, daemon=True)
+    writer.start()
+    writer.join(timeout=30)
+    assert not writer.is_alive(), "a thread is stuck in the recorder"
+    closer = threading.Thread(target=recorder.close, daemon=True)
+    closer.start()
+    closer.join(timeout=10)
+    assert not closer.is_alive(), "close() is stuck"
+    assert recorder.failure is not None and "No space left" in recorder.failure

@@ -108,6 +108,7 @@ class Recorder:
         self._closed = False
         self._dirty = False
         self.failure: str | None = None  # why recording stopped early (a failed write)
+        self._failure_unreported = False
         self._started = time.monotonic()
         self._robot: Robot | None = None
         self._unsubscribe: Any = None
@@ -344,9 +345,12 @@ class Recorder:
                 self._writer.add_message(self._channels[topic], log_time, data, log_time)
             except OSError as exc:
                 self._fail(exc)
-                return
-            self.messages += 1
-            self._dirty = True
+            else:
+                self.messages += 1
+                self._dirty = True
+        if self._closed:
+            self._warn_stopped()
+            return
         if self._taps and topic in self._tapped:
             for tap in self._taps:
                 tap(topic, log_time, data)
@@ -359,19 +363,18 @@ class Recorder:
                 self._writer.add_metadata(name, values)
             except OSError as exc:
                 self._fail(exc)
-                return
-            self._dirty = True
+            else:
+                self._dirty = True
+        self._warn_stopped()
 
     def _fail(self, exc: OSError) -> None:
-        """Stop recording after a failed write (caller holds the lock)."""
+        """Stop recording after a failed write (caller holds the lock, then calls
+        ``_warn_stopped`` once it has let go: the warning goes to the log handlers, one of
+        which writes into this recorder)."""
         after = time.monotonic() - self._started
         self.failure = f"{exc.strerror or exc} after {after:.1f} s"
         self._closed = True
-        log.warning(
-            "recording %s stopped: %s (it holds what was flushed before; the mission goes on)",
-            self.path,
-            self.failure,
-        )
+        self._failure_unreported = True
         with contextlib.suppress(OSError):  # what is still buffered cannot be written either
             self._stream.close()
         # Cut back to a whole flush, RESERVE_BYTES before the end, the header kept.
@@ -379,6 +382,18 @@ class Recorder:
         keep = sizes[max(bisect.bisect_right(sizes, sizes[-1] - RESERVE_BYTES) - 1, 0)]
         with contextlib.suppress(OSError):
             os.truncate(self.path, keep)
+
+    def _warn_stopped(self) -> None:
+        """The one warning of a failed recording, logged outside the lock."""
+        with self._lock:
+            if not self._failure_unreported:
+                return
+            self._failure_unreported = False
+        log.warning(
+            "recording %s stopped: %s (it holds what was flushed before; the mission goes on)",
+            self.path,
+            self.failure,
+        )
 
     def flush(self) -> None:
         """Close the open chunk and push it to the OS (survives kill -9 of this process)."""
@@ -390,9 +405,10 @@ class Recorder:
                 self._stream.flush()
             except OSError as exc:
                 self._fail(exc)
-                return
-            self._flushed_sizes.append(self._stream.tell())
-            self._dirty = False
+            else:
+                self._flushed_sizes.append(self._stream.tell())
+                self._dirty = False
+        self._warn_stopped()
 
     def _flush_loop(self) -> None:
         next_health = time.monotonic()
@@ -425,6 +441,7 @@ class Recorder:
             except OSError as exc:
                 self._fail(exc)
             self._closed = True
+        self._warn_stopped()
 
     def __enter__(self) -> Recorder:
         return self
