@@ -10,21 +10,19 @@ Bad scenes: one line, exit 2.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
-from typing import Any, NoReturn
+from typing import Any
 
+from mock_device.cli import OneLineParser, add_verbose, log_scene, scene_help, setup_logging
 from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, Scene, SceneError, load_scene
 
 PROG = "mock_device info"
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
+EXAMPLES = """examples:
+  python -m mock_device info paper-1
+  python -m mock_device info my-room.toml --robot-radius 0.18 -v
+"""
 
 
 def scene_info(scene: Scene) -> dict[str, Any]:
@@ -49,15 +47,33 @@ def scene_info(scene: Scene) -> dict[str, Any]:
     }
 
 
+def info_parser() -> OneLineParser:
+    p = OneLineParser(
+        prog=PROG,
+        description="Print a scene's room, start and goal as one JSON line.",
+        epilog=EXAMPLES,
+    )
+    p.add_argument("scene", metavar="SCENE", help=scene_help("paper-1"))
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=DEFAULT_ROBOT_RADIUS_M,
+        metavar="M",
+        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M}); "
+        "e.g. --robot-radius 0.18",
+    )
+    add_verbose(p, "the scene's size to stderr")
+    return p
+
+
 def main(argv: Sequence[str]) -> int:
-    parser = _Parser(prog=PROG, description="Print a scene's room, start and goal as JSON.")
-    parser.add_argument("scene", metavar="SCENE", help="built-in name, random:SEED or a TOML file")
-    parser.add_argument("--robot-radius", type=float, default=DEFAULT_ROBOT_RADIUS_M, metavar="M")
-    args = parser.parse_args(argv)
+    args = info_parser().parse_args(argv)
+    setup_logging(args.verbose)
     try:
         scene = load_scene(args.scene, args.robot_radius)
     except SceneError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
         return 2
+    log_scene(scene)
     print(json.dumps(scene_info(scene)))
     return 0

@@ -12,6 +12,7 @@ than a grid. Written atomically (temp file + os.replace).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import tempfile
@@ -22,6 +23,8 @@ from numpy.typing import NDArray
 
 from dani_hil.limits import check_cells
 from mock_device.scene import Scene
+
+log = logging.getLogger(__name__)
 
 FREE = 254
 OCCUPIED = 0
@@ -85,6 +88,14 @@ def write_truth(scene: Scene, resolution_m: float, out_dir: Path, stem: str = "t
     out_dir.mkdir(parents=True, exist_ok=True)
     pgm = out_dir / f"{stem}.pgm"
     _atomic_write(pgm, f"P5\n{width} {height}\n255\n".encode("ascii") + image.tobytes())
+    log.info(
+        "%s: %d x %d cells at %g m, %d occupied",
+        pgm,
+        width,
+        height,
+        resolution_m,
+        int(occupied.sum()),
+    )
     yaml = out_dir / f"{stem}.yaml"
     text = (
         f"image: {pgm.name}\n"

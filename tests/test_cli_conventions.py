@@ -1,5 +1,7 @@
 """Every command spells things the same way: ``--port URL`` (or ``$DANI_HIL_PORT``), ``-v``,
-help text and an example for every option, colour that honours NO_COLOR."""
+help text and an example for every option, colour that honours NO_COLOR. The mock device's
+own commands (``python -m mock_device``, ``truth``, ``info``) follow the same rules, and each
+of their examples passes the checks the command makes."""
 
 from __future__ import annotations
 
@@ -33,9 +35,9 @@ def leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParse
     return [leaf for sub in subs for child in sub.choices.values() for leaf in leaf_parsers(child)]
 
 
-@pytest.mark.parametrize("name", PARSED)
-def test_every_option_has_help_an_example_and_v(name: str) -> None:
-    parser = importlib.import_module(COMMANDS[name][0]).build_parser()
+def check_conventions(parser: argparse.ArgumentParser, robot: bool = False) -> None:
+    """Every leaf command has examples and -v; every option (and positional) has help with an
+    example; a command that names a robot takes --port."""
     for leaf in leaf_parsers(parser):
         assert leaf.epilog and "examples:" in leaf.epilog, leaf.prog
         options = [a for a in leaf._actions if not isinstance(a, argparse._HelpAction)]
@@ -44,8 +46,85 @@ def test_every_option_has_help_an_example_and_v(name: str) -> None:
             label = f"{leaf.prog} {action.option_strings or action.dest}"
             assert action.help, f"{label}: no help"
             assert "e.g." in action.help, f"{label}: no example in {action.help!r}"
-        if name in ROBOT_COMMANDS:
+        if robot:
             assert "--port" in {s for a in options for s in a.option_strings}, leaf.prog
+
+
+@pytest.mark.parametrize("name", PARSED)
+def test_every_option_has_help_an_example_and_v(name: str) -> None:
+    parser = importlib.import_module(COMMANDS[name][0]).build_parser()
+    check_conventions(parser, robot=name in ROBOT_COMMANDS)
+
+
+def mock_parsers() -> list[argparse.ArgumentParser]:
+    from mock_device.cli import serve_parser, truth_parser
+    from mock_device.info import info_parser
+
+    return [serve_parser(), truth_parser(), info_parser()]
+
+
+@pytest.mark.parametrize("index", range(3), ids=["serve", "truth", "info"])
+def test_every_mock_option_has_help_an_example_and_v(
+    index: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    parser = mock_parsers()[index]
+    check_conventions(parser)
+    monkeypatch.setenv("COLUMNS", "80")
+    long = [line for line in parser.format_help().splitlines() if len(line) > 80]
+    assert not long, long
+
+
+def examples(parser: argparse.ArgumentParser) -> list[list[str]]:
+    """The arguments of each option's "e.g." example, the positional's with the option's."""
+    return [
+        action.help.rpartition("e.g. ")[2].split()
+        for action in parser._actions
+        if action.help and "e.g. " in action.help
+    ]
+
+
+def test_every_mock_serve_example_passes_the_checks_serve_makes() -> None:
+    from mock_device.cli import build_config, fault_config, serve_parser
+    from mock_device.modbus_server import parse_host_port
+    from mock_device.scene import load_scene
+
+    for example in examples(serve_parser()):
+        argv = example if not example[0].startswith("-") else ["paper-1", *example]
+        args = serve_parser().parse_args(argv)
+        config = build_config(args)
+        assert not isinstance(config, str), (example, config)
+        assert fault_config(args).validate() is None, example
+        assert load_scene(args.scene, args.robot_radius).name, example
+        if args.modbus_tcp is not None:
+            assert not isinstance(parse_host_port(args.modbus_tcp), str), example
+        assert 1 <= args.unit <= 247, example
+
+
+def test_every_mock_truth_and_info_example_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mock_device.cli import truth_main, truth_parser
+    from mock_device.info import info_parser
+    from mock_device.info import main as info_main
+
+    monkeypatch.chdir(tmp_path)  # the --out example is a relative folder
+    for example in examples(truth_parser()):
+        argv = example if not example[0].startswith("-") else ["paper-1", *example]
+        out = [] if "--out" in argv else ["--out", "t"]
+        assert truth_main([*argv, *out]) == 0, (example, capsys.readouterr().err)
+    assert (tmp_path / "truth" / "paper-1" / "truth.yaml").is_file()
+    for example in examples(info_parser()):
+        argv = example if not example[0].startswith("-") else ["paper-1", *example]
+        assert info_main(argv) == 0, (example, capsys.readouterr().err)
+        assert json.loads(capsys.readouterr().out.splitlines()[-1])["name"] == "paper-1"
+
+
+def test_dani_hil_mock_help_is_the_mock_devices() -> None:
+    done = cli("mock", "--help")
+    assert done.returncode == 0, done.stderr
+    assert "examples:" in done.stdout and "e.g. --rtf 10" in done.stdout
+    truth = cli("mock", "truth", "--help")
+    assert truth.returncode == 0 and "e.g. --resolution 0.05" in truth.stdout, truth.stderr
 
 
 def cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
