@@ -4,7 +4,7 @@
 #   make test         C tests under -fsanitize=address,undefined, then a short fuzz run
 #                     when clang with libFuzzer is available (FUZZ_SECONDS, default 10)
 #   make fuzz         the fuzzer for FUZZ_SECONDS (scripts/fuzz_proto wraps this)
-#   make bench        build/bench_decoder (scripts/bench_protocol.py runs it)
+#   make bench        build/bench_decoder (python -m scripts.bench protocol runs it)
 #   make avr          the AVR builds (avr-gcc, -Os): the firmware for the Arduino Mega 2560 and
 #                     Uno/Nano (build/avr/dani_fw_MCU.elf/.hex) and the C tests for a simulated
 #                     ATmega2560, with flash and RAM use printed

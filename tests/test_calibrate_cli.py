@@ -34,7 +34,7 @@ def test_odometry_calibration_on_the_mock(tmp_path: Path) -> None:
     # left after the correction is random: the centres of gravity of n runs scatter by about
     # 4 cm / sqrt(n) on a 2 m square. A 1 m square keeps the systematic error (mostly the 4 deg
     # turns, linear in the side) well above that scatter (~ side^1.5), and takes half the time:
-    # with 8 runs each way scripts/bench_umbmark_slip.py puts P(< 10x) near 0.4 %.
+    # with 8 runs each way the umbmark_slip benchmark puts P(< 10x) near 0.4 %.
     done = run_cli(
         "odometry",
         "--port",

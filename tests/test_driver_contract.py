@@ -280,7 +280,7 @@ def test_health_counts_traffic_and_device_counters(robot: Robot, events: Collect
     assert link.rx_frames > 100 and link.tx_frames > 0
     assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf (3 or 5)
     assert link.bad_frames == {} and link.frames_lost == 0
-    # Plausible, not fast: scripts/bench_link.py measures speed; this machine is shared.
+    # Plausible, not fast: the link benchmark measures speed; this machine is shared.
     assert link.command_rtt_median_s is not None and 0 < link.command_rtt_median_s < 0.5
     assert link.timesync_offset_s is not None
     assert link.last_heard_age_s is not None and link.last_heard_age_s < 0.5

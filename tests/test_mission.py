@@ -341,11 +341,13 @@ def test_bad_mission_settings_are_refused_by_name(change: dict[str, float], need
 
 def test_bench_mission_summarises_a_scene_list_without_the_paper_scenes(tmp_path: Path) -> None:
     # a custom --scenes list has no paper-1..3: the summary leaves their ordering out
-    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_mission.py"
+    root = Path(__file__).resolve().parents[1]
     done = subprocess.run(
-        [sys.executable, str(script), "--scenes", f"{DOORWAY}", "--rtf", "10", "--max-time", "5",
+        [sys.executable, "-m", "scripts.bench", "mission", "--json", "--scenes", f"{DOORWAY}",
+         "--rtf", "10", "--max-time", "5",
          "--config", str(CALIBRATED), "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False,
+        cwd=root,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     summary = last_json(done.stdout)["summary"]

@@ -15,6 +15,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.planning import Navigator, NavStatus, TwistLimits, command_for, heading_to_twist
 
 ROOT = Path(__file__).resolve().parents[1]
+PLANNER_BENCH = [sys.executable, "-m", "scripts.bench", "planner"]
 
 
 @pytest.mark.parametrize("yaw", np.linspace(-math.pi, math.pi, 7))
@@ -58,11 +59,11 @@ def test_bench_script_prints_both_planners_as_json_on_its_last_line(tmp_path: Pa
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps(scenario))
     result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--scenario", str(path)],
-        capture_output=True, text=True, timeout=60, check=False,
+        [*PLANNER_BENCH, "--json", "--scenario", str(path)],
+        capture_output=True, text=True, timeout=60, check=False, cwd=ROOT,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
-    out = json.loads(result.stdout.strip().splitlines()[-1])
+    out = json.loads(result.stdout)
     for name in ("paper", "escape"):
         r = out[name]
         assert r["reached_goal"] is True
@@ -73,9 +74,8 @@ def test_bench_script_prints_both_planners_as_json_on_its_last_line(tmp_path: Pa
 
 def test_bench_script_bad_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--scenario",
-         str(tmp_path / "missing.json")],
-        capture_output=True, text=True, timeout=60, check=False,
+        [*PLANNER_BENCH, "--scenario", str(tmp_path / "missing.json")],
+        capture_output=True, text=True, timeout=60, check=False, cwd=ROOT,
     )  # fmt: skip
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
@@ -96,8 +96,8 @@ def test_bench_script_refuses_a_mapping_scenario_in_one_line(tmp_path: Path) -> 
     path = tmp_path / "sweep.json"
     path.write_text(json.dumps({"sensor_xy": [0, 0], "ranges_m": [1.0]}))
     result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "bench_planner.py"), "--scenario", str(path)],
-        capture_output=True, text=True, timeout=60, check=False,
+        [*PLANNER_BENCH, "--scenario", str(path)],
+        capture_output=True, text=True, timeout=60, check=False, cwd=ROOT,
     )  # fmt: skip
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "not a planner scenario" in result.stderr

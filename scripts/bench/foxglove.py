@@ -1,8 +1,7 @@
-#!/usr/bin/env python3
 """What the Foxglove channels cost a session: CPU and bytes per device second.
 
-    scripts/bench_foxglove.py RECORDING.mcap [--repeat N]
-    scripts/bench_foxglove.py --run URL [--max-time S]
+    python -m scripts.bench foxglove RECORDING.mcap [--repeat N]
+    python -m scripts.bench foxglove [--run URL] [--max-time S] [--rounds N]
 
 With a recording: takes its own channels (its Foxglove ones left out), builds the Foxglove
 channels from them with the FoxgloveChannels a live session uses, and writes both sets into an
@@ -10,10 +9,11 @@ MCAP writer as the recorder does (zstd chunks, in memory). Prints, per second of
 the messages and JSON bytes of each set, the CPU milliseconds (process time) to build the
 Foxglove messages and to write each set, and the compressed size of each set.
 
-With ``--run``: headless missions on URL in this process (``dani-hil run --out``): a warm-up,
-then ``--rounds`` pairs: one with the Foxglove channels switched off, one with them (in turn,
-so a change in the machine's load shows as a spread); the CPU seconds this process used
-(the mock is another process) per device second for each.
+Without a recording: headless missions on URL (``--run``, default paper-1 at rtf 5) in this
+process (``dani-hil run --out``): a warm-up, then ``--rounds`` pairs: one with the Foxglove
+channels switched off, one with them (in turn, so a change in the machine's load shows as a
+spread); the CPU seconds this process used (the mock is another process) per device second
+for each, and their difference.
 """
 
 from __future__ import annotations
@@ -23,17 +23,19 @@ import contextlib
 import io
 import json
 import resource
-import sys
+import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from dani_hil.foxglove.replay import RecordedChannels, add_foxglove_channels, read_json_channels
+from dani_hil.recording import channels as ch
 
-from dani_hil.foxglove.replay import RecordedChannels, add_foxglove_channels, read_json_channels  # noqa: E402
-from dani_hil.recording import channels as ch  # noqa: E402
+from . import BenchError
+
+DEFAULT_URL = "mock:paper-1?seed=1&rtf=5"
 
 
 def _device_seconds(recorded: RecordedChannels) -> float:
@@ -62,7 +64,7 @@ def _cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _runs(url: str, max_time_s: float, rounds: int) -> int:
+def _runs(url: str, max_time_s: float, rounds: int) -> dict[str, Any]:
     import tempfile
 
     from dani_hil.cli import run
@@ -74,7 +76,9 @@ def _runs(url: str, max_time_s: float, rounds: int) -> int:
     names = ("on_event", "pose", "decision", "map", "log", "settings")
     kept = {name: getattr(fg.FoxgloveChannels, name) for name in names}
     # the first mission pays the imports and caches: measured, not compared
-    labels = ["warm-up", *(["without", "with the foxglove channels"] * rounds)]
+    labels = ["warm-up", *(["without", "with"] * rounds)]
+    cost: dict[str, list[float]] = {"without": [], "with": []}
+    device_total: dict[str, float] = {"without": 0.0, "with": 0.0}
     for label in labels:
         for name in names:
             setattr(fg.FoxgloveChannels, name, quiet if label == "without" else kept[name])
@@ -86,26 +90,50 @@ def _runs(url: str, max_time_s: float, rounds: int) -> int:
             cpu = _cpu_s() - began
             summary = json.loads(printed.getvalue().strip().splitlines()[-1])
         device_s = summary["sim_time_s"]
+        text = label if label == "warm-up" else f"{label} the foxglove channels"
         print(
-            f"{label:27s} {cpu:6.2f} CPU s over {device_s:.1f} device s:"
-            f" {1e3 * cpu / device_s:.1f} CPU ms per device s"
+            f"{text:29s} {cpu:6.2f} CPU s over {device_s:.1f} device s:"
+            f" {1e3 * cpu / device_s:.1f} CPU ms per device s",
+            flush=True,
         )
-    return 0
+        if label in cost:
+            cost[label].append(1e3 * cpu / device_s)
+            device_total[label] += device_s
+    without, with_fg = statistics.median(cost["without"]), statistics.median(cost["with"])
+    return {
+        "url": url,
+        "rounds": rounds,
+        "device_s_per_mission": max_time_s,
+        "cpu_ms_per_device_s_without": round(without, 1),
+        "cpu_ms_per_device_s_with": round(with_fg, 1),
+        "foxglove_cpu_ms_per_device_s": round(with_fg - without, 1),
+        "device_s_without": round(device_total["without"], 1),
+        "device_s_with": round(device_total["with"], 1),
+    }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+QUICK = {"max_time": 8.0}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, nargs="?")
     parser.add_argument("--repeat", type=int, default=3, help="best of N (default 3)")
-    parser.add_argument("--run", metavar="URL", help="measure two missions on URL instead")
+    parser.add_argument("--run", metavar="URL", help=f"the missions' URL (default {DEFAULT_URL})")
     parser.add_argument("--max-time", type=float, default=20.0, metavar="S")
-    parser.add_argument("--rounds", type=int, default=1, help="--run: pairs of missions")
-    args = parser.parse_args(argv)
-    if args.run:
-        return _runs(args.run, args.max_time, args.rounds)
+    parser.add_argument("--rounds", type=int, default=1, help="pairs of missions")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.recording is None:
-        parser.error("give a recording or --run URL")
-    source = read_json_channels(args.recording)
+        if args.rounds < 1 or args.max_time <= 0:
+            raise BenchError("--rounds >= 1 and --max-time > 0 are needed")
+        return _runs(args.run or DEFAULT_URL, args.max_time, args.rounds)
+    if args.run:
+        raise BenchError("give a recording or --run URL, not both")
+    try:
+        source = read_json_channels(args.recording)
+    except (OSError, ValueError) as exc:
+        raise BenchError(f"cannot read {args.recording}: {exc}") from None
     own = [m for m in source.messages if not m[0].startswith("/foxglove/")]
     device_s = _device_seconds(source)
     best_build = best_own = best_fg = float("inf")
@@ -130,19 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     def per_s(value: float) -> float:
         return value / device_s
 
-    print(f"recording: {args.recording} ({device_s:.1f} device s)")
+    result: dict[str, Any] = {"recording": str(args.recording), "device_s": round(device_s, 1)}
     for name, messages, size, cpu in (
-        ("own channels", own, own_size, best_own),
-        ("foxglove channels", built, fg_size, best_fg),
+        ("own_channels", own, own_size, best_own),
+        ("foxglove_channels", built, fg_size, best_fg),
     ):
         raw = sum(len(m[2]) for m in messages)
-        print(
-            f"{name:18s} {per_s(len(messages)):7.1f} msg/s  {per_s(raw) / 1e3:7.1f} kB/s JSON"
-            f"  {per_s(size) / 1e3:6.1f} kB/s in the file  write {1e3 * per_s(cpu):5.2f} ms/s"
-        )
-    print(f"building the foxglove messages: {1e3 * per_s(best_build):.2f} CPU ms per device s")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        result[name] = {
+            "messages_s": round(per_s(len(messages)), 1),
+            "json_kb_s": round(per_s(raw) / 1e3, 1),
+            "file_kb_s": round(per_s(size) / 1e3, 1),
+            "write_cpu_ms_s": round(1e3 * per_s(cpu), 2),
+        }
+    result["build_foxglove_cpu_ms_per_device_s"] = round(1e3 * per_s(best_build), 2)
+    return result

@@ -1,5 +1,4 @@
-#!/usr/bin/env python3
-"""Benchmark of the sonar mapper on a recorded sweep (see ../shared/bench/README.md).
+"""Benchmark of the sonar mapper on a recorded sweep (see data/README.md).
 
 Times ``integrate`` (one call fusing the whole sweep into a fresh grid; median of several runs,
 ``time.perf_counter``; also the minimum, and the median process CPU time, which a loaded
@@ -49,7 +48,7 @@ def distance_to_segments(x: NDArray[np.float64], y: NDArray[np.float64], segment
     return d.min(axis=1)
 
 
-def run(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str, Any]:
+def sweep(scenario: dict[str, Any], resolution_m: float, repeats: int) -> dict[str, Any]:
     sx, sy = (float(v) for v in scenario["sensor_xy"])
     angles = np.asarray(scenario["angles_rad"], np.float64)
     ranges = np.asarray(scenario["ranges_m"], np.float64)
@@ -120,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_mapping: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
         return 2
     result = {
-        "res_0.1": run(scenario, 0.1, args.repeats),
-        "res_0.01": run(scenario, 0.01, max(3, args.repeats // 4)),
+        "res_0.1": sweep(scenario, 0.1, args.repeats),
+        "res_0.01": sweep(scenario, 0.01, max(3, args.repeats // 4)),
     }
     for key, block in result.items():
         print(f"{key}: {block['readings_s']} readings/s, precision {block['occupied_precision']}")
@@ -129,5 +128,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+QUICK_ARGS = ["--repeats", "11"]
+
+
+def run(options: argparse.Namespace) -> dict[str, Any]:
+    """The runner's entry: this module's own options (``options.args``) through ``main``."""
+    from . import DATA, last_json, run_main
+
+    argv = [*QUICK_ARGS, *options.args] if options.quick else list(options.args)
+    if not any(a.startswith("--scenario") for a in argv):
+        argv += ["--scenario", str(DATA / "sonar_sweep_seed0.json")]
+    return last_json(run_main(main, argv))

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """How often UMBmark falls short of a 10x improvement because of random wheel slip alone.
 
 A Monte Carlo of the whole calibration (n runs each way, correct, n runs each way again) on a
@@ -10,24 +9,24 @@ part only. Vectorised over experiments; the analysis is ``dani_hil.robot.umbmark
 
 - p_below_10x: fraction of experiments whose E_max,syst after / before is < 1/10;
 - ratio_median, ratio_p10: the improvement factor's median and 10th percentile;
-- scatter_m: the per-run return-position scatter (per-axis standard deviation, cw and ccw,
-  before the correction), to compare with the mock's (``--json`` of ``calibrate odometry``).
-
-Usage: scripts/bench_umbmark_slip.py [--side M] [--runs N,N,...] [--experiments K] [--seed S]
-The last line printed is the JSON result.
+- scatter_cw_m, scatter_ccw_m: the per-run return-position scatter (per-axis standard
+  deviation, x and y, before the correction), to compare with the mock's (``--json`` of
+  ``calibrate odometry``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dani_hil.robot.config import Geometry
 from dani_hil.robot.umbmark import Direction, corrected_geometry, e_max_syst, umbmark
+
+from . import BenchError
 
 NOMINAL = Geometry(wheel_radius_left_m=0.116, wheel_radius_right_m=0.116, half_wheelbase_m=0.1778)
 DIAMETER_RATIO = 1.003
@@ -85,32 +84,36 @@ def experiment(
         "p_below_10x": float(np.mean(r < 10.0)),
         "ratio_median": float(np.median(r)),
         "ratio_p10": float(np.percentile(r, 10)),
-        "scatter_m": {
-            "cw": cw.reshape(-1, 2).std(axis=0).tolist(),
-            "ccw": ccw.reshape(-1, 2).std(axis=0).tolist(),
-        },
+        "scatter_cw_m": [round(v, 5) for v in cw.reshape(-1, 2).std(axis=0).tolist()],
+        "scatter_ccw_m": [round(v, 5) for v in ccw.reshape(-1, 2).std(axis=0).tolist()],
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+QUICK = {"experiments": 40}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--side", type=float, default=2.0, help="square side in m (default 2)")
     parser.add_argument("--runs", default="5,10", help="runs each way to try (default 5,10)")
     parser.add_argument("--experiments", type=int, default=300, help="per runs value")
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    try:
+        runs_values = [int(v) for v in args.runs.split(",")]
+    except ValueError:
+        raise BenchError(f"--runs takes integers separated by commas, got {args.runs!r}") from None
+    if args.experiments < 1 or args.side <= 0 or min(runs_values) < 2:
+        raise BenchError("--experiments >= 1, --side > 0 and every --runs value >= 2 are needed")
     rng = np.random.default_rng(args.seed)
-    results = []
-    for runs in (int(v) for v in args.runs.split(",")):
+    results: dict[str, Any] = {"seed": args.seed}
+    for runs in runs_values:
         result = experiment(args.side, runs, args.experiments, rng)
         print(
             f"side {args.side:g} m, {runs} runs: P(< 10x) {result['p_below_10x']:.3f}, "
             f"median {result['ratio_median']:.1f}x, p10 {result['ratio_p10']:.1f}x",
             flush=True,
         )
-        results.append(result)
-    print(json.dumps({"benchmark": "umbmark_slip", "seed": args.seed, "results": results}))
-
-
-if __name__ == "__main__":
-    main()
+        results[f"runs_{runs}"] = result
+    return results

@@ -1,5 +1,4 @@
-#!/usr/bin/env python3
-"""Protocol codec throughput on a realistic telemetry mix; JSON on the last line.
+"""Protocol codec throughput on a realistic telemetry mix.
 
 Mix: 60% SONAR, 20% HEARTBEAT, 20% STATUS with plausible field values, sequence numbers
 running on. The Python decoder is fed 4096-byte chunks (what a serial read returns) and the
@@ -14,17 +13,15 @@ import argparse
 import json
 import random
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
+from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from dani_hil.protocol import Decoder, Message, encode
+from dani_hil.protocol import messages as m
 
-from dani_hil.protocol import Decoder, Message, encode  # noqa: E402
-from dani_hil.protocol import messages as m  # noqa: E402
+from . import ROOT, BenchError
 
 CHUNK = 4096
 LINK_BYTES_S = 115200 / 10
@@ -63,15 +60,19 @@ def best_of(repeat: int, fn: Callable[[], None]) -> float:
     return min(times)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+QUICK = {"frames": 10_000, "repeat": 2}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=50_000, help="frames in the mix")
     parser.add_argument("--repeat", type=int, default=5, help="runs; the best is kept")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-c", action="store_true", help="skip the C decoder")
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.frames < 1 or args.repeat < 1:
-        parser.error("--frames and --repeat must be at least 1")
+        raise BenchError("--frames and --repeat must be at least 1")
 
     messages = telemetry_mix(args.frames, args.seed)
     pairs = [(msg, i & 0xFF) for i, msg in enumerate(messages)]
@@ -92,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     t_enc = best_of(args.repeat, run_encode)
     decode_frames_s = len(messages) / t_dec
     link_frames_s = LINK_BYTES_S / (len(stream) / len(messages))
-    result: dict[str, object] = {
+    result: dict[str, Any] = {
         "frames": len(messages),
         "bytes": len(stream),
         "mean_frame_bytes": round(len(stream) / len(messages), 2),
@@ -121,9 +122,4 @@ def main(argv: list[str] | None = None) -> int:
         c = json.loads(out.strip().splitlines()[-1])
         result["c_decode_mb_s"] = c["c_decode_mb_s"]
         result["c_decode_frames_s"] = c["c_decode_frames_s"]
-    print(json.dumps(result))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return result

@@ -1,17 +1,16 @@
-#!/usr/bin/env python3
-"""Rebuild the maps of recorded missions with other mapper settings and score them, one JSON
-line last.
+"""Rebuild the maps of recorded missions with other mapper settings and score them.
 
-    scripts/bench_map_replay.py RUNS [RUNS ...] [--set NAME=VALUE ...] [--jobs 2]
+    python -m scripts.bench map_replay [RUNS ...] [--set NAME=VALUE ...] [--jobs 2]
 
-RUNS is a ``scripts/bench_mission.py --out`` directory (one sub-directory per scene, each with
-its ``session.mcap``). Every recording is replayed (``dani-hil replay FILE --out D --set ...``:
-the same telemetry, pose filter and map update as the mission, the recorded trajectory), and
-its map scored against the mock scene's truth. The trajectories stay the recorded ones, so this
-measures a mapper change on fixed paths in seconds; ``bench_mission.py`` then measures it with
-the paths it causes. Per run: occupied_f1, precision, recall, coverage, known area, the strict
-F1/precision/recall and share of occupied cells within 0.10 m of the true surface, and the
-true wall cells the map holds as free (``free_on_walls``); the last line is
+RUNS is a ``python -m scripts.bench mission --out`` directory (one sub-directory per scene,
+each with its ``session.mcap``); without RUNS, the missions of ``--record`` (paper-1) are
+recorded first, with the mission benchmark. Every recording is replayed (``dani-hil replay
+FILE --out D --set ...``: the same telemetry, pose filter and map update as the mission, the
+recorded trajectory), and its map scored against the mock scene's truth. The trajectories stay
+the recorded ones, so this measures a mapper change on fixed paths in seconds; the mission
+benchmark then measures it with the paths it causes. Per run: occupied_f1, precision, recall,
+coverage, known area, the strict F1/precision/recall and share of occupied cells within 0.10 m
+of the true surface, and the true wall cells the map holds as free (``free_on_walls``); in all
 ``{"settings": {...}, "runs": {name: {...}}, "summary": {...}}`` (paper known areas per RUNS).
 """
 
@@ -19,10 +18,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
+
+from . import ROOT, BenchError
 
 PAPER = ("paper-1", "paper-2", "paper-3")
 #: The strict map figures kept per run (the mission summary's, ``mission_report.STRICT_KEYS``).
@@ -58,23 +61,62 @@ def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
         return row
 
 
-def main() -> int:
-    from dani_hil.cli.replay import parse_settings
+QUICK = {"jobs": 1, "record_max_time": 45.0}
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path, metavar="RUNS")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
-    p.add_argument("--jobs", type=int, default=2, help="replays in parallel (processes)")
-    args = p.parse_args()
-    settings = parse_settings(args.set)
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("runs", nargs="*", type=Path, metavar="RUNS")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    parser.add_argument("--jobs", type=int, default=2, help="replays in parallel (processes)")
+    parser.add_argument(
+        "--record",
+        default="paper-1",
+        metavar="SCENE,...",
+        help="without RUNS: the scenes to record first (default paper-1)",
+    )
+    parser.add_argument("--record-rtf", type=float, default=10.0, metavar="RTF")
+    parser.add_argument("--record-max-time", type=float, default=120.0, metavar="S",
+                        help="device seconds per recorded mission")  # fmt: skip
+
+
+def record(args: argparse.Namespace, out: Path) -> None:
+    """Record the missions of ``--record`` into ``out`` with the mission benchmark."""
+    cmd = [sys.executable, "-m", "scripts.bench", "mission", "--scenes", args.record,
+           "--rtf", f"{args.record_rtf:g}", "--max-time", f"{args.record_max_time:g}",
+           "--jobs", "1", "--out", str(out)]  # fmt: skip
+    done = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    if done.returncode != 0:
+        raise BenchError(f"recording {args.record} failed (exit status {done.returncode})")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.runs:
+        return replay_runs(args, args.runs)
+    with tempfile.TemporaryDirectory(prefix="map-replay-runs-") as tmp:
+        recorded = Path(tmp) / "recorded"
+        record(args, recorded)
+        return replay_runs(args, [recorded])
+
+
+def replay_runs(args: argparse.Namespace, runs_dirs: list[Path]) -> dict[str, Any]:
+    from dani_hil.cli.replay import parse_settings
+    from dani_hil.errors import ConfigError
+
+    try:
+        settings = parse_settings(args.set)
+    except ConfigError as exc:
+        raise BenchError(str(exc)) from None
+    missing = [str(runs) for runs in runs_dirs if not runs.is_dir()]
+    if missing:
+        raise BenchError("no such directory: " + ", ".join(missing))
     recordings = {
         f"{runs.name}/{d.name}": d / "session.mcap"
-        for runs in args.runs
+        for runs in runs_dirs
         for d in sorted(runs.iterdir())
         if (d / "session.mcap").exists()
     }
     if not recordings:
-        p.error("no <run>/session.mcap under " + ", ".join(map(str, args.runs)))
+        raise BenchError("no <run>/session.mcap under " + ", ".join(map(str, runs_dirs)))
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = {n: pool.submit(replay_one, mcap, settings) for n, mcap in recordings.items()}
         results: dict[str, dict[str, Any]] = {}
@@ -99,7 +141,7 @@ def main() -> int:
         ),
     }
     known: dict[str, dict[str, float]] = {}
-    for runs in args.runs:
+    for runs in runs_dirs:
         areas = {s: results.get(f"{runs.name}/{s}", {}).get("known_area_m2") for s in PAPER}
         if all(a is not None for a in areas.values()):
             known[runs.name] = {s: float(a) for s, a in areas.items() if a is not None}
@@ -109,14 +151,9 @@ def main() -> int:
             name: a["paper-2"] < a["paper-1"] and a["paper-3"] < a["paper-1"]
             for name, a in known.items()
         }
-    print(json.dumps({"settings": settings, "runs": results, "summary": summary}))
-    return 0
+    return {"settings": settings, "runs": results, "summary": summary}
 
 
 def mean_of(results: dict[str, dict[str, Any]], key: str) -> float | None:
     values = [r[key] for r in results.values() if r.get(key) is not None]
     return round(sum(values) / len(values), 4) if values else None
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,26 +1,31 @@
-#!/usr/bin/env python3
 """Benchmark the pose filter: filterpy import, EKF step per encoder sample, history queries.
 
-Prints a JSON object on its last line (times in microseconds unless named otherwise).
-Usage: .venv/bin/python scripts/bench_pose_filter.py [--samples N]
+Times in microseconds unless named otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
+from typing import Any
 
 import numpy as np
 
 from dani_hil.robot.config import RobotConfig
 from dani_hil.robot.odometry import poses_from_ticks
 
+from . import BenchError
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+QUICK = {"samples": 1000}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=5000, help="encoder samples (50 Hz)")
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.samples < 2:
+        raise BenchError("--samples must be at least 2")
     config = RobotConfig()
     rng = np.random.default_rng(0)
     left = np.concatenate([[0], np.cumsum(rng.integers(0, 60, args.samples - 1))])
@@ -52,20 +57,12 @@ def main() -> None:
     odometry_batch_us = (time.perf_counter() - start) / args.samples * 1e6
     max_diff_m = float(np.abs(batch[:, :2] - pose_filter.history.means[:, :2]).max())
 
-    print(
-        json.dumps(
-            {
-                "samples": args.samples,
-                "filterpy_import_and_first_filter_s": round(import_s, 3),
-                "ekf_step_us": round(step_us, 1),
-                "history_query_batch_us_per_time": round(batch_us, 2),
-                "history_query_single_us": round(single_us, 1),
-                "odometry_batch_us_per_sample": round(odometry_batch_us, 3),
-                "filter_vs_batch_odometry_max_diff_m": max_diff_m,
-            }
-        )
-    )
-
-
-if __name__ == "__main__":
-    main()
+    return {
+        "samples": args.samples,
+        "filterpy_import_and_first_filter_s": round(import_s, 3),
+        "ekf_step_us": round(step_us, 1),
+        "history_query_batch_us_per_time": round(batch_us, 2),
+        "history_query_single_us": round(single_us, 1),
+        "odometry_batch_us_per_sample": round(odometry_batch_us, 3),
+        "filter_vs_batch_odometry_max_diff_m": max_diff_m,
+    }

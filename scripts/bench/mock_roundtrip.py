@@ -1,35 +1,35 @@
-#!/usr/bin/env python3
 """Command -> ACK round trip to ``python -m mock_device`` over its pty (pyserial + the codec),
-with the mock's telemetry flowing meanwhile. Prints one JSON object on its last line.
-
-Usage: scripts/bench_mock_roundtrip.py [--rtf X] [--count N]
-"""
+with the mock's telemetry flowing meanwhile."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import select
 import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
+from typing import Any
 
 import serial
 
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.messages import Ack, Stop
 
-ROOT = Path(__file__).resolve().parents[1]
+from . import ROOT, BenchError
+
+QUICK = {"count": 100}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--rtf", type=float, default=1.0)
-    parser.add_argument("--count", type=int, default=500)
-    args = parser.parse_args()
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rtf", type=float, default=1.0, help="the mock's real-time factor")
+    parser.add_argument("--count", type=int, default=500, help="round trips to time")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.count < 1 or args.rtf <= 0:
+        raise BenchError("--count >= 1 and --rtf > 0 are needed")
     proc = subprocess.Popen(
         [sys.executable, "-m", "mock_device", "paper-2", "--rtf", str(args.rtf)],
         cwd=ROOT,
@@ -67,8 +67,4 @@ def main() -> None:
         "p99_ms": round(times[int(0.99 * (len(times) - 1))] * 1e3, 4),
         "max_ms": round(times[-1] * 1e3, 4),
     }
-    print(json.dumps(result))
-
-
-if __name__ == "__main__":
-    main()
+    return result

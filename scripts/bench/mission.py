@@ -1,8 +1,7 @@
-#!/usr/bin/env python3
 """Benchmark the whole mission on the mock: ``dani-hil run`` on many scenes, one JSON line last.
 
-    scripts/bench_mission.py [--rtf 10] [--config FILE] [--scenes paper-1,random:3,...]
-                             [--max-time 300] [--jobs 1] [--out DIR]
+    python -m scripts.bench mission [--rtf 10] [--config FILE] [--scenes paper-1,random:3,...]
+                                    [--max-time 300] [--jobs 1] [--out DIR]
 
 Each scene runs as a real ``dani-hil run --port mock:SCENE?seed=S&rtf=R --headless --out DIR``
 subprocess (the mock on a pty, device time at ``rtf``). Per scene: reached_goal, collisions,
@@ -177,7 +176,7 @@ def run_scene(
     }
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rtf", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=1)
@@ -191,7 +190,7 @@ def main() -> int:
         "also search the highest rtf with no braked step on the first scene, e.g. 5,10,20,50"
     )
     p.add_argument("--clean-rtf", metavar="RTF,...", help=clean_help)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     scenes = args.scenes.split(",") if args.scenes else DEFAULT_SCENES
     with tempfile.TemporaryDirectory(prefix="bench-mission-") as tmp:
         root = args.out or Path(tmp)
@@ -246,5 +245,12 @@ def main() -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+QUICK_ARGS = ["--scenes", "paper-1", "--rtf", "5", "--max-time", "120"]
+
+
+def run(options: argparse.Namespace) -> dict[str, Any]:
+    """The runner's entry: this module's own options (``options.args``) through ``main``."""
+    from . import last_json, run_main
+
+    argv = [*QUICK_ARGS, *options.args] if options.quick else list(options.args)
+    return last_json(run_main(main, argv))

@@ -1,22 +1,20 @@
-"""Benchmark: time to render one frame of a 200 x 120-cell grid view (the TUI's hot path).
+"""Time to render one frame of a 200 x 120-cell grid view (the TUI's hot path).
 
 Each frame the map changes (a new version, as while mapping) and the robot moves, so nothing
 is served from a cache: classify cells, sample the viewport, paint overlays, merge runs, build
 Strips. Measured two ways: the pure row renderer, and the GridView widget inside a headless
 textual app (show() then render_line for every line). Also reported: the cost of turning the
-strips into terminal escape sequences. Prints JSON on its last line.
-
-    .venv/bin/python scripts/bench_tui.py [--frames N]
+strips into terminal escape sequences.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import math
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -26,6 +24,8 @@ from dani_hil.tui.grid_render import ColourMode, RowRenderer, Viewport, classify
 from dani_hil.tui.grid_view import GridView
 from dani_hil.tui.model import Beam, MapView, Overlays, PoseView
 from dani_hil.tui.synthetic import room_probability_grid
+
+from . import BenchError
 
 COLS, ROWS = 200, 120  # grid cells in view: 200 terminal columns x 60 terminal rows
 RES_M = 0.1
@@ -93,10 +93,16 @@ async def bench_widget(frames: int, base: np.ndarray) -> float:
     return statistics.median(times) * 1e3
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=200)
-    args = parser.parse_args()
+QUICK = {"frames": 30}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frames", type=int, default=200, help="frames to render")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.frames < 1:
+        raise BenchError("--frames must be at least 1")
     base = room_probability_grid(ROWS, COLS, seed=0)
     classes = bench_pure(args.frames, ColourMode.CLASSES, base)
     shade = bench_pure(args.frames, ColourMode.SHADE, base)
@@ -113,8 +119,4 @@ def main() -> None:
         "ansi_ms_median": round(classes["ansi_ms_median"], 3),
         "shade_ansi_ms_median": round(shade["ansi_ms_median"], 3),
     }
-    print(json.dumps(result))
-
-
-if __name__ == "__main__":
-    main()
+    return result

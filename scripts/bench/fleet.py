@@ -1,8 +1,7 @@
-#!/usr/bin/env python3
 """Fleet cost for 2, 4, 8 robots: host CPU per robot, Zenoh bytes per robot per second, merge
 latency (a map change on a host until the merged map holds it) p50/p99.
 
-    .venv/bin/python scripts/bench_fleet.py [--robots 2 4 8] [--rtf 1] [--max-time 12]
+    .venv/bin/python -m scripts.bench fleet [--robots 2 4 8] [--rtf 1] [--max-time 12]
 
 Each size runs a generated scene (one lane per robot, 1.5 m apart, a box in every other lane)
 in the multi-robot mock, one `dani-hil run --fleet` host per robot for --max-time device
@@ -23,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from dani_hil.fleet.up import (  # noqa: E402
@@ -103,12 +102,12 @@ def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, ob
     }
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, nargs="+", default=[2, 4, 8])
     p.add_argument("--rtf", type=float, default=1.0)
     p.add_argument("--max-time", type=float, default=12.0, help="device seconds per run")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         for count in args.robots:
@@ -123,5 +122,15 @@ def main() -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+QUICK_ARGS = ["--robots", "2", "--max-time", "6"]
+
+
+def run(options: argparse.Namespace) -> dict[str, object]:
+    """The runner's entry: this module's own options (``options.args``) through ``main``; a
+    JSON line per fleet size."""
+    from . import run_main
+
+    argv = [*QUICK_ARGS, *options.args] if options.quick else list(options.args)
+    lines = run_main(main, argv, hold_last=False)
+    rows = [json.loads(line) for line in lines if line.startswith("{")]
+    return {f"robots_{row['robots']}": row for row in rows}

@@ -1,5 +1,4 @@
-#!/usr/bin/env python3
-"""Link benchmark against the mock device over a real pty; JSON on the last line.
+"""Link benchmark against the mock device over a real pty.
 
 - rtt_median_ms / rtt_p99_ms: STOP -> ACK round trips through the whole driver (caller thread
   -> pty -> mock -> pty -> reader thread -> caller), at rtf 1.
@@ -18,14 +17,11 @@
 - sonar_rate_hz, modbus_{rtu,tcp}_sonar_rate_hz: sonar readings the driver delivered per device
   second at rtf 10 for --sonar-seconds of real time (the mock takes one per 80 ms: 12.5 Hz),
   with *_frames_lost from the link health.
-
-Usage: scripts/bench_link.py [--commands N] [--sync-seconds S] [--sonar-seconds S]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import shutil
 import socket
@@ -33,12 +29,14 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
+from typing import Any
 
 from dani_hil.driver import Robot, SonarReading, open_robot
 from dani_hil.transport.mock import MockEndpoint
 
-PROBE = str(Path(__file__).with_name("mock_clock_probe.py"))
+from . import ROOT, BenchError
+
+PROBE = str(ROOT / "scripts" / "mock_clock_probe.py")
 CLOCK_OFFSET_S = 1000.0
 CLOCK_DRIFT_PPM = 100.0
 
@@ -179,14 +177,20 @@ def modbus_figures(kind: str, count: int, sonar_seconds: float) -> dict[str, flo
     }
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+QUICK = {"commands": 300, "sync_seconds": 3.0, "sonar_seconds": 1.5}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--commands", type=int, default=2000, help="round trips to time")
     parser.add_argument("--sync-seconds", type=float, default=10.0, help="time-sync run length")
     parser.add_argument("--sonar-seconds", type=float, default=3.0, help="sonar-rate run length")
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.commands < 10 or args.sync_seconds < 1 or args.sonar_seconds < 1:
-        parser.error("--commands >= 10, --sync-seconds >= 1 and --sonar-seconds >= 1 are needed")
+        raise BenchError(
+            "--commands >= 10, --sync-seconds >= 1 and --sonar-seconds >= 1 are needed"
+        )
     with open_robot("mock:paper-1?seed=1&rtf=1") as robot:
         rtts = round_trips(robot, args.commands)
         retries = robot.health().link.retries
@@ -209,9 +213,4 @@ def main() -> int:
     for key, value in result.items():
         if isinstance(value, float):
             result[key] = round(value, 4)
-    print(json.dumps(result))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return result

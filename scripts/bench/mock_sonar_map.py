@@ -1,20 +1,19 @@
-#!/usr/bin/env python3
 """How mappable the mock's sonar is: sweeps along a start -> goal path in each paper-* scene,
 a plain log-odds mapper (axis-only inverse model, 1 dm cells, true poses), scored against
-``mock_device.truth``. Prints one JSON object on its last line.
+``mock_device.truth``.
 
 Occupied F1 counts only cells the mapper observed (others are unknown to any mapper); a mapped
 occupied cell also counts as right when a true occupied cell is within one cell (the sonar's
-cell-boundary ambiguity). Usage: scripts/bench_mock_sonar_map.py [--seed N] [--window] [--ideal]
+cell-boundary ambiguity).
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import time
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -44,7 +43,7 @@ def poses(path: list[tuple[float, float]], step_m: float) -> list[tuple[float, f
     return out
 
 
-def run(
+def map_scene(
     name: str, seed: int, window_only: bool, ideal: bool, clear_on_no_echo: bool
 ) -> dict[str, float]:
     scene = load_scene(name)
@@ -113,8 +112,10 @@ def run(
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+QUICK: dict[str, Any] = {}  # one pass over the three scenes already takes seconds
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--window", action="store_true", help="use only servo -20..40 deg")
     parser.add_argument("--ideal", action="store_true", help="failure modes and noise off")
@@ -123,14 +124,15 @@ def main() -> None:
         action="store_true",
         help="mark cells free along no-echo readings (up to max range)",
     )
-    args = parser.parse_args()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     results = {
-        name: run(name, args.seed, args.window, args.ideal, args.clear_no_echo) for name in PATHS
+        name: map_scene(name, args.seed, args.window, args.ideal, args.clear_no_echo)
+        for name in PATHS
     }
-    for name, result in results.items():
-        print(name, result)
-    results_out = {
+    return {
         "seed": args.seed,
         "window_only": args.window,
         "ideal": args.ideal,
@@ -138,8 +140,3 @@ def main() -> None:
         "scenes": results,
         "seconds": round(time.perf_counter() - t0, 2),
     }
-    print(json.dumps(results_out))
-
-
-if __name__ == "__main__":
-    main()

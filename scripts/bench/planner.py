@@ -1,8 +1,7 @@
-#!/usr/bin/env python3
-"""Benchmark the planner on the shared scenarios: the paper's rule vs. the full planner.
+"""The planner on fixed scenarios: the paper's rule vs. the full planner.
 
-    scripts/bench_planner.py --scenario ../shared/bench/indoor1dm_seed0.json
-    scripts/bench_planner.py --worlds 50
+    python -m scripts.bench planner [--scenario scripts/bench/data/indoor1dm_seed0.json]
+    python -m scripts.bench planner --worlds 50
 
 A scenario's obstacle points become occupied cells (probability 1, every other cell 0: the map is
 fully known). The robot starts facing the goal and moves exactly to each decision's target point
@@ -23,7 +22,7 @@ each time. ``grid_shortest_m`` is the 16-connected shortest path on the same fre
 by radius + margin; 16 neighbours: within 2.7 % of the Euclidean length, tighter than
 8-connected); ``path_ratio`` = path_length_m / grid_shortest_m.
 ``min_clearance_m`` is the smallest distance from the path (sampled every 1 cm) to an obstacle
-point, minus the robot's radius. The last line printed is the JSON result.
+point, minus the robot's radius.
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ import itertools
 import json
 import math
 import statistics
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -52,6 +50,8 @@ from dani_hil.planning import (
     command_for,
     obstacle_mask,
 )
+
+from . import DATA, BenchError
 
 Scenario = dict[str, Any]
 
@@ -101,7 +101,7 @@ def scenario_params(sc: Scenario) -> PlannerParams:
     )
 
 
-def run(
+def drive(
     sc: Scenario, params: PlannerParams, max_steps: int, changing_map: bool = False
 ) -> dict[str, Any]:
     """Drive the scenario with one navigator. ``changing_map`` flips the far corner cell of the
@@ -216,11 +216,11 @@ def bench_scenario(sc: Scenario, max_steps: int) -> dict[str, Any]:
     shortest, build_ms = grid_shortest(sc, base)
     out: dict[str, Any] = {"scenario": sc.get("name", "?")}
     for name, params in variants.items():
-        result = run(sc, params, max_steps)
+        result = drive(sc, params, max_steps)
         ratio = result["path_length_m"] / shortest if math.isfinite(shortest) else None
         result["path_ratio"] = round(ratio, 3) if ratio is not None else None
         out[name] = result
-    changing = run(sc, base, max_steps, changing_map=True)
+    changing = drive(sc, base, max_steps, changing_map=True)
     out["escape"]["plan_ms_map_changing"] = changing["plan_ms"]
     out["escape"]["plan_ms_max_map_changing"] = changing["plan_ms_max"]
     out["escape_closed_loop"] = run_closed_loop(sc, base, 20 * max_steps)
@@ -306,32 +306,30 @@ def bench_worlds(count: int, max_steps: int) -> dict[str, Any]:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--scenario", type=Path, help="a planner scenario JSON file")
+QUICK: dict[str, Any] = {}  # one scenario takes a few seconds
+DEFAULT_SCENARIO = DATA / "indoor1dm_seed0.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--scenario", type=Path, help=f"a planner scenario JSON file (default {DEFAULT_SCENARIO})"
+    )
     group.add_argument("--worlds", type=int, help="run N seeded indoor 1 dm worlds")
     parser.add_argument("--max-steps", type=int, default=3000)
-    args = parser.parse_args(argv)
-    if args.scenario is not None:
-        try:
-            sc = json.loads(args.scenario.read_text())
-        except (OSError, ValueError) as exc:
-            print(f"bench_planner: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
-            return 2
-        problem = scenario_problem(sc)
-        if problem:
-            print(f"bench_planner: error: {args.scenario}: {problem}", file=sys.stderr)
-            return 2
-        result = bench_scenario(sc, args.max_steps)
-    else:
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.worlds is not None:
         if args.worlds < 1:
-            print("bench_planner: error: --worlds must be >= 1", file=sys.stderr)
-            return 2
-        result = bench_worlds(args.worlds, args.max_steps)
-    print(json.dumps(result))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+            raise BenchError("--worlds must be >= 1")
+        return bench_worlds(args.worlds, args.max_steps)
+    path = args.scenario or DEFAULT_SCENARIO
+    try:
+        sc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise BenchError(f"cannot read {path}: {exc}") from None
+    problem = scenario_problem(sc)
+    if problem:
+        raise BenchError(f"{path}: {problem}")
+    return bench_scenario(sc, args.max_steps)
