@@ -64,8 +64,13 @@ def run_main(
     form); return every line. A non-zero exit status (its error already printed) ends the
     runner with the same status."""
     sink = _HoldLastLine(sys.stdout)
-    with contextlib.redirect_stdout(sink):
-        code = main(argv)
+    try:
+        with contextlib.redirect_stdout(sink):
+            code = main(argv)
+    except BaseException:  # --help, an argument error: what it printed, all of it
+        if (last := sink.finish()) is not None:
+            print(last)
+        raise
     last = sink.finish()
     if not hold_last and last is not None:
         print(last)

@@ -83,6 +83,7 @@ def run_one(name: str, argv: list[str]) -> int:
             options = parser.parse_args(argv)
         options.args = []
     human = sys.stderr if options.json else sys.stdout
+    sys.argv[0] = f"{PROG} {name}"  # the program name a module's own parser reports
     try:
         with contextlib.redirect_stdout(human):
             result: dict[str, Any] = module.run(options)

@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = json.loads(args.scenario.read_text())
     except (OSError, ValueError) as exc:
-        print(f"bench_mapping: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
+        print(f"bench mapping: error: cannot read {args.scenario}: {exc}", file=sys.stderr)
         return 2
     result = {
         "res_0.1": sweep(scenario, 0.1, args.repeats),
