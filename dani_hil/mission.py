@@ -37,6 +37,7 @@ progress and result types live in ``dani_hil.mission_settings`` (re-exported her
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
@@ -90,6 +91,7 @@ from dani_hil.planning import (
     NavStatus,
     PlannerParams,
     TwistLimits,
+    echo_arc_points,
     echoes_block_motion,
     echoes_in_robot_frame,
     heading_to_twist,
@@ -124,6 +126,8 @@ REAL_TIME_FACTOR = 4.0
 REAL_TIME_SLACK_S = 2.0
 #: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
 MAX_STEP_TIMES = 100_000
+#: Control steps whose command delay the echo guard's look-ahead covers (the longest of them).
+REACTION_STEPS = 20
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
@@ -216,8 +220,9 @@ class Mission:
         self._pending_sonar: list[SonarReading] = []
         self._fused = ReportedMap()  # every batch fused, for the reported map
         self._sonar_before: SonarReading | None = None  # the last reading mapped
-        # (t_s, x_m, y_m, servo_rad): recent echoes, world frame, for the front stop and guard
-        self._front_echoes: list[tuple[float, float, float, float]] = []
+        # (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m): recent echoes, world
+        # frame (axis point and the sensor pose it was read from), for the front stop and guard
+        self._front_echoes: list[tuple[float, float, float, float, float, float, float, float]] = []
         self._trajectory: list[TrajectoryRow] = []
         self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
         self._trail_len = 0
@@ -249,6 +254,11 @@ class Mission:
         self._step_shed = 0  # readings the current control step dropped
         self._shed_readings = 0  # readings of far-behind steps dropped, not fused
         self._max_lag_s = 0.0  # the largest lag of a control step's sample (device s)
+        # How late commands land: device seconds from a step's encoder sample to the newest
+        # sample read once its command is sent (queue lag + the step's own time x rtf), over
+        # the last REACTION_STEPS steps; the echo guard looks that much further ahead.
+        self._step_sample_us: int | None = None
+        self._reactions_s: collections.deque[float] = collections.deque(maxlen=REACTION_STEPS)
         self._step_ms: list[float] = []  # each control step's real duration
         self._behind_warned = False
         self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
@@ -713,7 +723,9 @@ class Mission:
         for i in np.flatnonzero(~no_echo):
             ex = sx[i] + rng[i] * math.cos(syaw[i])
             ey = sy[i] + rng[i] * math.sin(syaw[i])
-            self._front_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i])))
+            self._front_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i]),
+                                       float(sx[i]), float(sy[i]), float(syaw[i]),
+                                       float(rng[i])))  # fmt: skip
         last = len(readings) - 1
         end_r = rng[last] if not no_echo[last] else self._model.max_range_m
         self._last_beam = (
@@ -802,6 +814,7 @@ class Mission:
             next_control_s += periods * s.control_period_s
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
+            self._step_sample_us = event.device_time_us
             began = time.monotonic()
             lag = _queue_lag_s(robot, event)
             if lag is not None:
@@ -1009,8 +1022,13 @@ class Mission:
         if guard is None:
             return False
         keep_out = s.planner.robot_radius_m + guard
-        recent = echoes[:, 0] >= self._t_now_s - s.echo_guard_memory_s
-        return echoes_block_motion(local[recent], v, omega, ahead_m, keep_out)
+        # the command lands late: the robot goes on for the reaction time first
+        ahead_m += v * self._reaction_s()
+        recent = echoes[echoes[:, 0] >= self._t_now_s - s.echo_guard_memory_s]
+        half_width = 0.5 * self.config.sonar_model.beam_width_rad
+        arcs = echo_arc_points(recent[:, 4:6], recent[:, 6], recent[:, 7], half_width)
+        arcs_local = echoes_in_robot_frame(arcs, pose.x_m, pose.y_m, pose.yaw_rad)
+        return echoes_block_motion(arcs_local, v, omega, ahead_m, keep_out)
 
     def _wheels(self, v: float, omega: float) -> tuple[float, float]:
         """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""
@@ -1031,6 +1049,15 @@ class Mission:
             log.warning("wheel command not sent: %s", exc)
             left = right = 0.0
         self._wheel_cmd = (left, right)
+        newest = robot.newest_encoders
+        if newest is not None and self._step_sample_us is not None:
+            self._reactions_s.append(
+                max(0.0, (newest.device_time_us - self._step_sample_us) * 1e-6)
+            )
+
+    def _reaction_s(self) -> float:
+        """The longest recent delay from a step's sample to its command (device s)."""
+        return max(self._reactions_s, default=0.0)
 
     # -- reporting ---------------------------------------------------------------------------
     def _decision_record(self) -> dict[str, Any]:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from dani_hil.planning.safety import echoes_block_motion, echoes_in_robot_frame
+from dani_hil.planning.safety import echo_arc_points, echoes_block_motion, echoes_in_robot_frame
 from dani_hil.robot.config import RobotConfig
 from dani_hil.robot.odometry import Pose2D, step_pose
 from dani_hil.robot.pose_filter import PoseFilter
@@ -83,3 +83,23 @@ def test_the_guard_stops_short_of_a_wall_the_wrong_pose_puts_far_away() -> None:
     # without the guard the same drive touches the wall
     unguarded, _ = drive_toward_the_wall(guarded=False)
     assert unguarded < RADIUS_M
+
+
+def test_a_wall_end_seen_at_the_edge_of_the_cone_blocks_the_path_past_it() -> None:
+    """A thin wall's free end 0.24 m beside the straight path ahead (inside the 0.26 m
+    keep-out) echoes a beam whose axis points 7 deg to its left: the cone's first echo comes
+    from that end, so the axis point at the echo's range lies 0.30 m beside the path and alone
+    would let the robot drive on. The guard reads the whole arc of the echo's range."""
+    wall_end = np.array([0.5, 0.24])
+    half_width = math.radians(7.5)
+    beam_yaw = math.atan2(wall_end[1], wall_end[0]) + math.radians(7.0)
+    rng = float(np.hypot(*wall_end))  # nearest reflector in the cone: the wall's end
+    axis_point = rng * np.array([[math.cos(beam_yaw), math.sin(beam_yaw)]])
+    keep_out = RADIUS_M + 0.06
+    assert not echoes_block_motion(axis_point, SPEED_M_S, 0.0, 0.8, keep_out)
+    arc = echo_arc_points(np.zeros((1, 2)), np.array([beam_yaw]), np.array([rng]), half_width)
+    assert arc.shape == (5, 2)
+    assert np.allclose(np.hypot(arc[:, 0], arc[:, 1]), rng)
+    assert echoes_block_motion(arc, SPEED_M_S, 0.0, 0.8, keep_out)
+    # turning away from it, the same echo lets the robot go
+    assert not echoes_block_motion(arc, SPEED_M_S, -1.5, 0.3, keep_out)

@@ -20,6 +20,7 @@ from dani_hil.planning.navfn import NavigationFunction, free_space
 from dani_hil.planning.navigator import Decision, Navigator, NavStatus
 from dani_hil.planning.params import Attraction, PlannerParams, UnknownPolicy
 from dani_hil.planning.safety import (
+    echo_arc_points,
     echoes_block_motion,
     echoes_in_robot_frame,
     motion_is_safe,
@@ -45,6 +46,7 @@ __all__ = [
     "choose_heading",
     "command_for",
     "cover_points",
+    "echo_arc_points",
     "echoes_block_motion",
     "echoes_in_robot_frame",
     "free_space",

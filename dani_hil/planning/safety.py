@@ -65,6 +65,28 @@ def echoes_in_robot_frame(
     return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
 
 
+def echo_arc_points(
+    sensor_xy_m: FloatArray,
+    sensor_yaw_rad: FloatArray,
+    range_m: FloatArray,
+    half_width_rad: float,
+    per_side: int = 2,
+) -> FloatArray:
+    """Where each echo's reflector can be: ``2 * per_side + 1`` points (M, 2) per echo on the
+    arc of its range across the cone (a cone's first echo comes from its nearest reflector,
+    anywhere in the cone, not from its axis). Points of the arc that lie behind the true
+    surface are no closer to a path on the robot's side of it than the surface itself, so
+    the arc is a sound stand-in for the unknown reflector."""
+    xy = np.asarray(sensor_xy_m, dtype=np.float64).reshape(-1, 2)
+    yaw = np.asarray(sensor_yaw_rad, dtype=np.float64).reshape(-1, 1)
+    rng = np.asarray(range_m, dtype=np.float64).reshape(-1, 1)
+    spread = np.linspace(-half_width_rad, half_width_rad, 2 * per_side + 1)[None, :]
+    angle = yaw + spread
+    x = xy[:, 0:1] + rng * np.cos(angle)
+    y = xy[:, 1:2] + rng * np.sin(angle)
+    return np.column_stack([x.ravel(), y.ravel()])
+
+
 def echoes_block_motion(
     echoes_xy_m: FloatArray,
     v_m_s: float,
