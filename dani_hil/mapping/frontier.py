@@ -7,8 +7,8 @@ unknown. Those free cells lie on the frontier of the free region (a straight fro
 three unknown neighbours). Dropping them keeps a saved map from claiming free space right
 against a wall it never saw. A free cell with a single unknown neighbour stays: that is a
 pinhole between two sonar rays inside the free region, not its edge. Measured with
-scripts/bench_mission.py (docs/mapping-design.md). The live grid, which the planner reads,
-keeps every cell. More than one pass (``passes``) leaves the free cells within that many
+``python -m scripts.bench mission`` (docs/mapping-design.md). The live grid, which the planner
+reads, keeps every cell. More than one pass (``passes``) leaves the free cells within that many
 cells of an unseen boundary unknown: the strict scores count a wall as missed when the map
 claims free space within two cells of it with no occupied cell near.
 """
