@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from dani_hil.errors import ConfigError
 from dani_hil.recording import read_recording
 from tests.mock_link import MockLink
 
@@ -119,6 +120,28 @@ def assert_stopped_last(recording: Path) -> None:
     assert any(c["name"] == "STOP" for c in commands[motor[-1] :])
 
 
+def wait_until_driving(
+    recording: Path, proc: subprocess.Popen[str], timeout_s: float = 120
+) -> None:
+    """Until the recording (flushed every 50 ms while it is written) holds a non-zero wheel
+    command: the robot is driving, however slowly this machine got it there."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, "the calibration ended before it drove"
+        if recording.exists():
+            try:
+                messages = read_recording(recording, topics={"/commands"}).messages
+            except ConfigError:  # the header not flushed yet
+                messages = []
+            for message in messages:
+                command = message.json()
+                if command["name"] == "MOTOR_CMD" and any(command["fields"].values()):
+                    return
+        time.sleep(0.1)
+    proc.kill()
+    pytest.fail(f"no wheel command recorded within {timeout_s:g} s")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_while_driving_stops_the_robot_and_exits_130(
     tmp_path: Path, sig: signal.Signals
@@ -129,7 +152,7 @@ def test_a_signal_while_driving_stops_the_robot_and_exits_130(
          str(tmp_path / "robot.toml"), "--record", str(record)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(4.0)  # linked and driving the first square by now
+    wait_until_driving(record, proc)
     proc.send_signal(sig)
     try:
         _, stderr = proc.communicate(timeout=20)

@@ -265,7 +265,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
     with (
         open_robot(args.port) as robot,
         progress_bar(squares) as (progress, task),
-        StopOnSignals(stop.request, raise_now=lambda: stop.prompting),
+        StopOnSignals(stop.request, raise_now=lambda: stop.prompting, prog=PROG),
     ):
         config = config_for(robot, args.config)
 

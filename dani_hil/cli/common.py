@@ -5,10 +5,13 @@ honours ``NO_COLOR``, and how the commands that drive the robot take SIGINT and 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable
 from types import FrameType
 from typing import Any, NoReturn
@@ -105,6 +108,10 @@ def fail(prog: str, message: str, code: int = 2) -> int:
     return code
 
 
+#: A command still running this long after SIGINT/SIGTERM is ended hard (StopOnSignals).
+HARD_EXIT_AFTER_S = 5.0
+
+
 class StopOnSignals:
     """SIGINT and SIGTERM for a command that drives the robot. The first signal calls
     ``request`` (it sets a flag that the command's loop reads: the loop then stops the motors and
@@ -112,27 +119,71 @@ class StopOnSignals:
     (connecting, a prompt); a second one raises KeyboardInterrupt (a loop stuck while stopping).
     Not KeyboardInterrupt at once: Python raises it between any two bytecodes of the main thread,
     which can leave a lock taken (a queue's, the logging handler's) and hang the shutdown; CI saw
-    a run hang after Ctrl-C. ``request`` runs inside the handler, so it must take no lock."""
+    a run hang after Ctrl-C. ``request`` runs inside the handler, so it must take no lock.
+
+    The last resort: a command still running ``hard_exit_after_s`` after the first signal (a
+    deadlock: the main thread blocked where no handler runs) is ended with one line and exit
+    code 128 + the signal; the firmware's failsafe stops the motors once commands stop. The
+    handler wakes that watchdog through a pipe (``os.write`` takes no lock)."""
 
     def __init__(
-        self, request: Callable[[], None], raise_now: Callable[[], bool] = lambda: False
+        self,
+        request: Callable[[], None],
+        raise_now: Callable[[], bool] = lambda: False,
+        hard_exit_after_s: float = HARD_EXIT_AFTER_S,
+        prog: str = "dani-hil",
     ) -> None:
         self._request = request
         self._raise_now = raise_now
+        self._hard_exit_after_s = hard_exit_after_s
+        self._prog = prog
         self.received = False
         self._previous: dict[int, Any] = {}  # what signal.signal returned: restored on exit
+        self._wake: int | None = None  # the watchdog pipe's write end
+        self._ended = False  # the command left the with block
 
     def __enter__(self) -> StopOnSignals:
         if sys.platform != "win32":
+            read_end, self._wake = os.pipe()
+            threading.Thread(
+                target=self._watchdog, args=(read_end,), name="signal-watchdog", daemon=True
+            ).start()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self._ended = True
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
+        if self._wake is not None:
+            with contextlib.suppress(OSError):  # a watchdog that took a signal has closed it
+                os.write(self._wake, b"\0")  # ends the watchdog: the command ended by itself
+            os.close(self._wake)
+            self._wake = None
 
-    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
+    def _watchdog(self, read_end: int) -> None:
+        try:
+            first = os.read(read_end, 1)
+        finally:
+            os.close(read_end)
+        if not first or first == b"\0":
+            return
+        time.sleep(self._hard_exit_after_s)
+        if self._ended:
+            return
+        signum = first[0]
+        sys.stderr.write(
+            f"{self._prog}: error: still running {self._hard_exit_after_s:g} s after "
+            f"{signal.Signals(signum).name}: ended hard (motors: the firmware failsafe)\n"
+        )
+        sys.stderr.flush()
+        os._exit(128 + signum)
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        if not self.received and self._wake is not None:
+            with contextlib.suppress(OSError):
+                os.write(self._wake, bytes([signum]))
         if self.received or self._raise_now():
             self.received = True
             raise KeyboardInterrupt

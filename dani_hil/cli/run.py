@@ -257,7 +257,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             def stop() -> None:
                 mission.request_stop(ExitReason.INTERRUPTED, "interrupted (Ctrl-C)")
 
-            with StopOnSignals(stop, raise_now=lambda: mission.robot is None) as signals:
+            with StopOnSignals(stop, raise_now=lambda: mission.robot is None, prog=PROG) as signals:
                 result = mission.run()
             interrupted = signals.received
     except KeyboardInterrupt:
