@@ -52,13 +52,16 @@ def choose_heading(
     step_m: float,
     params: PlannerParams,
 ) -> Choice:
-    """Evaluate ``potential`` one step ahead on every heading; unsafe steps are never chosen."""
+    """Evaluate ``potential`` one step ahead on every heading; unsafe steps are never chosen.
+
+    The potential is called once, on every target and the robot's own point together (it is
+    a pointwise function: the same values as one call per point)."""
     here = np.asarray(xy_m, dtype=np.float64)
     directions = np.stack([np.cos(headings_rad), np.sin(headings_rad)], axis=-1)
     targets = here + step_m * directions
     safe = safe_steps(obstacles, here, targets, params)
-    values = np.where(safe, potential(targets), np.inf)
+    at = potential(np.concatenate([targets, here[None, :]]))
+    values = np.where(safe, at[:-1], np.inf)
     finite = np.isfinite(values)
     best = int(np.argmin(values)) if finite.any() else None
-    current = float(potential(here[None, :])[0])
-    return Choice(headings_rad, targets, values, safe, current, best)
+    return Choice(headings_rad, targets, values, safe, float(at[-1]), best)

@@ -68,27 +68,112 @@ def _lattice(h: int, w: int) -> IntArray:
     return dst.reshape(-1)
 
 
-def _grid_graph(free: BoolArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
-    """Edges between free cells (lengths in cells; inf = no edge), plus a virtual source node
-    ``h * w`` with edges of length ``seed_cells`` to the ``seeds`` (flat cell indices). Every
-    cell has the same 16 slots, so the CSR arrays are built directly (no COO sort)."""
-    h, w = free.shape
-    n, k = h * w, len(_BOTH_WAYS)
-    pad = np.pad(free, 2)  # wider than any edge: a neighbour off the grid is not free
+def _edge_lengths(pad: BoolArray, rows: slice, cols: slice) -> FloatArray:
+    """Lengths (cells; inf = no edge) of the edges in ``_BOTH_WAYS`` order of the cells
+    ``[rows, cols]`` (a window, shape (h, w, 16)); ``pad`` is the free space padded by 2 cells
+    (wider than any edge: a neighbour off the grid is not free)."""
+    r0, r1, c0, c1 = rows.start, rows.stop, cols.start, cols.stop
 
     def at(dr: int, dc: int) -> BoolArray:
-        return pad[2 + dr : 2 + dr + h, 2 + dc : 2 + dc + w]
+        return pad[2 + r0 + dr : 2 + r1 + dr, 2 + c0 + dc : 2 + c1 + dc]
 
-    length = np.empty((h, w, k))
+    here = at(0, 0)
+    length = np.empty((r1 - r0, c1 - c0, len(_BOTH_WAYS)))
     for i, (dr, dc, via) in enumerate(_BOTH_WAYS):
-        ok = free & at(dr, dc)
+        ok = here & at(dr, dc)
         for vr, vc in via:
             ok &= at(vr, vc)
         length[:, :, i] = np.where(ok, _EDGE_CELLS[i], np.inf)
-    indptr = np.append(np.arange(0, n * k + 1, k, dtype=np.intp), n * k + seeds.size)
-    data = np.concatenate([length.reshape(-1), seed_cells])
-    indices = np.concatenate([_lattice(h, w), seeds])
-    return csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
+    return length
+
+
+def _goal_seeds(
+    free: BoolArray, frame: GridFrame, goal: FloatArray, goal_reach_m: float
+) -> tuple[IntArray, FloatArray]:
+    """The free cells whose centre lies within ``goal_reach_m`` (at least one cell) of the goal,
+    row-major (flat indices), and their straight-line distances to it in cells (floored at
+    1e-9: csgraph drops explicit zeros, a seed at the goal itself keeps its edge)."""
+    res = frame.resolution_m
+    reach_m = max(goal_reach_m, res)
+    span = math.ceil(reach_m / res) + 1  # cells around the goal's own one that may be near
+    row, col = (int(v) for v in frame.cells_of(goal))
+    r0, r1 = max(row - span, 0), min(row + span + 1, frame.rows)
+    c0, c1 = max(col - span, 0), min(col + span + 1, frame.cols)
+    if r0 >= r1 or c0 >= c1:
+        return np.zeros(0, dtype=np.intp), np.zeros(0)
+    rows, cols = np.nonzero(free[r0:r1, c0:c1])
+    rows, cols = rows + r0, cols + c0
+    centres = frame.centres_of(rows, cols)
+    to_goal_m = np.hypot(centres[:, 0] - goal[0], centres[:, 1] - goal[1])
+    near = to_goal_m <= reach_m
+    seeds = (rows[near] * frame.cols + cols[near]).astype(np.intp)
+    return seeds, np.maximum(to_goal_m[near] / res, 1e-9)
+
+
+class GoalGraph:
+    """The search graph of one free space and goal, kept so that a change of the free space
+    computes again only the edges near the cells that changed.
+
+    Edges between free cells (lengths in cells; inf = no edge), plus a virtual source node
+    ``h * w`` with an edge to each goal seed (``_goal_seeds``). Every cell has the same 16
+    slots, so the CSR arrays are built directly (no COO sort), and an update writes the new
+    lengths into the matrix's data in place: the graph after ``update(free)`` is the one a
+    fresh ``GoalGraph(free, ...)`` builds, so the distances are the same, bit for bit.
+    """
+
+    def __init__(
+        self, free: BoolArray, frame: GridFrame, goal_xy_m: FloatArray, goal_reach_m: float
+    ) -> None:
+        self.frame = frame
+        self.goal = np.asarray(goal_xy_m, dtype=np.float64)
+        self.goal_reach_m = goal_reach_m
+        self.free = free.copy()
+        self._pad = np.pad(free, 2)
+        h, w = free.shape
+        everything = (slice(0, h), slice(0, w))
+        seeds, seed_cells = _goal_seeds(free, frame, self.goal, goal_reach_m)
+        self._graph = self._csr(_edge_lengths(self._pad, *everything).reshape(-1), seeds,
+                                seed_cells)  # fmt: skip
+
+    def _csr(self, lengths: FloatArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
+        h, w = self.free.shape
+        n, k = h * w, len(_BOTH_WAYS)
+        indptr = np.append(np.arange(0, n * k + 1, k, dtype=np.intp), n * k + seeds.size)
+        data = np.concatenate([lengths, seed_cells])
+        indices = np.concatenate([_lattice(h, w), seeds])
+        self.seeds, self._seed_cells = seeds, seed_cells
+        return csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
+
+    def update(self, free: BoolArray) -> bool:
+        """Take the new free space (same shape); False when it is the one held already."""
+        changed = free != self.free
+        if not changed.any():
+            return False
+        h, w = free.shape
+        k = len(_BOTH_WAYS)
+        rows = np.flatnonzero(changed.any(axis=1))
+        cols = np.flatnonzero(changed.any(axis=0))
+        # an edge looks at cells up to 2 away from its own cell
+        r = slice(max(int(rows[0]) - 2, 0), min(int(rows[-1]) + 3, h))
+        c = slice(max(int(cols[0]) - 2, 0), min(int(cols[-1]) + 3, w))
+        self.free[r, c] = free[r, c]
+        self._pad[2 + r.start : 2 + r.stop, 2 + c.start : 2 + c.stop] = free[r, c]
+        lengths = self._graph.data[: h * w * k].reshape(h, w, k)
+        lengths[r, c] = _edge_lengths(self._pad, r, c)
+        seeds, seed_cells = _goal_seeds(free, self.frame, self.goal, self.goal_reach_m)
+        if not (np.array_equal(seeds, self.seeds) and np.array_equal(seed_cells, self._seed_cells)):
+            self._graph = self._csr(self._graph.data[: h * w * k], seeds, seed_cells)
+        return True
+
+    def distance_m(self) -> FloatArray:
+        """Geodesic distance (m) of every cell to the goal, +inf where not free or cut off."""
+        h, w = self.free.shape
+        if self.seeds.size == 0:
+            return np.full((h, w), np.inf)
+        cells = dijkstra(self._graph, directed=True, indices=h * w)
+        distance: FloatArray = cells[:-1].reshape(h, w) * self.frame.resolution_m
+        distance[~self.free] = np.inf
+        return distance
 
 
 @dataclass(frozen=True)
@@ -123,23 +208,7 @@ class NavigationFunction:
         least one cell) of the goal, each at its own straight-line distance, through one virtual
         source node, so a goal that is not at a cell centre is measured exactly.
         """
-        h, w = free.shape
-        res = frame.resolution_m
-        goal = np.asarray(goal_xy_m, dtype=np.float64)
-        rows, cols = np.nonzero(free)
-        centres = frame.centres_of(rows, cols)
-        to_goal_m = np.hypot(centres[:, 0] - goal[0], centres[:, 1] - goal[1])
-        near = to_goal_m <= max(goal_reach_m, res)
-        distance = np.full((h, w), np.inf)
-        if not near.any():
-            return cls(frame, free, distance)
-        seeds = (rows[near] * w + cols[near]).astype(np.intp)
-        # tiny floor: csgraph drops explicit zeros, a seed at the goal itself keeps its edge
-        graph = _grid_graph(free, seeds, np.maximum(to_goal_m[near] / res, 1e-9))
-        cells = dijkstra(graph, directed=True, indices=h * w)
-        distance = cells[:-1].reshape(h, w) * res
-        distance[~free] = np.inf
-        return cls(frame, free, distance)
+        return cls(frame, free, GoalGraph(free, frame, goal_xy_m, goal_reach_m).distance_m())
 
     def value(self, xy_m: FloatArray, reach_cells: int = 1) -> FloatArray:
         """Geodesic distance (m) from points (..., 2) to the goal.

@@ -44,7 +44,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_points, obstacle_mask
-from dani_hil.planning.navfn import NavigationFunction, free_space
+from dani_hil.planning.navfn import GoalGraph, NavigationFunction, free_space
 from dani_hil.planning.params import Attraction, PlannerParams
 
 
@@ -170,7 +170,7 @@ class Navigator:
         self._progress = _Progress()
         self._progress_navfn: NavigationFunction | None = None
         self._navfn: NavigationFunction | None = None  # the last one followed
-        self._built: dict[bool, tuple[tuple[object, ...], NavigationFunction]] = {}
+        self._built: dict[bool, tuple[GoalGraph, NavigationFunction]] = {}
         self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
 
@@ -179,17 +179,21 @@ class Navigator:
         return self._mode
 
     def _navigation_function(self, s: _Scene, free: BoolArray, passage: bool) -> NavigationFunction:
-        """The navigation function over this free space and goal, rebuilt only when they change
-        (a new obstacle cell deep inside a wall changes the mask, not the free space); its
-        hops are checked against this plan's obstacle mask."""
+        """The navigation function over this free space and goal, computed again only when they
+        change (a new obstacle cell deep inside a wall changes the mask, not the free space),
+        on the kept graph where only the frame stayed (``GoalGraph.update``: only the edges
+        near the changed cells); its hops are checked against this plan's obstacle mask."""
         goal = s.goal
-        key = (s.frame, free.shape, hash(free.tobytes()), float(goal[0]), float(goal[1]))
         built = self._built.get(passage)
-        if built is None or built[0] != key:
-            navfn = NavigationFunction.over(free, s.frame, goal, self.params.goal_tolerance_m)
-            built = (key, navfn)
+        graph = None if built is None else built[0]
+        if graph is None or graph.frame != s.frame or not np.array_equal(graph.goal, goal):
+            graph = GoalGraph(free, s.frame, goal, self.params.goal_tolerance_m)
+            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+        elif graph.update(free):
+            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+        assert built is not None
         if built[1].blocked is not s.mask:
-            built = (key, replace(built[1], blocked=s.mask))
+            built = (graph, replace(built[1], blocked=s.mask))
         self._built[passage] = built
         return built[1]
 
