@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray, clip_index
 from dani_hil.planning.params import PlannerParams
 
 
@@ -105,8 +105,8 @@ class NearestObstacles:
             dist = np.where(inside, np.inf, 0.0)
             return dist, np.zeros(xy.shape, dtype=np.float64)
         h, w = self.nearest_row.shape
-        wr = np.clip(row - self.row0, 0, h - 1)
-        wc = np.clip(col - self.col0, 0, w - 1)
+        wr = clip_index(row - self.row0, h - 1)
+        wc = clip_index(col - self.col0, w - 1)
         obstacle_xy = self.frame.centres_of(self.nearest_row[wr, wc], self.nearest_col[wr, wc])
         delta = xy - obstacle_xy
         dist = np.hypot(delta[..., 0], delta[..., 1])

@@ -62,6 +62,12 @@ class GridFrame:
         return np.stack([x, y], axis=-1).astype(np.float64)
 
 
+def clip_index(index: IntArray, top: int) -> IntArray:
+    """``np.clip(index, 0, top)`` without np.clip's dispatch (several times the cost of the
+    work on the few points a plan evaluates)."""
+    return np.minimum(np.maximum(index, 0), top)
+
+
 def obstacle_mask(prob: npt.NDArray[np.floating], params: PlannerParams) -> BoolArray:
     """Cells the planner treats as obstacles: above the occupied threshold, plus unknown cells
     under ``UnknownPolicy.OBSTACLE``. NaN probabilities count as unknown."""

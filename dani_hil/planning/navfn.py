@@ -19,7 +19,7 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray, clip_index
 
 # Forward edges (d_row, d_col) of the 16-neighbourhood and the cells each one passes through,
 # which must be free too (no corner cutting). Knight moves bring the metric's worst-case excess
@@ -234,8 +234,8 @@ class NavigationFunction:
         r0 = np.floor(fy).astype(np.intp)
         tx, ty = fx - c0, fy - r0
         inside = (c0 >= 0) & (r0 >= 0) & (c0 + 1 < f.cols) & (r0 + 1 < f.rows)
-        c0 = np.clip(c0, 0, max(f.cols - 2, 0))
-        r0 = np.clip(r0, 0, max(f.rows - 2, 0))
+        c0 = clip_index(c0, max(f.cols - 2, 0))
+        r0 = clip_index(r0, max(f.rows - 2, 0))
         c1 = np.minimum(c0 + 1, f.cols - 1)
         r1 = np.minimum(r0 + 1, f.rows - 1)
         d = self.distance_m
@@ -252,29 +252,32 @@ class NavigationFunction:
         nr = row[..., None] + dr
         nc = col[..., None] + dc
         inside = self.frame.inside(nr, nc)
-        rr = np.clip(nr, 0, self.frame.rows - 1)
-        cc = np.clip(nc, 0, self.frame.cols - 1)
+        rr = clip_index(nr, self.frame.rows - 1)
+        cc = clip_index(nc, self.frame.cols - 1)
         centres = self.frame.centres_of(rr, cc)
         hop = np.hypot(centres[..., 0] - xy[..., None, 0], centres[..., 1] - xy[..., None, 1])
         total = np.where(inside, self.distance_m[rr, cc] + hop, np.inf)
-        if self.blocked is not None:
-            total = np.where(self._in_sight(xy, centres, reach_cells), total, np.inf)
+        if self.blocked is not None:  # the sight test only on free cells (finite totals)
+            open_ = np.isfinite(total)
+            starts = np.broadcast_to(xy[..., None, :], centres.shape)[open_]
+            seen = self._in_sight(starts, centres[open_], reach_cells)
+            total[open_] = np.where(seen, total[open_], np.inf)
         return total.min(axis=-1)  # type: ignore[no-any-return]
 
-    def _in_sight(self, xy: FloatArray, centres: FloatArray, reach_cells: int) -> BoolArray:
-        """Per point (..., 2) and cell centre (..., K, 2): no ``blocked`` cell on the straight
-        line between them, sampled every quarter cell (the point's own cell is not looked at:
-        a map update can mark the cell the robot stands in)."""
+    def _in_sight(self, starts: FloatArray, ends: FloatArray, reach_cells: int) -> BoolArray:
+        """Per segment from a point (M, 2) to a cell centre (M, 2): no ``blocked`` cell on the
+        straight line between them, sampled every quarter cell (the point's own cell is not
+        looked at: a map update can mark the cell the robot stands in)."""
         assert self.blocked is not None
         f = self.frame
         t = np.linspace(0.0, 1.0, 4 * (2 * reach_cells + 1) + 1)
-        start = xy[..., None, None, :]
-        along = start + t[:, None] * (centres[..., None, :] - start)  # (..., K, T, 2)
+        start = starts[:, None, :]
+        along = start + t[:, None] * (ends[:, None, :] - start)  # (M, T, 2)
         row, col = f.cells_of(along)
-        own_row, own_col = f.cells_of(xy)
-        own = (row == own_row[..., None, None]) & (col == own_col[..., None, None])
+        own_row, own_col = f.cells_of(starts)
+        own = (row == own_row[:, None]) & (col == own_col[:, None])
         inside = f.inside(row, col)
-        hit = self.blocked[np.clip(row, 0, f.rows - 1), np.clip(col, 0, f.cols - 1)]
+        hit = self.blocked[clip_index(row, f.rows - 1), clip_index(col, f.cols - 1)]
         return ~np.any(hit & inside & ~own, axis=-1)  # type: ignore[no-any-return]
 
     def path_from(self, xy_m: FloatArray, max_cells: int = 100_000) -> FloatArray:

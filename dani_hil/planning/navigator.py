@@ -139,6 +139,7 @@ class _Route:
     params: PlannerParams
     reach_cells: int
     passage: bool  # params are the passage ones
+    d_here: float  # the navigation function's distance at the robot
 
 
 class Navigator:
@@ -173,6 +174,7 @@ class Navigator:
         self._built: dict[bool, tuple[GoalGraph, NavigationFunction]] = {}
         self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
+        self._passage_of: tuple[PlannerParams, PlannerParams] | None = None
 
     @property
     def mode(self) -> str:
@@ -216,25 +218,34 @@ class Navigator:
             return self._route_of[1]
         p = self.params
         free = self._free_space(s, p.keep_out_m)
-        route = _Route(self._navigation_function(s, free, False), p,
-                       self._reach_cells(s, p), passage=False)  # fmt: skip
-        narrow = p.through_passages()
-        usual = self._value(route, s.here)
+        reach = self._reach_cells(s, p)
+        navfn = self._navigation_function(s, free, False)
+        route = _Route(navfn, p, reach, False, self._value(navfn, reach, s.here))
+        narrow = self._passage_params()
+        usual = route.d_here
         # no passage can shorten a way within passage_saving_m of the straight line
         if narrow is not p and not usual <= s.to_goal_m + p.passage_saving_m:
             free = self._free_space(s, narrow.keep_out_m)
-            through = _Route(self._navigation_function(s, free, True), narrow,
-                             self._reach_cells(s, narrow), passage=True)  # fmt: skip
-            shorter = self._value(through, s.here) + p.passage_saving_m < usual
+            reach = self._reach_cells(s, narrow)
+            navfn = self._navigation_function(s, free, True)
+            through = _Route(navfn, narrow, reach, True, self._value(navfn, reach, s.here))
+            shorter = through.d_here + p.passage_saving_m < usual
             if shorter or not math.isfinite(usual):
                 route = through
         self._navfn = route.navfn
         self._route_of = (s, route)
         return route
 
+    def _passage_params(self) -> PlannerParams:
+        """``params.through_passages()``, made once per parameter set (it checks them all)."""
+        got = self._passage_of
+        if got is None or got[0] is not self.params:
+            got = self._passage_of = (self.params, self.params.through_passages())
+        return got[1]
+
     @staticmethod
-    def _value(route: _Route, here: FloatArray) -> float:
-        return float(route.navfn.value(here[None, :], reach_cells=route.reach_cells)[0])
+    def _value(navfn: NavigationFunction, reach: int, here: FloatArray) -> float:
+        return float(navfn.value(here[None, :], reach_cells=reach)[0])
 
     def restart_progress(self) -> None:
         """Start the no-progress window again: on a change of mode, or when the robot was held
@@ -242,15 +253,15 @@ class Navigator:
         self._progress = _Progress()
         self._progress_navfn = None
 
-    def _follow(self, navfn: NavigationFunction, here: FloatArray, reach: int) -> float:
+    def _follow(self, route: _Route, here: FloatArray) -> float:
         """The geodesic distance at the robot, with the progress window moved onto this
         navigation function when the map changed: a wall just discovered lengthens the way to
         the goal, which is not the robot failing to progress."""
-        d_here = float(navfn.value(here, reach_cells=reach))
+        navfn, d_here = route.navfn, route.d_here
         old = self._progress_navfn
         if old is not navfn:
             if old is not None:
-                self._progress.shift(d_here - float(old.value(here, reach_cells=reach)))
+                self._progress.shift(d_here - self._value(old, route.reach_cells, here))
             self._progress_navfn = navfn
         return d_here
 
@@ -317,7 +328,7 @@ class Navigator:
         if p.attraction is Attraction.GEODESIC:
             route = self._route(s)
             navfn, reach = route.navfn, route.reach_cells
-            d_here = self._follow(navfn, s.here, reach)
+            d_here = self._follow(route, s.here)
             if not math.isfinite(d_here):
                 return None
 
@@ -372,7 +383,7 @@ class Navigator:
         p = self.params
         route = self._route(s)
         navfn, reach = route.navfn, route.reach_cells
-        d_here = self._follow(navfn, s.here, reach)
+        d_here = self._follow(route, s.here)
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         if self._progress.update(d_here, moved, p):
