@@ -50,19 +50,23 @@ def plain_dijkstra(
 
 
 def random_edit(rng: np.random.Generator, mask: np.ndarray, goal_cell: tuple[int, int]) -> None:
-    """Obstacle cells added or cleared in a small patch (sometimes at the goal), in place."""
+    """Obstacle cells added or cleared in a small patch, in place; at the goal, now and then,
+    half of the time a patch that closes it, half of the time one that opens it again."""
     h, w = mask.shape
-    if rng.random() < 0.15:
-        r, c = goal_cell
-    else:
-        r, c = int(rng.integers(0, h)), int(rng.integers(0, w))
+    at_goal = rng.random() < 0.1
+    r, c = goal_cell if at_goal else (int(rng.integers(0, h)), int(rng.integers(0, w)))
+    near_goal = max(abs(r - goal_cell[0]), abs(c - goal_cell[1])) < 8
+    kind = rng.random()
+    if at_goal or near_goal:  # close the goal with a small patch, open it with a large one
+        size = 1 if at_goal and kind < 0.5 else 4
+        mask[max(r - size, 0) : r + size, max(c - size, 0) : c + size] = at_goal and kind < 0.5
+        return
     size = int(rng.integers(1, 4))
     patch = mask[max(r - size, 0) : r + size, max(c - size, 0) : c + size]
-    kind = rng.random()
     if kind < 0.5:
-        patch |= rng.random(patch.shape) < 0.5  # new obstacle cells
-    elif kind < 0.8:
-        patch &= rng.random(patch.shape) < 0.5  # cleared cells
+        patch |= rng.random(patch.shape) < 0.2  # new obstacle cells
+    elif kind < 0.9:
+        patch[...] = False  # cleared cells
     else:
         patch ^= rng.random(patch.shape) < 0.3  # both
 
@@ -71,23 +75,27 @@ def random_edit(rng: np.random.Generator, mask: np.ndarray, goal_cell: tuple[int
 def test_updated_navigation_function_equals_a_full_rebuild_after_random_edits(seed: int) -> None:
     rng = np.random.default_rng(seed)
     h, w = 30, 45
-    mask = rng.random((h, w)) < 0.04
+    mask = rng.random((h, w)) < 0.01
     mask[0, :] = mask[-1, :] = mask[:, 0] = mask[:, -1] = True
     frame = GridFrame(RES, -1.0, 0.5, h, w)
     col, row = rng.integers(5, w - 5), rng.integers(5, h - 5)
     goal = np.array([-1.0 + 0.1 * col + 0.03, 0.5 + 0.1 * row])
     goal_cell = tuple(int(v) for v in frame.cells_of(goal))
-    keep_out, reach = 0.25, 0.15
+    keep_out, reach = 0.15, 0.15
     graph = GoalGraph(free_space(mask, frame, keep_out), frame, goal, reach)
-    for step in range(40):
+    graph.distance_m()
+    repaired = 0
+    for step in range(60):
         random_edit(rng, mask, goal_cell)  # type: ignore[arg-type]
         free = free_space(mask, frame, keep_out)
         before = graph.free.copy()
         assert graph.update(free) == (not np.array_equal(before, free))
+        repaired += graph._solved is not None and not np.array_equal(before, free)
         fresh = NavigationFunction.over(free, frame, goal, reach).distance_m
         assert np.array_equal(graph.distance_m(), fresh), f"step {step}"
         if step % 10 == 0:
             assert np.array_equal(fresh, plain_dijkstra(free, frame, goal, reach))
+    assert repaired >= 5  # walls found (cells lost only): repaired, not searched again
 
 
 def test_an_unchanged_free_space_is_not_an_update_and_a_closed_goal_is_unreachable() -> None:

@@ -51,6 +51,11 @@ _BOTH_WAYS = _EDGES + tuple(
     (-dr, -dc, tuple((vr - dr, vc - dc) for vr, vc in via)) for dr, dc, via in _EDGES
 )
 _EDGE_CELLS = np.array([math.hypot(dr, dc) for dr, dc, _ in _BOTH_WAYS])
+# the slot of the edge from a cell to its neighbour (d_row + 2, d_col + 2); -1: no such edge
+_SLOT_OF = np.full((5, 5), -1, dtype=np.intp)
+for _k, (_dr, _dc, _) in enumerate(_BOTH_WAYS):
+    _SLOT_OF[_dr + 2, _dc + 2] = _k
+_NO_PRED = -9999  # csgraph's predecessor of a cell the search did not reach
 
 
 @lru_cache(maxsize=4)
@@ -118,7 +123,14 @@ class GoalGraph:
     ``h * w`` with an edge to each goal seed (``_goal_seeds``). Every cell has the same 16
     slots, so the CSR arrays are built directly (no COO sort), and an update writes the new
     lengths into the matrix's data in place: the graph after ``update(free)`` is the one a
-    fresh ``GoalGraph(free, ...)`` builds, so the distances are the same, bit for bit.
+    fresh ``GoalGraph(free, ...)`` builds.
+
+    Where cells only left the free space (a wall found: most updates), the distances are
+    repaired instead of searched again: only the cells whose shortest-path tree runs through
+    a lost edge can change; they are searched again from their unchanged neighbours. A
+    shortest path to such a cell enters that set once from outside it, so this gives the
+    minimum over the same paths as a full search, with the same sums: the same distances,
+    bit for bit.
     """
 
     def __init__(
@@ -134,6 +146,8 @@ class GoalGraph:
         seeds, seed_cells = _goal_seeds(free, frame, self.goal, goal_reach_m)
         self._graph = self._csr(_edge_lengths(self._pad, *everything).reshape(-1), seeds,
                                 seed_cells)  # fmt: skip
+        # the last search (cells, the virtual source last) and its tree; None: search again
+        self._solved: tuple[FloatArray, IntArray] | None = None
 
     def _csr(self, lengths: FloatArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
         h, w = self.free.shape
@@ -156,6 +170,7 @@ class GoalGraph:
         # an edge looks at cells up to 2 away from its own cell
         r = slice(max(int(rows[0]) - 2, 0), min(int(rows[-1]) + 3, h))
         c = slice(max(int(cols[0]) - 2, 0), min(int(cols[-1]) + 3, w))
+        gained = bool((free[r, c] & ~self.free[r, c]).any())
         self.free[r, c] = free[r, c]
         self._pad[2 + r.start : 2 + r.stop, 2 + c.start : 2 + c.stop] = free[r, c]
         lengths = self._graph.data[: h * w * k].reshape(h, w, k)
@@ -163,15 +178,98 @@ class GoalGraph:
         seeds, seed_cells = _goal_seeds(free, self.frame, self.goal, self.goal_reach_m)
         if not (np.array_equal(seeds, self.seeds) and np.array_equal(seed_cells, self._seed_cells)):
             self._graph = self._csr(self._graph.data[: h * w * k], seeds, seed_cells)
+        if gained or self._solved is None:
+            self._solved = None  # a new cell can shorten any way: search again
+        else:
+            self._solved = self._repair(*self._solved, r, c)
         return True
+
+    def _repair(
+        self, cells: FloatArray, pred: IntArray, rows: slice, cols: slice
+    ) -> tuple[FloatArray, IntArray] | None:
+        """The last search after edges of the window ``[rows, cols]`` were lost (none gained);
+        None when so much changed that a full search costs less."""
+        h, w = self.free.shape
+        n, k = h * w, len(_BOTH_WAYS)
+        lengths = self._graph.data[: n * k].reshape(n, k)
+        lattice = _lattice(h, w).reshape(n, k)
+        # a lost edge has both ends in the window: look at the tree edges into its cells
+        wr, wc = np.meshgrid(np.arange(rows.start, rows.stop), np.arange(cols.start, cols.stop),
+                             indexing="ij")  # fmt: skip
+        v = (wr * w + wc).ravel()
+        p = pred[v]
+        from_cell = (p >= 0) & (p < n)
+        lost = np.zeros(v.shape, dtype=bool)
+        lost[p == n] = ~self.free.ravel()[v[p == n]]  # a seed that left the free space
+        vc, pc = v[from_cell], p[from_cell]
+        slot = _SLOT_OF[pc // w - vc // w + 2, pc % w - vc % w + 2]
+        lost[from_cell] = ~np.isfinite(lengths[vc, slot])
+        if not lost.any():
+            return cells, pred
+        # every cell below a lost edge in the tree (pointer jumping: log2(depth) passes)
+        below = np.zeros(n + 1, dtype=bool)
+        below[v[lost]] = True
+        up = np.where(pred < 0, n, pred)
+        up[n] = n
+        while True:
+            below |= below[up]
+            upper = up[up]
+            if np.array_equal(upper, up):
+                break
+            up = upper
+        cells, pred = cells.copy(), pred.copy()
+        cells[below] = np.inf
+        pred[below] = _NO_PRED
+        again = np.flatnonzero(below[:n] & self.free.ravel())
+        if again.size > n // 4:
+            return None
+        if again.size:
+            self._search_again(cells, pred, again, lengths, lattice)
+        return cells, pred
+
+    def _search_again(
+        self, cells: FloatArray, pred: IntArray, again: IntArray, lengths: FloatArray,
+        lattice: IntArray,
+    ) -> None:  # fmt: skip
+        """Search the cells ``again`` (flat) from their neighbours outside that set, whose
+        distances hold, and from the goal where they are seeds; in place."""
+        n, m = cells.size - 1, again.size
+        local = np.full(n, -1, dtype=np.intp)
+        local[again] = np.arange(m)
+        length, dst = lengths[again], lattice[again]  # (m, 16): edges out = edges in
+        inner = (local[dst] >= 0) & np.isfinite(length)
+        via = np.where((local[dst] < 0) & np.isfinite(length), cells[dst] + length, np.inf)
+        best = np.argmin(via, axis=1)
+        entry = via[np.arange(m), best]
+        entry_pred = dst[np.arange(m), best]
+        for i, d in zip(local[self.seeds].tolist(), self._seed_cells.tolist(), strict=True):
+            if i >= 0 and d <= entry[i]:  # a goal seed: the source's edge
+                entry[i], entry_pred[i] = d, n
+        row, slot = np.nonzero(inner)  # row-major: the CSR order
+        starts = np.flatnonzero(np.isfinite(entry))
+        indptr = np.zeros(m + 2, dtype=np.intp)
+        np.cumsum(np.bincount(row, minlength=m), out=indptr[1 : m + 1])
+        indptr[m + 1] = row.size + starts.size
+        data = np.concatenate([length[row, slot], entry[starts]])
+        indices = np.concatenate([local[dst[row, slot]], starts])
+        graph = csr_matrix((data, indices, indptr), shape=(m + 1, m + 1))
+        found, tree = dijkstra(graph, directed=True, indices=m, return_predecessors=True)
+        cells[again] = found[:m]
+        inside = tree[:m]
+        within = again[clip_index(inside, m - 1)]
+        pred[again] = np.where(inside == m, entry_pred, np.where(inside >= 0, within, _NO_PRED))
 
     def distance_m(self) -> FloatArray:
         """Geodesic distance (m) of every cell to the goal, +inf where not free or cut off."""
         h, w = self.free.shape
         if self.seeds.size == 0:
+            self._solved = None
             return np.full((h, w), np.inf)
-        cells = dijkstra(self._graph, directed=True, indices=h * w)
-        distance: FloatArray = cells[:-1].reshape(h, w) * self.frame.resolution_m
+        if self._solved is None:
+            found, tree = dijkstra(self._graph, directed=True, indices=h * w,
+                                   return_predecessors=True)  # fmt: skip
+            self._solved = (found, tree.astype(np.intp))
+        distance: FloatArray = self._solved[0][:-1].reshape(h, w) * self.frame.resolution_m
         distance[~self.free] = np.inf
         return distance
 
