@@ -20,7 +20,9 @@ from dani_hil.planning import (
     candidate_headings,
     choose_heading,
     free_space,
+    motion_is_safe,
     obstacle_mask,
+    safe_steps,
 )
 from dani_hil.planning.navfn import _BOTH_WAYS, GoalGraph, NavigationFunction, _goal_seeds
 
@@ -168,3 +170,22 @@ def test_navigator_on_a_changing_map_decides_as_one_that_rebuilds_everything() -
         assert decision.target_xy_m is not None and decision.heading_rad is not None
         pose = (*decision.target_xy_m, decision.heading_rad)
     assert len(distances) > 10  # the map changed under it, and so did its graph
+
+
+def test_motion_check_on_its_window_of_the_mask_equals_the_check_on_the_whole_mask() -> None:
+    rng = np.random.default_rng(5)
+    params = MissionSettings(goal_xy_m=(0.0, 0.0)).planner
+    grid = np.where(rng.random((40, 60)) < 0.05, 0.95, 0.1)
+    frame = GridFrame.of(grid, RES, (-0.3, 0.2))
+    verdicts = []
+    for _ in range(200):
+        xy = (float(rng.uniform(-0.5, 6.0)), float(rng.uniform(0.0, 4.4)))
+        heading, distance = float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(-0.3, 0.4))
+        got = motion_is_safe(grid, RES, (-0.3, 0.2), xy, heading, distance, params)
+        start = np.array(xy)
+        end = start + distance * np.array([math.cos(heading), math.sin(heading)])
+        whole = NearestObstacles.around(obstacle_mask(grid, params), frame, start,
+                                        abs(distance) + params.keep_out_m)  # fmt: skip
+        assert got == bool(safe_steps(whole, start, end[None, :], params)[0])
+        verdicts.append(got)
+    assert 20 < sum(verdicts) < 180  # both verdicts were checked

@@ -76,14 +76,9 @@ class NearestObstacles:
         Correct for any query point within ``reach_m − (range of interest)`` of the centre:
         an obstacle outside the window is farther than that range from such a point.
         """
-        res = frame.resolution_m
-        half = int(np.ceil(reach_m / res)) + 1
-        r, c = frame.cells_of(np.asarray(centre_xy_m, dtype=np.float64))
-        r0, r1 = max(int(r) - half, 0), min(int(r) + half + 1, frame.rows)
-        c0, c1 = max(int(c) - half, 0), min(int(c) + half + 1, frame.cols)
-        if r0 >= r1 or c0 >= c1:  # the centre is far outside the grid: nothing to see
-            r0, r1, c0, c1 = 0, 1, 0, 1
-        window = mask[r0:r1, c0:c1]
+        rows, cols = cls.window(frame, centre_xy_m, reach_m)
+        r0, c0 = rows.start, cols.start
+        window = mask[rows, cols]
         if not window.any():
             empty = np.zeros(window.shape, dtype=np.intp)
             return cls(frame, r0, c0, empty, empty, False)
@@ -93,6 +88,18 @@ class NearestObstacles:
         return cls(
             frame, r0, c0, indices[0].astype(np.intp) + r0, indices[1].astype(np.intp) + c0, True
         )
+
+    @staticmethod
+    def window(frame: GridFrame, centre_xy_m: FloatArray, reach_m: float) -> tuple[slice, slice]:
+        """The cells ``around`` looks at: within ``reach_m`` (plus a cell) of the centre."""
+        res = frame.resolution_m
+        half = int(np.ceil(reach_m / res)) + 1
+        r, c = frame.cells_of(np.asarray(centre_xy_m, dtype=np.float64))
+        r0, r1 = max(int(r) - half, 0), min(int(r) + half + 1, frame.rows)
+        c0, c1 = max(int(c) - half, 0), min(int(c) + half + 1, frame.cols)
+        if r0 >= r1 or c0 >= c1:  # the centre is far outside the grid: nothing to see
+            r0, r1, c0, c1 = 0, 1, 0, 1
+        return slice(r0, r1), slice(c0, c1)
 
     def query(self, xy_m: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Centre distance (m) from points (..., 2) to their nearest obstacle, and the unit vector

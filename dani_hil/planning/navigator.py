@@ -420,8 +420,8 @@ class Navigator:
             potential=choice.current_potential,
             clearance_m=s.clearance_m,
             reason=reason,
-            candidate_headings_rad=tuple(float(h) for h in choice.headings_rad),
-            candidate_potentials=tuple(float(v) for v in choice.potentials),
+            candidate_headings_rad=tuple(choice.headings_rad.tolist()),
+            candidate_potentials=tuple(choice.potentials.tolist()),
             escapes=self._escapes,
             passage=passage,
         )

@@ -127,8 +127,12 @@ def motion_is_safe(
     The mission calls it on the motion it is about to command (a look-ahead of about one control
     period's travel plus the stopping distance)."""
     frame = GridFrame.of(prob_grid, resolution_m, origin_xy_m)
-    mask = obstacle_mask(prob_grid, params)
     start = np.asarray(xy_m, dtype=np.float64)
     end = start + distance_m * np.array([math.cos(heading_rad), math.sin(heading_rad)])
-    obstacles = NearestObstacles.around(mask, frame, start, abs(distance_m) + params.keep_out_m)
+    reach_m = abs(distance_m) + params.keep_out_m
+    # the obstacle mask only where NearestObstacles.around looks (not the whole map per step)
+    mask = np.zeros(prob_grid.shape, dtype=bool)
+    window = NearestObstacles.window(frame, start, reach_m)
+    mask[window] = obstacle_mask(prob_grid[window], params)
+    obstacles = NearestObstacles.around(mask, frame, start, reach_m)
     return bool(safe_steps(obstacles, start, end[None, :], params)[0])
