@@ -19,7 +19,7 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray
+from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, IntArray, clip_index
 
 # Forward edges (d_row, d_col) of the 16-neighbourhood and the cells each one passes through,
 # which must be free too (no corner cutting). Knight moves bring the metric's worst-case excess
@@ -51,6 +51,11 @@ _BOTH_WAYS = _EDGES + tuple(
     (-dr, -dc, tuple((vr - dr, vc - dc) for vr, vc in via)) for dr, dc, via in _EDGES
 )
 _EDGE_CELLS = np.array([math.hypot(dr, dc) for dr, dc, _ in _BOTH_WAYS])
+# the slot of the edge from a cell to its neighbour (d_row + 2, d_col + 2); -1: no such edge
+_SLOT_OF = np.full((5, 5), -1, dtype=np.intp)
+for _k, (_dr, _dc, _) in enumerate(_BOTH_WAYS):
+    _SLOT_OF[_dr + 2, _dc + 2] = _k
+_NO_PRED = -9999  # csgraph's predecessor of a cell the search did not reach
 
 
 @lru_cache(maxsize=4)
@@ -68,27 +73,205 @@ def _lattice(h: int, w: int) -> IntArray:
     return dst.reshape(-1)
 
 
-def _grid_graph(free: BoolArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
-    """Edges between free cells (lengths in cells; inf = no edge), plus a virtual source node
-    ``h * w`` with edges of length ``seed_cells`` to the ``seeds`` (flat cell indices). Every
-    cell has the same 16 slots, so the CSR arrays are built directly (no COO sort)."""
-    h, w = free.shape
-    n, k = h * w, len(_BOTH_WAYS)
-    pad = np.pad(free, 2)  # wider than any edge: a neighbour off the grid is not free
+def _edge_lengths(pad: BoolArray, rows: slice, cols: slice) -> FloatArray:
+    """Lengths (cells; inf = no edge) of the edges in ``_BOTH_WAYS`` order of the cells
+    ``[rows, cols]`` (a window, shape (h, w, 16)); ``pad`` is the free space padded by 2 cells
+    (wider than any edge: a neighbour off the grid is not free)."""
+    r0, r1, c0, c1 = rows.start, rows.stop, cols.start, cols.stop
 
     def at(dr: int, dc: int) -> BoolArray:
-        return pad[2 + dr : 2 + dr + h, 2 + dc : 2 + dc + w]
+        return pad[2 + r0 + dr : 2 + r1 + dr, 2 + c0 + dc : 2 + c1 + dc]
 
-    length = np.empty((h, w, k))
+    here = at(0, 0)
+    length = np.empty((r1 - r0, c1 - c0, len(_BOTH_WAYS)))
     for i, (dr, dc, via) in enumerate(_BOTH_WAYS):
-        ok = free & at(dr, dc)
+        ok = here & at(dr, dc)
         for vr, vc in via:
             ok &= at(vr, vc)
         length[:, :, i] = np.where(ok, _EDGE_CELLS[i], np.inf)
-    indptr = np.append(np.arange(0, n * k + 1, k, dtype=np.intp), n * k + seeds.size)
-    data = np.concatenate([length.reshape(-1), seed_cells])
-    indices = np.concatenate([_lattice(h, w), seeds])
-    return csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
+    return length
+
+
+def _goal_seeds(
+    free: BoolArray, frame: GridFrame, goal: FloatArray, goal_reach_m: float
+) -> tuple[IntArray, FloatArray]:
+    """The free cells whose centre lies within ``goal_reach_m`` (at least one cell) of the goal,
+    row-major (flat indices), and their straight-line distances to it in cells (floored at
+    1e-9: csgraph drops explicit zeros, a seed at the goal itself keeps its edge)."""
+    res = frame.resolution_m
+    reach_m = max(goal_reach_m, res)
+    span = math.ceil(reach_m / res) + 1  # cells around the goal's own one that may be near
+    row, col = (int(v) for v in frame.cells_of(goal))
+    r0, r1 = max(row - span, 0), min(row + span + 1, frame.rows)
+    c0, c1 = max(col - span, 0), min(col + span + 1, frame.cols)
+    if r0 >= r1 or c0 >= c1:
+        return np.zeros(0, dtype=np.intp), np.zeros(0)
+    rows, cols = np.nonzero(free[r0:r1, c0:c1])
+    rows, cols = rows + r0, cols + c0
+    centres = frame.centres_of(rows, cols)
+    to_goal_m = np.hypot(centres[:, 0] - goal[0], centres[:, 1] - goal[1])
+    near = to_goal_m <= reach_m
+    seeds = (rows[near] * frame.cols + cols[near]).astype(np.intp)
+    return seeds, np.maximum(to_goal_m[near] / res, 1e-9)
+
+
+class GoalGraph:
+    """The search graph of one free space and goal, kept so that a change of the free space
+    computes again only the edges near the cells that changed.
+
+    Edges between free cells (lengths in cells; inf = no edge), plus a virtual source node
+    ``h * w`` with an edge to each goal seed (``_goal_seeds``). Every cell has the same 16
+    slots, so the CSR arrays are built directly (no COO sort), and an update writes the new
+    lengths into the matrix's data in place: the graph after ``update(free)`` is the one a
+    fresh ``GoalGraph(free, ...)`` builds.
+
+    Where cells only left the free space (a wall found: most updates), the distances are
+    repaired instead of searched again: only the cells whose shortest-path tree runs through
+    a lost edge can change; they are searched again from their unchanged neighbours. A
+    shortest path to such a cell enters that set once from outside it, so this gives the
+    minimum over the same paths as a full search, with the same sums: the same distances,
+    bit for bit.
+    """
+
+    def __init__(
+        self, free: BoolArray, frame: GridFrame, goal_xy_m: FloatArray, goal_reach_m: float
+    ) -> None:
+        self.frame = frame
+        self.goal = np.asarray(goal_xy_m, dtype=np.float64)
+        self.goal_reach_m = goal_reach_m
+        self.free = free.copy()
+        self._pad = np.pad(free, 2)
+        h, w = free.shape
+        everything = (slice(0, h), slice(0, w))
+        seeds, seed_cells = _goal_seeds(free, frame, self.goal, goal_reach_m)
+        self._graph = self._csr(_edge_lengths(self._pad, *everything).reshape(-1), seeds,
+                                seed_cells)  # fmt: skip
+        # the last search (cells, the virtual source last) and its tree; None: search again
+        self._solved: tuple[FloatArray, IntArray] | None = None
+
+    def _csr(self, lengths: FloatArray, seeds: IntArray, seed_cells: FloatArray) -> csr_matrix:
+        h, w = self.free.shape
+        n, k = h * w, len(_BOTH_WAYS)
+        indptr = np.append(np.arange(0, n * k + 1, k, dtype=np.intp), n * k + seeds.size)
+        data = np.concatenate([lengths, seed_cells])
+        indices = np.concatenate([_lattice(h, w), seeds])
+        self.seeds, self._seed_cells = seeds, seed_cells
+        return csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
+
+    def update(self, free: BoolArray) -> bool:
+        """Take the new free space (same shape); False when it is the one held already."""
+        changed = free != self.free
+        if not changed.any():
+            return False
+        h, w = free.shape
+        k = len(_BOTH_WAYS)
+        rows = np.flatnonzero(changed.any(axis=1))
+        cols = np.flatnonzero(changed.any(axis=0))
+        # an edge looks at cells up to 2 away from its own cell
+        r = slice(max(int(rows[0]) - 2, 0), min(int(rows[-1]) + 3, h))
+        c = slice(max(int(cols[0]) - 2, 0), min(int(cols[-1]) + 3, w))
+        gained = bool((free[r, c] & ~self.free[r, c]).any())
+        self.free[r, c] = free[r, c]
+        self._pad[2 + r.start : 2 + r.stop, 2 + c.start : 2 + c.stop] = free[r, c]
+        lengths = self._graph.data[: h * w * k].reshape(h, w, k)
+        lengths[r, c] = _edge_lengths(self._pad, r, c)
+        seeds, seed_cells = _goal_seeds(free, self.frame, self.goal, self.goal_reach_m)
+        if not (np.array_equal(seeds, self.seeds) and np.array_equal(seed_cells, self._seed_cells)):
+            self._graph = self._csr(self._graph.data[: h * w * k], seeds, seed_cells)
+        if gained or self._solved is None:
+            self._solved = None  # a new cell can shorten any way: search again
+        else:
+            self._solved = self._repair(*self._solved, r, c)
+        return True
+
+    def _repair(
+        self, cells: FloatArray, pred: IntArray, rows: slice, cols: slice
+    ) -> tuple[FloatArray, IntArray] | None:
+        """The last search after edges of the window ``[rows, cols]`` were lost (none gained);
+        None when so much changed that a full search costs less."""
+        h, w = self.free.shape
+        n, k = h * w, len(_BOTH_WAYS)
+        lengths = self._graph.data[: n * k].reshape(n, k)
+        lattice = _lattice(h, w).reshape(n, k)
+        # a lost edge has both ends in the window: look at the tree edges into its cells
+        wr, wc = np.meshgrid(np.arange(rows.start, rows.stop), np.arange(cols.start, cols.stop),
+                             indexing="ij")  # fmt: skip
+        v = (wr * w + wc).ravel()
+        p = pred[v]
+        from_cell = (p >= 0) & (p < n)
+        lost = np.zeros(v.shape, dtype=bool)
+        lost[p == n] = ~self.free.ravel()[v[p == n]]  # a seed that left the free space
+        vc, pc = v[from_cell], p[from_cell]
+        slot = _SLOT_OF[pc // w - vc // w + 2, pc % w - vc % w + 2]
+        lost[from_cell] = ~np.isfinite(lengths[vc, slot])
+        if not lost.any():
+            return cells, pred
+        # every cell below a lost edge in the tree (pointer jumping: log2(depth) passes)
+        below = np.zeros(n + 1, dtype=bool)
+        below[v[lost]] = True
+        up = np.where(pred < 0, n, pred)
+        up[n] = n
+        while True:
+            below |= below[up]
+            upper = up[up]
+            if np.array_equal(upper, up):
+                break
+            up = upper
+        cells, pred = cells.copy(), pred.copy()
+        cells[below] = np.inf
+        pred[below] = _NO_PRED
+        again = np.flatnonzero(below[:n] & self.free.ravel())
+        if again.size > n // 4:
+            return None
+        if again.size:
+            self._search_again(cells, pred, again, lengths, lattice)
+        return cells, pred
+
+    def _search_again(
+        self, cells: FloatArray, pred: IntArray, again: IntArray, lengths: FloatArray,
+        lattice: IntArray,
+    ) -> None:  # fmt: skip
+        """Search the cells ``again`` (flat) from their neighbours outside that set, whose
+        distances hold, and from the goal where they are seeds; in place."""
+        n, m = cells.size - 1, again.size
+        local = np.full(n, -1, dtype=np.intp)
+        local[again] = np.arange(m)
+        length, dst = lengths[again], lattice[again]  # (m, 16): edges out = edges in
+        inner = (local[dst] >= 0) & np.isfinite(length)
+        via = np.where((local[dst] < 0) & np.isfinite(length), cells[dst] + length, np.inf)
+        best = np.argmin(via, axis=1)
+        entry = via[np.arange(m), best]
+        entry_pred = dst[np.arange(m), best]
+        for i, d in zip(local[self.seeds].tolist(), self._seed_cells.tolist(), strict=True):
+            if i >= 0 and d <= entry[i]:  # a goal seed: the source's edge
+                entry[i], entry_pred[i] = d, n
+        row, slot = np.nonzero(inner)  # row-major: the CSR order
+        starts = np.flatnonzero(np.isfinite(entry))
+        indptr = np.zeros(m + 2, dtype=np.intp)
+        np.cumsum(np.bincount(row, minlength=m), out=indptr[1 : m + 1])
+        indptr[m + 1] = row.size + starts.size
+        data = np.concatenate([length[row, slot], entry[starts]])
+        indices = np.concatenate([local[dst[row, slot]], starts])
+        graph = csr_matrix((data, indices, indptr), shape=(m + 1, m + 1))
+        found, tree = dijkstra(graph, directed=True, indices=m, return_predecessors=True)
+        cells[again] = found[:m]
+        inside = tree[:m]
+        within = again[clip_index(inside, m - 1)]
+        pred[again] = np.where(inside == m, entry_pred, np.where(inside >= 0, within, _NO_PRED))
+
+    def distance_m(self) -> FloatArray:
+        """Geodesic distance (m) of every cell to the goal, +inf where not free or cut off."""
+        h, w = self.free.shape
+        if self.seeds.size == 0:
+            self._solved = None
+            return np.full((h, w), np.inf)
+        if self._solved is None:
+            found, tree = dijkstra(self._graph, directed=True, indices=h * w,
+                                   return_predecessors=True)  # fmt: skip
+            self._solved = (found, tree.astype(np.intp))
+        distance: FloatArray = self._solved[0][:-1].reshape(h, w) * self.frame.resolution_m
+        distance[~self.free] = np.inf
+        return distance
 
 
 @dataclass(frozen=True)
@@ -123,23 +306,7 @@ class NavigationFunction:
         least one cell) of the goal, each at its own straight-line distance, through one virtual
         source node, so a goal that is not at a cell centre is measured exactly.
         """
-        h, w = free.shape
-        res = frame.resolution_m
-        goal = np.asarray(goal_xy_m, dtype=np.float64)
-        rows, cols = np.nonzero(free)
-        centres = frame.centres_of(rows, cols)
-        to_goal_m = np.hypot(centres[:, 0] - goal[0], centres[:, 1] - goal[1])
-        near = to_goal_m <= max(goal_reach_m, res)
-        distance = np.full((h, w), np.inf)
-        if not near.any():
-            return cls(frame, free, distance)
-        seeds = (rows[near] * w + cols[near]).astype(np.intp)
-        # tiny floor: csgraph drops explicit zeros, a seed at the goal itself keeps its edge
-        graph = _grid_graph(free, seeds, np.maximum(to_goal_m[near] / res, 1e-9))
-        cells = dijkstra(graph, directed=True, indices=h * w)
-        distance = cells[:-1].reshape(h, w) * res
-        distance[~free] = np.inf
-        return cls(frame, free, distance)
+        return cls(frame, free, GoalGraph(free, frame, goal_xy_m, goal_reach_m).distance_m())
 
     def value(self, xy_m: FloatArray, reach_cells: int = 1) -> FloatArray:
         """Geodesic distance (m) from points (..., 2) to the goal.
@@ -165,8 +332,8 @@ class NavigationFunction:
         r0 = np.floor(fy).astype(np.intp)
         tx, ty = fx - c0, fy - r0
         inside = (c0 >= 0) & (r0 >= 0) & (c0 + 1 < f.cols) & (r0 + 1 < f.rows)
-        c0 = np.clip(c0, 0, max(f.cols - 2, 0))
-        r0 = np.clip(r0, 0, max(f.rows - 2, 0))
+        c0 = clip_index(c0, max(f.cols - 2, 0))
+        r0 = clip_index(r0, max(f.rows - 2, 0))
         c1 = np.minimum(c0 + 1, f.cols - 1)
         r1 = np.minimum(r0 + 1, f.rows - 1)
         d = self.distance_m
@@ -183,29 +350,32 @@ class NavigationFunction:
         nr = row[..., None] + dr
         nc = col[..., None] + dc
         inside = self.frame.inside(nr, nc)
-        rr = np.clip(nr, 0, self.frame.rows - 1)
-        cc = np.clip(nc, 0, self.frame.cols - 1)
+        rr = clip_index(nr, self.frame.rows - 1)
+        cc = clip_index(nc, self.frame.cols - 1)
         centres = self.frame.centres_of(rr, cc)
         hop = np.hypot(centres[..., 0] - xy[..., None, 0], centres[..., 1] - xy[..., None, 1])
         total = np.where(inside, self.distance_m[rr, cc] + hop, np.inf)
-        if self.blocked is not None:
-            total = np.where(self._in_sight(xy, centres, reach_cells), total, np.inf)
+        if self.blocked is not None:  # the sight test only on free cells (finite totals)
+            open_ = np.isfinite(total)
+            starts = np.broadcast_to(xy[..., None, :], centres.shape)[open_]
+            seen = self._in_sight(starts, centres[open_], reach_cells)
+            total[open_] = np.where(seen, total[open_], np.inf)
         return total.min(axis=-1)  # type: ignore[no-any-return]
 
-    def _in_sight(self, xy: FloatArray, centres: FloatArray, reach_cells: int) -> BoolArray:
-        """Per point (..., 2) and cell centre (..., K, 2): no ``blocked`` cell on the straight
-        line between them, sampled every quarter cell (the point's own cell is not looked at:
-        a map update can mark the cell the robot stands in)."""
+    def _in_sight(self, starts: FloatArray, ends: FloatArray, reach_cells: int) -> BoolArray:
+        """Per segment from a point (M, 2) to a cell centre (M, 2): no ``blocked`` cell on the
+        straight line between them, sampled every quarter cell (the point's own cell is not
+        looked at: a map update can mark the cell the robot stands in)."""
         assert self.blocked is not None
         f = self.frame
         t = np.linspace(0.0, 1.0, 4 * (2 * reach_cells + 1) + 1)
-        start = xy[..., None, None, :]
-        along = start + t[:, None] * (centres[..., None, :] - start)  # (..., K, T, 2)
+        start = starts[:, None, :]
+        along = start + t[:, None] * (ends[:, None, :] - start)  # (M, T, 2)
         row, col = f.cells_of(along)
-        own_row, own_col = f.cells_of(xy)
-        own = (row == own_row[..., None, None]) & (col == own_col[..., None, None])
+        own_row, own_col = f.cells_of(starts)
+        own = (row == own_row[:, None]) & (col == own_col[:, None])
         inside = f.inside(row, col)
-        hit = self.blocked[np.clip(row, 0, f.rows - 1), np.clip(col, 0, f.cols - 1)]
+        hit = self.blocked[clip_index(row, f.rows - 1), clip_index(col, f.cols - 1)]
         return ~np.any(hit & inside & ~own, axis=-1)  # type: ignore[no-any-return]
 
     def path_from(self, xy_m: FloatArray, max_cells: int = 100_000) -> FloatArray:

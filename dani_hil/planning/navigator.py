@@ -44,7 +44,7 @@ from dani_hil.errors import ConfigError
 from dani_hil.planning.choice import Choice, Potential, candidate_headings, choose_heading
 from dani_hil.planning.fields import NearestObstacles, attractive_potential, repulsive_potential
 from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_points, obstacle_mask
-from dani_hil.planning.navfn import NavigationFunction, free_space
+from dani_hil.planning.navfn import GoalGraph, NavigationFunction, free_space
 from dani_hil.planning.params import Attraction, PlannerParams
 
 
@@ -139,6 +139,7 @@ class _Route:
     params: PlannerParams
     reach_cells: int
     passage: bool  # params are the passage ones
+    d_here: float  # the navigation function's distance at the robot
 
 
 class Navigator:
@@ -170,26 +171,31 @@ class Navigator:
         self._progress = _Progress()
         self._progress_navfn: NavigationFunction | None = None
         self._navfn: NavigationFunction | None = None  # the last one followed
-        self._built: dict[bool, tuple[tuple[object, ...], NavigationFunction]] = {}
+        self._built: dict[bool, tuple[GoalGraph, NavigationFunction]] = {}
         self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
+        self._passage_of: tuple[PlannerParams, PlannerParams] | None = None
 
     @property
     def mode(self) -> str:
         return self._mode
 
     def _navigation_function(self, s: _Scene, free: BoolArray, passage: bool) -> NavigationFunction:
-        """The navigation function over this free space and goal, rebuilt only when they change
-        (a new obstacle cell deep inside a wall changes the mask, not the free space); its
-        hops are checked against this plan's obstacle mask."""
+        """The navigation function over this free space and goal, computed again only when they
+        change (a new obstacle cell deep inside a wall changes the mask, not the free space),
+        on the kept graph where only the frame stayed (``GoalGraph.update``: only the edges
+        near the changed cells); its hops are checked against this plan's obstacle mask."""
         goal = s.goal
-        key = (s.frame, free.shape, hash(free.tobytes()), float(goal[0]), float(goal[1]))
         built = self._built.get(passage)
-        if built is None or built[0] != key:
-            navfn = NavigationFunction.over(free, s.frame, goal, self.params.goal_tolerance_m)
-            built = (key, navfn)
+        graph = None if built is None else built[0]
+        if graph is None or graph.frame != s.frame or not np.array_equal(graph.goal, goal):
+            graph = GoalGraph(free, s.frame, goal, self.params.goal_tolerance_m)
+            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+        elif graph.update(free):
+            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+        assert built is not None
         if built[1].blocked is not s.mask:
-            built = (key, replace(built[1], blocked=s.mask))
+            built = (graph, replace(built[1], blocked=s.mask))
         self._built[passage] = built
         return built[1]
 
@@ -212,25 +218,34 @@ class Navigator:
             return self._route_of[1]
         p = self.params
         free = self._free_space(s, p.keep_out_m)
-        route = _Route(self._navigation_function(s, free, False), p,
-                       self._reach_cells(s, p), passage=False)  # fmt: skip
-        narrow = p.through_passages()
-        usual = self._value(route, s.here)
+        reach = self._reach_cells(s, p)
+        navfn = self._navigation_function(s, free, False)
+        route = _Route(navfn, p, reach, False, self._value(navfn, reach, s.here))
+        narrow = self._passage_params()
+        usual = route.d_here
         # no passage can shorten a way within passage_saving_m of the straight line
         if narrow is not p and not usual <= s.to_goal_m + p.passage_saving_m:
             free = self._free_space(s, narrow.keep_out_m)
-            through = _Route(self._navigation_function(s, free, True), narrow,
-                             self._reach_cells(s, narrow), passage=True)  # fmt: skip
-            shorter = self._value(through, s.here) + p.passage_saving_m < usual
+            reach = self._reach_cells(s, narrow)
+            navfn = self._navigation_function(s, free, True)
+            through = _Route(navfn, narrow, reach, True, self._value(navfn, reach, s.here))
+            shorter = through.d_here + p.passage_saving_m < usual
             if shorter or not math.isfinite(usual):
                 route = through
         self._navfn = route.navfn
         self._route_of = (s, route)
         return route
 
+    def _passage_params(self) -> PlannerParams:
+        """``params.through_passages()``, made once per parameter set (it checks them all)."""
+        got = self._passage_of
+        if got is None or got[0] is not self.params:
+            got = self._passage_of = (self.params, self.params.through_passages())
+        return got[1]
+
     @staticmethod
-    def _value(route: _Route, here: FloatArray) -> float:
-        return float(route.navfn.value(here[None, :], reach_cells=route.reach_cells)[0])
+    def _value(navfn: NavigationFunction, reach: int, here: FloatArray) -> float:
+        return float(navfn.value(here[None, :], reach_cells=reach)[0])
 
     def restart_progress(self) -> None:
         """Start the no-progress window again: on a change of mode, or when the robot was held
@@ -238,15 +253,15 @@ class Navigator:
         self._progress = _Progress()
         self._progress_navfn = None
 
-    def _follow(self, navfn: NavigationFunction, here: FloatArray, reach: int) -> float:
+    def _follow(self, route: _Route, here: FloatArray) -> float:
         """The geodesic distance at the robot, with the progress window moved onto this
         navigation function when the map changed: a wall just discovered lengthens the way to
         the goal, which is not the robot failing to progress."""
-        d_here = float(navfn.value(here, reach_cells=reach))
+        navfn, d_here = route.navfn, route.d_here
         old = self._progress_navfn
         if old is not navfn:
             if old is not None:
-                self._progress.shift(d_here - float(old.value(here, reach_cells=reach)))
+                self._progress.shift(d_here - self._value(old, route.reach_cells, here))
             self._progress_navfn = navfn
         return d_here
 
@@ -313,7 +328,7 @@ class Navigator:
         if p.attraction is Attraction.GEODESIC:
             route = self._route(s)
             navfn, reach = route.navfn, route.reach_cells
-            d_here = self._follow(navfn, s.here, reach)
+            d_here = self._follow(route, s.here)
             if not math.isfinite(d_here):
                 return None
 
@@ -368,7 +383,7 @@ class Navigator:
         p = self.params
         route = self._route(s)
         navfn, reach = route.navfn, route.reach_cells
-        d_here = self._follow(navfn, s.here, reach)
+        d_here = self._follow(route, s.here)
         if not math.isfinite(d_here):
             return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
         if self._progress.update(d_here, moved, p):
@@ -405,8 +420,8 @@ class Navigator:
             potential=choice.current_potential,
             clearance_m=s.clearance_m,
             reason=reason,
-            candidate_headings_rad=tuple(float(h) for h in choice.headings_rad),
-            candidate_potentials=tuple(float(v) for v in choice.potentials),
+            candidate_headings_rad=tuple(choice.headings_rad.tolist()),
+            candidate_potentials=tuple(choice.potentials.tolist()),
             escapes=self._escapes,
             passage=passage,
         )
