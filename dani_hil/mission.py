@@ -68,11 +68,13 @@ from dani_hil.mapping.grid import OccupancyGrid, logistic
 from dani_hil.mapping.occlusion import wall_end_caps
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission_mapping import (
+    BODY_ECHO_MARGIN_M,
     FREE_LOG_ODDS,
     FusedBatch,
     ReportedMap,
     fuse_sonar,
     sensor_model_params,
+    without_body_echoes,
 )
 from dani_hil.mission_settings import (
     ExitReason,
@@ -695,12 +697,18 @@ class Mission:
             self._sonar_before = readings[-1]
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
         sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
+        fused_rng = rng  # echoes from the other robots' bodies are not mapped (a fleet)
+        if self.other_robots_xy is not None:
+            fused_rng = without_body_echoes(rng, mapped, means, servo, self.config,
+                                            self.other_robots_xy(),
+                                            self.settings.planner.robot_radius_m,
+                                            BODY_ECHO_MARGIN_M)  # fmt: skip
         sx, sy, syaw = fuse_sonar(
-            self.grid, means, sigma_pose, servo, rng, mapped, self.config, self._model,
+            self.grid, means, sigma_pose, servo, fused_rng, mapped, self.config, self._model,
             self._no_echo_model, bump_offset,
         )  # fmt: skip
         self._fused.add(
-            FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
+            FusedBatch(means, sigma_pose, servo, fused_rng, mapped, sx, sy, syaw, bump_offset)
         )
         # echoes for the front stop and the echo guard, in the world frame (kept while young
         # enough for either, also while the robot stands and nothing reads them)

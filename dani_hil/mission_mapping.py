@@ -5,12 +5,14 @@ the end without the readings that looked through walls."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from dani_hil.mapping.bodies import echoes_on_bodies
 from dani_hil.mapping.files import FREE_THRESH
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.integrate import SonarReadings, integrate
@@ -105,6 +107,36 @@ def fuse_sonar(
     return sx, sy, syaw
 
 
+#: How far an echo may lie off another robot's disc and still be from it: the robots' poses
+#: are estimates (odometry) and up to a control step plus the network's delay old.
+BODY_ECHO_MARGIN_M = 0.15
+
+
+def without_body_echoes(
+    range_m: FloatArray,
+    status: npt.NDArray[np.int_],
+    poses: FloatArray,
+    servo_rad: FloatArray,
+    config: RobotConfig,
+    bodies_xy_m: Sequence[tuple[float, float]],
+    body_radius_m: float,
+    margin_m: float,
+) -> FloatArray:
+    """``range_m`` with NaN (not fused) where the echo can have come from another robot's
+    body (``dani_hil.mapping.bodies``); the same array when there is none."""
+    if not bodies_xy_m:
+        return range_m
+    mount = config.sonar_mount
+    sx, sy, syaw = sensor_pose(
+        poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
+        mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
+    )  # fmt: skip
+    on_body = echoes_on_bodies(sx, sy, syaw, range_m, status == SonarStatus.OK, bodies_xy_m,
+                               body_radius_m, 0.5 * config.sonar_model.beam_width_rad,
+                               margin_m)  # fmt: skip
+    return np.where(on_body, np.nan, range_m) if on_body.any() else range_m
+
+
 #: A wall the beam's edges meet this close to the end of its free part is most often the
 #: other side of the concave corner the echo came from, not a wall it looked through: those
 #: readings stay. Measured on recorded runs (docs/mapping-design.md).
@@ -191,6 +223,7 @@ class ReportedMap:
             far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
             free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
             free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
+            free_to = np.nan_to_num(free_to, nan=0.0)  # not fused (an echo off another robot)
             x, y, yaw = b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad
             through = tests.refute(x, y, yaw, free_to)
             dropped += int(through.sum())
