@@ -369,6 +369,8 @@ class Mission:
         result = self._result(reason, detail, error, motors_stopped, wall_start)
         self.result = result
         if self.recorder is not None:
+            if result.grid is not None:  # the reported map last: a fleet merges it offline
+                self.recorder.record_map(time.monotonic(), result.grid)
             self.recorder.record_settings(
                 "mission_end",
                 {"exit_reason": reason.value, "detail": detail,

@@ -1,9 +1,10 @@
 """The fleet merge from recordings: each robot's last recorded map, merged as live.
 
-A run records its log-odds grid on ``/map`` every 2 s of device time and once at the end; the
-last one is the map its host put on the fleet last (``FleetPublisher.finish``), so merging the
-recordings gives the live merge's map exactly. A robot is named by its recording's folder for
-``DIR/<robot>/session.mcap`` (what ``fleet up --out`` writes), by the file's stem otherwise.
+A run records its log-odds grid on ``/map`` every 2 s of device time and, last, the map it
+reports (rebuilt, ``Mission._reported_grid``); that is the map its host put on the fleet last
+(``FleetPublisher.finish``), so merging the recordings gives the live merge's map exactly. A
+robot is named by its recording's folder for ``DIR/<robot>/session.mcap`` (what ``fleet up
+--out`` writes), by the file's stem otherwise.
 """
 
 from __future__ import annotations

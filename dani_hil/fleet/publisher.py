@@ -208,12 +208,13 @@ class FleetPublisher:
         }
 
     def finish(self, summary: dict[str, Any], linger_s: float = 0.5) -> None:
-        """After the mission: stop the thread, put the final map (whole), state and summary
-        reliably, then keep answering queries for ``linger_s``."""
+        """After the mission: stop the thread, put the final map (the run's reported map,
+        whole), state and summary reliably, then keep answering queries for ``linger_s``."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
-        grid = self.mission.grid
+        result = self.mission.result
+        grid = result.grid if result is not None else self.mission.grid  # the reported map
         progress = self._progress
         if grid is not None:  # the map the recording ends with, exactly
             t_s = progress.t_s if progress is not None else 0.0
