@@ -369,14 +369,14 @@ class Mission:
         result = self._result(reason, detail, error, motors_stopped, wall_start)
         self.result = result
         if self.recorder is not None:
-            if result.grid is not None:  # the reported map last: a fleet merges it offline
-                self.recorder.record_map(time.monotonic(), result.grid)
             self.recorder.record_settings(
                 "mission_end",
                 {"exit_reason": reason.value, "detail": detail,
                  "last_handled_us": self._last_handled_us},
             )  # fmt: skip
         self._publish(reason.value)
+        if self.recorder is not None and result.grid is not None:  # after the live grid's
+            self.recorder.record_map(time.monotonic(), result.grid)  # the reported map, last
         if interrupted is not None:
             raise interrupted
         return result
