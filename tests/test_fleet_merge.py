@@ -129,3 +129,17 @@ def test_fleet_options_fail_with_one_line(args: tuple[str, ...], message: str) -
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
+
+
+def test_a_robot_map_merges_onto_the_building_lattice_cell_for_cell() -> None:
+    # Origins as the mission makes them: whole cells times 0.1, with float error (3 * 0.1 is
+    # 0.30000000000000004); every robot cell lands on its own merged cell, once.
+    rng = np.random.default_rng(3)
+    for k, j in ((3, 7), (-13, 29), (41, -6)):
+        values = rng.uniform(-2, 3, size=(17, 23)).astype(np.float32)
+        values[[0, -1], :] = values[:, [0, -1]] = 1.0  # observed up to its edges: no crop
+        grid = OccupancyGrid(values, 0.1, (k * 0.1, j * 0.1))
+        merged = merge_grids({"a": grid}, (-10.0, 10.0))
+        assert merged.shape == grid.shape
+        assert merged.log_odds.tobytes() == values.tobytes()
+        assert np.allclose(merged.origin_xy_m, grid.origin_xy_m, atol=1e-9)

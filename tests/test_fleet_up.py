@@ -12,7 +12,7 @@ import pytest
 
 from dani_hil.mapping.evaluate import evaluate_map
 from dani_hil.mapping.files import load_npz
-from dani_hil.sim_scene import truth_map
+from dani_hil.sim_scene import scene_truth
 
 pytest.importorskip("zenoh")
 pytestmark = pytest.mark.timeout(240)
@@ -36,8 +36,11 @@ def test_three_robots_reach_their_goals_and_the_merge_is_reproducible(tmp_path: 
     for name in ("map.pgm", "map.yaml", "map.npz", "map.png"):
         assert (out / "merged" / name).is_file()
     merged, _ = load_npz(out / "merged" / "map.npz")
-    scores = evaluate_map(merged, truth_map(SCENE, merged.resolution_m))
-    assert scores.occupied_f1 is not None and scores.occupied_f1 >= 0.85, scores
+    truth, geometry = scene_truth(SCENE, merged.resolution_m)
+    scores = evaluate_map(merged, truth, geometry=geometry)
+    assert scores.occupied_f1 is not None and scores.occupied_f1 >= 0.9, scores
+    assert scores.strict is not None and scores.strict.strict_f1 is not None
+    assert scores.strict.strict_f1 >= 0.9, scores.strict
 
     offline = subprocess.run(
         [sys.executable, "-m", "dani_hil.cli.main", "fleet", "merge",
