@@ -1,14 +1,18 @@
 #!/usr/bin/env python3
 """Fleet cost for 2, 4, 8 robots: host CPU per robot, Zenoh bytes per robot per second, merge
-latency (a map change on a host until the merged map holds it) p50/p99.
+latency (a map change on a host until the merged map holds it) p50/p99; or, with --scene, the
+map quality of one multi-robot scene: each robot's map and the merged map scored against the
+scene's truth (F1 and the strict F1).
 
     .venv/bin/python scripts/bench_fleet.py [--robots 2 4 8] [--rtf 1] [--max-time 12]
+    .venv/bin/python scripts/bench_fleet.py --scene fleet-3 [--rtf 1] [--seed 0] [--out DIR]
 
 Each size runs a generated scene (one lane per robot, 1.5 m apart, a box in every other lane)
 in the multi-robot mock, one `dani-hil run --fleet` host per robot for --max-time device
 seconds, and the live merger; CPU is each host's user+system time (wait4) for its whole run,
 start-up imports included; bytes are the payloads the merger received (every put and query
-reply) per robot and real second between its first and last sample.
+reply) per robot and real second between its first and last sample. --scene runs
+`dani-hil fleet up SCENE --out DIR` and scores DIR/<robot>/map.npz and DIR/merged/map.npz.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ from dani_hil.fleet.up import (  # noqa: E402
     read_ports,
     scene_robots,
 )
+from dani_hil.mapping.evaluate import evaluate_map  # noqa: E402
+from dani_hil.mapping.files import load_npz  # noqa: E402
+from dani_hil.sim_scene import scene_truth  # noqa: E402
 
 
 def scene_text(count: int) -> str:
@@ -103,12 +110,57 @@ def run_size(count: int, rtf: float, max_time: float, tmp: Path) -> dict[str, ob
     }
 
 
+def score_scene(scene: str, rtf: float, seed: int, tmp: Path) -> dict[str, object]:
+    """`fleet up` on ``scene`` (its files in ``tmp/up``); every robot's map and the merged map
+    scored."""
+    out = tmp / "up"
+    done = subprocess.run(
+        dani_hil("fleet", "up", scene, "--rtf", repr(rtf), "--seed", str(seed), "--out", str(out)),
+        capture_output=True, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    if not done.stdout.strip():
+        raise SystemExit(f"fleet up printed nothing (exit {done.returncode}): {done.stderr[-800:]}")
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    truth, geometry = scene_truth(scene, load_npz(out / "merged" / "map.npz")[0].resolution_m)
+    row: dict[str, object] = {"scene": scene, "seed": seed, "fleet_up_exit": done.returncode}
+    for name in [*sorted(report["robots"]), "merged"]:
+        grid, _ = load_npz(out / name / "map.npz")
+        scores = evaluate_map(grid, truth, geometry=geometry)
+        assert scores.strict is not None
+        robot = report["robots"].get(name, {})
+        row[name] = {
+            "f1": _round(scores.occupied_f1),
+            "strict_f1": _round(scores.strict.strict_f1),
+            "strict_precision": _round(scores.strict.strict_precision),
+            "strict_recall": _round(scores.strict.strict_recall),
+            **{k: robot[k] for k in ("reached_goal", "collisions") if k in robot},
+        }
+    return row
+
+
+def _round(value: float | None) -> float | None:
+    return None if value is None else round(value, 3)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, nargs="+", default=[2, 4, 8])
     p.add_argument("--rtf", type=float, default=1.0)
     p.add_argument("--max-time", type=float, default=12.0, help="device seconds per run")
+    p.add_argument("--scene", help="score the maps of this multi-robot scene (e.g. fleet-3)")
+    p.add_argument("--seed", type=int, default=0, help="the mock's seed (with --scene)")
+    p.add_argument("--out", type=Path, help="keep the runs' files here (with --scene)")
     args = p.parse_args()
+    if args.scene is not None:
+        with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+            row = score_scene(args.scene, args.rtf, args.seed, args.out or Path(tmp))
+        print(json.dumps(row), flush=True)
+        print("map      F1     strict F1  strict P  strict R")
+        for name, s in row.items():
+            if isinstance(s, dict):
+                print(f"{name:<7}  {s['f1']!s:<5}  {s['strict_f1']!s:<9}  "
+                      f"{s['strict_precision']!s:<8}  {s['strict_recall']!s}")  # fmt: skip
+        return 0 if row["fleet_up_exit"] == 0 else 1
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         for count in args.robots:
