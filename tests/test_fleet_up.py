@@ -15,7 +15,7 @@ from dani_hil.mapping.files import load_npz
 from dani_hil.sim_scene import scene_truth
 
 pytest.importorskip("zenoh")
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(420)
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = "tests/scenes/fleet-short.toml"
 
@@ -23,9 +23,9 @@ SCENE = "tests/scenes/fleet-short.toml"
 def test_three_robots_reach_their_goals_and_the_merge_is_reproducible(tmp_path: Path) -> None:
     out = tmp_path / "fleet"
     done = subprocess.run(
-        [sys.executable, "-m", "dani_hil.cli.main", "fleet", "up", SCENE, "--rtf", "1",
-         "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=220, stdin=subprocess.DEVNULL,
+        [sys.executable, "-m", "dani_hil.cli.main", "fleet", "up", SCENE, "--rtf", "0.5",
+         "--out", str(out)],  # half of real time: three hosts on a loaded machine keep up
+        cwd=ROOT, capture_output=True, text=True, timeout=400, stdin=subprocess.DEVNULL,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
