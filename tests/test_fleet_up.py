@@ -12,10 +12,10 @@ import pytest
 
 from dani_hil.mapping.evaluate import evaluate_map
 from dani_hil.mapping.files import load_npz
-from dani_hil.sim_scene import truth_map
+from dani_hil.sim_scene import scene_truth
 
 pytest.importorskip("zenoh")
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(420)
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = "tests/scenes/fleet-short.toml"
 
@@ -23,9 +23,9 @@ SCENE = "tests/scenes/fleet-short.toml"
 def test_three_robots_reach_their_goals_and_the_merge_is_reproducible(tmp_path: Path) -> None:
     out = tmp_path / "fleet"
     done = subprocess.run(
-        [sys.executable, "-m", "dani_hil.cli.main", "fleet", "up", SCENE, "--rtf", "1",
-         "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=220, stdin=subprocess.DEVNULL,
+        [sys.executable, "-m", "dani_hil.cli.main", "fleet", "up", SCENE, "--rtf", "0.5",
+         "--out", str(out)],  # half of real time: three hosts on a loaded machine keep up
+        cwd=ROOT, capture_output=True, text=True, timeout=400, stdin=subprocess.DEVNULL,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
@@ -36,8 +36,11 @@ def test_three_robots_reach_their_goals_and_the_merge_is_reproducible(tmp_path: 
     for name in ("map.pgm", "map.yaml", "map.npz", "map.png"):
         assert (out / "merged" / name).is_file()
     merged, _ = load_npz(out / "merged" / "map.npz")
-    scores = evaluate_map(merged, truth_map(SCENE, merged.resolution_m))
-    assert scores.occupied_f1 is not None and scores.occupied_f1 >= 0.85, scores
+    truth, geometry = scene_truth(SCENE, merged.resolution_m)
+    scores = evaluate_map(merged, truth, geometry=geometry)
+    assert scores.occupied_f1 is not None and scores.occupied_f1 >= 0.9, scores
+    assert scores.strict is not None and scores.strict.strict_f1 is not None
+    assert scores.strict.strict_f1 >= 0.9, scores.strict
 
     offline = subprocess.run(
         [sys.executable, "-m", "dani_hil.cli.main", "fleet", "merge",
