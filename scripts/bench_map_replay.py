@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 PAPER = ("paper-1", "paper-2", "paper-3")
-#: The strict map figures kept per run (the mission summary's, ``mission_report.STRICT_KEYS``).
+#: The strict map figures kept per run (the mission summary's, ``mission.report.STRICT_KEYS``).
 STRICT = ("strict_f1", "strict_precision", "strict_recall", "surface_within_0_10_m")
 
 
@@ -34,7 +34,7 @@ def replay_one(mcap: Path, settings: dict[str, Any]) -> dict[str, Any]:
     from dani_hil.mapping.files import load_npz
     from dani_hil.recording.reader import read_recording
     from dani_hil.recording.session import replay_session
-    from dani_hil.sim_scene import mock_scene_of, truth_map
+    from dani_hil.transport.mock_scene import mock_scene_of, truth_map
 
     with tempfile.TemporaryDirectory(prefix="map-replay-") as tmp:
         out = Path(tmp)

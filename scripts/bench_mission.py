@@ -45,7 +45,7 @@ def known_area_m2(out_dir: Path) -> float | None:
     return area_of(load_npz(path)[0])
 
 
-#: The mission summary's strict map figures (``mission_report.STRICT_KEYS``), copied per run.
+#: The mission summary's strict map figures (``mission.report.STRICT_KEYS``), copied per run.
 STRICT_KEYS = (
     "strict_precision",
     "strict_recall",

@@ -12,7 +12,7 @@ import pytest
 
 from dani_hil.mapping.evaluate import evaluate_map
 from dani_hil.mapping.files import load_npz
-from dani_hil.sim_scene import truth_map
+from dani_hil.transport.mock_scene import truth_map
 
 pytest.importorskip("zenoh")
 pytestmark = pytest.mark.timeout(240)

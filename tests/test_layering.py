@@ -81,3 +81,63 @@ def test_mock_imports_only_protocol_from_host() -> None:
         for name in host_modules_imported(path):
             ok = any(name == a or name.startswith(a + ".") for a in allowed)
             assert ok, f"{path.relative_to(ROOT)} imports {name}"
+
+
+#: Which dani_hil packages each lower layer may import (a top-level module is its own
+#: "package"). Algorithms know nothing of the mission; the mission knows no UI, no recording
+#: format and no transport (a recorder reaches it through ``MissionRecorder``).
+ALLOWED_HOST_IMPORTS = {
+    "mapping": {"angles", "atomic_file", "errors", "limits", "mapping"},
+    "planning": {"angles", "errors", "planning"},
+    "robot": {"angles", "atomic_file", "errors", "robot"},
+    "mission": {
+        *("angles", "atomic_file", "driver", "errors", "limits", "mapping", "mission"),
+        *("planning", "protocol", "robot"),
+    },
+}
+
+#: Inside the mission package, the modules each module may import: one direction, from the
+#: loop down to its settings (the package's __init__ only re-exports).
+MISSION_MODULE_IMPORTS = {
+    "settings": set[str](),
+    "mapper": {"settings"},
+    "report": {"settings"},
+    "loop": {"mapper", "settings"},
+    "__init__": {"loop", "settings"},
+}
+
+
+def host_package(name: str) -> str:
+    """``dani_hil.mapping.grid`` -> ``mapping``; ``dani_hil`` itself -> ``""``."""
+    parts = name.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED_HOST_IMPORTS))
+def test_lower_layers_import_only_what_is_below_them(package: str) -> None:
+    files = python_files(f"dani_hil/{package}")
+    assert files
+    allowed = ALLOWED_HOST_IMPORTS[package]
+    for path in files:
+        for name in host_modules_imported(path):
+            assert host_package(name) in allowed, f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_mission_modules_import_one_way() -> None:
+    folder = ROOT / "dani_hil" / "mission"
+    assert {p.stem for p in folder.glob("*.py")} == set(MISSION_MODULE_IMPORTS)
+    for path in folder.glob("*.py"):
+        inside = {
+            n.split(".")[2]
+            for n in host_modules_imported(path)
+            if n.startswith("dani_hil.mission.")
+        }
+        assert "dani_hil.mission" not in host_modules_imported(path) or path.stem == "__init__"
+        extra = inside - MISSION_MODULE_IMPORTS[path.stem]
+        assert not extra, f"{path.relative_to(ROOT)} imports dani_hil.mission.{sorted(extra)}"
+
+
+def test_the_mission_lives_in_one_package() -> None:
+    loose = ("mission.py", "mission_settings.py", "mission_mapping.py", "mission_report.py")
+    assert not [name for name in loose if (ROOT / "dani_hil" / name).exists()]
+    assert not (ROOT / "dani_hil" / "sim_scene.py").exists()

@@ -17,8 +17,8 @@ from dani_hil.mapping.occlusion import (
     wall_end_caps,
     wall_extensions,
 )
-from dani_hil.mission_mapping import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
-from dani_hil.mission_settings import MissionSettings
+from dani_hil.mission.mapper import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol import SonarStatus
 from dani_hil.robot.config import RobotConfig
 

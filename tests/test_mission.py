@@ -23,7 +23,7 @@ import pytest
 from dani_hil.driver import EncoderReading, Robot, StatusReport, open_robot
 from dani_hil.errors import DaniHilError
 from dani_hil.mission import ExitReason, Mission, MissionProgress, MissionSettings, MissionState
-from dani_hil.mission_report import HOST_KEYS, MAP_KEYS, STRICT_KEYS, SUMMARY_KEYS
+from dani_hil.mission.report import HOST_KEYS, MAP_KEYS, STRICT_KEYS, SUMMARY_KEYS
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.odometry import Pose2D
 from mock_device.firmwares import FIRMWARES

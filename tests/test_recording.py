@@ -18,7 +18,7 @@ from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError, ReplayReadOnly
 from dani_hil.mapping.files import load_npz
 from dani_hil.mapping.frontier import free_frontier, trim_free_frontier
-from dani_hil.mission_settings import MissionSettings
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.messages import Heartbeat
 from dani_hil.recording import channels as ch

@@ -8,7 +8,7 @@ Replay opens ``replay:FILE.mcap`` like any robot URL (the recorded received byte
 the same decoder, link and driver), prints one JSON line with the link counters at the end
 (frames, bad frames by reason, readings), and with ``--out DIR`` rebuilds the map with the
 mission's own pipeline and writes the same files as ``dani-hil run --out DIR``; ``--set NAME=VALUE``
-(repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission_settings``;
+(repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission.settings``;
 VALUE is JSON: ``--set p_miss=0.4 --set trim_free_frontier=false``), so a mapper change can be
 measured on the very runs it is meant to improve.
 ``--info`` prints the header metadata, the channels and their message counts.

@@ -39,7 +39,7 @@ from dani_hil.mapping.truth_geometry import SceneGeometry
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
-from dani_hil.sim_scene import mock_scene_of, scene_info, scene_truth
+from dani_hil.transport.mock_scene import mock_scene_of, scene_info, scene_truth
 
 PROG = "dani-hil run"
 
@@ -175,7 +175,7 @@ def _report(
     truth: Future[SceneTruth] | None = None,
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
-    from dani_hil.mission_report import OutputsNotWritten, summary, write_outputs
+    from dani_hil.mission.report import OutputsNotWritten, summary, write_outputs
 
     scores = None
     if scene is not None and result.grid is not None:

@@ -28,7 +28,7 @@ from dani_hil.fleet.codec import (
     encode_snapshot,
 )
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mission_settings import MissionProgress
+from dani_hil.mission.settings import MissionProgress
 from dani_hil.robot.odometry import Pose2D
 
 if TYPE_CHECKING:

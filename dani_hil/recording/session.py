@@ -90,7 +90,7 @@ class MissionReplay:
         self, plan: MissionPlan, url: str, overrides: Mapping[str, Any] | None = None
     ) -> None:
         from dani_hil.mission import Mission, MissionSettings
-        from dani_hil.mission_settings import checked_overrides
+        from dani_hil.mission.settings import checked_overrides
 
         s = plan.settings
         names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
@@ -248,8 +248,8 @@ def _has_handshake(endpoint: ReplayEndpoint) -> bool:
 
 def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float) -> list[Path]:
     from dani_hil.mapping.evaluate import evaluate_map
-    from dani_hil.mission_report import write_outputs
-    from dani_hil.sim_scene import mock_scene_of, scene_truth
+    from dani_hil.mission.report import write_outputs
+    from dani_hil.transport.mock_scene import mock_scene_of, scene_truth
 
     end = replay.plan.end
     reason = str(end.get("exit_reason", "interrupted"))

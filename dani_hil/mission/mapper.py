@@ -25,7 +25,7 @@ from dani_hil.mapping.occlusion import (
 )
 from dani_hil.mapping.poses import sensor_pose
 from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
-from dani_hil.mission_settings import MissionSettings
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig
 

@@ -8,7 +8,7 @@ One loop for every URL (mock, serial port, ...)::
          telemetry (encoders -> PoseFilter; sonar readings buffered)
          -> pose at each reading's own timestamp (pose history), mount + servo angle (Eq. 8)
          -> map update (one batch per period; an echo only once the next ping confirms it,
-            ``mission_mapping``)
+            ``dani_hil.mission.mapper``)
          -> plan (Navigator.step) -> safety checks -> wheel command (within the limits)
     until REACHED, UNREACHABLE, STUCK, --max-time (device seconds), an error or Ctrl-C.
 
@@ -32,7 +32,7 @@ immutable snapshot: state, exit reason, latest decision, pose and covariance, tr
 from the mission's thread after the sweep and after every control step; ``Mission.progress()``
 returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
 are thread-safe. No printing here: the CLI prints, this module logs. The settings, states,
-progress and result types live in ``dani_hil.mission_settings`` (re-exported here).
+progress and result types live in ``dani_hil.mission.settings`` (re-exported by the package).
 """
 
 from __future__ import annotations
@@ -67,14 +67,14 @@ from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid, logistic
 from dani_hil.mapping.occlusion import wall_end_caps
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission_mapping import (
+from dani_hil.mission.mapper import (
     FREE_LOG_ODDS,
     FusedBatch,
     ReportedMap,
     fuse_sonar,
     sensor_model_params,
 )
-from dani_hil.mission_settings import (
+from dani_hil.mission.settings import (
     ExitReason,
     HostReport,
     MissionProgress,

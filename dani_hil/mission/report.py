@@ -33,7 +33,7 @@ from dani_hil.errors import DaniHilError
 from dani_hil.mapping.evaluate import MapScores
 from dani_hil.mapping.files import save_npz, save_png, save_ros
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission import MissionResult
+from dani_hil.mission.settings import MissionResult
 
 SUMMARY_KEYS = (
     "reached_goal",
