@@ -102,7 +102,8 @@ MISSION_MODULE_IMPORTS = {
     "settings": set[str](),
     "mapper": {"settings"},
     "report": {"settings"},
-    "loop": {"mapper", "settings"},
+    "safety": {"settings"},
+    "loop": {"mapper", "safety", "settings"},
     "__init__": {"loop", "settings"},
 }
 

@@ -7,17 +7,25 @@ from dataclasses import replace
 
 import numpy as np
 
-from dani_hil.mapping.grid import logistic
-from dani_hil.mission import Mission, MissionSettings
+from dani_hil.mapping.grid import OccupancyGrid, logistic
+from dani_hil.mission import MissionSettings
+from dani_hil.mission.mapper import MissionMapper
+from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.pose_filter import PoseFilter
 from tests.test_mapping_occlusion import box_seen_from_above
+
+
+def mapper_of(settings: MissionSettings, grid: OccupancyGrid) -> MissionMapper:
+    """The mission's map update on ``grid`` (no readings fused: only its map reading is used)."""
+    config = RobotConfig()
+    return MissionMapper(settings, config, PoseFilter(config), grid, lambda us: us * 1e-6)
 
 
 def test_the_planner_reads_a_box_s_unheard_side_faces_as_walls() -> None:
     settings = MissionSettings(goal_xy_m=(1.0, 0.0))
-    mission = Mission("mock:paper-1", settings)  # not run: only its map reading is used
     grid = box_seen_from_above()
     plain = grid.probability()
-    planned = mission._planning_probability(grid)
+    planned = mapper_of(settings, grid).planning_probability(0.0)
     changed = planned != plain
     _rows, cols = np.nonzero(changed)
     x = np.round(grid.origin_xy_m[0] + (cols + 0.5) * grid.resolution_m, 2)
@@ -27,5 +35,5 @@ def test_the_planner_reads_a_box_s_unheard_side_faces_as_walls() -> None:
     assert wall is not None
     assert np.all(planned[changed] == plain.dtype.type(logistic(wall)))
     assert np.all(plain[changed] < planned[changed])
-    off = Mission("mock:paper-1", replace(settings, plan_around_caps=False))
-    assert np.array_equal(off._planning_probability(grid), plain)
+    off = mapper_of(replace(settings, plan_around_caps=False), grid)
+    assert np.array_equal(off.planning_probability(0.0), plain)

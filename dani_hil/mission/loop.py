@@ -61,19 +61,11 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
-from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
-from dani_hil.mapping.frontier import trim_free_frontier
-from dani_hil.mapping.grid import OccupancyGrid, logistic
-from dani_hil.mapping.occlusion import wall_end_caps
+from dani_hil.errors import ConnectionError_, DaniHilError
+from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission.mapper import (
-    FREE_LOG_ODDS,
-    FusedBatch,
-    ReportedMap,
-    fuse_sonar,
-    sensor_model_params,
-)
+from dani_hil.mission.mapper import MissionMapper
+from dani_hil.mission.safety import safe_speed, sonar_mount_xy_m, wheel_speeds
 from dani_hil.mission.settings import (
     ExitReason,
     HostReport,
@@ -90,13 +82,10 @@ from dani_hil.planning import (
     NavStatus,
     PlannerParams,
     TwistLimits,
-    echoes_block_motion,
-    echoes_in_robot_frame,
     heading_to_twist,
-    motion_is_safe,
 )
 from dani_hil.planning.others import stamp_bodies
-from dani_hil.protocol.messages import SonarStatus, StatusFlag
+from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
@@ -202,10 +191,8 @@ class Mission:
         # run state
         self.robot: Robot | None = None
         self.config: RobotConfig | None = None
-        self.grid: OccupancyGrid | None = None
         self._filter: PoseFilter | None = None
-        self._model: SensorModelParams | None = None
-        self._no_echo_model: SensorModelParams | None = None
+        self.mapper: MissionMapper | None = None  # the map update (once the config is known)
         self._navigator = Navigator(settings.planner)
         self._state = MissionState.CONNECTING
         self._decision: Decision | None = None
@@ -213,23 +200,15 @@ class Mission:
         self._detail = ""
         self._t0_us: int | None = None
         self._t_now_s = 0.0
-        self._pending_sonar: list[SonarReading] = []
-        self._fused = ReportedMap()  # every batch fused, for the reported map
-        self._sonar_before: SonarReading | None = None  # the last reading mapped
-        # (t_s, x_m, y_m, servo_rad): recent echoes, world frame, for the front stop and guard
-        self._front_echoes: list[tuple[float, float, float, float]] = []
         self._trajectory: list[TrajectoryRow] = []
         self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
         self._trail_len = 0
-        self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
-        self._caps: tuple[float, tuple[float, float], npt.NDArray[np.bool_]] | None = None
         self._truth: list[TrajectoryRow] = []
         self._readings = 0
         self._collisions = 0
         self._flags = StatusFlag(0)
         self._battery_v = math.nan
         self._wheel_cmd = (0.0, 0.0)
-        self._last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None = None
         self._last_encoder_wall = time.monotonic()
         self._linked = True
         self._last_rearm_s = -math.inf
@@ -247,7 +226,6 @@ class Mission:
         #: clear of them as of obstacles; they are not written into the map. None: alone.
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
         self._step_shed = 0  # readings the current control step dropped
-        self._shed_readings = 0  # readings of far-behind steps dropped, not fused
         self._max_lag_s = 0.0  # the largest lag of a control step's sample (device s)
         self._step_ms: list[float] = []  # each control step's real duration
         self._behind_warned = False
@@ -260,7 +238,16 @@ class Mission:
     @property
     def sensor_model(self) -> SensorModelParams | None:
         """The mapper's parameters in use (None before the configuration is known)."""
-        return self._model
+        return None if self.mapper is None else self.mapper.model
+
+    @property
+    def grid(self) -> OccupancyGrid | None:
+        """The live grid (None before the configuration is known)."""
+        return None if self.mapper is None else self.mapper.grid
+
+    def _the_mapper(self) -> MissionMapper:
+        assert self.mapper is not None, "prepare_offline() or run() first"
+        return self.mapper
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -417,12 +404,8 @@ class Mission:
         """Pose filter, sensor model and an empty grid for ``config`` (no robot needed)."""
         s = self.settings
         self.config = config
-        self._model = sensor_model_params(self.config, s)
-        self._no_echo_model = dataclasses.replace(
-            self._model, no_echo_free_range_m=min(s.no_echo_free_range_m, self._model.max_range_m)
-        )
         self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
-        self.grid = self._new_grid()
+        self.mapper = MissionMapper(s, config, self._filter, self._new_grid(), self._device_s)
 
     def handle_telemetry(self, event: EncoderReading | SonarReading | TruthPoseReport) -> None:
         """One reading, exactly as the live loop handles it (no commands are sent)."""
@@ -430,21 +413,15 @@ class Mission:
         self._handle(None, event)  # type: ignore[arg-type]
 
     def integrate_static_sweep(self, readings: list[SonarReading]) -> None:
-        self._pending_sonar.clear()
-        self._sonar_before = None
-        self._integrate(readings, static_pose=True)
+        self._the_mapper().fuse_static_sweep(readings)
 
     def integrate_covered(self) -> None:
         """What every control step fuses first: the pending readings the pose history covers."""
-        self._integrate(self._take_covered_readings())
+        self._the_mapper().fuse_covered()
 
     def shed_covered(self) -> None:
         """What a step far behind does instead: drop those readings (counted, not fused)."""
-        shed = len(self._take_covered_readings())
-        self._shed_readings += shed
-        self._step_shed = shed
-        if shed:
-            self._sonar_before = None  # the next batch's neighbour is not what was dropped
+        self._step_shed = self._the_mapper().shed_covered()
 
     def offline_result(self, reason: str, detail: str, wall_start: float) -> MissionResult:
         """The result of a replayed mission (the recorded exit reason; no motors to stop)."""
@@ -469,7 +446,7 @@ class Mission:
         s = self.settings
         assert self.config is not None
         goal = self.goal_xy_m
-        self.grid = self._new_grid()
+        self._the_mapper().grid = self._new_grid()
         if self.recorder is not None:
             self.recorder.record_settings("mission", self._recorded_settings())
         robot.arm()
@@ -563,7 +540,7 @@ class Mission:
                 return  # no time base yet: readings before the first encoder sample
             self._readings += 1
             self._last_handled_us["sonar"] = event.device_time_us
-            self._pending_sonar.append(event)
+            self._the_mapper().add_reading(event)
         elif isinstance(event, TruthPoseReport):
             if self._t0_us is None:
                 return
@@ -672,113 +649,6 @@ class Mission:
         )
 
     # -- mapping -----------------------------------------------------------------------------
-    def _integrate(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
-        """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
-        assert self._filter is not None and self.grid is not None and self._model is not None
-        assert self.config is not None
-        if not readings:
-            return
-        t = np.array([self._device_s(r.device_time_us) for r in readings])
-        history = self._filter.history
-        if static_pose:
-            pose = np.array(self._filter.pose, dtype=np.float64)
-            means = np.broadcast_to(pose, (len(readings), 3))
-            covs = np.broadcast_to(self._filter.cov, (len(readings), 3, 3))
-        else:
-            means, covs = history.at(t)
-        servo = np.array([r.angle_rad for r in readings])
-        rng = np.array([r.range_m for r in readings])
-        status = np.array([int(r.status) for r in readings])
-        no_echo = status != SonarStatus.OK
-        mapped, bump_offset = self._mapped_status(readings, status, static_pose)
-        if not static_pose:
-            self._sonar_before = readings[-1]
-        sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
-        sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
-        sx, sy, syaw = fuse_sonar(
-            self.grid, means, sigma_pose, servo, rng, mapped, self.config, self._model,
-            self._no_echo_model, bump_offset,
-        )  # fmt: skip
-        self._fused.add(
-            FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
-        )
-        # echoes for the front stop and the echo guard, in the world frame (kept while young
-        # enough for either, also while the robot stands and nothing reads them)
-        s = self.settings
-        memory = s.front_memory_s
-        if s.echo_guard_margin_m is not None:
-            memory = max(memory, s.echo_guard_memory_s)
-        young = float(t[-1]) - memory
-        self._front_echoes = [e for e in self._front_echoes if e[0] >= young]
-        for i in np.flatnonzero(~no_echo):
-            ex = sx[i] + rng[i] * math.cos(syaw[i])
-            ey = sy[i] + rng[i] * math.sin(syaw[i])
-            self._front_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i])))
-        last = len(readings) - 1
-        end_r = rng[last] if not no_echo[last] else self._model.max_range_m
-        self._last_beam = (
-            (float(sx[last]), float(sy[last])),
-            (float(sx[last] + end_r * math.cos(syaw[last])),
-             float(sy[last] + end_r * math.sin(syaw[last]))),
-            not bool(no_echo[last]),
-        )  # fmt: skip
-
-    def _take_covered_readings(self) -> list[SonarReading]:
-        """Pending readings the pose history already covers (the rest wait for encoders)."""
-        assert self._filter is not None
-        try:
-            oldest, newest = self._filter.history.span_s()
-        except PoseUnavailable:
-            return []
-        ready, waiting = [], []
-        for reading in self._pending_sonar:
-            t = self._device_s(reading.device_time_us)
-            if t <= newest:
-                if t >= oldest:
-                    ready.append(reading)
-            else:
-                waiting.append(reading)
-        if ready and not waiting and self.settings.echo_confirm_sigmas is not None:
-            waiting.append(ready.pop())  # its confirmation needs the ping after it
-        self._pending_sonar = waiting
-        return ready
-
-    def _mapped_status(
-        self, readings: list[SonarReading], status: IntArray, static: bool
-    ) -> tuple[IntArray, FloatArray]:
-        """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
-        off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
-        edge is placed toward the ping that agrees with it (``edge_offsets``), one on an
-        oblique face toward the nearer neighbour (``slope_offsets``). The last reading
-        mapped and the next one pending count as neighbours while moving."""
-        s = self.settings
-        sigmas = s.echo_confirm_sigmas
-        offsets = np.zeros(len(readings))
-        if sigmas is None and s.echo_edge_offset_rad is None and s.echo_slope_offset_rad is None:
-            return status, offsets
-        assert self._model is not None
-        before = [] if static or self._sonar_before is None else [self._sonar_before]
-        after = [] if static or not self._pending_sonar else self._pending_sonar[:1]
-        seq = [*before, *readings, *after]
-        echo = np.array([r.status == SonarStatus.OK for r in seq])
-        z = np.array([r.range_m for r in seq])
-        noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
-        tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
-        tolerance = tolerance + s.echo_confirm_m
-        ours = slice(len(before), len(before) + len(readings))
-        angles = np.array([r.angle_rad for r in seq])
-        if s.echo_edge_offset_rad is not None:
-            offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
-                                   s.echo_edge_offset_rad)[ours]  # fmt: skip
-        if s.echo_slope_offset_rad is not None:
-            slope = slope_offsets(z, echo, angles, s.echo_slope_min_m, s.echo_edge_jump_m,
-                                  s.echo_slope_offset_rad)[ours]  # fmt: skip
-            offsets = np.where(offsets == 0.0, slope, offsets)
-        if sigmas is None:
-            return status, offsets
-        lone = echo & ~confirmed_echoes(z, echo, tolerance)
-        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status), offsets
-
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
         s = self.settings
@@ -934,95 +804,25 @@ class Mission:
     def _safe_speed(
         self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams, omega: float = 0.0
     ) -> float:
-        """Forward speed after the safety checks (map look-ahead with the keep-out of
-        ``checked``, unknown space ahead, sonar front stop)."""
-        if v <= 0.0:
-            return v
-        assert self.grid is not None
-        s = self.settings
-        ahead = v * s.control_period_s + s.lookahead_stop_m
-        xy = (pose.x_m, pose.y_m)
-        res, origin = self.grid.resolution_m, self.grid.origin_xy_m
-        if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, checked):
-            self._detail = "forward motion blocked by the map: turning only"
-            return 0.0
-        if s.known_space_only and self._unknown_ahead(prob, pose, ahead, checked):
-            # The planner treats unknown cells as free (it must, to leave the first sweep's
-            # fan); the wheels only drive where the sonar has seen free space: a wall that was
-            # never echoed (specular, or not yet swept) is never driven into.
-            self._detail = "space ahead not yet seen free: turning/waiting for the sweep"
-            return 0.0
-        if self._front_blocked(pose, v, omega, ahead):
-            self._detail = "a recent sonar echo blocks the motion (robot frame): turning only"
-            return 0.0
-        return v
-
-    def _unknown_ahead(
-        self, prob: FloatArray, pose: Pose2D, ahead_m: float, planner: PlannerParams
-    ) -> bool:
-        """True when a cell the body would drive into is still unknown: cells within radius +
-        margin of the look-ahead point and ahead of the body's centre line (forward offset >=
-        half the radius; what is beside or behind the robot it has already passed or stands on).
-        """
-        assert self.grid is not None
-        res = self.grid.resolution_m
-        keep_out = planner.keep_out_m
-        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        ex, ey = pose.x_m + ahead_m * c, pose.y_m + ahead_m * s
-        ox, oy = self.grid.origin_xy_m
-        rows, cols = prob.shape
-        n = math.ceil(keep_out / res) + 1
-        r0, c0 = math.floor((ey - oy) / res), math.floor((ex - ox) / res)
-        r_lo, r_hi = max(r0 - n, 0), min(r0 + n + 1, rows)
-        c_lo, c_hi = max(c0 - n, 0), min(c0 + n + 1, cols)
-        if r_lo >= r_hi or c_lo >= c_hi:
-            return True  # off the map: unknown
-        rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
-        x = ox + (cc + 0.5) * res
-        y = oy + (rr + 0.5) * res
-        near = np.hypot(x - ex, y - ey) <= keep_out
-        forward = (x - pose.x_m) * c + (y - pose.y_m) * s >= 0.5 * planner.robot_radius_m
-        unknown = np.abs(prob[r_lo:r_hi, c_lo:c_hi] - 0.5) <= planner.unknown_band
-        return bool((near & forward & unknown).any())
-
-    def _front_blocked(self, pose: Pose2D, v: float, omega: float, ahead_m: float) -> bool:
-        """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
-        ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``), both
-        in the robot's frame: each echo moved by the odometry since its reading."""
-        s = self.settings
-        guard = s.echo_guard_margin_m
-        memory = s.front_memory_s if guard is None else max(s.front_memory_s, s.echo_guard_memory_s)
-        self._front_echoes = [e for e in self._front_echoes if e[0] >= self._t_now_s - memory]
-        if not self._front_echoes:
-            return False
+        """Forward speed after the safety checks (``dani_hil.mission.safety.safe_speed``); the
+        step's detail says why when they zeroed it."""
+        mapper = self._the_mapper()
         assert self.config is not None
-        mount = self.config.sonar_mount
-        echoes = np.array(self._front_echoes)
-        local = echoes_in_robot_frame(echoes[:, 1:3], pose.x_m, pose.y_m, pose.yaw_rad)
-        sensor = (mount.sonar_offset_x_m, mount.sonar_offset_y_m)
-        front = (echoes[:, 0] >= self._t_now_s - s.front_memory_s) & (
-            np.abs(echoes[:, 3]) <= s.front_half_angle_rad
-        )
-        if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor, s.stop_distance_m,
-                               s.front_half_angle_rad):  # fmt: skip
-            return True
-        if guard is None:
-            return False
-        keep_out = s.planner.robot_radius_m + guard
-        recent = echoes[:, 0] >= self._t_now_s - s.echo_guard_memory_s
-        return echoes_block_motion(local[recent], v, omega, ahead_m, keep_out)
+        if v > 0.0:
+            mapper.forget_echoes_before(self._t_now_s - mapper.echoes_memory_s())
+        grid = mapper.grid
+        v, why = safe_speed(
+            prob, grid.resolution_m, grid.origin_xy_m, pose, v, omega, checked, self.settings,
+            mapper.recent_echoes, self._t_now_s, sonar_mount_xy_m(self.config),
+        )  # fmt: skip
+        if why is not None:
+            self._detail = why
+        return v
 
     def _wheels(self, v: float, omega: float) -> tuple[float, float]:
         """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""
         assert self.config is not None
-        g = self.config.geometry
-        left = (v - omega * g.half_wheelbase_m) / g.wheel_radius_left_m
-        right = (v + omega * g.half_wheelbase_m) / g.wheel_radius_right_m
-        limit = self._wheel_limit()
-        fastest = max(abs(left), abs(right))
-        if fastest > limit:
-            left, right = left * limit / fastest, right * limit / fastest
-        return left, right
+        return wheel_speeds(v, omega, self.config.geometry, self._wheel_limit())
 
     def _command(self, robot: Robot, left: float, right: float) -> None:
         try:
@@ -1082,43 +882,11 @@ class Mission:
         self._trail[self._trail_len] = (x_m, y_m)
         self._trail_len += 1
 
-    def _grid_probability(self, grid: OccupancyGrid) -> FloatArray:
-        """``grid.probability()``, computed once per map revision (the control step and the
-        progress snapshot share it; read-only, since observers in other threads hold it)."""
-        cached = self._probability
-        if cached is not None and cached[0] is grid and cached[1] == grid.revision:
-            return cached[2]
-        prob = grid.probability()
-        prob.setflags(write=False)
-        self._probability = (grid, grid.revision, prob)
-        return prob
-
     def _planning_probability(self, grid: OccupancyGrid) -> FloatArray:
-        """What the planner and the wheels' checks read: the grid's probability, with the caps
-        across the ends of its walls (``occlusion.wall_end_caps``: a box's faces that turn away
-        from the sensor) held as walls where the grid holds them less than that."""
-        prob = self._grid_probability(grid)
-        s = self.settings
-        if not s.plan_around_caps or s.wall_end_cap_m is None or s.occluded_wall_log_odds is None:
-            return prob
-        cached = self._caps
-        if (
-            cached is None
-            or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
-            or cached[2].shape != prob.shape
-            or self._t_now_s - cached[0] >= s.cap_refresh_s
-        ):
-            passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
-            caps = wall_end_caps(
-                grid, s.occluded_wall_log_odds, FREE_LOG_ODDS, s.wall_end_cap_m, passed
-            )
-            cached = self._caps = (self._t_now_s, grid.origin_xy_m, caps.mask)
-        mask = cached[2]
-        if not mask.any():
-            return prob
-        wall_p = prob.dtype.type(logistic(s.occluded_wall_log_odds))
-        out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
-        return out
+        """What the planner and the wheels' checks read (``MissionMapper.planning_probability``)."""
+        mapper = self._the_mapper()
+        assert grid is mapper.grid
+        return mapper.planning_probability(self._t_now_s)
 
     def _publish(self, exit_reason: str) -> None:
         grid = self.grid
@@ -1140,7 +908,7 @@ class Mission:
             goal_xy_m=self.goal_xy_m,
             decision=self._decision,
             trajectory_xy_m=traj.reshape(-1, 2),
-            map_probability=None if grid is None else self._grid_probability(grid),
+            map_probability=None if self.mapper is None else self.mapper.probability(),
             map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
             map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
             map_revision=0 if grid is None else grid.revision,
@@ -1149,7 +917,7 @@ class Mission:
             wheel_cmd_rad_s=self._wheel_cmd,
             status_flags=int(self._flags),
             battery_v=self._battery_v,
-            last_beam=self._last_beam,
+            last_beam=None if self.mapper is None else self.mapper.last_beam,
         )
         with self._lock:
             self._progress = progress
@@ -1158,29 +926,6 @@ class Mission:
                 self.on_progress(progress)
             except Exception:  # an observer must never stop the robot loop
                 log.exception("progress observer raised")
-
-    def _reported_grid(self, rebuild: bool = True) -> OccupancyGrid | None:
-        """The map the run reports: rebuilt without the readings that looked through walls
-        (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
-        s = self.settings
-        grid = self.grid
-        if grid is None:
-            return None
-        model, config = self._model, self.config
-        if (
-            rebuild
-            and s.occluded_wall_log_odds is not None
-            and model is not None
-            and config is not None
-        ):
-            try:
-                grid, dropped = self._fused.rebuild(grid, config, model, self._no_echo_model, s)
-                log.info("reported map: %d readings that looked through walls left out", dropped)
-            except Exception:  # the run's map must still be written: report the live grid
-                log.exception("reported map: rebuild failed, the live grid is reported")
-        if s.trim_free_frontier:
-            grid = trim_free_frontier(grid, s.free_frontier_passes)
-        return grid
 
     def _result(
         self,
@@ -1199,7 +944,7 @@ class Mission:
         # An interrupted run reports its live grid: the rebuild fuses every batch again (about
         # a second for a whole mission), and a stop must be prompt.
         rebuild = reason is not ExitReason.INTERRUPTED
-        grid = self._reported_grid(rebuild)
+        grid = None if self.mapper is None else self.mapper.reported_grid(rebuild)
         return MissionResult(
             reached_goal=reason is ExitReason.REACHED,
             exit_reason=reason.value,
@@ -1234,7 +979,7 @@ class Mission:
             cpu_s_per_device_s=per_device_s,
             peak_rss_mb=_peak_rss_mb(),
             braked_steps=self._lagged_steps,
-            shed_readings=self._shed_readings,
+            shed_readings=0 if self.mapper is None else self.mapper.shed_readings,
             events_dropped=0 if self.robot is None else self.robot.events_dropped,
             rejected_encoder_samples=0 if self._filter is None else self._filter.rejected_samples,
             max_lag_s=self._max_lag_s,

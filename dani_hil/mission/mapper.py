@@ -4,15 +4,21 @@ the end without the readings that looked through walls."""
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from dani_hil.driver import SonarReading
+from dani_hil.errors import PoseUnavailable
+from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
 from dani_hil.mapping.files import FREE_THRESH
-from dani_hil.mapping.grid import OccupancyGrid
+from dani_hil.mapping.frontier import trim_free_frontier
+from dani_hil.mapping.grid import OccupancyGrid, logistic
 from dani_hil.mapping.integrate import SonarReadings, integrate
 from dani_hil.mapping.occlusion import (
     WallExtensions,
@@ -28,8 +34,11 @@ from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, se
 from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.pose_filter import PoseFilter
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int_]
+log = logging.getLogger(__name__)
 #: The map files' free threshold as log-odds: the free cells that tell a wall's seen side.
 FREE_LOG_ODDS = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
 
@@ -313,3 +322,232 @@ def _fuse_explained_silences(
             weight[group],
         )  # fmt: skip
         integrate(grid, batch, model)
+
+
+class MissionMapper:
+    """The mission's map, fed the same way by the live loop and by a replay: sonar readings
+    wait until the pose history covers them (and, with echo confirmation, for the ping after
+    them), then each batch is placed with the pose at each reading's own time and fused
+    (``fuse_sonar``); every batch is kept for the reported map's rebuild (``ReportedMap``).
+    It also keeps the recent echoes (world frame) the front stop and the echo guard read.
+
+    ``device_s`` turns a reading's device time (us) into the mission's device seconds."""
+
+    def __init__(
+        self,
+        settings: MissionSettings,
+        config: RobotConfig,
+        pose_filter: PoseFilter,
+        grid: OccupancyGrid,
+        device_s: Callable[[int], float],
+    ) -> None:
+        self.settings = settings
+        self.config = config
+        self.grid = grid
+        self.model = sensor_model_params(config, settings)
+        self.no_echo_model = replace(
+            self.model,
+            no_echo_free_range_m=min(settings.no_echo_free_range_m, self.model.max_range_m),
+        )
+        self._filter = pose_filter
+        self._device_s = device_s
+        self._pending: list[SonarReading] = []
+        self._fused = ReportedMap()  # every batch fused, for the reported map
+        self._before: SonarReading | None = None  # the last reading mapped
+        #: (t_s, x_m, y_m, servo_rad): recent echoes, world frame, for the front stop and guard
+        self.recent_echoes: list[tuple[float, float, float, float]] = []
+        #: the last reading's beam: start, end, whether it echoed (for observers)
+        self.last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None = None
+        self.shed_readings = 0  # readings of far-behind steps dropped, not fused
+        self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
+        self._caps: tuple[float, tuple[float, float], npt.NDArray[np.bool_]] | None = None
+
+    def add_reading(self, reading: SonarReading) -> None:
+        """A reading to fuse once the pose history covers it."""
+        self._pending.append(reading)
+
+    def fuse_static_sweep(self, readings: list[SonarReading]) -> None:
+        """The static sweep's readings in one batch at the filter's current pose."""
+        self._pending.clear()
+        self._before = None
+        self._fuse(readings, static_pose=True)
+
+    def fuse_covered(self) -> None:
+        """What every control step fuses first: the pending readings the pose history covers."""
+        self._fuse(self._take_covered())
+
+    def shed_covered(self) -> int:
+        """What a step far behind does instead: drop those readings (counted, not fused);
+        returns how many it dropped."""
+        shed = len(self._take_covered())
+        self.shed_readings += shed
+        if shed:
+            self._before = None  # the next batch's neighbour is not what was dropped
+        return shed
+
+    def echoes_memory_s(self) -> float:
+        """How long an echo is kept: long enough for the front stop and for the echo guard."""
+        s = self.settings
+        if s.echo_guard_margin_m is None:
+            return s.front_memory_s
+        return max(s.front_memory_s, s.echo_guard_memory_s)
+
+    def forget_echoes_before(self, t_s: float) -> None:
+        self.recent_echoes = [e for e in self.recent_echoes if e[0] >= t_s]
+
+    def _fuse(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
+        """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
+        if not readings:
+            return
+        t = np.array([self._device_s(r.device_time_us) for r in readings])
+        history = self._filter.history
+        if static_pose:
+            pose = np.array(self._filter.pose, dtype=np.float64)
+            means = np.broadcast_to(pose, (len(readings), 3))
+            covs = np.broadcast_to(self._filter.cov, (len(readings), 3, 3))
+        else:
+            means, covs = history.at(t)
+        servo = np.array([r.angle_rad for r in readings])
+        rng = np.array([r.range_m for r in readings])
+        status = np.array([int(r.status) for r in readings])
+        no_echo = status != SonarStatus.OK
+        mapped, bump_offset = self._mapped_status(readings, status, static_pose)
+        if not static_pose:
+            self._before = readings[-1]
+        sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
+        sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
+        sx, sy, syaw = fuse_sonar(
+            self.grid, means, sigma_pose, servo, rng, mapped, self.config, self.model,
+            self.no_echo_model, bump_offset,
+        )  # fmt: skip
+        self._fused.add(
+            FusedBatch(means, sigma_pose, servo, rng, mapped, sx, sy, syaw, bump_offset)
+        )
+        # echoes for the front stop and the echo guard, in the world frame (kept while young
+        # enough for either, also while the robot stands and nothing reads them)
+        self.forget_echoes_before(float(t[-1]) - self.echoes_memory_s())
+        for i in np.flatnonzero(~no_echo):
+            ex = sx[i] + rng[i] * math.cos(syaw[i])
+            ey = sy[i] + rng[i] * math.sin(syaw[i])
+            self.recent_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i])))
+        last = len(readings) - 1
+        end_r = rng[last] if not no_echo[last] else self.model.max_range_m
+        self.last_beam = (
+            (float(sx[last]), float(sy[last])),
+            (float(sx[last] + end_r * math.cos(syaw[last])),
+             float(sy[last] + end_r * math.sin(syaw[last]))),
+            not bool(no_echo[last]),
+        )  # fmt: skip
+
+    def _take_covered(self) -> list[SonarReading]:
+        """Pending readings the pose history already covers (the rest wait for encoders)."""
+        try:
+            oldest, newest = self._filter.history.span_s()
+        except PoseUnavailable:
+            return []
+        ready, waiting = [], []
+        for reading in self._pending:
+            t = self._device_s(reading.device_time_us)
+            if t <= newest:
+                if t >= oldest:
+                    ready.append(reading)
+            else:
+                waiting.append(reading)
+        if ready and not waiting and self.settings.echo_confirm_sigmas is not None:
+            waiting.append(ready.pop())  # its confirmation needs the ping after it
+        self._pending = waiting
+        return ready
+
+    def _mapped_status(
+        self, readings: list[SonarReading], status: IntArray, static: bool
+    ) -> tuple[IntArray, FloatArray]:
+        """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
+        off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
+        edge is placed toward the ping that agrees with it (``edge_offsets``), one on an
+        oblique face toward the nearer neighbour (``slope_offsets``). The last reading
+        mapped and the next one pending count as neighbours while moving."""
+        s = self.settings
+        sigmas = s.echo_confirm_sigmas
+        offsets = np.zeros(len(readings))
+        if sigmas is None and s.echo_edge_offset_rad is None and s.echo_slope_offset_rad is None:
+            return status, offsets
+        before = [] if static or self._before is None else [self._before]
+        after = [] if static or not self._pending else self._pending[:1]
+        seq = [*before, *readings, *after]
+        echo = np.array([r.status == SonarStatus.OK for r in seq])
+        z = np.array([r.range_m for r in seq])
+        noise = self.model.sigma_d0_m + self.model.sigma_d_per_m * z  # one reading's sigma
+        tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
+        tolerance = tolerance + s.echo_confirm_m
+        ours = slice(len(before), len(before) + len(readings))
+        angles = np.array([r.angle_rad for r in seq])
+        if s.echo_edge_offset_rad is not None:
+            offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
+                                   s.echo_edge_offset_rad)[ours]  # fmt: skip
+        if s.echo_slope_offset_rad is not None:
+            slope = slope_offsets(z, echo, angles, s.echo_slope_min_m, s.echo_edge_jump_m,
+                                  s.echo_slope_offset_rad)[ours]  # fmt: skip
+            offsets = np.where(offsets == 0.0, slope, offsets)
+        if sigmas is None:
+            return status, offsets
+        lone = echo & ~confirmed_echoes(z, echo, tolerance)
+        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status), offsets
+
+    # -- what the planner and the report read ------------------------------------------------
+    def probability(self) -> FloatArray:
+        """``grid.probability()``, computed once per map revision (the control step and the
+        progress snapshot share it; read-only, since observers in other threads hold it)."""
+        grid = self.grid
+        cached = self._probability
+        if cached is not None and cached[0] is grid and cached[1] == grid.revision:
+            return cached[2]
+        prob = grid.probability()
+        prob.setflags(write=False)
+        self._probability = (grid, grid.revision, prob)
+        return prob
+
+    def planning_probability(self, t_now_s: float) -> FloatArray:
+        """What the planner and the wheels' checks read: the grid's probability, with the caps
+        across the ends of its walls (``occlusion.wall_end_caps``: a box's faces that turn away
+        from the sensor) held as walls where the grid holds them less than that (refreshed
+        every ``cap_refresh_s`` of device time, ``t_now_s``)."""
+        grid = self.grid
+        prob = self.probability()
+        s = self.settings
+        if not s.plan_around_caps or s.wall_end_cap_m is None or s.occluded_wall_log_odds is None:
+            return prob
+        cached = self._caps
+        if (
+            cached is None
+            or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
+            or cached[2].shape != prob.shape
+            or t_now_s - cached[0] >= s.cap_refresh_s
+        ):
+            passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
+            caps = wall_end_caps(
+                grid, s.occluded_wall_log_odds, FREE_LOG_ODDS, s.wall_end_cap_m, passed
+            )
+            cached = self._caps = (t_now_s, grid.origin_xy_m, caps.mask)
+        mask = cached[2]
+        if not mask.any():
+            return prob
+        wall_p = prob.dtype.type(logistic(s.occluded_wall_log_odds))
+        out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
+        return out
+
+    def reported_grid(self, rebuild: bool = True) -> OccupancyGrid:
+        """The map the run reports: rebuilt without the readings that looked through walls
+        (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
+        s = self.settings
+        grid = self.grid
+        if rebuild and s.occluded_wall_log_odds is not None:
+            try:
+                grid, dropped = self._fused.rebuild(
+                    grid, self.config, self.model, self.no_echo_model, s
+                )
+                log.info("reported map: %d readings that looked through walls left out", dropped)
+            except Exception:  # the run's map must still be written: report the live grid
+                log.exception("reported map: rebuild failed, the live grid is reported")
+        if s.trim_free_frontier:
+            grid = trim_free_frontier(grid, s.free_frontier_passes)
+        return grid

@@ -262,4 +262,4 @@ def _write_outputs(replay: MissionReplay, out: Path, url: str, wall_start: float
             scores = evaluate_map(result.grid, truth, geometry=geometry)
         except ConfigError as exc:
             log.warning("map not scored: %s", exc)
-    return write_outputs(out, result, scores, replay.mission._model)
+    return write_outputs(out, result, scores, replay.mission.sensor_model)

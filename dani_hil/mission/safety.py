@@ -1,0 +1,143 @@
+"""The mission's safety checks on a commanded motion, as pure functions: the map's look-ahead,
+unknown space ahead, the sonar front stop and the echo guard (both in the robot's own frame:
+they trust neither map nor pose), and the wheel speeds clipped to the limit.
+
+Each returns what the wheels may do; the loop (``dani_hil.mission.loop``) sends it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from dani_hil.mission.settings import MissionSettings
+from dani_hil.planning import (
+    PlannerParams,
+    echoes_block_motion,
+    echoes_in_robot_frame,
+    motion_is_safe,
+)
+from dani_hil.robot.config import Geometry, RobotConfig
+from dani_hil.robot.odometry import Pose2D
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def safe_speed(
+    prob: FloatArray,
+    resolution_m: float,
+    origin_xy_m: tuple[float, float],
+    pose: Pose2D,
+    v: float,
+    omega: float,
+    checked: PlannerParams,
+    settings: MissionSettings,
+    echoes: Sequence[tuple[float, float, float, float]],
+    t_now_s: float,
+    sensor_xy_m: tuple[float, float],
+) -> tuple[float, str | None]:
+    """Forward speed after the safety checks (map look-ahead with the keep-out of
+    ``checked``, unknown space ahead, sonar front stop and echo guard on ``echoes``, rows of
+    (t_s, x_m, y_m, servo_rad) in the world frame), and why it was zeroed (None: it was not)."""
+    if v <= 0.0:
+        return v, None
+    s = settings
+    ahead = v * s.control_period_s + s.lookahead_stop_m
+    xy = (pose.x_m, pose.y_m)
+    if not motion_is_safe(prob, resolution_m, origin_xy_m, xy, pose.yaw_rad, ahead, checked):
+        return 0.0, "forward motion blocked by the map: turning only"
+    if s.known_space_only and unknown_ahead(prob, resolution_m, origin_xy_m, pose, ahead,
+                                            checked):  # fmt: skip
+        # The planner treats unknown cells as free (it must, to leave the first sweep's
+        # fan); the wheels only drive where the sonar has seen free space: a wall that was
+        # never echoed (specular, or not yet swept) is never driven into.
+        return 0.0, "space ahead not yet seen free: turning/waiting for the sweep"
+    if front_blocked(echoes, t_now_s, pose, v, omega, ahead, sensor_xy_m, s):
+        return 0.0, "a recent sonar echo blocks the motion (robot frame): turning only"
+    return v, None
+
+
+def unknown_ahead(
+    prob: FloatArray,
+    resolution_m: float,
+    origin_xy_m: tuple[float, float],
+    pose: Pose2D,
+    ahead_m: float,
+    planner: PlannerParams,
+) -> bool:
+    """True when a cell the body would drive into is still unknown: cells within radius +
+    margin of the look-ahead point and ahead of the body's centre line (forward offset >=
+    half the radius; what is beside or behind the robot it has already passed or stands on).
+    """
+    res = resolution_m
+    keep_out = planner.keep_out_m
+    c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+    ex, ey = pose.x_m + ahead_m * c, pose.y_m + ahead_m * s
+    ox, oy = origin_xy_m
+    rows, cols = prob.shape
+    n = math.ceil(keep_out / res) + 1
+    r0, c0 = math.floor((ey - oy) / res), math.floor((ex - ox) / res)
+    r_lo, r_hi = max(r0 - n, 0), min(r0 + n + 1, rows)
+    c_lo, c_hi = max(c0 - n, 0), min(c0 + n + 1, cols)
+    if r_lo >= r_hi or c_lo >= c_hi:
+        return True  # off the map: unknown
+    rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
+    x = ox + (cc + 0.5) * res
+    y = oy + (rr + 0.5) * res
+    near = np.hypot(x - ex, y - ey) <= keep_out
+    forward = (x - pose.x_m) * c + (y - pose.y_m) * s >= 0.5 * planner.robot_radius_m
+    unknown = np.abs(prob[r_lo:r_hi, c_lo:c_hi] - 0.5) <= planner.unknown_band
+    return bool((near & forward & unknown).any())
+
+
+def front_blocked(
+    echoes: Sequence[tuple[float, float, float, float]],
+    t_now_s: float,
+    pose: Pose2D,
+    v: float,
+    omega: float,
+    ahead_m: float,
+    sensor_xy_m: tuple[float, float],
+    settings: MissionSettings,
+) -> bool:
+    """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
+    ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``), both
+    in the robot's frame: each echo (a row of ``echoes``: t_s, x_m, y_m, servo_rad, world
+    frame) moved by the odometry since its reading."""
+    if not echoes:
+        return False
+    s = settings
+    guard = s.echo_guard_margin_m
+    rows = np.array(echoes)
+    local = echoes_in_robot_frame(rows[:, 1:3], pose.x_m, pose.y_m, pose.yaw_rad)
+    front = (rows[:, 0] >= t_now_s - s.front_memory_s) & (
+        np.abs(rows[:, 3]) <= s.front_half_angle_rad
+    )
+    if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor_xy_m, s.stop_distance_m,
+                           s.front_half_angle_rad):  # fmt: skip
+        return True
+    if guard is None:
+        return False
+    keep_out = s.planner.robot_radius_m + guard
+    recent = rows[:, 0] >= t_now_s - s.echo_guard_memory_s
+    return echoes_block_motion(local[recent], v, omega, ahead_m, keep_out)
+
+
+def wheel_speeds(
+    v: float, omega: float, geometry: Geometry, limit_rad_s: float
+) -> tuple[float, float]:
+    """Wheel speeds of (v, omega) with ``geometry``, scaled together to ``limit_rad_s``."""
+    left = (v - omega * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
+    right = (v + omega * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
+    fastest = max(abs(left), abs(right))
+    if fastest > limit_rad_s:
+        left, right = left * limit_rad_s / fastest, right * limit_rad_s / fastest
+    return left, right
+
+
+def sonar_mount_xy_m(config: RobotConfig) -> tuple[float, float]:
+    """The sonar's mount point in the robot's frame."""
+    mount = config.sonar_mount
+    return (mount.sonar_offset_x_m, mount.sonar_offset_y_m)
