@@ -103,8 +103,10 @@ MISSION_MODULE_IMPORTS = {
     "mapper": {"settings"},
     "report": {"settings"},
     "safety": {"settings"},
-    "loop": {"mapper", "safety", "settings"},
-    "__init__": {"loop", "settings"},
+    "sweep": set[str](),
+    "progress": {"settings"},
+    "loop": {"mapper", "progress", "safety", "settings", "sweep"},
+    "__init__": {"loop", "progress", "settings"},
 }
 
 

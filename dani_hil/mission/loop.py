@@ -1,51 +1,18 @@
-"""The mission: connect, sweep-map standing still, then map, plan and drive until the goal.
-
-One loop for every URL (mock, serial port, ...)::
-
-    open_robot -> HELLO_ACK defaults (+ --config TOML) -> ARM, sweep config
-    -> static sweep (§4.1: one full servo pass with the robot stopped, fused in one batch)
-    -> every control period of DEVICE time:
-         telemetry (encoders -> PoseFilter; sonar readings buffered)
-         -> pose at each reading's own timestamp (pose history), mount + servo angle (Eq. 8)
-         -> map update (one batch per period; an echo only once the next ping confirms it,
-            ``dani_hil.mission.mapper``)
-         -> plan (Navigator.step) -> safety checks -> wheel command (within the limits)
-    until REACHED, UNREACHABLE, STUCK, --max-time (device seconds), an error or Ctrl-C.
-
-Time. Everything is scheduled on the device's clock (``device_time_us`` of the readings), not on
-the host's: on the mock that is simulated time, so a run behaves the same at any rtf (the host
-only has to keep up). The control step runs when the newest encoder sample has passed the next
-deadline; if the host fell behind, missed periods are skipped, never run in a burst.
-
-Safety, in this order every period: the planner only offers steps that keep the robot's centre
-``radius + margin`` away from occupied cells; the commanded motion (one period of travel plus a
-stopping distance) is checked again with ``planning.motion_is_safe``; forward speed is zeroed
-while a recent sonar echo lies in front of the robot closer than ``stop_distance_m``, or when
-the motion would bring the robot within its radius + ``echo_guard_margin_m`` of a recent echo
-(``planning.echoes_block_motion``, in the robot's own frame: it trusts neither map nor pose); wheel
-speeds are clipped to the configured and the device's limit. On every way out (goal, error,
-KeyboardInterrupt, timeout) the wheels are zeroed and STOP is sent *before* anything else
-(``try/finally``); then the heartbeat stops, so the device's failsafe holds the robot too.
-
-Observers: ``Mission(..., on_progress=callback)`` calls ``callback(MissionProgress)`` (an
-immutable snapshot: state, exit reason, latest decision, pose and covariance, trajectory, map)
-from the mission's thread after the sweep and after every control step; ``Mission.progress()``
-returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
-are thread-safe. No printing here: the CLI prints, this module logs. The settings, states,
-progress and result types live in ``dani_hil.mission.settings`` (re-exported by the package).
-"""
+"""The mission's loop: connect, sweep, then every control period fuse, plan, check and
+command, until the goal or a stop; the wheels are zeroed and STOP sent on every way out.
+The package's docstring (``dani_hil.mission``) describes the whole; this module logs, never
+prints."""
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +32,14 @@ from dani_hil.errors import ConnectionError_, DaniHilError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission.mapper import MissionMapper
+from dani_hil.mission.progress import (
+    HostMeter,
+    MissionRecorder,
+    Trail,
+    decision_record,
+    peak_rss_mb,
+    recorded_settings,
+)
 from dani_hil.mission.safety import safe_speed, sonar_mount_xy_m, wheel_speeds
 from dani_hil.mission.settings import (
     ExitReason,
@@ -76,6 +51,7 @@ from dani_hil.mission.settings import (
     TrajectoryRow,
     replace_settings,
 )
+from dani_hil.mission.sweep import StaticSweep
 from dani_hil.planning import (
     Decision,
     Navigator,
@@ -111,8 +87,6 @@ QUEUED_TELEMETRY_BUDGET_S = 0.1
 #: slow host may run at a quarter of its rtf before this ends the run).
 REAL_TIME_FACTOR = 4.0
 REAL_TIME_SLACK_S = 2.0
-#: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
-MAX_STEP_TIMES = 100_000
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
@@ -127,23 +101,6 @@ _EVENT_TYPES = (
     Disconnected,
     CommandRefused,
 )
-
-
-class MissionRecorder(Protocol):
-    """What the mission tells a session recorder (dani_hil.recording.Recorder): its settings,
-    which readings it fused when (so a replay rebuilds the same map), pose and map."""
-
-    def open_robot(self, url: str, connect_timeout_s: float) -> Robot: ...
-
-    def record_settings(self, name: str, values: Mapping[str, object]) -> None: ...
-
-    def record_pose(self, t_s: float, mean: Sequence[float], cov: Any) -> None: ...
-
-    def record_map(self, t_s: float, grid: Any) -> None: ...
-
-    def record_step(self, device_time_us: int) -> None: ...
-
-    def record_decision(self, device_time_us: int, decision: dict[str, Any]) -> None: ...
 
 
 class _SweepDone(Exception):
@@ -201,8 +158,7 @@ class Mission:
         self._t0_us: int | None = None
         self._t_now_s = 0.0
         self._trajectory: list[TrajectoryRow] = []
-        self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
-        self._trail_len = 0
+        self._trail = Trail()  # for observers
         self._truth: list[TrajectoryRow] = []
         self._readings = 0
         self._collisions = 0
@@ -226,14 +182,10 @@ class Mission:
         #: clear of them as of obstacles; they are not written into the map. None: alone.
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
         self._step_shed = 0  # readings the current control step dropped
-        self._max_lag_s = 0.0  # the largest lag of a control step's sample (device s)
-        self._step_ms: list[float] = []  # each control step's real duration
         self._behind_warned = False
         self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
         self._wall_deadline = math.inf  # host time at which max_time_s x (1 / rtf) is past
-        self._cpu_at_start = 0.0
-        self._navigation_cpu: list[float] = []  # process CPU s at the loop's start (and end)
-        self._navigation_t_s: list[float] = []  # device s at the same moments
+        self._host = HostMeter()
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -288,7 +240,7 @@ class Mission:
         but re-raises KeyboardInterrupt after the motors are stopped and the result is kept in
         ``self.result``."""
         wall_start = time.monotonic()
-        self._cpu_at_start = time.process_time()
+        self._host = HostMeter()
         reason, detail = ExitReason.ERROR, ""
         error: BaseException | None = None
         motors_stopped = False
@@ -331,9 +283,7 @@ class Mission:
                 log.exception("mission failed")
                 reason, detail, error = ExitReason.ERROR, f"{type(exc).__name__}: {exc}", exc
             finally:
-                if len(self._navigation_cpu) == 1:
-                    self._navigation_cpu.append(time.process_time())
-                    self._navigation_t_s.append(self._t_now_s)
+                self._host.navigation_ends(self._t_now_s)
                 self._state = MissionState.STOPPING
                 if robot is not None:
                     motors_stopped = self._stop_motors(robot)
@@ -448,7 +398,8 @@ class Mission:
         goal = self.goal_xy_m
         self._the_mapper().grid = self._new_grid()
         if self.recorder is not None:
-            self.recorder.record_settings("mission", self._recorded_settings())
+            recorded = recorded_settings(s, goal, self.config)
+            self.recorder.record_settings("mission", recorded)
         robot.arm()
         robot.set_wheel_speeds(0.0, 0.0)
         robot.configure_sweep(
@@ -529,8 +480,8 @@ class Mission:
             self._t_now_s = max(self._t_now_s, t)
             self._last_handled_us["encoders"] = event.device_time_us
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
-            if len(self._trajectory) % 5 == 1:
-                self._add_to_trail(pose.x_m, pose.y_m)
+            if len(self._trajectory) % Trail.EVERY == 1:
+                self._trail.add(pose.x_m, pose.y_m)
             if self.recorder is not None and t >= self._next_pose_record_s:
                 # between control steps too (the static sweep, a braked host)
                 self._next_pose_record_s = t + 0.1
@@ -602,26 +553,14 @@ class Mission:
         s = self.settings
         self._state = MissionState.SWEEPING
         self._publish("")
-        half_step = 0.5 * s.sweep_step_rad + 1e-3
-        collected: list[SonarReading] = []
-        first_end: list[str] = []
+        sweep = StaticSweep(s.sweep_min_rad, s.sweep_max_rad, s.sweep_step_rad,
+                            self._sweep_after_us)  # fmt: skip
+        collected = sweep.readings
 
         def after(event: object) -> None:
             if not isinstance(event, SonarReading) or self._t0_us is None:
                 return
-            if event.device_time_us < self._sweep_after_us:
-                return
-            end = None
-            if event.angle_rad <= s.sweep_min_rad + half_step:
-                end = "min"
-            elif event.angle_rad >= s.sweep_max_rad - half_step:
-                end = "max"
-            if not first_end:
-                if end is None:
-                    return
-                first_end.append(end)
-            collected.append(event)
-            if end is not None and end != first_end[0]:
+            if sweep.offer(event):
                 raise _SweepDone
 
         while True:
@@ -648,14 +587,12 @@ class Mission:
             self._device_s(collected[-1].device_time_us),
         )
 
-    # -- mapping -----------------------------------------------------------------------------
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
         s = self.settings
         self._state = MissionState.NAVIGATING
         next_control_s = self._t_now_s
-        self._navigation_cpu.append(time.process_time())
-        self._navigation_t_s.append(self._t_now_s)
+        self._host.navigation_begins(self._t_now_s)
 
         def after(event: object) -> None:
             # A control step runs right after the encoder sample that reaches its deadline
@@ -674,8 +611,7 @@ class Mission:
                 self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
             lag = _queue_lag_s(robot, event)
-            if lag is not None:
-                self._max_lag_s = max(self._max_lag_s, lag)
+            self._host.step_lag(lag)
             self._step_decision = None
             self._step_shed = 0
             try:
@@ -683,8 +619,7 @@ class Mission:
                     self._lagging_step(robot, lag)
                 else:
                     self._control_step(robot)
-                    if len(self._step_ms) < MAX_STEP_TIMES:
-                        self._step_ms.append(1000 * (time.monotonic() - began))
+                    self._host.step_took(began)
             finally:
                 if self.recorder is not None:
                     self.recorder.record_decision(event.device_time_us, self._decision_record())
@@ -834,35 +769,9 @@ class Mission:
 
     # -- reporting ---------------------------------------------------------------------------
     def _decision_record(self) -> dict[str, Any]:
-        """The last control step for the recording: state, reason, the planner's verdict when
-        it ran (null when the step braked or paused), the wheel speeds it left commanded."""
-        d = self._step_decision
-        left, right = self._wheel_cmd
-        return {
-            "state": self._state.value,
-            "detail": self._detail,
-            "status": None if d is None else d.status.value,
-            "mode": None if d is None else d.mode,
-            "heading_rad": None if d is None or d.heading_rad is None else float(d.heading_rad),
-            "left_rad_s": float(left),
-            "right_rad_s": float(right),
-            "shed_readings": self._step_shed,
-        }
-
-    def _recorded_settings(self) -> dict[str, object]:
-        """What a replay needs to rebuild this mission's pose and map (JSON values): every
-        plain setting, the goal and start pose, and the robot configuration in force."""
-        s = self.settings
-        assert self.config is not None
-        values: dict[str, object] = {
-            f.name: getattr(s, f.name)
-            for f in dataclasses.fields(s)
-            if isinstance(getattr(s, f.name), bool | int | float | str | None)
-        }
-        values["goal_xy_m"] = list(self.goal_xy_m)
-        values["start_pose"] = [s.start_pose.x_m, s.start_pose.y_m, s.start_pose.yaw_rad]
-        values["robot_config"] = self.config.to_toml_dict()
-        return values
+        """The last control step for the recording (``progress.decision_record``)."""
+        return decision_record(self._state, self._detail, self._step_decision, self._wheel_cmd,
+                               self._step_shed)  # fmt: skip
 
     def _record_progress(self, pose: Pose2D | None, cov: FloatArray | None) -> None:
         recorder = self.recorder
@@ -875,12 +784,6 @@ class Mission:
         if self.grid is not None and (done or self._t_now_s >= self._next_map_record_s):
             self._next_map_record_s = self._t_now_s + 2.0  # device seconds
             recorder.record_map(t_host, self.grid)
-
-    def _add_to_trail(self, x_m: float, y_m: float) -> None:
-        if self._trail_len == len(self._trail):
-            self._trail = np.concatenate([self._trail, np.empty_like(self._trail)])
-        self._trail[self._trail_len] = (x_m, y_m)
-        self._trail_len += 1
 
     def _planning_probability(self, grid: OccupancyGrid) -> FloatArray:
         """What the planner and the wheels' checks read (``MissionMapper.planning_probability``)."""
@@ -896,7 +799,6 @@ class Mission:
             pose, pose_cov = self._filter.pose, self._filter.cov
         self._record_progress(pose, pose_cov)
         truth = self._truth[-1] if self._truth else None
-        traj = self._trail[: self._trail_len].copy()
         progress = MissionProgress(
             state=self._state,
             exit_reason=exit_reason,
@@ -907,7 +809,7 @@ class Mission:
             truth=None if truth is None else Pose2D(truth.x_m, truth.y_m, truth.yaw_rad),
             goal_xy_m=self.goal_xy_m,
             decision=self._decision,
-            trajectory_xy_m=traj.reshape(-1, 2),
+            trajectory_xy_m=self._trail.xy(),
             map_probability=None if self.mapper is None else self.mapper.probability(),
             map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
             map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
@@ -968,23 +870,18 @@ class Mission:
         )
 
     def _host_report(self, reported_map: str) -> HostReport:
-        steps = np.array(self._step_ms) if self._step_ms else np.zeros(1)
-        per_device_s = None
-        if len(self._navigation_cpu) == 2:
-            device_s = self._navigation_t_s[1] - self._navigation_t_s[0]
-            if device_s > 0:
-                per_device_s = (self._navigation_cpu[1] - self._navigation_cpu[0]) / device_s
+        host = self._host
         return HostReport(
-            cpu_s=time.process_time() - self._cpu_at_start,
-            cpu_s_per_device_s=per_device_s,
-            peak_rss_mb=_peak_rss_mb(),
+            cpu_s=time.process_time() - host.cpu_at_start,
+            cpu_s_per_device_s=host.cpu_s_per_device_s(),
+            peak_rss_mb=peak_rss_mb(),
             braked_steps=self._lagged_steps,
             shed_readings=0 if self.mapper is None else self.mapper.shed_readings,
             events_dropped=0 if self.robot is None else self.robot.events_dropped,
             rejected_encoder_samples=0 if self._filter is None else self._filter.rejected_samples,
-            max_lag_s=self._max_lag_s,
-            step_ms_p50=float(np.percentile(steps, 50)),
-            step_ms_p99=float(np.percentile(steps, 99)),
+            max_lag_s=host.max_lag_s,
+            step_ms_p50=host.step_ms_percentile(50),
+            step_ms_p99=host.step_ms_percentile(99),
             rtf=self._rtf,
             reported_map=reported_map,
             reader_held_s=0.0 if self.robot is None else self.robot.reader_held_s,
@@ -1000,13 +897,3 @@ def _queue_lag_s(robot: Robot, sample: EncoderReading) -> float | None:
     if newest is None:
         return None
     return max(0.0, (newest.device_time_us - sample.device_time_us) * 1e-6)
-
-
-def _peak_rss_mb() -> float:
-    """This process's peak resident set size (MB; 0 where the platform does not say)."""
-    try:
-        import resource
-    except ImportError:  # Windows
-        return 0.0
-    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return kb / 1024.0
