@@ -369,7 +369,7 @@ def test_a_recording_without_the_handshake_is_refused_at_once(tmp_path: Path) ->
 def test_replay_set_with_a_bad_value_is_one_line_and_exit_2(recorded_run: Path, tmp_path: Path):
     session = recorded_run / "session.mcap"
     for setting, message in (
-        ("resolution_m=1e-6", "over max_map_cells"),
+        ("resolution_m=1e-6", "over max_start_grid_cells"),
         ("resolution_m=0", "resolution_m must be positive"),
         ("p_miss=abc", "mission setting p_miss='abc': expected a number"),
         ("trim_free_frontier=1", "expected true/false"),

@@ -25,6 +25,7 @@ unreadable file, 130 when Ctrl-C ends a --foxglove stream.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -80,12 +81,30 @@ def build_parser() -> OneLineParser:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="with --out: replace a recorded mission setting (VALUE is JSON); e.g. "
-        "--set p_miss=0.4",
+        help="with --out: replace a recorded mission setting (NAME dotted, group.name, or "
+        "its field name; VALUE is JSON; --list-settings lists them); e.g. --set sensor.p_miss=0.4",
+    )
+    p.add_argument(
+        "--list-settings",
+        action=_ListSettings,
+        help="print the mission settings (name, default, unit, range, help) and exit",
     )
     add_verbose(p)
     add_foxglove_argument(p)
     return p
+
+
+class _ListSettings(argparse.Action):
+    """``--list-settings``: the settings table (``dani_hil.mission.settings``), then exit 0."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object) -> None:
+        from dani_hil.mission.settings import settings_help
+
+        print(settings_help(), flush=True)
+        parser.exit(0)
 
 
 def parse_settings(items: Sequence[str]) -> dict[str, Any]:

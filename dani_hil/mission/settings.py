@@ -12,6 +12,8 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum, StrEnum
+from functools import cache
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -48,18 +50,137 @@ class ExitReason(StrEnum):
 
 
 @dataclass(frozen=True)
+class Limit:
+    """A setting's range: ``lo``/``hi`` (None: unbounded; a name: that setting's value),
+    each end open or closed. Values must be finite; None passes where the type allows it."""
+
+    lo: float | None = None
+    hi: float | str | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def admits(self, value: float, settings: object) -> bool:
+        hi = getattr(settings, self.hi) if isinstance(self.hi, str) else self.hi
+        if not math.isfinite(value):
+            return False
+        if self.lo is not None and not (value > self.lo if self.lo_open else value >= self.lo):
+            return False
+        return hi is None or (value < hi if self.hi_open else value <= hi)
+
+    def text(self) -> str:
+        """``positive``, ``>= 0``, ``in (0, pi/2)``, ..."""
+        if self.hi is None:
+            if self.lo is None:
+                return "finite"
+            if self.lo == 0 and self.lo_open:
+                return "positive"
+            return f"{'>' if self.lo_open else '>='} {_number(self.lo)}"
+        lo = "-inf" if self.lo is None else _number(self.lo)
+        hi = self.hi if isinstance(self.hi, str) else _number(self.hi)
+        return f"in {'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open else ']'}"
+
+
+def _number(x: float) -> str:
+    for name, value in (("pi", math.pi), ("pi/2", 0.5 * math.pi), ("-pi", -math.pi)):
+        if x == value:
+            return name
+    return f"{x:g}"
+
+
+ANY = Limit()
+POSITIVE = Limit(0.0, lo_open=True)
+NON_NEGATIVE = Limit(0.0)
+AT_LEAST_ONE = Limit(1.0)
+UNIT_INTERVAL = Limit(0.0, 1.0)
+HIT_PROBABILITY = Limit(0.5, 1.0, lo_open=True, hi_open=True)  # an echo: occupied evidence
+MISS_PROBABILITY = Limit(0.0, 0.5, lo_open=True, hi_open=True)  # a miss: free evidence
+HALF_TURN = Limit(0.0, math.pi)
+HALF_TURN_SIGNED = Limit(-math.pi, math.pi)
+QUARTER_TURN = Limit(0.0, 0.5 * math.pi, hi_open=True)
+QUARTER_TURN_OPEN = Limit(0.0, 0.5 * math.pi, lo_open=True, hi_open=True)
+FREE_CONE = Limit(0.0, "cone_half_width_rad", lo_open=True)
+WINDOW_CHOICES = ("drop", "downweight")
+
+
+@dataclass(frozen=True)
+class SettingSpec:
+    """One row of the settings table: its group (the dotted name's first part), unit, range
+    (or the strings it may be) and a one-line help."""
+
+    group: str
+    unit: str
+    limit: Limit | tuple[str, ...]
+    help: str
+
+
+_SPEC = "dani_hil.setting"
+
+
+def setting(
+    default: object, group: str, unit: str, limit: Limit | tuple[str, ...], help: str
+) -> Any:
+    """A MissionSettings field with its row of the settings table."""
+    return field(default=default, metadata={_SPEC: SettingSpec(group, unit, limit, help)})
+
+
+@dataclass(frozen=True)
+class SettingRow:
+    """A settable setting as the CLI and the checks see it."""
+
+    name: str  # the field's (flat) name, as recordings keep it
+    dotted: str  # group.name, as ``--set`` takes it
+    kinds: tuple[type, ...]  # the types it takes (NoneType: it may be null)
+    default: object
+    spec: SettingSpec
+
+    def describe(self) -> str:
+        """What a value must be, for an error or the help: ``positive or None``..."""
+        limit = self.spec.limit
+        if isinstance(limit, tuple):
+            text = "one of " + ", ".join(repr(c) for c in limit)
+        elif bool in self.kinds:
+            text = "true or false"
+        elif int in self.kinds:
+            text = f"an integer {limit.text()}"
+        else:
+            text = limit.text()
+        return text + (" or None" if type(None) in self.kinds else "")
+
+
+def _dotted(name: str, group: str) -> str:
+    return f"{group}.{name.removeprefix(group + '_')}"
+
+
+@dataclass(frozen=True)
 class MissionSettings:
     """What the mission is asked to do and its knobs (SI units, device seconds)."""
 
     goal_xy_m: tuple[float, float]
     start_pose: Pose2D = ORIGIN
-    max_time_s: float | None = None
-    control_period_s: float = 0.1
-    max_speed_m_s: float = 0.2
+    max_time_s: float | None = setting(
+        None, "mission", "s", POSITIVE, "end the run after this much device time (null: no limit)"
+    )
+    control_period_s: float = setting(
+        0.1, "mission", "s", POSITIVE, "device time between control steps"
+    )
+    max_speed_m_s: float = setting(
+        0.2, "safety", "m/s", POSITIVE, "forward speed limit (the robot's own limit also holds)"
+    )
     # Safety: no forward motion while an echo within this range lies in the front sector.
-    stop_distance_m: float = 0.3
-    front_half_angle_rad: float = math.radians(20.0)
-    front_memory_s: float = 3.0  # echoes older than this (device time) no longer block
+    stop_distance_m: float = setting(
+        0.3,
+        "safety",
+        "m",
+        NON_NEGATIVE,
+        "front stop: no forward motion while an echo this near lies ahead",
+    )
+    front_half_angle_rad: float = setting(
+        math.radians(20.0), "safety", "rad", HALF_TURN, "front stop: half-width of the sector ahead"
+    )
+    # echoes older than this (device time) no longer block
+    front_memory_s: float = setting(
+        3.0, "safety", "s", NON_NEGATIVE, "front stop: how long an echo blocks"
+    )
     # The last line of defence (planning.echoes_block_motion), in the robot's own frame: no
     # forward motion that brings the centre within radius + this margin of a recent echo
     # (closer than it stands), whatever the map and the pose say. Echoes are kept this long
@@ -67,149 +188,322 @@ class MissionSettings:
     # uncalibrated run (split-room) was stopped 0.3 s before touching a wall and touched it
     # while braking and turning; 0.06 keeps the guard's keep-out (0.26 m) inside the planner's
     # passage keep-out (radius + passage_margin_m, 0.27 m).
-    echo_guard_margin_m: float | None = 0.06
-    echo_guard_memory_s: float = 6.0
-    lookahead_stop_m: float = 0.05  # stopping distance added to one period's travel
-    resolution_m: float = 0.1
-    map_margin_m: float = 1.5  # initial grid covers start and goal with this margin
-    sweep_min_rad: float = math.radians(-90.0)
-    sweep_max_rad: float = math.radians(90.0)
-    sweep_step_rad: float = math.radians(3.0)
-    sweep_timeout_s: float = 15.0  # device seconds for the static sweep's full pass
+    echo_guard_margin_m: float | None = setting(
+        0.06,
+        "safety",
+        "m",
+        NON_NEGATIVE,
+        "echo guard: keep-out beyond the radius round recent echoes (null: off)",
+    )
+    echo_guard_memory_s: float = setting(
+        6.0, "safety", "s", NON_NEGATIVE, "echo guard: how long an echo is kept"
+    )
+    # stopping distance added to one period's travel
+    lookahead_stop_m: float = setting(
+        0.05, "safety", "m", NON_NEGATIVE, "stopping distance added to one period's travel"
+    )
+    resolution_m: float = setting(0.1, "grid", "m", POSITIVE, "grid cell size")
+    # initial grid covers start and goal with this margin
+    map_margin_m: float = setting(
+        1.5, "grid", "m", NON_NEGATIVE, "the first grid covers start and goal with this margin"
+    )
+    sweep_min_rad: float = setting(
+        math.radians(-90.0), "sweep", "rad", HALF_TURN_SIGNED, "servo sweep's lower end"
+    )
+    sweep_max_rad: float = setting(
+        math.radians(90.0), "sweep", "rad", HALF_TURN_SIGNED, "servo sweep's upper end"
+    )
+    sweep_step_rad: float = setting(
+        math.radians(3.0), "sweep", "rad", POSITIVE, "servo step between readings"
+    )
+    # device seconds for the static sweep's full pass
+    sweep_timeout_s: float = setting(
+        15.0, "sweep", "s", POSITIVE, "device time allowed for the static sweep's full pass"
+    )
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
-    outside_window: str = "downweight"
-    outside_window_weight: float = 1.0
+    outside_window: str = setting(
+        "downweight",
+        "sensor",
+        "",
+        WINDOW_CHOICES,
+        "readings outside the servo's stable window: drop or downweight",
+    )
+    outside_window_weight: float = setting(
+        1.0, "sensor", "", UNIT_INTERVAL, "weight of a reading outside that window (downweight)"
+    )
     # Half-width of the cone the sensor model updates: narrower than the beam (7.5 deg for the
     # PING))) 15 deg cone). The echo is the nearest surface anywhere in the beam, but a face at a
     # specular angle inside it never echoes: claiming the whole cone free up to the range erases
     # such faces (measured on the mock: docs/mapping-design.md).
-    cone_half_width_rad: float = math.radians(5.0)
+    cone_half_width_rad: float = setting(
+        math.radians(5.0),
+        "sensor",
+        "rad",
+        QUARTER_TURN_OPEN,
+        "half-width of the cone the sensor model updates",
+    )
     # A miss counting fully only within this half-width of the cone's axis, and
     # free_edge_weight of that between it and the cone's edge (None: fully over the whole
     # cone). A wall met at a grazing incidence lies inside the cone closer than the echo and
     # never echoes, and the cone's edges claim it free; but narrower free cones leave gaps
     # between the sweep's rays on a straight path: measured, not the default
     # (docs/mapping-design.md).
-    free_cone_half_width_rad: float | None = None
-    free_edge_weight: float = 0.5
+    free_cone_half_width_rad: float | None = setting(
+        None,
+        "sensor",
+        "rad",
+        FREE_CONE,
+        "misses count fully within this half-width (null: the whole cone)",
+    )
+    free_edge_weight: float = setting(
+        0.5,
+        "sensor",
+        "",
+        UNIT_INTERVAL,
+        "weight of a miss between that half-width and the cone's edge",
+    )
     # Peak occupancy of one echo (the mapper's default is 0.7): walls are seen by few readings
     # (most of a sweep misses them at a specular incidence), so each hit must count more.
     # Measured with scripts/bench_mission.py (docs/mapping-design.md).
-    p_hit: float = 0.9
+    p_hit: float = setting(0.9, "sensor", "", HIT_PROBABILITY, "peak occupancy of one echo")
     # The cell footprint's share of the echo's depth σ, in cells (the sensor model's
     # range_footprint_cells): how far in front of its range one echo raises cells. At 0.5 a
     # wall on a cell edge was drawn on the second cell in front as well; at 0.35 paper-1..3's
     # replayed maps went from 89 to 93 % of occupied cells within 0.10 m of the surface. Below
     # that an echo on a cell edge raises both cells too little (0.25: 96 %, but ten echoes no
     # longer outweigh three mirror bounces through the wall): docs/map-accuracy.md.
-    range_footprint_cells: float = 0.35
+    range_footprint_cells: float = setting(
+        0.35, "sensor", "cells", NON_NEGATIVE, "the cell footprint's share of an echo's depth sigma"
+    )
     # Free evidence of one reading (the mapper's default is 0.4: four readings make a cell free).
     # With three, free space fills in sooner, for the planner and in the reported map, which
     # drops its free frontier (trim_free_frontier below): with four, the trimmed paper-1 map
     # knew less of the room than paper-2's on 2 of 3 sets of runs (docs/mapping-design.md).
-    p_miss: float = 0.35
+    p_miss: float = setting(
+        0.35, "sensor", "", MISS_PROBABILITY, "occupancy of one miss (below 0.5: free evidence)"
+    )
     # OUT_OF_RANGE (an echo beyond max range) clears the cone up to this range. NO_ECHO is weak
     # evidence: smooth walls at a shallow incidence return nothing (specular), so clearing far
     # on NO_ECHO erases walls the robot then drives into; it clears only this near range.
     # OUT_OF_RANGE is weak too: a mirror bounce off a wall met at a shallow incidence comes
     # back longer than that wall, often past max range, and a far clear erases the wall.
-    out_of_range_free_m: float = 1.5
-    no_echo_free_range_m: float = 0.6
+    out_of_range_free_m: float = setting(
+        1.5, "sensor", "m", NON_NEGATIVE, "OUT_OF_RANGE clears its cone up to this range"
+    )
+    no_echo_free_range_m: float = setting(
+        0.6, "sensor", "m", NON_NEGATIVE, "NO_ECHO clears its cone up to this range"
+    )
     # The share of the pose filter's position sigma that widens each occupied bump. That sigma
     # is the uncertainty of the absolute pose, growing without bound on odometry alone; readings
     # that see one wall seconds apart share nearly all of it, so it does not blur the map
     # locally, and widening every bump by it smears walls over several cells.
-    map_pose_sigma_scale: float = 0.0
+    map_pose_sigma_scale: float = setting(
+        0.0, "sensor", "", UNIT_INTERVAL, "share of the pose sigma that widens each occupied bump"
+    )
     # An echo is mapped only when the ping before or after it echoed at the same range, within
     # this many sigmas of the difference of two readings' range noise plus echo_confirm_m
     # (robot motion between pings: 0.2 m/s x 80 ms): dani_hil.mapping.echoes, a lone echo is a
     # mirror bounce. None maps every echo. The front-stop check always sees every echo.
-    echo_confirm_sigmas: float | None = 2.0
-    echo_confirm_m: float = 0.02
+    echo_confirm_sigmas: float | None = setting(
+        2.0,
+        "echo",
+        "sigmas",
+        POSITIVE,
+        "map an echo only when a neighbouring ping agrees within this (null: every echo)",
+    )
+    echo_confirm_m: float = setting(
+        0.02, "echo", "m", NON_NEGATIVE, "added to that tolerance (robot motion between pings)"
+    )
     # An echo at a depth edge (one neighbouring ping agrees, the other sees past it by more
     # than echo_edge_jump_m) came from near its cone's edge on the agreeing side: its bump is
     # placed this far off the axis that way (dani_hil.mapping.echoes.edge_offsets; None: on
     # the axis). On the axis, corners reach a cell or more into the gaps beside them.
-    echo_edge_offset_rad: float | None = math.radians(4.0)
-    echo_edge_jump_m: float = 0.2
+    echo_edge_offset_rad: float | None = setting(
+        math.radians(4.0),
+        "echo",
+        "rad",
+        QUARTER_TURN,
+        "a depth edge's echo is placed this far off its axis (null: on it)",
+    )
+    echo_edge_jump_m: float = setting(
+        0.2, "echo", "m", NON_NEGATIVE, "range jump that makes a depth edge"
+    )
     # An echo on a face met obliquely (the ranges of the pings before and after it change
     # steadily by echo_slope_min_m or more, each within echo_edge_jump_m of it) came from
     # the cone's edge on the side the face comes nearer: its bump is placed this far off the
     # axis that way (dani_hil.mapping.echoes.slope_offsets; None: on the axis). On the axis it
     # is drawn on an arc in front of the face, a cell or two at 1-2 m.
-    echo_slope_offset_rad: float | None = None
-    echo_slope_min_m: float = 0.04
+    echo_slope_offset_rad: float | None = setting(
+        None,
+        "echo",
+        "rad",
+        QUARTER_TURN,
+        "an oblique face's echo is placed this far off its axis (null: on it)",
+    )
+    echo_slope_min_m: float = setting(
+        0.04, "echo", "m", NON_NEGATIVE, "steady range change per ping that makes an oblique face"
+    )
     # The reported map (summary scores, --out files) drops the free cells on the frontier of the
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
-    trim_free_frontier: bool = True
+    trim_free_frontier: bool = setting(
+        True, "reported_map", "", ANY, "drop the free region's frontier cells from the reported map"
+    )
     # How many rings of that frontier the reported map drops (frontier.trim_free_frontier):
     # two leave the free cells within two cells of a boundary never echoed unknown, so the map
     # does not claim free space beside a wall it never drew (docs/map-accuracy.md).
-    free_frontier_passes: int = 2
+    free_frontier_passes: int = setting(
+        2, "reported_map", "rings", AT_LEAST_ONE, "how many frontier rings are dropped"
+    )
     # The reported map is rebuilt from the run's batches without the readings whose beam looks
     # through a cell the live grid ends up holding at this log-odds or more (about two echoes;
     # dani_hil.mission.mapper.ReportedMap): mirror bounces and grazing beams that erased a
     # wall before the robot had seen it. None reports the live grid.
-    occluded_wall_log_odds: float | None = 2.0
+    occluded_wall_log_odds: float | None = setting(
+        2.0,
+        "reported_map",
+        "log-odds",
+        POSITIVE,
+        "rebuild without readings that look through cells this sure (null: the live grid)",
+    )
     # The rebuild also leaves out the readings whose axis or beam edge crosses the continuation
     # of a straight piece of those walls (up to this far along its line) at an incidence above
     # wall_extension_incidence_rad: a smooth wall met that shallow never echoes, so their free
     # cone is no evidence that the wall ends (dani_hil.mapping.occlusion.wall_extensions).
     # Measured on recorded runs (docs/mapping-design.md). None: no continuation.
-    wall_extension_m: float | None = 1.5
-    wall_extension_incidence_rad: float = math.radians(40.0)
+    wall_extension_m: float | None = setting(
+        1.5,
+        "reported_map",
+        "m",
+        POSITIVE,
+        "a straight wall's continuation that grazing readings may not clear (null: none)",
+    )
+    wall_extension_incidence_rad: float = setting(
+        math.radians(40.0),
+        "reported_map",
+        "rad",
+        QUARTER_TURN_OPEN,
+        "incidence above which a reading grazes a continuation",
+    )
     # A continuation (and a cap, below) ends where the robot drove (half its radius round each
     # reading's pose): no wall stands there.
-    wall_extension_ends_on_path: bool = True
+    wall_extension_ends_on_path: bool = setting(
+        True, "reported_map", "", ANY, "continuations and caps end where the robot drove"
+    )
     # A continuation goes on past wall_extension_m, up to this far, when it then meets a wall
     # across its line (or that wall's continuation): a room's corner (a wall beside one is often
     # never echoed near it, while the cones that sweep it echo from the corner). Measured on
     # recorded runs (docs/mapping-design.md). None: no reach past wall_extension_m.
-    wall_corner_reach_m: float | None = 4.0
+    wall_corner_reach_m: float | None = setting(
+        4.0,
+        "reported_map",
+        "m",
+        POSITIVE,
+        "a continuation reaches this far to a wall across its line (null: no further)",
+    )
     # The rebuild also continues each end of a straight piece of those walls across it, this
     # long, on the side the robot did not see it from (a box's hidden side face; the readings
     # that graze it are left out as for a continuation: occlusion.wall_end_caps). Measured on
     # recorded runs, 0.5 against 1.0 m (docs/mapping-design.md). None: no caps.
-    wall_end_cap_m: float | None = 0.5
+    wall_end_cap_m: float | None = setting(
+        0.5,
+        "reported_map",
+        "m",
+        POSITIVE,
+        "cap across a wall's end on its unseen side (null: no caps)",
+    )
     # The planner and the wheels' checks also take those caps, on the live grid, as walls
     # (refreshed every cap_refresh_s of device time): a box's side face that only ever met the
     # sonar at a shallow incidence is held free by the cones that grazed it, and the robot
     # turned into one and hit it (seed 10's random:10, docs/mapping-design.md).
-    plan_around_caps: bool = True
-    cap_refresh_s: float = 0.5
+    plan_around_caps: bool = setting(
+        True, "planner", "", ANY, "the planner and the wheels' checks read those caps as walls"
+    )
+    cap_refresh_s: float = setting(
+        0.5, "planner", "s", NON_NEGATIVE, "device time between recomputing the caps"
+    )
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a
     # wall or grazes a continuation on the way (ReportedMap). None: NO_ECHO clears only that
     # near range. Measured on recorded runs (docs/mapping-design.md).
-    explained_silence_margin_m: float | None = 0.3
-    telemetry_timeout_s: float = 5.0  # real seconds without encoders -> link lost
+    explained_silence_margin_m: float | None = setting(
+        0.3,
+        "reported_map",
+        "m",
+        NON_NEGATIVE,
+        "a NO_ECHO explained by a wall clears up to this short of it (null: off)",
+    )
+    # real seconds without encoders -> link lost
+    telemetry_timeout_s: float = setting(
+        5.0,
+        "limits",
+        "s",
+        POSITIVE,
+        "real time without encoder telemetry before the link counts as lost",
+    )
     # A control step whose encoder sample is older than this (device seconds behind the newest
     # sample the driver has read) when the host gets to it brakes instead of planning: a host
     # that fell behind (a loaded machine, or an rtf it cannot keep up with) must not drive on
     # where the robot was. It still fuses its readings (the map is the same), and skipping the
     # planner lets it catch up. None disables.
-    max_step_lag_s: float | None = 0.3
+    max_step_lag_s: float | None = setting(
+        0.3,
+        "limits",
+        "s",
+        POSITIVE,
+        "a step this far behind the telemetry brakes instead of planning (null: never)",
+    )
     # A braked step further behind than this (device seconds) drops its readings instead of
     # fusing them, so a host far behind catches up (the robot stands braked meanwhile; the
     # summary counts them, the recording marks the steps). None: always fuse.
-    shed_lag_s: float | None = 2.0
+    shed_lag_s: float | None = setting(
+        2.0,
+        "limits",
+        "s",
+        POSITIVE,
+        "a braked step this far behind drops its readings (null: always fuse)",
+    )
     # Telemetry events the mission's queue holds (about 4 s at rtf 50): beyond it the driver
     # drops the newest and counts them, rather than holding an ever-growing backlog.
-    event_queue_size: int = 20_000
+    event_queue_size: int = setting(
+        20_000, "limits", "events", AT_LEAST_ONE, "telemetry events the mission's queue holds"
+    )
     # On a device whose clock the host's reading paces (the mock), the driver's reader waits
     # while this many telemetry events wait for the mission (about 0.1 s of device time): the
     # device then runs at the mission's pace instead of ahead of it (Robot.events). None: off.
-    reader_hold_events: int | None = 10
+    reader_hold_events: int | None = setting(
+        10,
+        "limits",
+        "events",
+        AT_LEAST_ONE,
+        "the reader waits while this many events wait (mock; null: off)",
+    )
     # The grid may not start larger than this (start and goal with map_margin_m): a goal far
     # outside any plausible map is refused before the robot moves (memory grows with cells).
-    max_map_cells: int = 250_000
+    max_start_grid_cells: int = setting(
+        250_000,
+        "limits",
+        "cells",
+        AT_LEAST_ONE,
+        "largest first grid (start and goal with map_margin_m): a farther goal is refused",
+    )
     # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
-    unreachable_confirm_s: float = 5.0
-    wait_on_estop: bool = False  # TUI: an e-stop pauses (until ARM) instead of ending
+    unreachable_confirm_s: float = setting(
+        5.0,
+        "planner",
+        "s",
+        NON_NEGATIVE,
+        "UNREACHABLE must hold this long before the mission gives up",
+    )
+    # TUI: an e-stop pauses (until ARM) instead of ending
+    wait_on_estop: bool = setting(
+        False, "mission", "", ANY, "an e-stop pauses (until ARM) instead of ending the run"
+    )
     # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
-    known_space_only: bool = True
+    known_space_only: bool = setting(
+        True, "safety", "", ANY, "drive only into space the sonar has seen free"
+    )
     # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
     # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
     # A passage narrower than that, when it is the only way to the goal (a door about 0.9 m wide,
@@ -218,124 +512,23 @@ class MissionSettings:
     planner: PlannerParams = field(
         default_factory=lambda: PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07)
     )
-    passage_speed_m_s: float = 0.1
+    passage_speed_m_s: float = setting(
+        0.1, "planner", "m/s", POSITIVE, "speed through a passage narrower than the keep-out"
+    )
 
     def __post_init__(self) -> None:
-        for name in (
-            "control_period_s",
-            "max_speed_m_s",
-            "passage_speed_m_s",
-            "resolution_m",
-            "sweep_step_rad",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise LocalError(f"MissionSettings.{name} must be positive, got {value!r}")
-        if not (isinstance(self.free_frontier_passes, int) and self.free_frontier_passes >= 1):
-            raise LocalError(
-                f"MissionSettings.free_frontier_passes must be an integer >= 1, got "
-                f"{self.free_frontier_passes!r}"
-            )
-        if self.echo_guard_margin_m is not None and not self.echo_guard_margin_m >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_guard_margin_m must be >= 0 or None, got "
-                f"{self.echo_guard_margin_m!r}"
-            )
-        if not self.echo_guard_memory_s >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_guard_memory_s must be >= 0, got "
-                f"{self.echo_guard_memory_s!r}"
-            )
-        if self.echo_confirm_sigmas is not None and not self.echo_confirm_sigmas > 0:
-            raise LocalError(
-                f"MissionSettings.echo_confirm_sigmas must be positive or None, got "
-                f"{self.echo_confirm_sigmas!r}"
-            )
-        if not self.echo_confirm_m >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_confirm_m must be >= 0, got {self.echo_confirm_m!r}"
-            )
-        free = self.free_cone_half_width_rad
-        if free is not None and not (math.isfinite(free) and 0 < free <= self.cone_half_width_rad):
-            raise LocalError(
-                "MissionSettings.free_cone_half_width_rad must be in (0, cone_half_width_rad] or "
-                f"None, got {free!r}"
-            )
-        if not 0.0 <= self.free_edge_weight <= 1.0:
-            raise LocalError(
-                f"MissionSettings.free_edge_weight must be in [0, 1], got {self.free_edge_weight!r}"
-            )
-        edge = self.echo_edge_offset_rad
-        if edge is not None and not (math.isfinite(edge) and 0 <= edge < 0.5 * math.pi):
-            raise LocalError(
-                f"MissionSettings.echo_edge_offset_rad must be in [0, pi/2) or None, got {edge!r}"
-            )
-        slope = self.echo_slope_offset_rad
-        if slope is not None and not 0 <= slope < math.pi / 2:
-            raise LocalError(
-                f"MissionSettings.echo_slope_offset_rad must be in [0, pi/2) or None, got {slope!r}"
-            )
-        if not self.echo_slope_min_m >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_slope_min_m must be >= 0, got {self.echo_slope_min_m!r}"
-            )
-        if not self.echo_edge_jump_m >= 0:
-            raise LocalError(
-                f"MissionSettings.echo_edge_jump_m must be >= 0, got {self.echo_edge_jump_m!r}"
-            )
-        wall = self.occluded_wall_log_odds
-        if wall is not None and not (math.isfinite(wall) and wall > 0):
-            raise LocalError(
-                f"MissionSettings.occluded_wall_log_odds must be positive or None, got {wall!r}"
-            )
-        for name in ("wall_extension_m", "wall_corner_reach_m", "wall_end_cap_m"):
-            length = getattr(self, name)
-            if length is not None and not (math.isfinite(length) and length > 0):
-                raise LocalError(f"MissionSettings.{name} must be positive or None, got {length!r}")
-        if not self.cap_refresh_s >= 0:
-            raise LocalError(
-                f"MissionSettings.cap_refresh_s must be >= 0, got {self.cap_refresh_s!r}"
-            )
-        quiet = self.explained_silence_margin_m
-        if quiet is not None and not (math.isfinite(quiet) and quiet >= 0):
-            raise LocalError(
-                f"MissionSettings.explained_silence_margin_m must be >= 0 or None, got {quiet!r}"
-            )
-        if not 0.0 < self.wall_extension_incidence_rad < 0.5 * math.pi:
-            raise LocalError(
-                "MissionSettings.wall_extension_incidence_rad must be in (0, pi/2), got "
-                f"{self.wall_extension_incidence_rad!r}"
-            )
-        if not 0.0 <= self.map_pose_sigma_scale <= 1.0:
-            raise LocalError(
-                f"MissionSettings.map_pose_sigma_scale must be in [0, 1], got "
-                f"{self.map_pose_sigma_scale!r}"
-            )
-        lag = self.max_step_lag_s
-        if lag is not None and not (math.isfinite(lag) and lag > 0):
-            raise LocalError(
-                f"MissionSettings.max_step_lag_s must be positive or None, got {lag!r}"
-            )
-        if self.max_time_s is not None and not self.max_time_s > 0:
-            raise LocalError(f"MissionSettings.max_time_s must be positive, got {self.max_time_s}")
-        shed = self.shed_lag_s
-        if shed is not None and not (math.isfinite(shed) and shed > 0):
-            raise LocalError(f"MissionSettings.shed_lag_s must be positive or None, got {shed!r}")
-        if self.reader_hold_events is not None and not self.reader_hold_events >= 1:
-            raise LocalError(
-                f"MissionSettings.reader_hold_events must be >= 1 or None, got "
-                f"{self.reader_hold_events!r}"
-            )
-        for name in ("event_queue_size", "max_map_cells"):
-            if not getattr(self, name) >= 1:
+        for row in setting_rows():
+            value = getattr(self, row.name)
+            if not _admits(row, value, self):
                 raise LocalError(
-                    f"MissionSettings.{name} must be >= 1, got {getattr(self, name)!r}"
+                    f"MissionSettings.{row.name} must be {row.describe()}, got {value!r}"
                 )
         self.check_map_size(self.goal_xy_m)
 
     def check_map_size(self, goal_xy_m: tuple[float, float]) -> None:
         """ConfigError (one line) when the grid covering the start and ``goal_xy_m`` (with
-        ``map_margin_m``) would exceed ``max_map_cells``."""
+        ``map_margin_m``) would exceed ``max_start_grid_cells`` (a mission's grid; the
+        limit on map files is ``dani_hil.limits``)."""
         sx, sy = self.start_pose.x_m, self.start_pose.y_m
         gx, gy = goal_xy_m
         if not all(math.isfinite(v) for v in (sx, sy, gx, gy)):
@@ -344,10 +537,11 @@ class MissionSettings:
         cells = math.ceil((abs(gx - sx) + span) / self.resolution_m) * math.ceil(
             (abs(gy - sy) + span) / self.resolution_m
         )
-        if cells > self.max_map_cells:
+        if cells > self.max_start_grid_cells:
             raise ConfigError(
                 f"goal ({gx:g}, {gy:g}) is {math.hypot(gx - sx, gy - sy):.1f} m from the start: "
-                f"its map would have {cells} cells, over max_map_cells {self.max_map_cells}"
+                f"its map would have {cells} cells, over max_start_grid_cells "
+                f"{self.max_start_grid_cells}"
             )
 
 
@@ -435,17 +629,85 @@ def replace_settings(settings: MissionSettings, **changes: object) -> MissionSet
     return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
 
 
-def checked_overrides(changes: Mapping[str, object]) -> dict[str, object]:
-    """Setting overrides (``replay --set``) checked against the fields' types, each bad one a
-    ConfigError naming the setting, the value and the type it needs: a string where a number
-    belongs would otherwise fail deep inside as "'<' not supported between 'int' and 'str'"."""
+#: Settings renamed: the old name, for a one-line error that names the new one.
+RENAMED = {"max_map_cells": "max_start_grid_cells"}
+
+
+@cache
+def setting_rows() -> tuple[SettingRow, ...]:
+    """The settings table: every field of MissionSettings made with :func:`setting`, in the
+    order of the class (the goal, the start pose and the planner's parameters are not in it)."""
     hints = typing.get_type_hints(MissionSettings)
+    rows = []
+    for f in dataclasses.fields(MissionSettings):
+        spec = f.metadata.get(_SPEC)
+        if spec is None:
+            continue
+        kinds = typing.get_args(hints[f.name]) or (hints[f.name],)
+        rows.append(SettingRow(f.name, _dotted(f.name, spec.group), kinds, f.default, spec))
+    return tuple(rows)
+
+
+def _admits(row: SettingRow, value: object, settings: object) -> bool:
+    kinds, limit = row.kinds, row.spec.limit
+    if value is None:
+        return type(None) in kinds
+    if bool in kinds:
+        return isinstance(value, bool)
+    if isinstance(limit, tuple):
+        return isinstance(value, str) and value in limit
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    if int in kinds and float not in kinds and not isinstance(value, int):
+        return False
+    return limit.admits(float(value), settings)
+
+
+def setting_row(name: str) -> SettingRow:
+    """The row of ``name``, dotted (``echo.confirm_sigmas``) or flat (``echo_confirm_sigmas``);
+    ConfigError (one line) naming the new name of a renamed setting, or what is settable."""
+    for row in setting_rows():
+        if name in (row.dotted, row.name):
+            return row
+    if name in RENAMED:
+        new = next(r for r in setting_rows() if r.name == RENAMED[name])
+        raise ConfigError(f"mission setting {name!r} is now {new.dotted!r}")
+    settable = ", ".join(row.dotted for row in setting_rows())
+    raise ConfigError(f"unknown mission setting {name!r} (settable: {settable})")
+
+
+def settings_help() -> str:
+    """The settings table as text: one line per setting (dotted name, default, unit, range,
+    help), grouped, for ``--set``'s help."""
+    lines: list[str] = []
+    rows = setting_rows()
+    groups = dict.fromkeys(row.spec.group for row in rows)  # in the order they first appear
+    for row in sorted(rows, key=lambda r: list(groups).index(r.spec.group)):
+        if not lines or not lines[-1].startswith(f"  {row.spec.group}."):
+            lines.append(f"{row.spec.group}:")
+        default = row.default
+        shown = (
+            "null"
+            if default is None
+            else f"{default:g}"
+            if isinstance(default, float)
+            else (str(default).lower() if isinstance(default, bool) else str(default))
+        )
+        unit = f" {row.spec.unit}" if row.spec.unit and default is not None else ""
+        lines.append(f"  {row.dotted} = {shown}{unit}  ({row.describe()}): {row.spec.help}")
+    return "\n".join(lines)
+
+
+def checked_overrides(changes: Mapping[str, object]) -> dict[str, object]:
+    """Setting overrides (``replay --set``, dotted or flat names) as flat field names, checked
+    against the fields' types, each bad one a ConfigError naming the setting, the value and
+    the type it needs: a string where a number belongs would otherwise fail deep inside as
+    "'<' not supported between 'int' and 'str'". The ranges are checked when the settings are
+    built (MissionSettings)."""
     out: dict[str, object] = {}
     for name, value in changes.items():
-        if name not in hints or name in ("goal_xy_m", "start_pose"):
-            settable = sorted(set(hints) - {"goal_xy_m", "start_pose"})
-            raise ConfigError(f"unknown mission setting {name!r} (settable: {', '.join(settable)})")
-        kinds = typing.get_args(hints[name]) or (hints[name],)
+        row = setting_row(name)
+        kinds = row.kinds
         as_is = (
             (value is None and type(None) in kinds)
             or (bool in kinds and isinstance(value, bool))
@@ -453,9 +715,9 @@ def checked_overrides(changes: Mapping[str, object]) -> dict[str, object]:
             or (str in kinds and isinstance(value, str))
         )
         if as_is:
-            out[name] = value
+            out[row.name] = value
         elif float in kinds and isinstance(value, int | float) and not isinstance(value, bool):
-            out[name] = float(value)
+            out[row.name] = float(value)
         else:
             wanted = " or ".join(
                 {float: "a number", int: "an integer", bool: "true/false", str: "a string"}.get(
