@@ -9,8 +9,9 @@ the same decoder, link and driver), prints one JSON line with the link counters 
 (frames, bad frames by reason, readings), and with ``--out DIR`` rebuilds the map with the
 mission's own pipeline and writes the same files as ``dani-hil run --out DIR``; ``--set NAME=VALUE``
 (repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission.settings``;
-VALUE is JSON: ``--set p_miss=0.4 --set trim_free_frontier=false``), so a mapper change can be
-measured on the very runs it is meant to improve.
+NAME dotted or the field's own, VALUE is JSON: ``--set sensor.p_miss=0.4 --set
+trim_free_frontier=false``), so a mapper change can be measured on the very runs it is meant to
+improve; ``--list-settings`` prints the settings table.
 ``--info`` prints the header metadata, the channels and their message counts.
 
 Every chunk's CRC is checked: a damaged chunk is skipped (its messages are lost), every intact
@@ -43,6 +44,8 @@ EXAMPLES = """examples:
   dani-hil replay --info out/run1/session.mcap
   dani-hil replay out/run1/session.mcap --out out/run1-again
   dani-hil replay out/run1/session.mcap --out out/p04 --set p_miss=0.4 --set echo_confirm_m=0.03
+  dani-hil replay out/run1/session.mcap --out out/p04 --set sensor.p_miss=0.4
+  dani-hil replay --list-settings                      (every setting: default, unit, range)
   dani-hil replay out/run1/session.mcap --speed 1      (in real time)
 """
 
@@ -87,7 +90,8 @@ def build_parser() -> OneLineParser:
     p.add_argument(
         "--list-settings",
         action=_ListSettings,
-        help="print the mission settings (name, default, unit, range, help) and exit",
+        help="print the mission settings (name, default, unit, range, help) and exit; "
+        "e.g. dani-hil replay --list-settings",
     )
     add_verbose(p)
     add_foxglove_argument(p)
