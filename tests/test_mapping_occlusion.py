@@ -18,7 +18,7 @@ from dani_hil.mapping.occlusion import (
     wall_extensions,
 )
 from dani_hil.mission.mapper import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
-from dani_hil.mission.settings import MissionSettings
+from dani_hil.mission.settings import MissionSettings, replace_settings
 from dani_hil.protocol import SonarStatus
 from dani_hil.robot.config import RobotConfig
 
@@ -67,7 +67,7 @@ def _fuse(
 ) -> None:
     """Readings from ``at`` on the beam axis ``yaw`` (the servo at 0), one batch."""
     config = RobotConfig()
-    model = sensor_model_params(config, MissionSettings(goal_xy_m=(1.0, 0.0)))
+    model = sensor_model_params(config, MissionSettings.build(goal_xy_m=(1.0, 0.0)))
     n = len(ranges)
     poses = np.tile([at[0], at[1], yaw], (n, 1))
     sigma, servo = np.zeros(n), np.zeros(n)
@@ -93,7 +93,7 @@ def _rebuild(
     live: OccupancyGrid, log: ReportedMap, extension_m: float | None = None
 ) -> tuple[OccupancyGrid, int]:
     config = RobotConfig()
-    settings = MissionSettings(
+    settings = MissionSettings.build(
         goal_xy_m=(1.0, 0.0), wall_extension_m=extension_m, explained_silence_margin_m=None
     )
     model = sensor_model_params(config, settings)
@@ -264,9 +264,9 @@ def test_the_rebuild_keeps_a_grazing_reading_past_where_the_robot_crossed_the_li
     _fuse(probe, log, [1.5], yaw=math.pi / 4, at=(-0.2, 0.0))
     _fuse(probe, log, [0.3], yaw=math.pi / 2, at=(0.05, 0.55))
     config = RobotConfig()
-    settings = MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+    settings = MissionSettings.build(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
     model = sensor_model_params(config, settings)
-    no_path = replace(settings, wall_extension_ends_on_path=False)
+    no_path = replace_settings(settings, wall_extension_ends_on_path=False)
     assert log.rebuild(live, config, model, None, no_path)[1] == 1  # it grazes
     assert log.rebuild(live, config, model, None, settings)[1] == 0  # no wall past x = 0
 
@@ -329,12 +329,12 @@ def test_the_rebuild_leaves_out_a_beam_down_a_box_side_it_never_heard() -> None:
     # while the near edge passes the face's end cell; the echo comes from below the box
     _fuse(probe, log, [1.4], yaw=math.atan2(-1.0, -0.3), at=(0.75, 1.0))
     config = RobotConfig()
-    settings = MissionSettings(
+    settings = MissionSettings.build(
         goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None, wall_end_cap_m=None
     )
     model = sensor_model_params(config, settings)
     assert log.rebuild(live, config, model, None, settings)[1] == 0
-    capped = replace(settings, wall_end_cap_m=0.5)  # the default
+    capped = replace_settings(settings, wall_end_cap_m=0.5)  # the default
     rebuilt, dropped = log.rebuild(live, config, model, None, capped)
     assert dropped == 1
     assert not rebuilt.log_odds.any()
@@ -344,16 +344,16 @@ def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> 
     """One NO_ECHO reading from (0, 0.05) (a row of cell centres) along ``yaw``, fused and
     rebuilt on ``live``."""
     config = RobotConfig()
-    settings = MissionSettings(goal_xy_m=(1.0, 0.0))
+    settings = MissionSettings.build(goal_xy_m=(1.0, 0.0))
     model = sensor_model_params(config, settings)
-    quiet = replace(model, no_echo_free_range_m=settings.no_echo_free_range_m)
+    quiet = replace(model, no_echo_free_range_m=settings.sensor.no_echo_free_range_m)
     log = ReportedMap()
     poses, sigma, servo = np.array([[0.0, 0.05, yaw]]), np.zeros(1), np.zeros(1)
     rng, status = np.array([model.max_range_m]), np.array([int(SonarStatus.NO_ECHO)])
     probe = OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
     sx, sy, syaw = fuse_sonar(probe, poses, sigma, servo, rng, status, config, model, quiet)
     log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
-    s = replace(settings, wall_extension_m=1.1, explained_silence_margin_m=margin_m)
+    s = replace_settings(settings, wall_extension_m=1.1, explained_silence_margin_m=margin_m)
     rebuilt, _ = log.rebuild(live, config, model, quiet, s)
     return rebuilt
 
@@ -388,25 +388,25 @@ def test_a_silence_whose_longer_cone_grazes_a_continuation_keeps_its_near_range(
 
 
 def test_the_extension_settings_are_validated() -> None:
-    assert MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_m=None)
+    assert MissionSettings.build(goal_xy_m=(1.0, 0.0), wall_extension_m=None)
     for bad in (0.0, -1.0, math.inf):
         with pytest.raises(LocalError, match="wall_extension_m"):
-            MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_m=bad)
+            MissionSettings.build(goal_xy_m=(1.0, 0.0), wall_extension_m=bad)
     for bad_rad in (0.0, math.pi / 2, math.nan):
         with pytest.raises(LocalError, match="wall_extension_incidence_rad"):
-            MissionSettings(goal_xy_m=(1.0, 0.0), wall_extension_incidence_rad=bad_rad)
-    assert MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
+            MissionSettings.build(goal_xy_m=(1.0, 0.0), wall_extension_incidence_rad=bad_rad)
+    assert MissionSettings.build(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(LocalError, match="explained_silence_margin_m"):
-            MissionSettings(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=bad)
-    assert MissionSettings(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=None)
+            MissionSettings.build(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=bad)
+    assert MissionSettings.build(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=None)
     for bad in (0.0, -1.0, math.nan):
         with pytest.raises(LocalError, match="wall_corner_reach_m"):
-            MissionSettings(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=bad)
+            MissionSettings.build(goal_xy_m=(1.0, 0.0), wall_corner_reach_m=bad)
 
 
 def test_the_setting_is_a_positive_log_odds_or_none() -> None:
-    assert MissionSettings(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=None)
+    assert MissionSettings.build(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=None)
     for bad in (0.0, -1.0, math.nan):
         with pytest.raises(LocalError, match="occluded_wall_log_odds"):
-            MissionSettings(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=bad)
+            MissionSettings.build(goal_xy_m=(1.0, 0.0), occluded_wall_log_odds=bad)

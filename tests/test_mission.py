@@ -149,7 +149,7 @@ def assert_stays_still(robot: Robot) -> None:
 
 
 def paper1_settings(**changes: object) -> MissionSettings:
-    return MissionSettings(goal_xy_m=PAPER_1_GOAL, start_pose=PAPER_1_START, **changes)  # type: ignore[arg-type]
+    return MissionSettings.build(goal_xy_m=PAPER_1_GOAL, start_pose=PAPER_1_START, **changes)
 
 
 # Tests of how a mission ends need it driving at the end, not driving well: no braking for a
@@ -192,7 +192,7 @@ def test_a_host_that_falls_behind_brakes_until_it_catches_up() -> None:
         mission = Mission(url, settings, robot=robot, on_progress=on_progress)
         result = mission.run()
     assert stalled.is_set()
-    assert settings.max_step_lag_s is not None
+    assert settings.limits.max_step_lag_s is not None
     late = [i for i, (detail, _) in enumerate(seen) if "behind the robot" in detail]
     assert len(late) == result.lagged_steps and all(seen[i][1] == (0.0, 0.0) for i in late)
     # the stall's own run of late steps (the longest): about (5 s - max lag) / period of them
@@ -322,10 +322,10 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("change", "needle"),
     [
-        ({"echo_edge_offset_rad": -0.01}, "echo_edge_offset_rad"),
-        ({"echo_edge_jump_m": -0.1}, "echo_edge_jump_m"),
-        ({"echo_slope_offset_rad": -0.01}, "echo_slope_offset_rad"),
-        ({"echo_slope_min_m": -0.01}, "echo_slope_min_m"),
+        ({"echo_edge_offset_rad": -0.01}, "echo.edge_offset_rad"),
+        ({"echo_edge_jump_m": -0.1}, "echo.edge_jump_m"),
+        ({"echo_slope_offset_rad": -0.01}, "echo.slope_offset_rad"),
+        ({"echo_slope_min_m": -0.01}, "echo.slope_min_m"),
         ({"echo_guard_margin_m": -0.01}, "echo_guard_margin_m"),
         ({"echo_guard_memory_s": -1.0}, "echo_guard_memory_s"),
         ({"passage_speed_m_s": 0.0}, "passage_speed_m_s"),
@@ -336,7 +336,7 @@ def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:
 )
 def test_bad_mission_settings_are_refused_by_name(change: dict[str, float], needle: str) -> None:
     with pytest.raises(DaniHilError, match=needle):
-        MissionSettings(goal_xy_m=(1.0, 1.0), **change)  # type: ignore[arg-type]
+        MissionSettings.build(goal_xy_m=(1.0, 1.0), **change)  # type: ignore[arg-type]
 
 
 def test_bench_mission_summarises_a_scene_list_without_the_paper_scenes(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ from dani_hil.mission.settings import (
     Limit,
     SettingRow,
     checked_overrides,
+    replace_settings,
     setting_row,
     setting_rows,
     settings_help,
@@ -25,22 +26,24 @@ GOAL = (1.0, 1.0)
 NOT_IN_THE_TABLE = {"goal_xy_m", "start_pose", "planner"}
 
 
-def test_every_plain_field_has_a_row_and_the_rows_names_are_unique() -> None:
-    fields = {f.name for f in dataclasses.fields(MissionSettings)} - NOT_IN_THE_TABLE
+def test_every_group_field_is_a_row_and_the_names_are_unique() -> None:
+    groups = {f.name for f in dataclasses.fields(MissionSettings)} - NOT_IN_THE_TABLE
     rows = setting_rows()
-    assert {r.name for r in rows} == fields
-    assert len({r.dotted for r in rows}) == len(rows)
+    assert {r.group for r in rows} == groups
+    for group in groups:
+        cls = type(getattr(MissionSettings(goal_xy_m=GOAL), group))
+        fields = [f.name for f in dataclasses.fields(cls)]
+        assert fields == [r.field for r in rows if r.group == group]
+    assert len({r.name for r in rows}) == len({r.dotted for r in rows}) == len(rows)
     for row in rows:
-        group, _, short = row.dotted.partition(".")
-        assert group == row.spec.group and short and "." not in short
+        assert row.spec.group == row.group and row.name.endswith(row.field)
         assert row.spec.help and row.spec.help == row.spec.help.strip()
 
 
 def test_the_defaults_pass_their_own_checks() -> None:
     settings = MissionSettings(goal_xy_m=GOAL)
-    assert [getattr(settings, r.name) for r in setting_rows()] == [
-        r.default for r in setting_rows()
-    ]
+    assert list(settings.flat().values()) == [r.default for r in setting_rows()]
+    assert list(settings.flat()) == [r.name for r in setting_rows()]
 
 
 def numeric_rows() -> list[SettingRow]:
@@ -59,27 +62,27 @@ def test_a_value_outside_the_range_is_refused_by_name(row: SettingRow) -> None:
     if type(None) not in row.kinds:
         bad.append(None)
     for value in bad:
-        with pytest.raises(LocalError, match=f"MissionSettings.{row.name} must be"):
-            MissionSettings(goal_xy_m=GOAL, **{row.name: value})  # type: ignore[arg-type]
+        with pytest.raises(LocalError, match=f"MissionSettings.{row.dotted} must be"):
+            replace_settings(MissionSettings(goal_xy_m=GOAL), **{row.name: value})
 
 
 def test_an_end_of_the_range_is_taken_where_it_is_closed() -> None:
-    assert MissionSettings(goal_xy_m=GOAL, free_edge_weight=0.0).free_edge_weight == 0.0
-    assert MissionSettings(goal_xy_m=GOAL, free_edge_weight=1.0).free_edge_weight == 1.0
-    cone = MissionSettings(goal_xy_m=GOAL).cone_half_width_rad
-    at_cone = MissionSettings(goal_xy_m=GOAL, free_cone_half_width_rad=cone)
-    assert at_cone.free_cone_half_width_rad == cone  # bounded by another setting
+    assert MissionSettings.build(GOAL, free_edge_weight=0.0).sensor.free_edge_weight == 0.0
+    assert MissionSettings.build(GOAL, free_edge_weight=1.0).sensor.free_edge_weight == 1.0
+    cone = MissionSettings(goal_xy_m=GOAL).sensor.cone_half_width_rad
+    at_cone = MissionSettings.build(GOAL, free_cone_half_width_rad=cone)
+    assert at_cone.sensor.free_cone_half_width_rad == cone  # bounded by another setting
     with pytest.raises(LocalError, match="free_cone_half_width_rad must be in \\(0, cone_half"):
-        MissionSettings(goal_xy_m=GOAL, free_cone_half_width_rad=cone * 1.01)
+        MissionSettings.build(goal_xy_m=GOAL, free_cone_half_width_rad=cone * 1.01)
 
 
 def test_integers_and_choices_are_checked_by_type() -> None:
     with pytest.raises(LocalError, match="free_frontier_passes must be an integer >= 1"):
-        MissionSettings(goal_xy_m=GOAL, free_frontier_passes=1.5)  # type: ignore[arg-type]
+        MissionSettings.build(goal_xy_m=GOAL, free_frontier_passes=1.5)
     with pytest.raises(LocalError, match="outside_window must be one of 'drop', 'downweight'"):
-        MissionSettings(goal_xy_m=GOAL, outside_window="keep")
+        MissionSettings.build(goal_xy_m=GOAL, outside_window="keep")
     with pytest.raises(LocalError, match="trim_free_frontier must be true or false"):
-        MissionSettings(goal_xy_m=GOAL, trim_free_frontier=1)  # type: ignore[arg-type]
+        MissionSettings.build(goal_xy_m=GOAL, trim_free_frontier=1)
 
 
 def test_dotted_and_flat_names_reach_the_same_field() -> None:
@@ -100,8 +103,8 @@ def test_a_renamed_or_unknown_setting_is_one_line_naming_what_to_use() -> None:
 
 def test_the_far_goal_limit_is_the_mission_s_own_setting() -> None:
     with pytest.raises(ConfigError, match="over max_start_grid_cells 100"):
-        MissionSettings(goal_xy_m=(5.0, 0.0), max_start_grid_cells=100)
-    assert MissionSettings(goal_xy_m=(5.0, 0.0), max_start_grid_cells=10_000)
+        MissionSettings.build(goal_xy_m=(5.0, 0.0), max_start_grid_cells=100)
+    assert MissionSettings.build(goal_xy_m=(5.0, 0.0), max_start_grid_cells=10_000)
 
 
 def test_the_help_lists_every_setting_once_by_group() -> None:

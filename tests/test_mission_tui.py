@@ -20,7 +20,7 @@ SIZE = (140, 42)
 
 
 async def test_the_tui_shows_the_mission_and_q_stops_the_motors() -> None:
-    settings = MissionSettings(
+    settings = MissionSettings.build(
         goal_xy_m=(5.5, 2.0), start_pose=Pose2D(0.5, 2.0, 0.0), max_time_s=60.0,
         wait_on_estop=True,
     )  # fmt: skip

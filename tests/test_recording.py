@@ -18,7 +18,7 @@ from dani_hil.driver.robot import robot_for_endpoint
 from dani_hil.errors import ConfigError, ReplayReadOnly
 from dani_hil.mapping.files import load_npz
 from dani_hil.mapping.frontier import free_frontier, trim_free_frontier
-from dani_hil.mission.settings import MissionSettings
+from dani_hil.mission.settings import ReportedMapSettings
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.messages import Heartbeat
 from dani_hil.recording import channels as ch
@@ -120,7 +120,7 @@ def test_replay_set_rebuilds_the_map_with_other_settings(recorded_run: Path, tmp
     grid, _ = load_npz(untrimmed / "map.npz")
     # the run reported the map without its free frontier; the rebuild keeps the frontier
     assert free_frontier(grid).sum() > 10
-    passes = MissionSettings.free_frontier_passes  # the default the run was recorded with
+    passes = ReportedMapSettings().free_frontier_passes  # the default the run was recorded with
     assert np.array_equal(trim_free_frontier(grid, passes).log_odds, live.log_odds)
     for bad, message in (
         (["--out", str(tmp_path / "x"), "--set", "no_such_setting=1"], "unknown mission setting"),

@@ -138,7 +138,7 @@ def _settings(args: argparse.Namespace, url: str) -> tuple[MissionSettings, str 
     if goal is None:
         raise ConfigError("--goal X,Y is required (only a mock: scene has a default goal)")
     start = start or (0.0, 0.0, 0.0)
-    settings = MissionSettings(
+    settings = MissionSettings.build(
         goal_xy_m=(goal[0], goal[1]),
         start_pose=Pose2D(start[0], start[1], math.radians(start[2])),
         max_time_s=max_time,
@@ -229,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(PROG, str(exc), 2)
     recorder = with_live(live, recorder, url=args.port, command=PROG)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
-    truth = _truth_in_background(scene, settings.resolution_m)
+    truth = _truth_in_background(scene, settings.grid.resolution_m)
     publisher = None
     if args.fleet is not None:
         import atexit

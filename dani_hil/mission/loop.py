@@ -260,8 +260,8 @@ class Mission:
                 # driver counts them) instead of holding an ever-growing backlog.
                 events = robot.events(
                     _EVENT_TYPES,
-                    maxsize=self.settings.event_queue_size,
-                    hold_reader_above=self.settings.reader_hold_events,
+                    maxsize=self.settings.limits.event_queue_size,
+                    hold_reader_above=self.settings.limits.reader_hold_events,
                 )
                 robot.set_heartbeat(True)
                 self._setup(robot)
@@ -386,8 +386,8 @@ class Mission:
         s = self.settings
         goal = self.goal_xy_m
         sx, sy = s.start_pose.x_m, s.start_pose.y_m
-        grid = OccupancyGrid.centered((sx, sy), 1.0, s.resolution_m)
-        m = s.map_margin_m
+        grid = OccupancyGrid.centered((sx, sy), 1.0, s.grid.resolution_m)
+        m = s.grid.map_margin_m
         grid.ensure_covers(min(sx, goal[0]) - m, min(sy, goal[1]) - m,
                            max(sx, goal[0]) + m, max(sy, goal[1]) + m)  # fmt: skip
         return grid
@@ -403,9 +403,9 @@ class Mission:
         robot.arm()
         robot.set_wheel_speeds(0.0, 0.0)
         robot.configure_sweep(
-            s.sweep_min_rad,
-            s.sweep_max_rad,
-            s.sweep_step_rad,
+            s.sweep.min_rad,
+            s.sweep.max_rad,
+            s.sweep.step_rad,
             self.config.sonar_model.sample_period_s,
         )
         latest = robot.state.encoders
@@ -457,22 +457,26 @@ class Mission:
             # the device time handled lags the device's own: the bound holds in real time too
             raise _Stop(
                 ExitReason.MAX_TIME,
-                f"--max-time {self.settings.max_time_s:g} s reached by real time x rtf "
+                f"--max-time {self.settings.run.max_time_s:g} s reached by real time x rtf "
                 f"{self._rtf:g} (the host had handled {self._t_now_s:.1f} s of device time)",
             )
         silent = now - self._last_encoder_wall
-        if silent > self.settings.telemetry_timeout_s:
+        if silent > self.settings.limits.telemetry_timeout_s:
             what = "link lost" if not self._linked else "no encoder telemetry"
             raise _Stop(ExitReason.LINK_LOST, f"{what} for {silent:.1f} s")
 
     def _handle(self, robot: Robot, event: object) -> None:
         if isinstance(event, EncoderReading):
             self._last_encoder_wall = time.monotonic()
-            if self._t0_us is None and robot is not None and self.settings.max_time_s is not None:
+            if (
+                self._t0_us is None
+                and robot is not None
+                and self.settings.run.max_time_s is not None
+            ):
                 # event.t_s: when the device took it, on the host's clock (the time sync). A
                 # backstop: the device may run at a quarter of its rtf (a loaded machine, or the
                 # mock holding its clock for a slow reader) before this ends the run first.
-                real_s = REAL_TIME_FACTOR * self.settings.max_time_s / self._rtf
+                real_s = REAL_TIME_FACTOR * self.settings.run.max_time_s / self._rtf
                 self._wall_deadline = event.t_s + real_s + REAL_TIME_SLACK_S
             t = self._device_s(event.device_time_us)
             assert self._filter is not None
@@ -520,7 +524,7 @@ class Mission:
         self._flags = flags
         self._battery_v = status.battery_v
         if flags & StatusFlag.ESTOP:
-            if not self.settings.wait_on_estop:
+            if not self.settings.run.wait_on_estop:
                 raise _Stop(ExitReason.ESTOP, "the device's emergency stop is latched")
             return
         if flags & StatusFlag.FAILSAFE:
@@ -553,7 +557,7 @@ class Mission:
         s = self.settings
         self._state = MissionState.SWEEPING
         self._publish("")
-        sweep = StaticSweep(s.sweep_min_rad, s.sweep_max_rad, s.sweep_step_rad,
+        sweep = StaticSweep(s.sweep.min_rad, s.sweep.max_rad, s.sweep.step_rad,
                             self._sweep_after_us)  # fmt: skip
         collected = sweep.readings
 
@@ -569,8 +573,8 @@ class Mission:
             except _SweepDone:
                 break
             since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
-            if self._t0_us is not None and since_s > s.sweep_timeout_s:
-                raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
+            if self._t0_us is not None and since_s > s.sweep.timeout_s:
+                raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep.timeout_s:g} s")
         log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
         self.integrate_static_sweep(collected)
         if self.recorder is not None:
@@ -600,13 +604,13 @@ class Mission:
             nonlocal next_control_s
             if not isinstance(event, EncoderReading):
                 return
-            if s.max_time_s is not None and self._t_now_s >= s.max_time_s:
-                raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.max_time_s:g} s reached")
+            if s.run.max_time_s is not None and self._t_now_s >= s.run.max_time_s:
+                raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.run.max_time_s:g} s reached")
             if self._t_now_s < next_control_s:
                 return
             # skip missed periods rather than running them in a burst
-            periods = math.floor((self._t_now_s - next_control_s) / s.control_period_s) + 1
-            next_control_s += periods * s.control_period_s
+            periods = math.floor((self._t_now_s - next_control_s) / s.run.control_period_s) + 1
+            next_control_s += periods * s.run.control_period_s
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
             began = time.monotonic()
@@ -615,7 +619,11 @@ class Mission:
             self._step_decision = None
             self._step_shed = 0
             try:
-                if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
+                if (
+                    s.limits.max_step_lag_s is not None
+                    and lag is not None
+                    and lag > s.limits.max_step_lag_s
+                ):
                     self._lagging_step(robot, lag)
                 else:
                     self._control_step(robot)
@@ -635,19 +643,21 @@ class Mission:
         stands braked: what it sees meanwhile is what it saw), recorded per step so a replay
         drops the same ones."""
         s = self.settings
-        far_behind = s.shed_lag_s is not None and lag_s > s.shed_lag_s
+        far_behind = s.limits.shed_lag_s is not None and lag_s > s.limits.shed_lag_s
         if far_behind:
             self.shed_covered()
         else:
             self.integrate_covered()
         if not self._behind_warned:
             shed = (
-                "" if s.shed_lag_s is None else f", dropping its readings beyond {s.shed_lag_s:g} s"
+                ""
+                if s.limits.shed_lag_s is None
+                else f", dropping its readings beyond {s.limits.shed_lag_s:g} s"
             )
             log.warning(
                 "host %.2f s behind the robot (max_step_lag_s %g): braking until it catches up%s"
                 " (said once; the summary counts the steps)",
-                lag_s, s.max_step_lag_s, shed,
+                lag_s, s.limits.max_step_lag_s, shed,
             )  # fmt: skip
             self._behind_warned = True
         self._lagged_steps += 1
@@ -690,7 +700,10 @@ class Mission:
             # a full sweep; only a verdict that lasts that long ends the mission.
             if self._unreachable_since_s is None:
                 self._unreachable_since_s = self._t_now_s
-            if self._t_now_s - self._unreachable_since_s >= self.settings.unreachable_confirm_s:
+            if (
+                self._t_now_s - self._unreachable_since_s
+                >= self.settings.navigation.unreachable_confirm_s
+            ):
                 raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
             self._command(robot, 0.0, 0.0)
             self._detail = f"{decision.reason}: standing still, mapping to confirm"
@@ -706,7 +719,7 @@ class Mission:
         checked = self.settings.planner
         if decision.passage:  # the navigator found the way through a narrower passage
             checked = checked.through_passages()
-            v = min(v, self.settings.passage_speed_m_s)
+            v = min(v, self.settings.navigation.passage_speed_m_s)
         v = self._safe_speed(prob, pose, v, checked, omega)
         left, right = self._wheels(v, omega)
         log.debug(
@@ -721,7 +734,7 @@ class Mission:
         assert self.config is not None
         limits = self.config.limits
         return TwistLimits(
-            max_speed_m_s=min(self.settings.max_speed_m_s, limits.max_v_m_s),
+            max_speed_m_s=min(self.settings.safety.max_speed_m_s, limits.max_v_m_s),
             max_turn_rate_rad_s=limits.max_omega_rad_s,
             half_wheelbase_m=self.config.geometry.half_wheelbase_m,
             wheel_radius_m=min(
@@ -811,7 +824,7 @@ class Mission:
             decision=self._decision,
             trajectory_xy_m=self._trail.xy(),
             map_probability=None if self.mapper is None else self.mapper.probability(),
-            map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
+            map_resolution_m=self.settings.grid.resolution_m if grid is None else grid.resolution_m,
             map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
             map_revision=0 if grid is None else grid.revision,
             readings=self._readings,

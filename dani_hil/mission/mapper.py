@@ -50,23 +50,23 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
     ``sigma_d0 + per_m * r``: the same line written from r = 0."""
     model = config.sonar_model
     lo_deg, hi_deg = model.stable_window_deg
-    cone = min(0.5 * model.beam_width_rad, settings.cone_half_width_rad)
-    free = settings.free_cone_half_width_rad
+    cone = min(0.5 * model.beam_width_rad, settings.sensor.cone_half_width_rad)
+    free = settings.sensor.free_cone_half_width_rad
     return SensorModelParams(
         max_range_m=model.max_range_m,
         cone_half_width_rad=cone,
         free_half_width_rad=None if free is None else min(free, cone),
-        free_edge_weight=settings.free_edge_weight,
+        free_edge_weight=settings.sensor.free_edge_weight,
         sigma_theta_rad=model.sigma_theta_rad,
         sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
         sigma_d_per_m=model.sigma_d_growth_m_per_m,
-        range_footprint_cells=settings.range_footprint_cells,
-        no_echo_free_range_m=min(settings.out_of_range_free_m, model.max_range_m),
+        range_footprint_cells=settings.sensor.range_footprint_cells,
+        no_echo_free_range_m=min(settings.sensor.out_of_range_free_m, model.max_range_m),
         servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
-        outside_window="downweight" if settings.outside_window == "downweight" else "drop",
-        outside_window_weight=settings.outside_window_weight,
-        p_hit=settings.p_hit,
-        p_miss=settings.p_miss,
+        outside_window="downweight" if settings.sensor.outside_window == "downweight" else "drop",
+        outside_window_weight=settings.sensor.outside_window_weight,
+        p_hit=settings.sensor.p_hit,
+        p_miss=settings.sensor.p_miss,
     )
 
 
@@ -156,7 +156,7 @@ class ReportedMap:
     left out it is the live grid, cell for cell. A NO_ECHO reading
     whose axis meets a wall of the live grid is explained by that wall (met at a specular
     incidence): it may clear its cone nearly up to it, when that longer cone passes the same
-    tests (``MissionSettings.explained_silence_margin_m``)."""
+    tests (``MissionSettings.reported_map.explained_silence_margin_m``)."""
 
     def __init__(self) -> None:
         self.batches: list[FusedBatch] = []
@@ -173,28 +173,28 @@ class ReportedMap:
         settings: MissionSettings,
     ) -> tuple[OccupancyGrid, int]:
         """The grid rebuilt on ``live``'s lattice and the number of readings left out: without
-        the readings that look through a cell of ``live`` at ``settings.occluded_wall_log_odds``
+        the readings that look through a cell of ``live`` at ``reported_map.occluded_wall_log_odds``
         or more (None: ``live`` itself, nothing left out). With
-        ``settings.wall_extension_m`` (or ``wall_end_cap_m``), also without the readings whose
+        ``reported_map.wall_extension_m`` (or ``wall_end_cap_m``), also without the readings whose
         axis or beam edge crosses a wall's continuation (``occlusion.wall_extensions``; ended
-        where the robot drove, and reaching ``settings.wall_corner_reach_m`` to another wall)
+        where the robot drove, and reaching ``reported_map.wall_corner_reach_m`` to another wall)
         or a cap across a wall's end (``occlusion.wall_end_caps``) at an incidence above
-        ``settings.wall_extension_incidence_rad`` (``unheard_walls``). With
-        ``settings.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
+        ``reported_map.wall_extension_incidence_rad`` (``unheard_walls``). With
+        ``reported_map.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
         whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
         when the longer cone passes the same tests."""
-        min_log_odds = settings.occluded_wall_log_odds
+        min_log_odds = settings.reported_map.occluded_wall_log_odds
         if min_log_odds is None:
             return live, 0
         grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
         extensions = self.unheard_walls(live, min_log_odds, settings)
-        tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad,
-                           extensions, settings.wall_extension_incidence_rad)  # fmt: skip
+        tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad, extensions,
+                           settings.reported_map.wall_extension_incidence_rad)  # fmt: skip
         res = live.resolution_m
         silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
         dropped = 0
         explained: list[_ExplainedSilence] = []
-        margin_m = settings.explained_silence_margin_m
+        margin_m = settings.reported_map.explained_silence_margin_m
         for b in self.batches:
             silent = b.status == SonarStatus.NO_ECHO
             far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
@@ -232,21 +232,22 @@ class ReportedMap:
     ) -> WallExtensions | None:
         """Where the rebuild supposes walls that ``live`` lacks, as the sonar would not have
         heard them at a shallow incidence: the continuations of its straight pieces of wall
-        (``settings.wall_extension_m``) and the caps across their ends
-        (``settings.wall_end_cap_m``), both ended where the robot drove
-        (``settings.wall_extension_ends_on_path``). None when both are off."""
-        if settings.wall_extension_m is None and settings.wall_end_cap_m is None:
+        (``reported_map.wall_extension_m``) and the caps across their ends
+        (``reported_map.wall_end_cap_m``), both ended where the robot drove
+        (``reported_map.wall_extension_ends_on_path``). None when both are off."""
+        r = settings.reported_map
+        if r.wall_extension_m is None and r.wall_end_cap_m is None:
             return None
         passed = None
-        if settings.wall_extension_ends_on_path:
+        if r.wall_extension_ends_on_path:
             passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
         parts = []
-        if settings.wall_extension_m is not None:
-            parts.append(wall_extensions(live, min_log_odds, settings.wall_extension_m, passed,
-                                         settings.wall_corner_reach_m))  # fmt: skip
-        if settings.wall_end_cap_m is not None:
-            parts.append(wall_end_caps(live, min_log_odds, FREE_LOG_ODDS,
-                                       settings.wall_end_cap_m, passed))  # fmt: skip
+        if r.wall_extension_m is not None:
+            parts.append(wall_extensions(live, min_log_odds, r.wall_extension_m, passed,
+                                         r.wall_corner_reach_m))  # fmt: skip
+        if r.wall_end_cap_m is not None:
+            parts.append(wall_end_caps(live, min_log_odds, FREE_LOG_ODDS, r.wall_end_cap_m,
+                                       passed))  # fmt: skip
         return parts[0] if len(parts) == 1 else merge_extensions(*parts)
 
     def passed_cells(self, grid: OccupancyGrid, radius_m: float) -> npt.NDArray[np.bool_]:
@@ -347,7 +348,7 @@ class MissionMapper:
         self.model = sensor_model_params(config, settings)
         self.no_echo_model = replace(
             self.model,
-            no_echo_free_range_m=min(settings.no_echo_free_range_m, self.model.max_range_m),
+            no_echo_free_range_m=min(settings.sensor.no_echo_free_range_m, self.model.max_range_m),
         )
         self._filter = pose_filter
         self._device_s = device_s
@@ -388,9 +389,9 @@ class MissionMapper:
     def echoes_memory_s(self) -> float:
         """How long an echo is kept: long enough for the front stop and for the echo guard."""
         s = self.settings
-        if s.echo_guard_margin_m is None:
-            return s.front_memory_s
-        return max(s.front_memory_s, s.echo_guard_memory_s)
+        if s.safety.echo_guard_margin_m is None:
+            return s.safety.front_memory_s
+        return max(s.safety.front_memory_s, s.safety.echo_guard_memory_s)
 
     def forget_echoes_before(self, t_s: float) -> None:
         self.recent_echoes = [e for e in self.recent_echoes if e[0] >= t_s]
@@ -415,7 +416,7 @@ class MissionMapper:
         if not static_pose:
             self._before = readings[-1]
         sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
-        sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
+        sigma_pose = sigma_pose * self.settings.sensor.map_pose_sigma_scale
         sx, sy, syaw = fuse_sonar(
             self.grid, means, sigma_pose, servo, rng, mapped, self.config, self.model,
             self.no_echo_model, bump_offset,
@@ -453,7 +454,7 @@ class MissionMapper:
                     ready.append(reading)
             else:
                 waiting.append(reading)
-        if ready and not waiting and self.settings.echo_confirm_sigmas is not None:
+        if ready and not waiting and self.settings.echo.confirm_sigmas is not None:
             waiting.append(ready.pop())  # its confirmation needs the ping after it
         self._pending = waiting
         return ready
@@ -467,9 +468,9 @@ class MissionMapper:
         oblique face toward the nearer neighbour (``slope_offsets``). The last reading
         mapped and the next one pending count as neighbours while moving."""
         s = self.settings
-        sigmas = s.echo_confirm_sigmas
+        sigmas = s.echo.confirm_sigmas
         offsets = np.zeros(len(readings))
-        if sigmas is None and s.echo_edge_offset_rad is None and s.echo_slope_offset_rad is None:
+        if sigmas is None and s.echo.edge_offset_rad is None and s.echo.slope_offset_rad is None:
             return status, offsets
         before = [] if static or self._before is None else [self._before]
         after = [] if static or not self._pending else self._pending[:1]
@@ -478,15 +479,15 @@ class MissionMapper:
         z = np.array([r.range_m for r in seq])
         noise = self.model.sigma_d0_m + self.model.sigma_d_per_m * z  # one reading's sigma
         tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
-        tolerance = tolerance + s.echo_confirm_m
+        tolerance = tolerance + s.echo.confirm_m
         ours = slice(len(before), len(before) + len(readings))
         angles = np.array([r.angle_rad for r in seq])
-        if s.echo_edge_offset_rad is not None:
-            offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
-                                   s.echo_edge_offset_rad)[ours]  # fmt: skip
-        if s.echo_slope_offset_rad is not None:
-            slope = slope_offsets(z, echo, angles, s.echo_slope_min_m, s.echo_edge_jump_m,
-                                  s.echo_slope_offset_rad)[ours]  # fmt: skip
+        if s.echo.edge_offset_rad is not None:
+            offsets = edge_offsets(z, echo, tolerance, angles, s.echo.edge_jump_m,
+                                   s.echo.edge_offset_rad)[ours]  # fmt: skip
+        if s.echo.slope_offset_rad is not None:
+            slope = slope_offsets(z, echo, angles, s.echo.slope_min_m, s.echo.edge_jump_m,
+                                  s.echo.slope_offset_rad)[ours]  # fmt: skip
             offsets = np.where(offsets == 0.0, slope, offsets)
         if sigmas is None:
             return status, offsets
@@ -514,24 +515,32 @@ class MissionMapper:
         grid = self.grid
         prob = self.probability()
         s = self.settings
-        if not s.plan_around_caps or s.wall_end_cap_m is None or s.occluded_wall_log_odds is None:
+        if (
+            not s.navigation.plan_around_caps
+            or s.reported_map.wall_end_cap_m is None
+            or s.reported_map.occluded_wall_log_odds is None
+        ):
             return prob
         cached = self._caps
         if (
             cached is None
             or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
             or cached[2].shape != prob.shape
-            or t_now_s - cached[0] >= s.cap_refresh_s
+            or t_now_s - cached[0] >= s.navigation.cap_refresh_s
         ):
             passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
             caps = wall_end_caps(
-                grid, s.occluded_wall_log_odds, FREE_LOG_ODDS, s.wall_end_cap_m, passed
+                grid,
+                s.reported_map.occluded_wall_log_odds,
+                FREE_LOG_ODDS,
+                s.reported_map.wall_end_cap_m,
+                passed,
             )
             cached = self._caps = (t_now_s, grid.origin_xy_m, caps.mask)
         mask = cached[2]
         if not mask.any():
             return prob
-        wall_p = prob.dtype.type(logistic(s.occluded_wall_log_odds))
+        wall_p = prob.dtype.type(logistic(s.reported_map.occluded_wall_log_odds))
         out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
         return out
 
@@ -540,7 +549,7 @@ class MissionMapper:
         (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
         s = self.settings
         grid = self.grid
-        if rebuild and s.occluded_wall_log_odds is not None:
+        if rebuild and s.reported_map.occluded_wall_log_odds is not None:
             try:
                 grid, dropped = self._fused.rebuild(
                     grid, self.config, self.model, self.no_echo_model, s
@@ -548,6 +557,6 @@ class MissionMapper:
                 log.info("reported map: %d readings that looked through walls left out", dropped)
             except Exception:  # the run's map must still be written: report the live grid
                 log.exception("reported map: rebuild failed, the live grid is reported")
-        if s.trim_free_frontier:
-            grid = trim_free_frontier(grid, s.free_frontier_passes)
+        if s.reported_map.trim_free_frontier:
+            grid = trim_free_frontier(grid, s.reported_map.free_frontier_passes)
         return grid

@@ -4,7 +4,6 @@ and the host's own figures (peak memory)."""
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
@@ -63,11 +62,7 @@ def recorded_settings(
     """What a replay needs to rebuild a mission's pose and map (JSON values): every plain
     setting, the goal and start pose, and the robot configuration in force."""
     s = settings
-    values: dict[str, object] = {
-        f.name: getattr(s, f.name)
-        for f in dataclasses.fields(s)
-        if isinstance(getattr(s, f.name), bool | int | float | str | None)
-    }
+    values = s.flat()
     values["goal_xy_m"] = list(goal_xy_m)
     values["start_pose"] = [s.start_pose.x_m, s.start_pose.y_m, s.start_pose.yaw_rad]
     values["robot_config"] = config.to_toml_dict()

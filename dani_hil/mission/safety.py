@@ -44,11 +44,11 @@ def safe_speed(
     if v <= 0.0:
         return v, None
     s = settings
-    ahead = v * s.control_period_s + s.lookahead_stop_m
+    ahead = v * s.run.control_period_s + s.safety.lookahead_stop_m
     xy = (pose.x_m, pose.y_m)
     if not motion_is_safe(prob, resolution_m, origin_xy_m, xy, pose.yaw_rad, ahead, checked):
         return 0.0, "forward motion blocked by the map: turning only"
-    if s.known_space_only and unknown_ahead(prob, resolution_m, origin_xy_m, pose, ahead,
+    if s.safety.known_space_only and unknown_ahead(prob, resolution_m, origin_xy_m, pose, ahead,
                                             checked):  # fmt: skip
         # The planner treats unknown cells as free (it must, to leave the first sweep's
         # fan); the wheels only drive where the sonar has seen free space: a wall that was
@@ -109,19 +109,19 @@ def front_blocked(
     if not echoes:
         return False
     s = settings
-    guard = s.echo_guard_margin_m
+    guard = s.safety.echo_guard_margin_m
     rows = np.array(echoes)
     local = echoes_in_robot_frame(rows[:, 1:3], pose.x_m, pose.y_m, pose.yaw_rad)
-    front = (rows[:, 0] >= t_now_s - s.front_memory_s) & (
-        np.abs(rows[:, 3]) <= s.front_half_angle_rad
+    front = (rows[:, 0] >= t_now_s - s.safety.front_memory_s) & (
+        np.abs(rows[:, 3]) <= s.safety.front_half_angle_rad
     )
-    if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor_xy_m, s.stop_distance_m,
-                           s.front_half_angle_rad):  # fmt: skip
+    if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor_xy_m, s.safety.stop_distance_m,
+                           s.safety.front_half_angle_rad):  # fmt: skip
         return True
     if guard is None:
         return False
     keep_out = s.planner.robot_radius_m + guard
-    recent = rows[:, 0] >= t_now_s - s.echo_guard_memory_s
+    recent = rows[:, 0] >= t_now_s - s.safety.echo_guard_memory_s
     return echoes_block_motion(local[recent], v, omega, ahead_m, keep_out)
 
 

@@ -127,8 +127,9 @@ def setting(
 class SettingRow:
     """A settable setting as the CLI and the checks see it."""
 
-    name: str  # the field's (flat) name, as recordings keep it
-    dotted: str  # group.name, as ``--set`` takes it
+    name: str  # its flat name, as recordings keep it (``echo_confirm_sigmas``)
+    group: str  # the MissionSettings field of its group (``echo``)
+    field: str  # its field in the group (``confirm_sigmas``)
     kinds: tuple[type, ...]  # the types it takes (NoneType: it may be null)
     default: object
     spec: SettingSpec
@@ -146,23 +147,61 @@ class SettingRow:
             text = limit.text()
         return text + (" or None" if type(None) in self.kinds else "")
 
+    @property
+    def dotted(self) -> str:
+        """``group.field``, as ``--set`` takes it."""
+        return f"{self.group}.{self.field}"
 
-def _dotted(name: str, group: str) -> str:
-    return f"{group}.{name.removeprefix(group + '_')}"
+
+def _flat(group: str, name: str) -> str:
+    """The flat name of a group's field: the sweep's and echo's fields carry their group."""
+    return f"{group}_{name}" if group in ("sweep", "echo") else name
+
+
+def _group_rows(cls: type) -> tuple[SettingRow, ...]:
+    hints = typing.get_type_hints(cls)
+    rows = []
+    for f in dataclasses.fields(cls):
+        spec = f.metadata[_SPEC]
+        kinds = typing.get_args(hints[f.name]) or (hints[f.name],)
+        rows.append(SettingRow(_flat(spec.group, f.name), spec.group, f.name, kinds, f.default,
+                               spec))  # fmt: skip
+    return tuple(rows)
+
+
+def _check_fields(group: object) -> None:
+    """LocalError naming the first field of ``group`` outside its row's range."""
+    for row in _group_rows(type(group)):
+        value = getattr(group, row.field)
+        if not _admits(row, value, group):
+            raise LocalError(
+                f"MissionSettings.{row.dotted} must be {row.describe()}, got {value!r}"
+            )
 
 
 @dataclass(frozen=True)
-class MissionSettings:
-    """What the mission is asked to do and its knobs (SI units, device seconds)."""
+class RunSettings:
+    """How the run goes: its time limit, cadence and what an e-stop does."""
 
-    goal_xy_m: tuple[float, float]
-    start_pose: Pose2D = ORIGIN
     max_time_s: float | None = setting(
-        None, "mission", "s", POSITIVE, "end the run after this much device time (null: no limit)"
+        None, "run", "s", POSITIVE, "end the run after this much device time (null: no limit)"
     )
     control_period_s: float = setting(
-        0.1, "mission", "s", POSITIVE, "device time between control steps"
+        0.1, "run", "s", POSITIVE, "device time between control steps"
     )
+    # TUI: an e-stop pauses (until ARM) instead of ending
+    wait_on_estop: bool = setting(
+        False, "run", "", ANY, "an e-stop pauses (until ARM) instead of ending the run"
+    )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The checks on a commanded motion (``dani_hil.mission.safety``)."""
+
     max_speed_m_s: float = setting(
         0.2, "safety", "m/s", POSITIVE, "forward speed limit (the robot's own limit also holds)"
     )
@@ -202,24 +241,55 @@ class MissionSettings:
     lookahead_stop_m: float = setting(
         0.05, "safety", "m", NON_NEGATIVE, "stopping distance added to one period's travel"
     )
+    # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
+    known_space_only: bool = setting(
+        True, "safety", "", ANY, "drive only into space the sonar has seen free"
+    )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class GridSettings:
+    """The mission's grid: its cell size and the first grid's extent."""
+
     resolution_m: float = setting(0.1, "grid", "m", POSITIVE, "grid cell size")
     # initial grid covers start and goal with this margin
     map_margin_m: float = setting(
         1.5, "grid", "m", NON_NEGATIVE, "the first grid covers start and goal with this margin"
     )
-    sweep_min_rad: float = setting(
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """The servo sweep, and the static sweep at the start (§4.1)."""
+
+    min_rad: float = setting(
         math.radians(-90.0), "sweep", "rad", HALF_TURN_SIGNED, "servo sweep's lower end"
     )
-    sweep_max_rad: float = setting(
+    max_rad: float = setting(
         math.radians(90.0), "sweep", "rad", HALF_TURN_SIGNED, "servo sweep's upper end"
     )
-    sweep_step_rad: float = setting(
+    step_rad: float = setting(
         math.radians(3.0), "sweep", "rad", POSITIVE, "servo step between readings"
     )
     # device seconds for the static sweep's full pass
-    sweep_timeout_s: float = setting(
+    timeout_s: float = setting(
         15.0, "sweep", "s", POSITIVE, "device time allowed for the static sweep's full pass"
     )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """The sensor model the mapper fuses with (``mapper.sensor_model_params``)."""
+
     # Readings outside the servo's stable window: "drop" or "downweight" (sensor model).
     outside_window: str = setting(
         "downweight",
@@ -300,32 +370,41 @@ class MissionSettings:
     map_pose_sigma_scale: float = setting(
         0.0, "sensor", "", UNIT_INTERVAL, "share of the pose sigma that widens each occupied bump"
     )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class EchoSettings:
+    """Echo confirmation and where an echo's bump is placed (``dani_hil.mapping.echoes``)."""
+
     # An echo is mapped only when the ping before or after it echoed at the same range, within
     # this many sigmas of the difference of two readings' range noise plus echo_confirm_m
     # (robot motion between pings: 0.2 m/s x 80 ms): dani_hil.mapping.echoes, a lone echo is a
     # mirror bounce. None maps every echo. The front-stop check always sees every echo.
-    echo_confirm_sigmas: float | None = setting(
+    confirm_sigmas: float | None = setting(
         2.0,
         "echo",
         "sigmas",
         POSITIVE,
         "map an echo only when a neighbouring ping agrees within this (null: every echo)",
     )
-    echo_confirm_m: float = setting(
+    confirm_m: float = setting(
         0.02, "echo", "m", NON_NEGATIVE, "added to that tolerance (robot motion between pings)"
     )
     # An echo at a depth edge (one neighbouring ping agrees, the other sees past it by more
     # than echo_edge_jump_m) came from near its cone's edge on the agreeing side: its bump is
     # placed this far off the axis that way (dani_hil.mapping.echoes.edge_offsets; None: on
     # the axis). On the axis, corners reach a cell or more into the gaps beside them.
-    echo_edge_offset_rad: float | None = setting(
+    edge_offset_rad: float | None = setting(
         math.radians(4.0),
         "echo",
         "rad",
         QUARTER_TURN,
         "a depth edge's echo is placed this far off its axis (null: on it)",
     )
-    echo_edge_jump_m: float = setting(
+    edge_jump_m: float = setting(
         0.2, "echo", "m", NON_NEGATIVE, "range jump that makes a depth edge"
     )
     # An echo on a face met obliquely (the ranges of the pings before and after it change
@@ -333,16 +412,55 @@ class MissionSettings:
     # the cone's edge on the side the face comes nearer: its bump is placed this far off the
     # axis that way (dani_hil.mapping.echoes.slope_offsets; None: on the axis). On the axis it
     # is drawn on an arc in front of the face, a cell or two at 1-2 m.
-    echo_slope_offset_rad: float | None = setting(
+    slope_offset_rad: float | None = setting(
         None,
         "echo",
         "rad",
         QUARTER_TURN,
         "an oblique face's echo is placed this far off its axis (null: on it)",
     )
-    echo_slope_min_m: float = setting(
+    slope_min_m: float = setting(
         0.04, "echo", "m", NON_NEGATIVE, "steady range change per ping that makes an oblique face"
     )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class NavigationSettings:
+    """What the mission adds to the planner (``MissionSettings.planner``)."""
+
+    # The planner and the wheels' checks also take those caps, on the live grid, as walls
+    # (refreshed every cap_refresh_s of device time): a box's side face that only ever met the
+    # sonar at a shallow incidence is held free by the cones that grazed it, and the robot
+    # turned into one and hit it (seed 10's random:10, docs/mapping-design.md).
+    plan_around_caps: bool = setting(
+        True, "navigation", "", ANY, "the planner and the wheels' checks read those caps as walls"
+    )
+    cap_refresh_s: float = setting(
+        0.5, "navigation", "s", NON_NEGATIVE, "device time between recomputing the caps"
+    )
+    # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
+    unreachable_confirm_s: float = setting(
+        5.0,
+        "navigation",
+        "s",
+        NON_NEGATIVE,
+        "UNREACHABLE must hold this long before the mission gives up",
+    )
+    passage_speed_m_s: float = setting(
+        0.1, "navigation", "m/s", POSITIVE, "speed through a passage narrower than the keep-out"
+    )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class ReportedMapSettings:
+    """The reported map: its rebuild (``ReportedMap``) and its trimmed frontier."""
+
     # The reported map (summary scores, --out files) drops the free cells on the frontier of the
     # free region (two or more unknown neighbours): dani_hil.mapping.frontier. The live grid,
     # which the planner reads, keeps every cell.
@@ -412,16 +530,6 @@ class MissionSettings:
         POSITIVE,
         "cap across a wall's end on its unseen side (null: no caps)",
     )
-    # The planner and the wheels' checks also take those caps, on the live grid, as walls
-    # (refreshed every cap_refresh_s of device time): a box's side face that only ever met the
-    # sonar at a shallow incidence is held free by the cones that grazed it, and the robot
-    # turned into one and hit it (seed 10's random:10, docs/mapping-design.md).
-    plan_around_caps: bool = setting(
-        True, "planner", "", ANY, "the planner and the wheels' checks read those caps as walls"
-    )
-    cap_refresh_s: float = setting(
-        0.5, "planner", "s", NON_NEGATIVE, "device time between recomputing the caps"
-    )
     # A NO_ECHO reading whose axis meets a wall of the live grid is explained by it (a smooth
     # wall met at a specular incidence never echoes); in the rebuild it clears its cone up to
     # this far before that wall instead of no_echo_free_range_m, unless it looks through a
@@ -434,6 +542,15 @@ class MissionSettings:
         NON_NEGATIVE,
         "a NO_ECHO explained by a wall clears up to this short of it (null: off)",
     )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class LimitSettings:
+    """Bounds that keep a host that falls behind, or a far goal, safe."""
+
     # real seconds without encoders -> link lost
     telemetry_timeout_s: float = setting(
         5.0,
@@ -488,22 +605,26 @@ class MissionSettings:
         AT_LEAST_ONE,
         "largest first grid (start and goal with map_margin_m): a farther goal is refused",
     )
-    # UNREACHABLE must hold this long (device s, one sweep) before the mission gives up.
-    unreachable_confirm_s: float = setting(
-        5.0,
-        "planner",
-        "s",
-        NON_NEGATIVE,
-        "UNREACHABLE must hold this long before the mission gives up",
-    )
-    # TUI: an e-stop pauses (until ARM) instead of ending
-    wait_on_estop: bool = setting(
-        False, "mission", "", ANY, "an e-stop pauses (until ARM) instead of ending the run"
-    )
-    # Drive only into space the sonar has seen free (unknown = obstacle for the wheels' check).
-    known_space_only: bool = setting(
-        True, "safety", "", ANY, "drive only into space the sonar has seen free"
-    )
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """What the mission is asked to do and its knobs (SI units, device seconds)."""
+
+    goal_xy_m: tuple[float, float]
+    start_pose: Pose2D = ORIGIN
+    run: RunSettings = field(default_factory=RunSettings)
+    safety: SafetySettings = field(default_factory=SafetySettings)
+    grid: GridSettings = field(default_factory=GridSettings)
+    sweep: SweepSettings = field(default_factory=SweepSettings)
+    sensor: SensorSettings = field(default_factory=SensorSettings)
+    echo: EchoSettings = field(default_factory=EchoSettings)
+    navigation: NavigationSettings = field(default_factory=NavigationSettings)
+    reported_map: ReportedMapSettings = field(default_factory=ReportedMapSettings)
+    limits: LimitSettings = field(default_factory=LimitSettings)
     # Keep-out = radius + margin, measured to obstacle cell *centres*: the margin covers half a
     # cell's diagonal (0.07 m at 0.1 m) plus some odometry drift.
     # A passage narrower than that, when it is the only way to the goal (a door about 0.9 m wide,
@@ -512,18 +633,21 @@ class MissionSettings:
     planner: PlannerParams = field(
         default_factory=lambda: PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07)
     )
-    passage_speed_m_s: float = setting(
-        0.1, "planner", "m/s", POSITIVE, "speed through a passage narrower than the keep-out"
-    )
 
     def __post_init__(self) -> None:
-        for row in setting_rows():
-            value = getattr(self, row.name)
-            if not _admits(row, value, self):
-                raise LocalError(
-                    f"MissionSettings.{row.name} must be {row.describe()}, got {value!r}"
-                )
         self.check_map_size(self.goal_xy_m)
+
+    @classmethod
+    def build(
+        cls, goal_xy_m: tuple[float, float], start_pose: Pose2D = ORIGIN, **changes: object
+    ) -> MissionSettings:
+        """The defaults with ``changes`` (dotted or flat names: ``echo.confirm_m`` or
+        ``echo_confirm_m``) applied, each group checked."""
+        return replace_settings(cls(goal_xy_m=goal_xy_m, start_pose=start_pose), **changes)
+
+    def flat(self) -> dict[str, object]:
+        """Every setting of the table by its flat name (what a recording keeps)."""
+        return {row.name: getattr(getattr(self, row.group), row.field) for row in setting_rows()}
 
     def check_map_size(self, goal_xy_m: tuple[float, float]) -> None:
         """ConfigError (one line) when the grid covering the start and ``goal_xy_m`` (with
@@ -533,15 +657,14 @@ class MissionSettings:
         gx, gy = goal_xy_m
         if not all(math.isfinite(v) for v in (sx, sy, gx, gy)):
             raise ConfigError(f"goal {goal_xy_m!r} and start ({sx!r}, {sy!r}) must be finite")
-        span = 2.0 * self.map_margin_m
-        cells = math.ceil((abs(gx - sx) + span) / self.resolution_m) * math.ceil(
-            (abs(gy - sy) + span) / self.resolution_m
-        )
-        if cells > self.max_start_grid_cells:
+        span = 2.0 * self.grid.map_margin_m
+        res = self.grid.resolution_m
+        cells = math.ceil((abs(gx - sx) + span) / res) * math.ceil((abs(gy - sy) + span) / res)
+        if cells > self.limits.max_start_grid_cells:
             raise ConfigError(
                 f"goal ({gx:g}, {gy:g}) is {math.hypot(gx - sx, gy - sy):.1f} m from the start: "
                 f"its map would have {cells} cells, over max_start_grid_cells "
-                f"{self.max_start_grid_cells}"
+                f"{self.limits.max_start_grid_cells}"
             )
 
 
@@ -625,27 +748,43 @@ class HostReport:
 
 
 def replace_settings(settings: MissionSettings, **changes: object) -> MissionSettings:
-    """A copy of ``settings`` with some fields replaced (validated again)."""
-    return dataclasses.replace(settings, **changes)  # type: ignore[arg-type]
+    """A copy of ``settings`` with some settings replaced, by dotted or flat name (each group
+    validated again); ``goal_xy_m``, ``start_pose`` and ``planner`` by their own names."""
+    top: dict[str, object] = {
+        k: changes.pop(k) for k in ("goal_xy_m", "start_pose", "planner") if k in changes
+    }
+    by_group: dict[str, dict[str, object]] = {}
+    for name, value in changes.items():
+        row = setting_row(name)
+        by_group.setdefault(row.group, {})[row.field] = value
+    for group, values in by_group.items():
+        top[group] = dataclasses.replace(getattr(settings, group), **values)
+    return dataclasses.replace(settings, **top)  # type: ignore[arg-type]
 
 
 #: Settings renamed: the old name, for a one-line error that names the new one.
 RENAMED = {"max_map_cells": "max_start_grid_cells"}
 
 
+#: The groups, in the order of MissionSettings' fields: the settings table is their rows.
+GROUPS = (
+    RunSettings,
+    SafetySettings,
+    GridSettings,
+    SweepSettings,
+    SensorSettings,
+    EchoSettings,
+    NavigationSettings,
+    ReportedMapSettings,
+    LimitSettings,
+)
+
+
 @cache
 def setting_rows() -> tuple[SettingRow, ...]:
-    """The settings table: every field of MissionSettings made with :func:`setting`, in the
-    order of the class (the goal, the start pose and the planner's parameters are not in it)."""
-    hints = typing.get_type_hints(MissionSettings)
-    rows = []
-    for f in dataclasses.fields(MissionSettings):
-        spec = f.metadata.get(_SPEC)
-        if spec is None:
-            continue
-        kinds = typing.get_args(hints[f.name]) or (hints[f.name],)
-        rows.append(SettingRow(f.name, _dotted(f.name, spec.group), kinds, f.default, spec))
-    return tuple(rows)
+    """The settings table: every group's fields, in order (the goal, the start pose and the
+    planner's parameters are not in it)."""
+    return tuple(row for group in GROUPS for row in _group_rows(group))
 
 
 def _admits(row: SettingRow, value: object, settings: object) -> bool:

@@ -12,7 +12,6 @@ fuses the same readings with the same poses, and the log-odds grid comes out bit
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -90,15 +89,15 @@ class MissionReplay:
         self, plan: MissionPlan, url: str, overrides: Mapping[str, Any] | None = None
     ) -> None:
         from dani_hil.mission import Mission, MissionSettings
-        from dani_hil.mission.settings import checked_overrides
+        from dani_hil.mission.settings import checked_overrides, setting_rows
 
         s = plan.settings
-        names = {f.name for f in dataclasses.fields(MissionSettings)} - {"goal_xy_m", "start_pose"}
+        names = {row.name for row in setting_rows()}  # as recordings keep them: flat
         changes = checked_overrides(overrides or {})
         start = s["start_pose"]
         recorded = {k: v for k, v in s.items() if k in names}
         try:
-            settings = MissionSettings(
+            settings = MissionSettings.build(
                 goal_xy_m=(s["goal_xy_m"][0], s["goal_xy_m"][1]),
                 start_pose=Pose2D(start[0], start[1], start[2]),
                 **{**recorded, **changes},
