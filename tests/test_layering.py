@@ -99,7 +99,8 @@ ALLOWED_HOST_IMPORTS = {
 #: Inside the mission package, the modules each module may import: one direction, from the
 #: loop down to its settings (the package's __init__ only re-exports).
 MISSION_MODULE_IMPORTS = {
-    "settings": set[str](),
+    "setting_table": set[str](),
+    "settings": {"setting_table"},
     "mapper": {"settings"},
     "report": {"settings"},
     "safety": {"settings"},

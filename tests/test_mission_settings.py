@@ -12,9 +12,8 @@ import pytest
 
 from dani_hil.errors import ConfigError, LocalError
 from dani_hil.mission import MissionSettings
+from dani_hil.mission.setting_table import Limit, SettingRow
 from dani_hil.mission.settings import (
-    Limit,
-    SettingRow,
     checked_overrides,
     replace_settings,
     setting_row,
