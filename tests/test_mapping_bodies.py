@@ -9,14 +9,14 @@ import numpy as np
 
 from dani_hil.mapping.bodies import echoes_on_bodies
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mission_mapping import (
+from dani_hil.mission.mapper import (
     FusedBatch,
     ReportedMap,
     fuse_sonar,
     sensor_model_params,
     without_body_echoes,
 )
-from dani_hil.mission_settings import MissionSettings
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol import SonarStatus
 from dani_hil.robot.config import RobotConfig
 
@@ -64,7 +64,7 @@ def test_body_echoes_add_no_wall_live_or_rebuilt() -> None:
     assert np.isnan(fused[left]).all() and np.isfinite(fused[servo < 0]).all()
     assert without_body_echoes(rng, status, poses, servo, config, [], 0.2, 0.15) is rng
 
-    grid = OccupancyGrid.centered((0.0, 0.0), 2.0, settings.resolution_m)
+    grid = OccupancyGrid.centered((0.0, 0.0), 2.0, settings.grid.resolution_m)
     log = ReportedMap()
     sx, sy, syaw = fuse_sonar(grid, poses, sigma, servo, fused, status, config, model, None)
     log.add(FusedBatch(poses, sigma, servo, fused, status, sx, sy, syaw))

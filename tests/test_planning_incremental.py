@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from dani_hil.mission_settings import MissionSettings
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.planning import (
     GridFrame,
     Navigator,

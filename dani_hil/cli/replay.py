@@ -8,9 +8,10 @@ Replay opens ``replay:FILE.mcap`` like any robot URL (the recorded received byte
 the same decoder, link and driver), prints one JSON line with the link counters at the end
 (frames, bad frames by reason, readings), and with ``--out DIR`` rebuilds the map with the
 mission's own pipeline and writes the same files as ``dani-hil run --out DIR``; ``--set NAME=VALUE``
-(repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission_settings``;
-VALUE is JSON: ``--set p_miss=0.4 --set trim_free_frontier=false``), so a mapper change can be
-measured on the very runs it is meant to improve.
+(repeatable) replaces a recorded mission setting for that rebuild (``dani_hil.mission.settings``;
+NAME dotted or the field's own, VALUE is JSON: ``--set sensor.p_miss=0.4 --set
+trim_free_frontier=false``), so a mapper change can be measured on the very runs it is meant to
+improve; ``--list-settings`` prints the settings table.
 ``--info`` prints the header metadata, the channels and their message counts.
 
 Every chunk's CRC is checked: a damaged chunk is skipped (its messages are lost), every intact
@@ -25,6 +26,7 @@ unreadable file, 130 when Ctrl-C ends a --foxglove stream.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -42,6 +44,8 @@ EXAMPLES = """examples:
   dani-hil replay --info out/run1/session.mcap
   dani-hil replay out/run1/session.mcap --out out/run1-again
   dani-hil replay out/run1/session.mcap --out out/p04 --set p_miss=0.4 --set echo_confirm_m=0.03
+  dani-hil replay out/run1/session.mcap --out out/p04 --set sensor.p_miss=0.4
+  dani-hil replay --list-settings                      (every setting: default, unit, range)
   dani-hil replay out/run1/session.mcap --speed 1      (in real time)
 """
 
@@ -80,12 +84,31 @@ def build_parser() -> OneLineParser:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="with --out: replace a recorded mission setting (VALUE is JSON); e.g. "
-        "--set p_miss=0.4",
+        help="with --out: replace a recorded mission setting (NAME dotted, group.name, or "
+        "its field name; VALUE is JSON; --list-settings lists them); e.g. --set sensor.p_miss=0.4",
+    )
+    p.add_argument(
+        "--list-settings",
+        action=_ListSettings,
+        help="print the mission settings (name, default, unit, range, help) and exit; "
+        "e.g. dani-hil replay --list-settings",
     )
     add_verbose(p)
     add_foxglove_argument(p)
     return p
+
+
+class _ListSettings(argparse.Action):
+    """``--list-settings``: the settings table (``dani_hil.mission.settings``), then exit 0."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object) -> None:
+        from dani_hil.mission.settings import settings_help
+
+        print(settings_help(), flush=True)
+        parser.exit(0)
 
 
 def parse_settings(items: Sequence[str]) -> dict[str, Any]:

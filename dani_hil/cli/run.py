@@ -39,7 +39,7 @@ from dani_hil.mapping.truth_geometry import SceneGeometry
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
-from dani_hil.sim_scene import mock_scene_of, scene_info, scene_truth
+from dani_hil.transport.mock_scene import mock_scene_of, scene_info, scene_truth
 
 PROG = "dani-hil run"
 
@@ -138,7 +138,7 @@ def _settings(args: argparse.Namespace, url: str) -> tuple[MissionSettings, str 
     if goal is None:
         raise ConfigError("--goal X,Y is required (only a mock: scene has a default goal)")
     start = start or (0.0, 0.0, 0.0)
-    settings = MissionSettings(
+    settings = MissionSettings.build(
         goal_xy_m=(goal[0], goal[1]),
         start_pose=Pose2D(start[0], start[1], math.radians(start[2])),
         max_time_s=max_time,
@@ -175,7 +175,7 @@ def _report(
     truth: Future[SceneTruth] | None = None,
 ) -> dict[str, object]:
     from dani_hil.mapping.evaluate import evaluate_map
-    from dani_hil.mission_report import OutputsNotWritten, summary, write_outputs
+    from dani_hil.mission.report import OutputsNotWritten, summary, write_outputs
 
     scores = None
     if scene is not None and result.grid is not None:
@@ -229,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(PROG, str(exc), 2)
     recorder = with_live(live, recorder, url=args.port, command=PROG)
     mission = Mission(args.port, settings, config_path=args.config, recorder=recorder)
-    truth = _truth_in_background(scene, settings.resolution_m)
+    truth = _truth_in_background(scene, settings.grid.resolution_m)
     publisher = None
     if args.fleet is not None:
         import atexit

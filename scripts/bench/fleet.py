@@ -39,7 +39,7 @@ from dani_hil.fleet.up import (  # noqa: E402
 )
 from dani_hil.mapping.evaluate import evaluate_map  # noqa: E402
 from dani_hil.mapping.files import load_npz  # noqa: E402
-from dani_hil.sim_scene import scene_truth  # noqa: E402
+from dani_hil.transport.mock_scene import scene_truth  # noqa: E402
 
 
 def scene_text(count: int) -> str:

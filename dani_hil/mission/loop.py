@@ -1,52 +1,19 @@
-"""The mission: connect, sweep-map standing still, then map, plan and drive until the goal.
-
-One loop for every URL (mock, serial port, ...)::
-
-    open_robot -> HELLO_ACK defaults (+ --config TOML) -> ARM, sweep config
-    -> static sweep (§4.1: one full servo pass with the robot stopped, fused in one batch)
-    -> every control period of DEVICE time:
-         telemetry (encoders -> PoseFilter; sonar readings buffered)
-         -> pose at each reading's own timestamp (pose history), mount + servo angle (Eq. 8)
-         -> map update (one batch per period; an echo only once the next ping confirms it,
-            ``mission_mapping``)
-         -> plan (Navigator.step) -> safety checks -> wheel command (within the limits)
-    until REACHED, UNREACHABLE, STUCK, --max-time (device seconds), an error or Ctrl-C.
-
-Time. Everything is scheduled on the device's clock (``device_time_us`` of the readings), not on
-the host's: on the mock that is simulated time, so a run behaves the same at any rtf (the host
-only has to keep up). The control step runs when the newest encoder sample has passed the next
-deadline; if the host fell behind, missed periods are skipped, never run in a burst.
-
-Safety, in this order every period: the planner only offers steps that keep the robot's centre
-``radius + margin`` away from occupied cells; the commanded motion (one period of travel plus a
-stopping distance) is checked again with ``planning.motion_is_safe``; forward speed is zeroed
-while a recent sonar echo lies in front of the robot closer than ``stop_distance_m``, or when
-the motion would bring the robot within its radius + ``echo_guard_margin_m`` of a recent echo
-(``planning.echoes_block_motion``, in the robot's own frame: it trusts neither map nor pose); wheel
-speeds are clipped to the configured and the device's limit. On every way out (goal, error,
-KeyboardInterrupt, timeout) the wheels are zeroed and STOP is sent *before* anything else
-(``try/finally``); then the heartbeat stops, so the device's failsafe holds the robot too.
-
-Observers: ``Mission(..., on_progress=callback)`` calls ``callback(MissionProgress)`` (an
-immutable snapshot: state, exit reason, latest decision, pose and covariance, trajectory, map)
-from the mission's thread after the sweep and after every control step; ``Mission.progress()``
-returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
-are thread-safe. No printing here: the CLI prints, this module logs. The settings, states,
-progress and result types live in ``dani_hil.mission_settings`` (re-exported here).
-"""
+"""The mission's loop: connect, sweep, then every control period fuse, plan, check and
+command, until the goal or a stop; the wheels are zeroed and STOP sent on every way out.
+The package's docstring (``dani_hil.mission``) describes the whole; this module logs, never
+prints."""
 
 from __future__ import annotations
 
 import collections
-import dataclasses
 import logging
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -62,22 +29,20 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, DaniHilError, PoseUnavailable
-from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
-from dani_hil.mapping.frontier import trim_free_frontier
-from dani_hil.mapping.grid import OccupancyGrid, logistic
-from dani_hil.mapping.occlusion import wall_end_caps
+from dani_hil.errors import ConnectionError_, DaniHilError
+from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
-from dani_hil.mission_mapping import (
-    BODY_ECHO_MARGIN_M,
-    FREE_LOG_ODDS,
-    FusedBatch,
-    ReportedMap,
-    fuse_sonar,
-    sensor_model_params,
-    without_body_echoes,
+from dani_hil.mission.mapper import MissionMapper
+from dani_hil.mission.progress import (
+    HostMeter,
+    MissionRecorder,
+    Trail,
+    decision_record,
+    peak_rss_mb,
+    recorded_settings,
 )
-from dani_hil.mission_settings import (
+from dani_hil.mission.safety import safe_speed, sonar_mount_xy_m, wheel_speeds
+from dani_hil.mission.settings import (
     ExitReason,
     HostReport,
     MissionProgress,
@@ -87,20 +52,17 @@ from dani_hil.mission_settings import (
     TrajectoryRow,
     replace_settings,
 )
+from dani_hil.mission.sweep import StaticSweep
 from dani_hil.planning import (
     Decision,
     Navigator,
     NavStatus,
     PlannerParams,
     TwistLimits,
-    echo_arc_points,
-    echoes_block_motion,
-    echoes_in_robot_frame,
     heading_to_twist,
-    motion_is_safe,
 )
 from dani_hil.planning.others import stamp_bodies
-from dani_hil.protocol.messages import SonarStatus, StatusFlag
+from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
@@ -126,8 +88,6 @@ QUEUED_TELEMETRY_BUDGET_S = 0.1
 #: slow host may run at a quarter of its rtf before this ends the run).
 REAL_TIME_FACTOR = 4.0
 REAL_TIME_SLACK_S = 2.0
-#: Control step durations kept for the summary's percentiles (a bound on a long run's memory).
-MAX_STEP_TIMES = 100_000
 #: Control steps whose command delay the echo guard's look-ahead covers (the longest of them).
 REACTION_STEPS = 20
 
@@ -144,23 +104,6 @@ _EVENT_TYPES = (
     Disconnected,
     CommandRefused,
 )
-
-
-class MissionRecorder(Protocol):
-    """What the mission tells a session recorder (dani_hil.recording.Recorder): its settings,
-    which readings it fused when (so a replay rebuilds the same map), pose and map."""
-
-    def open_robot(self, url: str, connect_timeout_s: float) -> Robot: ...
-
-    def record_settings(self, name: str, values: Mapping[str, object]) -> None: ...
-
-    def record_pose(self, t_s: float, mean: Sequence[float], cov: Any) -> None: ...
-
-    def record_map(self, t_s: float, grid: Any) -> None: ...
-
-    def record_step(self, device_time_us: int) -> None: ...
-
-    def record_decision(self, device_time_us: int, decision: dict[str, Any]) -> None: ...
 
 
 class _SweepDone(Exception):
@@ -208,10 +151,8 @@ class Mission:
         # run state
         self.robot: Robot | None = None
         self.config: RobotConfig | None = None
-        self.grid: OccupancyGrid | None = None
         self._filter: PoseFilter | None = None
-        self._model: SensorModelParams | None = None
-        self._no_echo_model: SensorModelParams | None = None
+        self.mapper: MissionMapper | None = None  # the map update (once the config is known)
         self._navigator = Navigator(settings.planner)
         self._state = MissionState.CONNECTING
         self._decision: Decision | None = None
@@ -219,24 +160,19 @@ class Mission:
         self._detail = ""
         self._t0_us: int | None = None
         self._t_now_s = 0.0
-        self._pending_sonar: list[SonarReading] = []
-        self._fused = ReportedMap()  # every batch fused, for the reported map
-        self._sonar_before: SonarReading | None = None  # the last reading mapped
-        # (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m): recent echoes, world
-        # frame (axis point and the sensor pose it was read from), for the front stop and guard
-        self._front_echoes: list[tuple[float, float, float, float, float, float, float, float]] = []
         self._trajectory: list[TrajectoryRow] = []
-        self._trail = np.empty((1024, 2))  # every 5th trajectory row's (x, y), for observers
-        self._trail_len = 0
-        self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
-        self._caps: tuple[float, tuple[float, float], npt.NDArray[np.bool_]] | None = None
+        self._trail = Trail()  # for observers
         self._truth: list[TrajectoryRow] = []
         self._readings = 0
         self._collisions = 0
         self._flags = StatusFlag(0)
         self._battery_v = math.nan
         self._wheel_cmd = (0.0, 0.0)
-        self._last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None = None
+        # How late commands land: device seconds from a step's encoder sample to the newest
+        # sample read once its command is sent (queue lag + the step's own time x rtf), over
+        # the last REACTION_STEPS steps; the echo guard looks that much further ahead.
+        self._step_sample_us: int | None = None
+        self._reactions_s: collections.deque[float] = collections.deque(maxlen=REACTION_STEPS)
         self._last_encoder_wall = time.monotonic()
         self._linked = True
         self._last_rearm_s = -math.inf
@@ -254,25 +190,24 @@ class Mission:
         #: clear of them as of obstacles; they are not written into the map. None: alone.
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
         self._step_shed = 0  # readings the current control step dropped
-        self._shed_readings = 0  # readings of far-behind steps dropped, not fused
-        self._max_lag_s = 0.0  # the largest lag of a control step's sample (device s)
-        # How late commands land: device seconds from a step's encoder sample to the newest
-        # sample read once its command is sent (queue lag + the step's own time x rtf), over
-        # the last REACTION_STEPS steps; the echo guard looks that much further ahead.
-        self._step_sample_us: int | None = None
-        self._reactions_s: collections.deque[float] = collections.deque(maxlen=REACTION_STEPS)
-        self._step_ms: list[float] = []  # each control step's real duration
         self._behind_warned = False
         self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
         self._wall_deadline = math.inf  # host time at which max_time_s x (1 / rtf) is past
-        self._cpu_at_start = 0.0
-        self._navigation_cpu: list[float] = []  # process CPU s at the loop's start (and end)
-        self._navigation_t_s: list[float] = []  # device s at the same moments
+        self._host = HostMeter()
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
         """The mapper's parameters in use (None before the configuration is known)."""
-        return self._model
+        return None if self.mapper is None else self.mapper.model
+
+    @property
+    def grid(self) -> OccupancyGrid | None:
+        """The live grid (None before the configuration is known)."""
+        return None if self.mapper is None else self.mapper.grid
+
+    def _the_mapper(self) -> MissionMapper:
+        assert self.mapper is not None, "prepare_offline() or run() first"
+        return self.mapper
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -313,7 +248,7 @@ class Mission:
         but re-raises KeyboardInterrupt after the motors are stopped and the result is kept in
         ``self.result``."""
         wall_start = time.monotonic()
-        self._cpu_at_start = time.process_time()
+        self._host = HostMeter()
         reason, detail = ExitReason.ERROR, ""
         error: BaseException | None = None
         motors_stopped = False
@@ -333,8 +268,8 @@ class Mission:
                 # driver counts them) instead of holding an ever-growing backlog.
                 events = robot.events(
                     _EVENT_TYPES,
-                    maxsize=self.settings.event_queue_size,
-                    hold_reader_above=self.settings.reader_hold_events,
+                    maxsize=self.settings.limits.event_queue_size,
+                    hold_reader_above=self.settings.limits.reader_hold_events,
                 )
                 robot.set_heartbeat(True)
                 self._setup(robot)
@@ -356,9 +291,7 @@ class Mission:
                 log.exception("mission failed")
                 reason, detail, error = ExitReason.ERROR, f"{type(exc).__name__}: {exc}", exc
             finally:
-                if len(self._navigation_cpu) == 1:
-                    self._navigation_cpu.append(time.process_time())
-                    self._navigation_t_s.append(self._t_now_s)
+                self._host.navigation_ends(self._t_now_s)
                 self._state = MissionState.STOPPING
                 if robot is not None:
                     motors_stopped = self._stop_motors(robot)
@@ -431,12 +364,9 @@ class Mission:
         """Pose filter, sensor model and an empty grid for ``config`` (no robot needed)."""
         s = self.settings
         self.config = config
-        self._model = sensor_model_params(self.config, s)
-        self._no_echo_model = dataclasses.replace(
-            self._model, no_echo_free_range_m=min(s.no_echo_free_range_m, self._model.max_range_m)
-        )
         self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
-        self.grid = self._new_grid()
+        self.mapper = MissionMapper(s, config, self._filter, self._new_grid(), self._device_s)
+        self.mapper.other_robots_xy = self.other_robots_xy
 
     def handle_telemetry(self, event: EncoderReading | SonarReading | TruthPoseReport) -> None:
         """One reading, exactly as the live loop handles it (no commands are sent)."""
@@ -444,21 +374,15 @@ class Mission:
         self._handle(None, event)  # type: ignore[arg-type]
 
     def integrate_static_sweep(self, readings: list[SonarReading]) -> None:
-        self._pending_sonar.clear()
-        self._sonar_before = None
-        self._integrate(readings, static_pose=True)
+        self._the_mapper().fuse_static_sweep(readings)
 
     def integrate_covered(self) -> None:
         """What every control step fuses first: the pending readings the pose history covers."""
-        self._integrate(self._take_covered_readings())
+        self._the_mapper().fuse_covered()
 
     def shed_covered(self) -> None:
         """What a step far behind does instead: drop those readings (counted, not fused)."""
-        shed = len(self._take_covered_readings())
-        self._shed_readings += shed
-        self._step_shed = shed
-        if shed:
-            self._sonar_before = None  # the next batch's neighbour is not what was dropped
+        self._step_shed = self._the_mapper().shed_covered()
 
     def offline_result(self, reason: str, detail: str, wall_start: float) -> MissionResult:
         """The result of a replayed mission (the recorded exit reason; no motors to stop)."""
@@ -473,8 +397,8 @@ class Mission:
         s = self.settings
         goal = self.goal_xy_m
         sx, sy = s.start_pose.x_m, s.start_pose.y_m
-        grid = OccupancyGrid.centered((sx, sy), 1.0, s.resolution_m)
-        m = s.map_margin_m
+        grid = OccupancyGrid.centered((sx, sy), 1.0, s.grid.resolution_m)
+        m = s.grid.map_margin_m
         grid.ensure_covers(min(sx, goal[0]) - m, min(sy, goal[1]) - m,
                            max(sx, goal[0]) + m, max(sy, goal[1]) + m)  # fmt: skip
         return grid
@@ -483,15 +407,16 @@ class Mission:
         s = self.settings
         assert self.config is not None
         goal = self.goal_xy_m
-        self.grid = self._new_grid()
+        self._the_mapper().grid = self._new_grid()
         if self.recorder is not None:
-            self.recorder.record_settings("mission", self._recorded_settings())
+            recorded = recorded_settings(s, goal, self.config)
+            self.recorder.record_settings("mission", recorded)
         robot.arm()
         robot.set_wheel_speeds(0.0, 0.0)
         robot.configure_sweep(
-            s.sweep_min_rad,
-            s.sweep_max_rad,
-            s.sweep_step_rad,
+            s.sweep.min_rad,
+            s.sweep.max_rad,
+            s.sweep.step_rad,
             self.config.sonar_model.sample_period_s,
         )
         latest = robot.state.encoders
@@ -543,22 +468,26 @@ class Mission:
             # the device time handled lags the device's own: the bound holds in real time too
             raise _Stop(
                 ExitReason.MAX_TIME,
-                f"--max-time {self.settings.max_time_s:g} s reached by real time x rtf "
+                f"--max-time {self.settings.run.max_time_s:g} s reached by real time x rtf "
                 f"{self._rtf:g} (the host had handled {self._t_now_s:.1f} s of device time)",
             )
         silent = now - self._last_encoder_wall
-        if silent > self.settings.telemetry_timeout_s:
+        if silent > self.settings.limits.telemetry_timeout_s:
             what = "link lost" if not self._linked else "no encoder telemetry"
             raise _Stop(ExitReason.LINK_LOST, f"{what} for {silent:.1f} s")
 
     def _handle(self, robot: Robot, event: object) -> None:
         if isinstance(event, EncoderReading):
             self._last_encoder_wall = time.monotonic()
-            if self._t0_us is None and robot is not None and self.settings.max_time_s is not None:
+            if (
+                self._t0_us is None
+                and robot is not None
+                and self.settings.run.max_time_s is not None
+            ):
                 # event.t_s: when the device took it, on the host's clock (the time sync). A
                 # backstop: the device may run at a quarter of its rtf (a loaded machine, or the
                 # mock holding its clock for a slow reader) before this ends the run first.
-                real_s = REAL_TIME_FACTOR * self.settings.max_time_s / self._rtf
+                real_s = REAL_TIME_FACTOR * self.settings.run.max_time_s / self._rtf
                 self._wall_deadline = event.t_s + real_s + REAL_TIME_SLACK_S
             t = self._device_s(event.device_time_us)
             assert self._filter is not None
@@ -566,8 +495,8 @@ class Mission:
             self._t_now_s = max(self._t_now_s, t)
             self._last_handled_us["encoders"] = event.device_time_us
             self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
-            if len(self._trajectory) % 5 == 1:
-                self._add_to_trail(pose.x_m, pose.y_m)
+            if len(self._trajectory) % Trail.EVERY == 1:
+                self._trail.add(pose.x_m, pose.y_m)
             if self.recorder is not None and t >= self._next_pose_record_s:
                 # between control steps too (the static sweep, a braked host)
                 self._next_pose_record_s = t + 0.1
@@ -577,7 +506,7 @@ class Mission:
                 return  # no time base yet: readings before the first encoder sample
             self._readings += 1
             self._last_handled_us["sonar"] = event.device_time_us
-            self._pending_sonar.append(event)
+            self._the_mapper().add_reading(event)
         elif isinstance(event, TruthPoseReport):
             if self._t0_us is None:
                 return
@@ -606,7 +535,7 @@ class Mission:
         self._flags = flags
         self._battery_v = status.battery_v
         if flags & StatusFlag.ESTOP:
-            if not self.settings.wait_on_estop:
+            if not self.settings.run.wait_on_estop:
                 raise _Stop(ExitReason.ESTOP, "the device's emergency stop is latched")
             return
         if flags & StatusFlag.FAILSAFE:
@@ -639,26 +568,14 @@ class Mission:
         s = self.settings
         self._state = MissionState.SWEEPING
         self._publish("")
-        half_step = 0.5 * s.sweep_step_rad + 1e-3
-        collected: list[SonarReading] = []
-        first_end: list[str] = []
+        sweep = StaticSweep(s.sweep.min_rad, s.sweep.max_rad, s.sweep.step_rad,
+                            self._sweep_after_us)  # fmt: skip
+        collected = sweep.readings
 
         def after(event: object) -> None:
             if not isinstance(event, SonarReading) or self._t0_us is None:
                 return
-            if event.device_time_us < self._sweep_after_us:
-                return
-            end = None
-            if event.angle_rad <= s.sweep_min_rad + half_step:
-                end = "min"
-            elif event.angle_rad >= s.sweep_max_rad - half_step:
-                end = "max"
-            if not first_end:
-                if end is None:
-                    return
-                first_end.append(end)
-            collected.append(event)
-            if end is not None and end != first_end[0]:
+            if sweep.offer(event):
                 raise _SweepDone
 
         while True:
@@ -667,8 +584,8 @@ class Mission:
             except _SweepDone:
                 break
             since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
-            if self._t0_us is not None and since_s > s.sweep_timeout_s:
-                raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep_timeout_s:g} s")
+            if self._t0_us is not None and since_s > s.sweep.timeout_s:
+                raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep.timeout_s:g} s")
         log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
         self.integrate_static_sweep(collected)
         if self.recorder is not None:
@@ -685,129 +602,12 @@ class Mission:
             self._device_s(collected[-1].device_time_us),
         )
 
-    # -- mapping -----------------------------------------------------------------------------
-    def _integrate(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
-        """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
-        assert self._filter is not None and self.grid is not None and self._model is not None
-        assert self.config is not None
-        if not readings:
-            return
-        t = np.array([self._device_s(r.device_time_us) for r in readings])
-        history = self._filter.history
-        if static_pose:
-            pose = np.array(self._filter.pose, dtype=np.float64)
-            means = np.broadcast_to(pose, (len(readings), 3))
-            covs = np.broadcast_to(self._filter.cov, (len(readings), 3, 3))
-        else:
-            means, covs = history.at(t)
-        servo = np.array([r.angle_rad for r in readings])
-        rng = np.array([r.range_m for r in readings])
-        status = np.array([int(r.status) for r in readings])
-        no_echo = status != SonarStatus.OK
-        mapped, bump_offset = self._mapped_status(readings, status, static_pose)
-        if not static_pose:
-            self._sonar_before = readings[-1]
-        sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
-        sigma_pose = sigma_pose * self.settings.map_pose_sigma_scale
-        fused_rng = rng  # echoes from the other robots' bodies are not mapped (a fleet)
-        if self.other_robots_xy is not None:
-            fused_rng = without_body_echoes(rng, mapped, means, servo, self.config,
-                                            self.other_robots_xy(),
-                                            self.settings.planner.robot_radius_m,
-                                            BODY_ECHO_MARGIN_M)  # fmt: skip
-        sx, sy, syaw = fuse_sonar(
-            self.grid, means, sigma_pose, servo, fused_rng, mapped, self.config, self._model,
-            self._no_echo_model, bump_offset,
-        )  # fmt: skip
-        self._fused.add(
-            FusedBatch(means, sigma_pose, servo, fused_rng, mapped, sx, sy, syaw, bump_offset)
-        )
-        # echoes for the front stop and the echo guard, in the world frame (kept while young
-        # enough for either, also while the robot stands and nothing reads them)
-        s = self.settings
-        memory = s.front_memory_s
-        if s.echo_guard_margin_m is not None:
-            memory = max(memory, s.echo_guard_memory_s)
-        young = float(t[-1]) - memory
-        self._front_echoes = [e for e in self._front_echoes if e[0] >= young]
-        for i in np.flatnonzero(~no_echo):
-            ex = sx[i] + rng[i] * math.cos(syaw[i])
-            ey = sy[i] + rng[i] * math.sin(syaw[i])
-            self._front_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i]),
-                                       float(sx[i]), float(sy[i]), float(syaw[i]),
-                                       float(rng[i])))  # fmt: skip
-        last = len(readings) - 1
-        end_r = rng[last] if not no_echo[last] else self._model.max_range_m
-        self._last_beam = (
-            (float(sx[last]), float(sy[last])),
-            (float(sx[last] + end_r * math.cos(syaw[last])),
-             float(sy[last] + end_r * math.sin(syaw[last]))),
-            not bool(no_echo[last]),
-        )  # fmt: skip
-
-    def _take_covered_readings(self) -> list[SonarReading]:
-        """Pending readings the pose history already covers (the rest wait for encoders)."""
-        assert self._filter is not None
-        try:
-            oldest, newest = self._filter.history.span_s()
-        except PoseUnavailable:
-            return []
-        ready, waiting = [], []
-        for reading in self._pending_sonar:
-            t = self._device_s(reading.device_time_us)
-            if t <= newest:
-                if t >= oldest:
-                    ready.append(reading)
-            else:
-                waiting.append(reading)
-        if ready and not waiting and self.settings.echo_confirm_sigmas is not None:
-            waiting.append(ready.pop())  # its confirmation needs the ping after it
-        self._pending_sonar = waiting
-        return ready
-
-    def _mapped_status(
-        self, readings: list[SonarReading], status: IntArray, static: bool
-    ) -> tuple[IntArray, FloatArray]:
-        """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
-        off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
-        edge is placed toward the ping that agrees with it (``edge_offsets``), one on an
-        oblique face toward the nearer neighbour (``slope_offsets``). The last reading
-        mapped and the next one pending count as neighbours while moving."""
-        s = self.settings
-        sigmas = s.echo_confirm_sigmas
-        offsets = np.zeros(len(readings))
-        if sigmas is None and s.echo_edge_offset_rad is None and s.echo_slope_offset_rad is None:
-            return status, offsets
-        assert self._model is not None
-        before = [] if static or self._sonar_before is None else [self._sonar_before]
-        after = [] if static or not self._pending_sonar else self._pending_sonar[:1]
-        seq = [*before, *readings, *after]
-        echo = np.array([r.status == SonarStatus.OK for r in seq])
-        z = np.array([r.range_m for r in seq])
-        noise = self._model.sigma_d0_m + self._model.sigma_d_per_m * z  # one reading's sigma
-        tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
-        tolerance = tolerance + s.echo_confirm_m
-        ours = slice(len(before), len(before) + len(readings))
-        angles = np.array([r.angle_rad for r in seq])
-        if s.echo_edge_offset_rad is not None:
-            offsets = edge_offsets(z, echo, tolerance, angles, s.echo_edge_jump_m,
-                                   s.echo_edge_offset_rad)[ours]  # fmt: skip
-        if s.echo_slope_offset_rad is not None:
-            slope = slope_offsets(z, echo, angles, s.echo_slope_min_m, s.echo_edge_jump_m,
-                                  s.echo_slope_offset_rad)[ours]  # fmt: skip
-            offsets = np.where(offsets == 0.0, slope, offsets)
-        if sigmas is None:
-            return status, offsets
-        lone = echo & ~confirmed_echoes(z, echo, tolerance)
-        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status), offsets
-
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
         s = self.settings
         self._state = MissionState.NAVIGATING
         next_control_s = self._t_now_s
-        self._navigation_cpu.append(time.process_time())
-        self._navigation_t_s.append(self._t_now_s)
+        self._host.navigation_begins(self._t_now_s)
 
         def after(event: object) -> None:
             # A control step runs right after the encoder sample that reaches its deadline
@@ -815,29 +615,31 @@ class Mission:
             nonlocal next_control_s
             if not isinstance(event, EncoderReading):
                 return
-            if s.max_time_s is not None and self._t_now_s >= s.max_time_s:
-                raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.max_time_s:g} s reached")
+            if s.run.max_time_s is not None and self._t_now_s >= s.run.max_time_s:
+                raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.run.max_time_s:g} s reached")
             if self._t_now_s < next_control_s:
                 return
             # skip missed periods rather than running them in a burst
-            periods = math.floor((self._t_now_s - next_control_s) / s.control_period_s) + 1
-            next_control_s += periods * s.control_period_s
+            periods = math.floor((self._t_now_s - next_control_s) / s.run.control_period_s) + 1
+            next_control_s += periods * s.run.control_period_s
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
             self._step_sample_us = event.device_time_us
             began = time.monotonic()
             lag = _queue_lag_s(robot, event)
-            if lag is not None:
-                self._max_lag_s = max(self._max_lag_s, lag)
+            self._host.step_lag(lag)
             self._step_decision = None
             self._step_shed = 0
             try:
-                if s.max_step_lag_s is not None and lag is not None and lag > s.max_step_lag_s:
+                if (
+                    s.limits.max_step_lag_s is not None
+                    and lag is not None
+                    and lag > s.limits.max_step_lag_s
+                ):
                     self._lagging_step(robot, lag)
                 else:
                     self._control_step(robot)
-                    if len(self._step_ms) < MAX_STEP_TIMES:
-                        self._step_ms.append(1000 * (time.monotonic() - began))
+                    self._host.step_took(began)
             finally:
                 if self.recorder is not None:
                     self.recorder.record_decision(event.device_time_us, self._decision_record())
@@ -853,19 +655,21 @@ class Mission:
         stands braked: what it sees meanwhile is what it saw), recorded per step so a replay
         drops the same ones."""
         s = self.settings
-        far_behind = s.shed_lag_s is not None and lag_s > s.shed_lag_s
+        far_behind = s.limits.shed_lag_s is not None and lag_s > s.limits.shed_lag_s
         if far_behind:
             self.shed_covered()
         else:
             self.integrate_covered()
         if not self._behind_warned:
             shed = (
-                "" if s.shed_lag_s is None else f", dropping its readings beyond {s.shed_lag_s:g} s"
+                ""
+                if s.limits.shed_lag_s is None
+                else f", dropping its readings beyond {s.limits.shed_lag_s:g} s"
             )
             log.warning(
                 "host %.2f s behind the robot (max_step_lag_s %g): braking until it catches up%s"
                 " (said once; the summary counts the steps)",
-                lag_s, s.max_step_lag_s, shed,
+                lag_s, s.limits.max_step_lag_s, shed,
             )  # fmt: skip
             self._behind_warned = True
         self._lagged_steps += 1
@@ -908,7 +712,10 @@ class Mission:
             # a full sweep; only a verdict that lasts that long ends the mission.
             if self._unreachable_since_s is None:
                 self._unreachable_since_s = self._t_now_s
-            if self._t_now_s - self._unreachable_since_s >= self.settings.unreachable_confirm_s:
+            if (
+                self._t_now_s - self._unreachable_since_s
+                >= self.settings.navigation.unreachable_confirm_s
+            ):
                 raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
             self._command(robot, 0.0, 0.0)
             self._detail = f"{decision.reason}: standing still, mapping to confirm"
@@ -924,7 +731,7 @@ class Mission:
         checked = self.settings.planner
         if decision.passage:  # the navigator found the way through a narrower passage
             checked = checked.through_passages()
-            v = min(v, self.settings.passage_speed_m_s)
+            v = min(v, self.settings.navigation.passage_speed_m_s)
         v = self._safe_speed(prob, pose, v, checked, omega)
         left, right = self._wheels(v, omega)
         log.debug(
@@ -939,7 +746,7 @@ class Mission:
         assert self.config is not None
         limits = self.config.limits
         return TwistLimits(
-            max_speed_m_s=min(self.settings.max_speed_m_s, limits.max_v_m_s),
+            max_speed_m_s=min(self.settings.safety.max_speed_m_s, limits.max_v_m_s),
             max_turn_rate_rad_s=limits.max_omega_rad_s,
             half_wheelbase_m=self.config.geometry.half_wheelbase_m,
             wheel_radius_m=min(
@@ -957,100 +764,26 @@ class Mission:
     def _safe_speed(
         self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams, omega: float = 0.0
     ) -> float:
-        """Forward speed after the safety checks (map look-ahead with the keep-out of
-        ``checked``, unknown space ahead, sonar front stop)."""
-        if v <= 0.0:
-            return v
-        assert self.grid is not None
-        s = self.settings
-        ahead = v * s.control_period_s + s.lookahead_stop_m
-        xy = (pose.x_m, pose.y_m)
-        res, origin = self.grid.resolution_m, self.grid.origin_xy_m
-        if not motion_is_safe(prob, res, origin, xy, pose.yaw_rad, ahead, checked):
-            self._detail = "forward motion blocked by the map: turning only"
-            return 0.0
-        if s.known_space_only and self._unknown_ahead(prob, pose, ahead, checked):
-            # The planner treats unknown cells as free (it must, to leave the first sweep's
-            # fan); the wheels only drive where the sonar has seen free space: a wall that was
-            # never echoed (specular, or not yet swept) is never driven into.
-            self._detail = "space ahead not yet seen free: turning/waiting for the sweep"
-            return 0.0
-        if self._front_blocked(pose, v, omega, ahead):
-            self._detail = "a recent sonar echo blocks the motion (robot frame): turning only"
-            return 0.0
-        return v
-
-    def _unknown_ahead(
-        self, prob: FloatArray, pose: Pose2D, ahead_m: float, planner: PlannerParams
-    ) -> bool:
-        """True when a cell the body would drive into is still unknown: cells within radius +
-        margin of the look-ahead point and ahead of the body's centre line (forward offset >=
-        half the radius; what is beside or behind the robot it has already passed or stands on).
-        """
-        assert self.grid is not None
-        res = self.grid.resolution_m
-        keep_out = planner.keep_out_m
-        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        ex, ey = pose.x_m + ahead_m * c, pose.y_m + ahead_m * s
-        ox, oy = self.grid.origin_xy_m
-        rows, cols = prob.shape
-        n = math.ceil(keep_out / res) + 1
-        r0, c0 = math.floor((ey - oy) / res), math.floor((ex - ox) / res)
-        r_lo, r_hi = max(r0 - n, 0), min(r0 + n + 1, rows)
-        c_lo, c_hi = max(c0 - n, 0), min(c0 + n + 1, cols)
-        if r_lo >= r_hi or c_lo >= c_hi:
-            return True  # off the map: unknown
-        rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
-        x = ox + (cc + 0.5) * res
-        y = oy + (rr + 0.5) * res
-        near = np.hypot(x - ex, y - ey) <= keep_out
-        forward = (x - pose.x_m) * c + (y - pose.y_m) * s >= 0.5 * planner.robot_radius_m
-        unknown = np.abs(prob[r_lo:r_hi, c_lo:c_hi] - 0.5) <= planner.unknown_band
-        return bool((near & forward & unknown).any())
-
-    def _front_blocked(self, pose: Pose2D, v: float, omega: float, ahead_m: float) -> bool:
-        """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
-        ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``), both
-        in the robot's frame: each echo moved by the odometry since its reading."""
-        s = self.settings
-        guard = s.echo_guard_margin_m
-        memory = s.front_memory_s if guard is None else max(s.front_memory_s, s.echo_guard_memory_s)
-        self._front_echoes = [e for e in self._front_echoes if e[0] >= self._t_now_s - memory]
-        if not self._front_echoes:
-            return False
+        """Forward speed after the safety checks (``dani_hil.mission.safety.safe_speed``); the
+        step's detail says why when they zeroed it."""
+        mapper = self._the_mapper()
         assert self.config is not None
-        mount = self.config.sonar_mount
-        echoes = np.array(self._front_echoes)
-        local = echoes_in_robot_frame(echoes[:, 1:3], pose.x_m, pose.y_m, pose.yaw_rad)
-        sensor = (mount.sonar_offset_x_m, mount.sonar_offset_y_m)
-        front = (echoes[:, 0] >= self._t_now_s - s.front_memory_s) & (
-            np.abs(echoes[:, 3]) <= s.front_half_angle_rad
-        )
-        if echoes_block_motion(local[front], v, 0.0, 0.0, 0.0, sensor, s.stop_distance_m,
-                               s.front_half_angle_rad):  # fmt: skip
-            return True
-        if guard is None:
-            return False
-        keep_out = s.planner.robot_radius_m + guard
-        # the command lands late: the robot goes on for the reaction time first
-        ahead_m += v * self._reaction_s()
-        recent = echoes[echoes[:, 0] >= self._t_now_s - s.echo_guard_memory_s]
-        half_width = 0.5 * self.config.sonar_model.beam_width_rad
-        arcs = echo_arc_points(recent[:, 4:6], recent[:, 6], recent[:, 7], half_width)
-        arcs_local = echoes_in_robot_frame(arcs, pose.x_m, pose.y_m, pose.yaw_rad)
-        return echoes_block_motion(arcs_local, v, omega, ahead_m, keep_out)
+        if v > 0.0:
+            mapper.forget_echoes_before(self._t_now_s - mapper.echoes_memory_s())
+        grid = mapper.grid
+        v, why = safe_speed(
+            prob, grid.resolution_m, grid.origin_xy_m, pose, v, omega, checked, self.settings,
+            mapper.recent_echoes, self._t_now_s, sonar_mount_xy_m(self.config),
+            0.5 * self.config.sonar_model.beam_width_rad, self._reaction_s(),
+        )  # fmt: skip
+        if why is not None:
+            self._detail = why
+        return v
 
     def _wheels(self, v: float, omega: float) -> tuple[float, float]:
         """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""
         assert self.config is not None
-        g = self.config.geometry
-        left = (v - omega * g.half_wheelbase_m) / g.wheel_radius_left_m
-        right = (v + omega * g.half_wheelbase_m) / g.wheel_radius_right_m
-        limit = self._wheel_limit()
-        fastest = max(abs(left), abs(right))
-        if fastest > limit:
-            left, right = left * limit / fastest, right * limit / fastest
-        return left, right
+        return wheel_speeds(v, omega, self.config.geometry, self._wheel_limit())
 
     def _command(self, robot: Robot, left: float, right: float) -> None:
         try:
@@ -1071,35 +804,9 @@ class Mission:
 
     # -- reporting ---------------------------------------------------------------------------
     def _decision_record(self) -> dict[str, Any]:
-        """The last control step for the recording: state, reason, the planner's verdict when
-        it ran (null when the step braked or paused), the wheel speeds it left commanded."""
-        d = self._step_decision
-        left, right = self._wheel_cmd
-        return {
-            "state": self._state.value,
-            "detail": self._detail,
-            "status": None if d is None else d.status.value,
-            "mode": None if d is None else d.mode,
-            "heading_rad": None if d is None or d.heading_rad is None else float(d.heading_rad),
-            "left_rad_s": float(left),
-            "right_rad_s": float(right),
-            "shed_readings": self._step_shed,
-        }
-
-    def _recorded_settings(self) -> dict[str, object]:
-        """What a replay needs to rebuild this mission's pose and map (JSON values): every
-        plain setting, the goal and start pose, and the robot configuration in force."""
-        s = self.settings
-        assert self.config is not None
-        values: dict[str, object] = {
-            f.name: getattr(s, f.name)
-            for f in dataclasses.fields(s)
-            if isinstance(getattr(s, f.name), bool | int | float | str | None)
-        }
-        values["goal_xy_m"] = list(self.goal_xy_m)
-        values["start_pose"] = [s.start_pose.x_m, s.start_pose.y_m, s.start_pose.yaw_rad]
-        values["robot_config"] = self.config.to_toml_dict()
-        return values
+        """The last control step for the recording (``progress.decision_record``)."""
+        return decision_record(self._state, self._detail, self._step_decision, self._wheel_cmd,
+                               self._step_shed)  # fmt: skip
 
     def _record_progress(self, pose: Pose2D | None, cov: FloatArray | None) -> None:
         recorder = self.recorder
@@ -1113,49 +820,11 @@ class Mission:
             self._next_map_record_s = self._t_now_s + 2.0  # device seconds
             recorder.record_map(t_host, self.grid)
 
-    def _add_to_trail(self, x_m: float, y_m: float) -> None:
-        if self._trail_len == len(self._trail):
-            self._trail = np.concatenate([self._trail, np.empty_like(self._trail)])
-        self._trail[self._trail_len] = (x_m, y_m)
-        self._trail_len += 1
-
-    def _grid_probability(self, grid: OccupancyGrid) -> FloatArray:
-        """``grid.probability()``, computed once per map revision (the control step and the
-        progress snapshot share it; read-only, since observers in other threads hold it)."""
-        cached = self._probability
-        if cached is not None and cached[0] is grid and cached[1] == grid.revision:
-            return cached[2]
-        prob = grid.probability()
-        prob.setflags(write=False)
-        self._probability = (grid, grid.revision, prob)
-        return prob
-
     def _planning_probability(self, grid: OccupancyGrid) -> FloatArray:
-        """What the planner and the wheels' checks read: the grid's probability, with the caps
-        across the ends of its walls (``occlusion.wall_end_caps``: a box's faces that turn away
-        from the sensor) held as walls where the grid holds them less than that."""
-        prob = self._grid_probability(grid)
-        s = self.settings
-        if not s.plan_around_caps or s.wall_end_cap_m is None or s.occluded_wall_log_odds is None:
-            return prob
-        cached = self._caps
-        if (
-            cached is None
-            or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
-            or cached[2].shape != prob.shape
-            or self._t_now_s - cached[0] >= s.cap_refresh_s
-        ):
-            passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
-            caps = wall_end_caps(
-                grid, s.occluded_wall_log_odds, FREE_LOG_ODDS, s.wall_end_cap_m, passed
-            )
-            cached = self._caps = (self._t_now_s, grid.origin_xy_m, caps.mask)
-        mask = cached[2]
-        if not mask.any():
-            return prob
-        wall_p = prob.dtype.type(logistic(s.occluded_wall_log_odds))
-        out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
-        return out
+        """What the planner and the wheels' checks read (``MissionMapper.planning_probability``)."""
+        mapper = self._the_mapper()
+        assert grid is mapper.grid
+        return mapper.planning_probability(self._t_now_s)
 
     def _publish(self, exit_reason: str) -> None:
         grid = self.grid
@@ -1165,7 +834,6 @@ class Mission:
             pose, pose_cov = self._filter.pose, self._filter.cov
         self._record_progress(pose, pose_cov)
         truth = self._truth[-1] if self._truth else None
-        traj = self._trail[: self._trail_len].copy()
         progress = MissionProgress(
             state=self._state,
             exit_reason=exit_reason,
@@ -1176,9 +844,9 @@ class Mission:
             truth=None if truth is None else Pose2D(truth.x_m, truth.y_m, truth.yaw_rad),
             goal_xy_m=self.goal_xy_m,
             decision=self._decision,
-            trajectory_xy_m=traj.reshape(-1, 2),
-            map_probability=None if grid is None else self._grid_probability(grid),
-            map_resolution_m=self.settings.resolution_m if grid is None else grid.resolution_m,
+            trajectory_xy_m=self._trail.xy(),
+            map_probability=None if self.mapper is None else self.mapper.probability(),
+            map_resolution_m=self.settings.grid.resolution_m if grid is None else grid.resolution_m,
             map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
             map_revision=0 if grid is None else grid.revision,
             readings=self._readings,
@@ -1186,7 +854,7 @@ class Mission:
             wheel_cmd_rad_s=self._wheel_cmd,
             status_flags=int(self._flags),
             battery_v=self._battery_v,
-            last_beam=self._last_beam,
+            last_beam=None if self.mapper is None else self.mapper.last_beam,
         )
         with self._lock:
             self._progress = progress
@@ -1195,29 +863,6 @@ class Mission:
                 self.on_progress(progress)
             except Exception:  # an observer must never stop the robot loop
                 log.exception("progress observer raised")
-
-    def _reported_grid(self, rebuild: bool = True) -> OccupancyGrid | None:
-        """The map the run reports: rebuilt without the readings that looked through walls
-        (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
-        s = self.settings
-        grid = self.grid
-        if grid is None:
-            return None
-        model, config = self._model, self.config
-        if (
-            rebuild
-            and s.occluded_wall_log_odds is not None
-            and model is not None
-            and config is not None
-        ):
-            try:
-                grid, dropped = self._fused.rebuild(grid, config, model, self._no_echo_model, s)
-                log.info("reported map: %d readings that looked through walls left out", dropped)
-            except Exception:  # the run's map must still be written: report the live grid
-                log.exception("reported map: rebuild failed, the live grid is reported")
-        if s.trim_free_frontier:
-            grid = trim_free_frontier(grid, s.free_frontier_passes)
-        return grid
 
     def _result(
         self,
@@ -1236,7 +881,7 @@ class Mission:
         # An interrupted run reports its live grid: the rebuild fuses every batch again (about
         # a second for a whole mission), and a stop must be prompt.
         rebuild = reason is not ExitReason.INTERRUPTED
-        grid = self._reported_grid(rebuild)
+        grid = None if self.mapper is None else self.mapper.reported_grid(rebuild)
         return MissionResult(
             reached_goal=reason is ExitReason.REACHED,
             exit_reason=reason.value,
@@ -1260,23 +905,18 @@ class Mission:
         )
 
     def _host_report(self, reported_map: str) -> HostReport:
-        steps = np.array(self._step_ms) if self._step_ms else np.zeros(1)
-        per_device_s = None
-        if len(self._navigation_cpu) == 2:
-            device_s = self._navigation_t_s[1] - self._navigation_t_s[0]
-            if device_s > 0:
-                per_device_s = (self._navigation_cpu[1] - self._navigation_cpu[0]) / device_s
+        host = self._host
         return HostReport(
-            cpu_s=time.process_time() - self._cpu_at_start,
-            cpu_s_per_device_s=per_device_s,
-            peak_rss_mb=_peak_rss_mb(),
+            cpu_s=time.process_time() - host.cpu_at_start,
+            cpu_s_per_device_s=host.cpu_s_per_device_s(),
+            peak_rss_mb=peak_rss_mb(),
             braked_steps=self._lagged_steps,
-            shed_readings=self._shed_readings,
+            shed_readings=0 if self.mapper is None else self.mapper.shed_readings,
             events_dropped=0 if self.robot is None else self.robot.events_dropped,
             rejected_encoder_samples=0 if self._filter is None else self._filter.rejected_samples,
-            max_lag_s=self._max_lag_s,
-            step_ms_p50=float(np.percentile(steps, 50)),
-            step_ms_p99=float(np.percentile(steps, 99)),
+            max_lag_s=host.max_lag_s,
+            step_ms_p50=host.step_ms_percentile(50),
+            step_ms_p99=host.step_ms_percentile(99),
             rtf=self._rtf,
             reported_map=reported_map,
             reader_held_s=0.0 if self.robot is None else self.robot.reader_held_s,
@@ -1292,13 +932,3 @@ def _queue_lag_s(robot: Robot, sample: EncoderReading) -> float | None:
     if newest is None:
         return None
     return max(0.0, (newest.device_time_us - sample.device_time_us) * 1e-6)
-
-
-def _peak_rss_mb() -> float:
-    """This process's peak resident set size (MB; 0 where the platform does not say)."""
-    try:
-        import resource
-    except ImportError:  # Windows
-        return 0.0
-    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return kb / 1024.0

@@ -1,0 +1,605 @@
+"""The mission's map update: its sensor model from the robot configuration, one batch of sonar
+readings placed at their poses (Eq. 8) and fused into the grid, and the reported map rebuilt at
+the end without the readings that looked through walls."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from dani_hil.driver import SonarReading
+from dani_hil.errors import PoseUnavailable
+from dani_hil.mapping.bodies import echoes_on_bodies
+from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
+from dani_hil.mapping.files import FREE_THRESH
+from dani_hil.mapping.frontier import trim_free_frontier
+from dani_hil.mapping.grid import OccupancyGrid, logistic
+from dani_hil.mapping.integrate import SonarReadings, integrate
+from dani_hil.mapping.occlusion import (
+    WallExtensions,
+    first_wall_m,
+    grazes_extensions,
+    looks_through_walls,
+    merge_extensions,
+    wall_end_caps,
+    wall_extensions,
+)
+from dani_hil.mapping.poses import sensor_pose
+from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
+from dani_hil.mission.settings import MissionSettings
+from dani_hil.protocol.messages import SonarStatus
+from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.pose_filter import PoseFilter
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int_]
+log = logging.getLogger(__name__)
+#: The map files' free threshold as log-odds: the free cells that tell a wall's seen side.
+FREE_LOG_ODDS = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
+
+
+def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> SensorModelParams:
+    """The mapper's sensor model from the robot configuration (its [sonar_model] table).
+
+    The config's range noise is ``sigma_d_m + growth * (r - 1 m)``; the mapper's is
+    ``sigma_d0 + per_m * r``: the same line written from r = 0."""
+    model = config.sonar_model
+    lo_deg, hi_deg = model.stable_window_deg
+    cone = min(0.5 * model.beam_width_rad, settings.sensor.cone_half_width_rad)
+    free = settings.sensor.free_cone_half_width_rad
+    return SensorModelParams(
+        max_range_m=model.max_range_m,
+        cone_half_width_rad=cone,
+        free_half_width_rad=None if free is None else min(free, cone),
+        free_edge_weight=settings.sensor.free_edge_weight,
+        sigma_theta_rad=model.sigma_theta_rad,
+        sigma_d0_m=max(model.sigma_d_min_m, model.sigma_d_m - model.sigma_d_growth_m_per_m),
+        sigma_d_per_m=model.sigma_d_growth_m_per_m,
+        range_footprint_cells=settings.sensor.range_footprint_cells,
+        no_echo_free_range_m=min(settings.sensor.out_of_range_free_m, model.max_range_m),
+        servo_window_rad=(math.radians(lo_deg), math.radians(hi_deg)),
+        outside_window="downweight" if settings.sensor.outside_window == "downweight" else "drop",
+        outside_window_weight=settings.sensor.outside_window_weight,
+        p_hit=settings.sensor.p_hit,
+        p_miss=settings.sensor.p_miss,
+    )
+
+
+def fuse_sonar(
+    grid: OccupancyGrid,
+    poses: FloatArray,
+    sigma_pose_m: FloatArray,
+    servo_rad: FloatArray,
+    range_m: FloatArray,
+    status: npt.NDArray[np.int_],
+    config: RobotConfig,
+    echo_model: SensorModelParams,
+    no_echo_model: SensorModelParams | None = None,
+    bump_offset_rad: FloatArray | float = 0.0,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fuse sonar readings taken at robot ``poses`` (N, 3) into ``grid``; returns the sensor
+    poses (x, y, yaw arrays, Eq. 8 with the config's mount). ``bump_offset_rad``: where each
+    echo's bump lies off its axis (``dani_hil.mapping.echoes.edge_offsets``).
+
+    OK and OUT_OF_RANGE readings are one batch under ``echo_model`` (OUT_OF_RANGE as a free
+    cone to its ``no_echo_free_range_m``); NO_ECHO readings a second batch under
+    ``no_echo_model`` (skipped when None or its free range is 0)."""
+    mount = config.sonar_mount
+    sx, sy, syaw = sensor_pose(
+        poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
+        mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
+    )  # fmt: skip
+    weight = servo_window_weights(servo_rad + mount.sonar_yaw_offset_rad, echo_model)
+    silent = status == SonarStatus.NO_ECHO
+    echo = ~silent
+    if echo.any():
+        far = status[echo] != SonarStatus.OK
+        offset = np.broadcast_to(np.asarray(bump_offset_rad, np.float64), status.shape)[echo]
+        batch = SonarReadings.from_arrays(
+            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo],
+            offset,
+        )  # fmt: skip
+        integrate(grid, batch, echo_model)
+    if silent.any() and no_echo_model is not None and no_echo_model.no_echo_free_range_m > 0:
+        batch = SonarReadings.from_arrays(
+            sx[silent], sy[silent], syaw[silent], range_m[silent], True,
+            sigma_pose_m[silent], weight[silent],
+        )  # fmt: skip
+        integrate(grid, batch, no_echo_model)
+    return sx, sy, syaw
+
+
+#: How far an echo may lie off another robot's disc and still be from it: the robots' poses
+#: are estimates (odometry) and up to a control step plus the network's delay old.
+BODY_ECHO_MARGIN_M = 0.15
+
+
+def without_body_echoes(
+    range_m: FloatArray,
+    status: npt.NDArray[np.int_],
+    poses: FloatArray,
+    servo_rad: FloatArray,
+    config: RobotConfig,
+    bodies_xy_m: Sequence[tuple[float, float]],
+    body_radius_m: float,
+    margin_m: float,
+) -> FloatArray:
+    """``range_m`` with NaN (not fused) where the echo can have come from another robot's
+    body (``dani_hil.mapping.bodies``); the same array when there is none."""
+    if not bodies_xy_m:
+        return range_m
+    mount = config.sonar_mount
+    sx, sy, syaw = sensor_pose(
+        poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
+        mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
+    )  # fmt: skip
+    on_body = echoes_on_bodies(sx, sy, syaw, range_m, status == SonarStatus.OK, bodies_xy_m,
+                               body_radius_m, 0.5 * config.sonar_model.beam_width_rad,
+                               margin_m)  # fmt: skip
+    return np.where(on_body, np.nan, range_m) if on_body.any() else range_m
+
+
+#: A wall the beam's edges meet this close to the end of its free part is most often the
+#: other side of the concave corner the echo came from, not a wall it looked through: those
+#: readings stay. Measured on recorded runs (docs/mapping-design.md).
+CORNER_MARGIN_M = 0.4
+
+
+@dataclass(frozen=True)
+class FusedBatch:
+    """One ``fuse_sonar`` call's inputs (the status as mapped) and the sensor poses it placed."""
+
+    poses: FloatArray
+    sigma_pose_m: FloatArray
+    servo_rad: FloatArray
+    range_m: FloatArray
+    status: npt.NDArray[np.int_]
+    sensor_x_m: FloatArray
+    sensor_y_m: FloatArray
+    sensor_yaw_rad: FloatArray
+    bump_offset_rad: FloatArray | float = 0.0
+
+
+class ReportedMap:
+    """Every batch the mission fused, to rebuild the reported map once the run is over.
+
+    The live grid is built as the robot goes, and the planner needs it then; a mirror bounce
+    or a grazing cone that erased a wall before the robot had seen that wall stays erased in
+    it. At the end the run's own map knows those walls: the rebuild fuses the same batches
+    again, in the same order, without the readings that look through a cell the live grid
+    holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``): along the beam's axis
+    up to half a cell before its free part ends, or along either edge of the beam (the sonar's
+    full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
+    ``CORNER_MARGIN_M`` before that end, or whose axis or either edge crosses the continuation
+    of a straight piece of such wall at a shallow incidence before that end
+    (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
+    the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
+    incidence). A continuation ends where the robot drove, and reaches on to a wall across its
+    line (a room's corner) when there is one within ``wall_corner_reach_m``. A cap across a
+    wall's end, on the side the robot did not see (a box's side face, which turns away from
+    the sensor at the box's corner), counts as a continuation (``wall_end_cap_m``). With no reading
+    left out it is the live grid, cell for cell. A NO_ECHO reading
+    whose axis meets a wall of the live grid is explained by that wall (met at a specular
+    incidence): it may clear its cone nearly up to it, when that longer cone passes the same
+    tests (``MissionSettings.reported_map.explained_silence_margin_m``)."""
+
+    def __init__(self) -> None:
+        self.batches: list[FusedBatch] = []
+
+    def add(self, batch: FusedBatch) -> None:
+        self.batches.append(batch)
+
+    def rebuild(
+        self,
+        live: OccupancyGrid,
+        config: RobotConfig,
+        echo_model: SensorModelParams,
+        no_echo_model: SensorModelParams | None,
+        settings: MissionSettings,
+    ) -> tuple[OccupancyGrid, int]:
+        """The grid rebuilt on ``live``'s lattice and the number of readings left out: without
+        the readings that look through a cell of ``live`` at ``reported_map.occluded_wall_log_odds``
+        or more (None: ``live`` itself, nothing left out). With
+        ``reported_map.wall_extension_m`` (or ``wall_end_cap_m``), also without the readings whose
+        axis or beam edge crosses a wall's continuation (``occlusion.wall_extensions``; ended
+        where the robot drove, and reaching ``reported_map.wall_corner_reach_m`` to another wall)
+        or a cap across a wall's end (``occlusion.wall_end_caps``) at an incidence above
+        ``reported_map.wall_extension_incidence_rad`` (``unheard_walls``). With
+        ``reported_map.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
+        whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
+        when the longer cone passes the same tests."""
+        min_log_odds = settings.reported_map.occluded_wall_log_odds
+        if min_log_odds is None:
+            return live, 0
+        grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
+        extensions = self.unheard_walls(live, min_log_odds, settings)
+        tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad, extensions,
+                           settings.reported_map.wall_extension_incidence_rad)  # fmt: skip
+        res = live.resolution_m
+        silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
+        dropped = 0
+        explained: list[_ExplainedSilence] = []
+        margin_m = settings.reported_map.explained_silence_margin_m
+        for b in self.batches:
+            silent = b.status == SonarStatus.NO_ECHO
+            far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
+            free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
+            free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
+            free_to = np.nan_to_num(free_to, nan=0.0)  # not fused (an echo off another robot)
+            x, y, yaw = b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad
+            through = tests.refute(x, y, yaw, free_to)
+            dropped += int(through.sum())
+            range_m = np.where(through, np.nan, b.range_m)
+            if no_echo_model is not None and margin_m is not None:
+                # the wall a silent axis meets, and the longer cone tested as any other
+                idx = np.nonzero(silent & ~through)[0]
+                reach = first_wall_m(live, x[idx], y[idx], yaw[idx], echo_model.max_range_m,
+                                     min_log_odds) - margin_m  # fmt: skip
+                longer = np.isfinite(reach) & (reach >= silent_range + res)
+                idx, reach = idx[longer], reach[longer]
+                kept = ~tests.refute(x[idx], y[idx], yaw[idx], reach)
+                idx, reach = idx[kept], reach[kept]
+                range_m[idx] = np.nan  # fused below with its longer cone
+                weight = servo_window_weights(
+                    b.servo_rad[idx] + config.sonar_mount.sonar_yaw_offset_rad, echo_model
+                )
+                explained.append(_ExplainedSilence(x[idx], y[idx], yaw[idx], reach,
+                                                   b.sigma_pose_m[idx], weight))  # fmt: skip
+            fuse_sonar(
+                grid, b.poses, b.sigma_pose_m, b.servo_rad, range_m,
+                b.status, config, echo_model, no_echo_model, b.bump_offset_rad,
+            )  # fmt: skip
+        if explained and no_echo_model is not None:
+            _fuse_explained_silences(grid, explained, no_echo_model)
+        return grid, dropped
+
+    def unheard_walls(
+        self, live: OccupancyGrid, min_log_odds: float, settings: MissionSettings
+    ) -> WallExtensions | None:
+        """Where the rebuild supposes walls that ``live`` lacks, as the sonar would not have
+        heard them at a shallow incidence: the continuations of its straight pieces of wall
+        (``reported_map.wall_extension_m``) and the caps across their ends
+        (``reported_map.wall_end_cap_m``), both ended where the robot drove
+        (``reported_map.wall_extension_ends_on_path``). None when both are off."""
+        r = settings.reported_map
+        if r.wall_extension_m is None and r.wall_end_cap_m is None:
+            return None
+        passed = None
+        if r.wall_extension_ends_on_path:
+            passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
+        parts = []
+        if r.wall_extension_m is not None:
+            parts.append(wall_extensions(live, min_log_odds, r.wall_extension_m, passed,
+                                         r.wall_corner_reach_m))  # fmt: skip
+        if r.wall_end_cap_m is not None:
+            parts.append(wall_end_caps(live, min_log_odds, FREE_LOG_ODDS, r.wall_end_cap_m,
+                                       passed))  # fmt: skip
+        return parts[0] if len(parts) == 1 else merge_extensions(*parts)
+
+    def passed_cells(self, grid: OccupancyGrid, radius_m: float) -> npt.NDArray[np.bool_]:
+        """Cells of ``grid`` within ``radius_m`` of a pose the robot took a reading at."""
+        passed = np.zeros(grid.log_odds.shape, np.bool_)
+        if not self.batches:
+            return passed
+        xy = np.concatenate([b.poses[:, :2] for b in self.batches])
+        rows, cols = grid.world_to_grid(xy[:, 0], xy[:, 1])
+        inside = grid.contains(rows, cols)
+        passed[rows[inside], cols[inside]] = True
+        r = round(radius_m / grid.resolution_m)
+        if r > 0:
+            dr, dc = np.mgrid[-r : r + 1, -r : r + 1]
+            passed = ndimage.binary_dilation(passed, dr * dr + dc * dc <= r * r)
+        return passed
+
+
+@dataclass(frozen=True)
+class _WallTests:
+    """The rebuild's test of a reading's free cone against the walls of the live grid."""
+
+    live: OccupancyGrid
+    min_log_odds: float
+    half_beam_rad: float  # the sonar's full width: the echo is the nearest surface in it
+    extensions: WallExtensions | None
+    extension_incidence_rad: float
+
+    def refute(
+        self, x: FloatArray, y: FloatArray, yaw: FloatArray, free_to_m: FloatArray
+    ) -> npt.NDArray[np.bool_]:
+        """Cones (sensor at ``x, y`` along ``yaw``, free to ``free_to_m``) whose axis meets a
+        wall before that end, whose edges meet one ``CORNER_MARGIN_M`` before it, or one of
+        whose rays grazes a wall's continuation before it."""
+        live, lo = self.live, self.min_log_odds
+        edges = self.half_beam_rad * np.array([-1.0, 1.0])
+        out = looks_through_walls(live, x, y, yaw, free_to_m, [0.0], lo)
+        out |= looks_through_walls(live, x, y, yaw, free_to_m - CORNER_MARGIN_M, edges, lo)
+        if self.extensions is not None:
+            rays = np.array([edges[0], 0.0, edges[1]])
+            out |= grazes_extensions(live, self.extensions, x, y, yaw, free_to_m,
+                                     self.extension_incidence_rad, rays)  # fmt: skip
+        return out
+
+
+@dataclass(frozen=True)
+class _ExplainedSilence:
+    """NO_ECHO readings of one batch (sensor poses) and how far each clears its cone."""
+
+    x_m: FloatArray
+    y_m: FloatArray
+    yaw_rad: FloatArray
+    free_to_m: FloatArray
+    sigma_pose_m: FloatArray
+    weight: FloatArray
+
+
+def _fuse_explained_silences(
+    grid: OccupancyGrid, explained: list[_ExplainedSilence], no_echo_model: SensorModelParams
+) -> None:
+    """Fuse free cones of per-reading lengths: the sensor model clears a NO_ECHO reading's cone
+    to one ``no_echo_free_range_m``, so the readings go in groups of one cell of length each."""
+    res = grid.resolution_m
+    x, y, yaw, free_to, sigma, weight = (
+        np.concatenate([getattr(e, f.name) for e in explained]) for f in fields(_ExplainedSilence)
+    )
+    cells = np.floor(free_to / res).astype(np.int64)
+    for n in np.unique(cells):
+        group = cells == n
+        model = replace(no_echo_model, no_echo_free_range_m=float(n) * res)
+        batch = SonarReadings.from_arrays(
+            x[group], y[group], yaw[group], no_echo_model.max_range_m, True, sigma[group],
+            weight[group],
+        )  # fmt: skip
+        integrate(grid, batch, model)
+
+
+class MissionMapper:
+    """The mission's map, fed the same way by the live loop and by a replay: sonar readings
+    wait until the pose history covers them (and, with echo confirmation, for the ping after
+    them), then each batch is placed with the pose at each reading's own time and fused
+    (``fuse_sonar``); every batch is kept for the reported map's rebuild (``ReportedMap``).
+    It also keeps the recent echoes (world frame) the front stop and the echo guard read.
+
+    ``device_s`` turns a reading's device time (us) into the mission's device seconds."""
+
+    def __init__(
+        self,
+        settings: MissionSettings,
+        config: RobotConfig,
+        pose_filter: PoseFilter,
+        grid: OccupancyGrid,
+        device_s: Callable[[int], float],
+    ) -> None:
+        self.settings = settings
+        self.config = config
+        self.grid = grid
+        self.model = sensor_model_params(config, settings)
+        self.no_echo_model = replace(
+            self.model,
+            no_echo_free_range_m=min(settings.sensor.no_echo_free_range_m, self.model.max_range_m),
+        )
+        self._filter = pose_filter
+        self._device_s = device_s
+        self._pending: list[SonarReading] = []
+        self._fused = ReportedMap()  # every batch fused, for the reported map
+        self._before: SonarReading | None = None  # the last reading mapped
+        #: (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m): recent echoes, world
+        #: frame (axis point and the sensor pose it was read from), for the front stop and guard
+        self.recent_echoes: list[tuple[float, float, float, float, float, float, float, float]] = []
+        #: the other robots' positions now (a fleet): echoes off their bodies are not fused
+        self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
+        #: the last reading's beam: start, end, whether it echoed (for observers)
+        self.last_beam: tuple[tuple[float, float], tuple[float, float], bool] | None = None
+        self.shed_readings = 0  # readings of far-behind steps dropped, not fused
+        self._probability: tuple[OccupancyGrid, int, FloatArray] | None = None
+        self._caps: tuple[float, tuple[float, float], npt.NDArray[np.bool_]] | None = None
+
+    def add_reading(self, reading: SonarReading) -> None:
+        """A reading to fuse once the pose history covers it."""
+        self._pending.append(reading)
+
+    def fuse_static_sweep(self, readings: list[SonarReading]) -> None:
+        """The static sweep's readings in one batch at the filter's current pose."""
+        self._pending.clear()
+        self._before = None
+        self._fuse(readings, static_pose=True)
+
+    def fuse_covered(self) -> None:
+        """What every control step fuses first: the pending readings the pose history covers."""
+        self._fuse(self._take_covered())
+
+    def shed_covered(self) -> int:
+        """What a step far behind does instead: drop those readings (counted, not fused);
+        returns how many it dropped."""
+        shed = len(self._take_covered())
+        self.shed_readings += shed
+        if shed:
+            self._before = None  # the next batch's neighbour is not what was dropped
+        return shed
+
+    def echoes_memory_s(self) -> float:
+        """How long an echo is kept: long enough for the front stop and for the echo guard."""
+        s = self.settings
+        if s.safety.echo_guard_margin_m is None:
+            return s.safety.front_memory_s
+        return max(s.safety.front_memory_s, s.safety.echo_guard_memory_s)
+
+    def forget_echoes_before(self, t_s: float) -> None:
+        self.recent_echoes = [e for e in self.recent_echoes if e[0] >= t_s]
+
+    def _fuse(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
+        """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
+        if not readings:
+            return
+        t = np.array([self._device_s(r.device_time_us) for r in readings])
+        history = self._filter.history
+        if static_pose:
+            pose = np.array(self._filter.pose, dtype=np.float64)
+            means = np.broadcast_to(pose, (len(readings), 3))
+            covs = np.broadcast_to(self._filter.cov, (len(readings), 3, 3))
+        else:
+            means, covs = history.at(t)
+        servo = np.array([r.angle_rad for r in readings])
+        rng = np.array([r.range_m for r in readings])
+        status = np.array([int(r.status) for r in readings])
+        no_echo = status != SonarStatus.OK
+        mapped, bump_offset = self._mapped_status(readings, status, static_pose)
+        if not static_pose:
+            self._before = readings[-1]
+        sigma_pose = np.sqrt(np.maximum(0.5 * (covs[:, 0, 0] + covs[:, 1, 1]), 0.0))
+        sigma_pose = sigma_pose * self.settings.sensor.map_pose_sigma_scale
+        fused_rng = rng  # echoes from the other robots' bodies are not mapped (a fleet)
+        if self.other_robots_xy is not None:
+            fused_rng = without_body_echoes(rng, mapped, means, servo, self.config,
+                                            self.other_robots_xy(),
+                                            self.settings.planner.robot_radius_m,
+                                            BODY_ECHO_MARGIN_M)  # fmt: skip
+        sx, sy, syaw = fuse_sonar(
+            self.grid, means, sigma_pose, servo, fused_rng, mapped, self.config, self.model,
+            self.no_echo_model, bump_offset,
+        )  # fmt: skip
+        self._fused.add(
+            FusedBatch(means, sigma_pose, servo, fused_rng, mapped, sx, sy, syaw, bump_offset)
+        )
+        # echoes for the front stop and the echo guard, in the world frame (kept while young
+        # enough for either, also while the robot stands and nothing reads them)
+        self.forget_echoes_before(float(t[-1]) - self.echoes_memory_s())
+        for i in np.flatnonzero(~no_echo):
+            ex = sx[i] + rng[i] * math.cos(syaw[i])
+            ey = sy[i] + rng[i] * math.sin(syaw[i])
+            self.recent_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i]),
+                                       float(sx[i]), float(sy[i]), float(syaw[i]),
+                                       float(rng[i])))  # fmt: skip
+        last = len(readings) - 1
+        end_r = rng[last] if not no_echo[last] else self.model.max_range_m
+        self.last_beam = (
+            (float(sx[last]), float(sy[last])),
+            (float(sx[last] + end_r * math.cos(syaw[last])),
+             float(sy[last] + end_r * math.sin(syaw[last]))),
+            not bool(no_echo[last]),
+        )  # fmt: skip
+
+    def _take_covered(self) -> list[SonarReading]:
+        """Pending readings the pose history already covers (the rest wait for encoders)."""
+        try:
+            oldest, newest = self._filter.history.span_s()
+        except PoseUnavailable:
+            return []
+        ready, waiting = [], []
+        for reading in self._pending:
+            t = self._device_s(reading.device_time_us)
+            if t <= newest:
+                if t >= oldest:
+                    ready.append(reading)
+            else:
+                waiting.append(reading)
+        if ready and not waiting and self.settings.echo.confirm_sigmas is not None:
+            waiting.append(ready.pop())  # its confirmation needs the ping after it
+        self._pending = waiting
+        return ready
+
+    def _mapped_status(
+        self, readings: list[SonarReading], status: IntArray, static: bool
+    ) -> tuple[IntArray, FloatArray]:
+        """``status`` (the readings') as the mapper takes it, and where each echo's bump lies
+        off its axis. An echo no neighbouring ping confirms reads as NO_ECHO; an echo at a depth
+        edge is placed toward the ping that agrees with it (``edge_offsets``), one on an
+        oblique face toward the nearer neighbour (``slope_offsets``). The last reading
+        mapped and the next one pending count as neighbours while moving."""
+        s = self.settings
+        sigmas = s.echo.confirm_sigmas
+        offsets = np.zeros(len(readings))
+        if sigmas is None and s.echo.edge_offset_rad is None and s.echo.slope_offset_rad is None:
+            return status, offsets
+        before = [] if static or self._before is None else [self._before]
+        after = [] if static or not self._pending else self._pending[:1]
+        seq = [*before, *readings, *after]
+        echo = np.array([r.status == SonarStatus.OK for r in seq])
+        z = np.array([r.range_m for r in seq])
+        noise = self.model.sigma_d0_m + self.model.sigma_d_per_m * z  # one reading's sigma
+        tolerance = (2.0 if sigmas is None else sigmas) * math.sqrt(2.0) * noise
+        tolerance = tolerance + s.echo.confirm_m
+        ours = slice(len(before), len(before) + len(readings))
+        angles = np.array([r.angle_rad for r in seq])
+        if s.echo.edge_offset_rad is not None:
+            offsets = edge_offsets(z, echo, tolerance, angles, s.echo.edge_jump_m,
+                                   s.echo.edge_offset_rad)[ours]  # fmt: skip
+        if s.echo.slope_offset_rad is not None:
+            slope = slope_offsets(z, echo, angles, s.echo.slope_min_m, s.echo.edge_jump_m,
+                                  s.echo.slope_offset_rad)[ours]  # fmt: skip
+            offsets = np.where(offsets == 0.0, slope, offsets)
+        if sigmas is None:
+            return status, offsets
+        lone = echo & ~confirmed_echoes(z, echo, tolerance)
+        return np.where(lone[ours], int(SonarStatus.NO_ECHO), status), offsets
+
+    # -- what the planner and the report read ------------------------------------------------
+    def probability(self) -> FloatArray:
+        """``grid.probability()``, computed once per map revision (the control step and the
+        progress snapshot share it; read-only, since observers in other threads hold it)."""
+        grid = self.grid
+        cached = self._probability
+        if cached is not None and cached[0] is grid and cached[1] == grid.revision:
+            return cached[2]
+        prob = grid.probability()
+        prob.setflags(write=False)
+        self._probability = (grid, grid.revision, prob)
+        return prob
+
+    def planning_probability(self, t_now_s: float) -> FloatArray:
+        """What the planner and the wheels' checks read: the grid's probability, with the caps
+        across the ends of its walls (``occlusion.wall_end_caps``: a box's faces that turn away
+        from the sensor) held as walls where the grid holds them less than that (refreshed
+        every ``cap_refresh_s`` of device time, ``t_now_s``)."""
+        grid = self.grid
+        prob = self.probability()
+        s = self.settings
+        if (
+            not s.navigation.plan_around_caps
+            or s.reported_map.wall_end_cap_m is None
+            or s.reported_map.occluded_wall_log_odds is None
+        ):
+            return prob
+        cached = self._caps
+        if (
+            cached is None
+            or cached[1] != grid.origin_xy_m  # the grid grew: another lattice
+            or cached[2].shape != prob.shape
+            or t_now_s - cached[0] >= s.navigation.cap_refresh_s
+        ):
+            passed = self._fused.passed_cells(grid, 0.5 * s.planner.robot_radius_m)
+            caps = wall_end_caps(
+                grid,
+                s.reported_map.occluded_wall_log_odds,
+                FREE_LOG_ODDS,
+                s.reported_map.wall_end_cap_m,
+                passed,
+            )
+            cached = self._caps = (t_now_s, grid.origin_xy_m, caps.mask)
+        mask = cached[2]
+        if not mask.any():
+            return prob
+        wall_p = prob.dtype.type(logistic(s.reported_map.occluded_wall_log_odds))
+        out: FloatArray = np.where(mask & (prob < wall_p), wall_p, prob)
+        return out
+
+    def reported_grid(self, rebuild: bool = True) -> OccupancyGrid:
+        """The map the run reports: rebuilt without the readings that looked through walls
+        (unless not ``rebuild``), its free frontier trimmed (each as the settings ask)."""
+        s = self.settings
+        grid = self.grid
+        if rebuild and s.reported_map.occluded_wall_log_odds is not None:
+            try:
+                grid, dropped = self._fused.rebuild(
+                    grid, self.config, self.model, self.no_echo_model, s
+                )
+                log.info("reported map: %d readings that looked through walls left out", dropped)
+            except Exception:  # the run's map must still be written: report the live grid
+                log.exception("reported map: rebuild failed, the live grid is reported")
+        if s.reported_map.trim_free_frontier:
+            grid = trim_free_frontier(grid, s.reported_map.free_frontier_passes)
+        return grid
