@@ -13,7 +13,10 @@ contiguous slice found by a look-up table (``np.searchsorted`` precomputed per 0
 all (reading, cell) pairs of a batch are built at once with ``np.repeat``/``cumsum`` index
 arithmetic, the profile is evaluated on them vectorised, and the increments are summed per cell
 with ``np.bincount``. A sweep from one standing position sums its free cones with a difference
-array over the table instead (no per-pair work).
+array over the table instead (integer coverage counts over the rings reached, no per-pair
+work), and computes range and bearing once per table entry its near zones share; the bump's
+profile is evaluated only on the pairs within reach of an echo. Each of these gives the same
+bits as the per-pair evaluation: every cell receives the same increments in the same order.
 
 - Rings wholly before the end of the free part: free, read from the table, whose geometry is
   that of the centre of the sensor's sub-cell bucket (``subcell_bins`` per cell and axis):
@@ -43,7 +46,6 @@ from dani_hil.mapping.sensor_model import (
     SensorModelParams,
     apply_increments,
     bump_increments,
-    free_part_end_m,
     lateral_variance_m2,
     sigma_d_m,
 )
@@ -164,11 +166,16 @@ class PolarTable:
     n_rings: int
     lut: NDArray[np.int32]
     lut_cols: int
-    #: Per cell (not per entry): its two positions in the sorted entries and its offsets.
+    #: Per cell (not per entry), in ring order: its two positions in the sorted entries and its
+    #: offsets.
     cell_pos: IntArray
     twin_pos: IntArray
     cell_drow: IntArray
     cell_dcol: IntArray
+    #: ``ring_entries[R]`` / ``ring_cells[R]``: how many entries / cells lie in the rings below
+    #: R (the rings a free part reaches are a prefix of both).
+    ring_entries: IntArray
+    ring_cells: IntArray
 
     @functools.cached_property
     def _flat_cache(self) -> dict[int, tuple[IntArray, IntArray]]:
@@ -223,6 +230,8 @@ def polar_table(
     queries = np.arange(n_rings)[:, None] * RING_STRIDE + steps[None, :]
     lut = np.searchsorted(key, queries.ravel()).reshape(queries.shape)
     dx_k, dy_k = dx[keep], dy[keep]
+    by_ring = np.argsort(ring, kind="stable")
+    ring_starts = np.arange(n_rings + 1)
     return PolarTable(
         key=key,
         range_m=np.concatenate([rng, rng])[order],
@@ -234,10 +243,12 @@ def polar_table(
         n_rings=n_rings,
         lut=lut.astype(np.int32).ravel(),
         lut_cols=int(lut.shape[1]),
-        cell_pos=position[:n_cells],
-        twin_pos=position[n_cells:],
-        cell_drow=drow,
-        cell_dcol=dcol,
+        cell_pos=position[:n_cells][by_ring],
+        twin_pos=position[n_cells:][by_ring],
+        cell_drow=drow[by_ring],
+        cell_dcol=dcol[by_ring],
+        ring_entries=np.searchsorted(key, ring_starts * RING_STRIDE).astype(np.int64),
+        ring_cells=np.searchsorted(ring[by_ring], ring_starts).astype(np.int64),
     )
 
 
@@ -293,19 +304,18 @@ def table_set(resolution_m: float, radius_m: float, bins: int) -> TableSet:
     )
 
 
-def _bearing_steps(
-    lut_cols: int, lo_rad: FloatArray, hi_rad: FloatArray
-) -> tuple[IntArray, IntArray]:
-    """LUT columns of bearing intervals (``[-2π, 2π)`` angles, rounded to the LUT step)."""
-    last = lut_cols - 1
-    j_lo = np.clip(np.rint((lo_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
-    j_hi = np.clip(np.rint((hi_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64), 0, last)
-    return j_lo, j_hi
+def _bearing_steps(yaw: FloatArray, half_rad: float) -> tuple[IntArray, IntArray]:
+    """LUT columns of the bearing intervals ``yaw ± half_rad`` (rounded to the LUT step). With
+    ``yaw`` in [-π, π) and ``half_rad`` below π/2 (SensorModelParams checks it) the shifted
+    bearings lie in (π/2, 7π/2), inside the LUT's [0, 4π): no clipping needed."""
+    lo = np.rint((yaw - half_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64)
+    hi = np.rint((yaw + half_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64)
+    return lo, hi
 
 
-def _expand(start: NDArray[np.integer[Any]], length: IntArray) -> IntArray:
-    """Concatenation of ``arange(start[i], start[i] + length[i])`` over i, without a loop."""
-    total = int(length.sum())
+def _expand(start: NDArray[np.integer[Any]], length: IntArray, total: int) -> IntArray:
+    """Concatenation of ``arange(start[i], start[i] + length[i])`` over i (``total`` elements in
+    all), without a loop."""
     first = np.cumsum(length) - length
     out: IntArray = np.arange(total) + np.repeat(start - first, length)
     return out
@@ -319,28 +329,36 @@ class _Slices:
     reading: IntArray  # reading of each slice
     start: NDArray[np.int32]  # table entries, as the LUT holds them
     stop: NDArray[np.int32]
+    rings: int  # the rings below this one hold every slice
 
 
 def _slices(
-    lut: NDArray[np.int32],
-    lut_cols: int,
-    n_rings: int,
-    lut_base: IntArray,
-    ring_first: IntArray,
+    tab: PolarTable | TableSet,
+    lut_base: IntArray | None,
+    ring_first: IntArray | None,
     ring_count: IntArray,
     j_lo: IntArray,
     j_hi: IntArray,
 ) -> _Slices:
-    ring_count = np.clip(ring_count, 0, np.maximum(n_rings - ring_first, 0))
-    reading = np.repeat(np.arange(ring_count.shape[0]), ring_count)
-    row0 = _expand(ring_first, ring_count) * lut_cols + lut_base[reading]
-    return _Slices(reading, lut[row0 + j_lo[reading]], lut[row0 + j_hi[reading]])
-
-
-def _pairs(sl: _Slices) -> tuple[IntArray, IntArray]:
-    """All (reading, table entry) pairs of the slices."""
-    length = sl.stop - sl.start
-    return np.repeat(sl.reading, length), _expand(sl.start, length)
+    """The slices of rings ``[ring_first, ring_first + ring_count)`` (from ring 0 when
+    ``ring_first`` is None) and bearing steps ``[j_lo, j_hi)`` of each reading."""
+    n_rings, cols = tab.n_rings, tab.lut_cols
+    if ring_first is None:
+        count = np.minimum(np.maximum(ring_count, 0), n_rings)
+        ends = count
+    else:
+        count = np.minimum(np.maximum(ring_count, 0), np.maximum(n_rings - ring_first, 0))
+        ends = ring_first + count
+    total = int(count.sum())
+    rings = int(ends.max()) if ends.size else 0
+    reading = np.repeat(np.arange(count.shape[0]), count)
+    first = np.cumsum(count) - count
+    ring = np.arange(total) - np.repeat(first if ring_first is None else first - ring_first, count)
+    row0 = ring * cols
+    if lut_base is not None:
+        row0 += lut_base[reading]
+    lut = tab.lut
+    return _Slices(reading, lut[row0 + j_lo[reading]], lut[row0 + j_hi[reading]], rings)
 
 
 def integrate(
@@ -349,14 +367,12 @@ def integrate(
     """Fuse ``readings`` into ``grid`` (growing it as needed); returns the number of cells
     changed. See the module docstring for the method and the clamping order."""
     p = SensorModelParams() if params is None else params
-    ok = (
-        np.isfinite(readings.x_m)
-        & np.isfinite(readings.y_m)
-        & np.isfinite(readings.yaw_rad)
-        & np.isfinite(readings.range_m)
-        & (readings.weight > 0.0)
-        & (readings.range_m >= 0.0)
-    )
+    ok = np.isfinite(readings.x_m)
+    ok &= np.isfinite(readings.y_m)
+    ok &= np.isfinite(readings.yaw_rad)
+    ok &= np.isfinite(readings.range_m)
+    ok &= readings.weight > 0.0
+    ok &= readings.range_m >= 0.0
     if not ok.all():
         readings = readings.select(ok)
     n = len(readings)
@@ -364,47 +380,50 @@ def integrate(
         return 0
     res = grid.resolution_m
     radius = p.max_range_m + TABLE_MARGIN_M
-    grid.ensure_covers(
-        float(readings.x_m.min()) - radius - res,
-        float(readings.y_m.min()) - radius - res,
-        float(readings.x_m.max()) + radius + res,
-        float(readings.y_m.max()) + radius + res,
-    )
-    ncols = grid.shape[1]
-    ox, oy = grid.origin_xy_m
-    u = (readings.x_m - ox) / res
-    v = (readings.y_m - oy) / res
-    col = np.floor(u).astype(np.int64)
-    row = np.floor(v).astype(np.int64)
+    x, y = readings.x_m, readings.y_m
+    x_lo, x_hi, y_lo, y_hi = float(x.min()), float(x.max()), float(y.min()), float(y.max())
+    pad = radius + res
+    grid.ensure_covers(x_lo - pad, y_lo - pad, x_hi + pad, y_hi + pad)
+    ncols = grid.log_odds.shape[1]
     bins = subcell_bins(res)
-    bx = np.minimum(((u - col) * bins).astype(np.int64), bins - 1)
-    by = np.minimum(((v - row) * bins).astype(np.int64), bins - 1)
-    bucket = by * bins + bx
-    base = row * ncols + col
-    # Sensor position relative to its bucket centre (its table's origin), metres.
-    off_x = (col + (bx + 0.5) / bins - u) * res
-    off_y = (row + (by + 0.5) / bins - v) * res
+    # A sweep from a standing robot has one sensor position: its cell and offset once.
+    one_position = x_lo == x_hi and y_lo == y_hi
+    xy = np.array([[x_lo], [y_lo]]) if one_position else np.stack((x, y))
+    origin = np.array(grid.origin_xy_m).reshape(2, 1)
+    cell, sub, off = _cells_and_offsets(xy, origin, res, bins)
+    bucket = sub[1] * bins + sub[0]
+    base = cell[1] * ncols + cell[0]
+    position = (int(base[0]), float(off[0, 0]), float(off[1, 0])) if one_position else None
+    if one_position:
+        base, bucket = np.full(n, base[0]), bucket[:1]
 
-    no_echo = readings.no_echo | (readings.range_m >= p.max_range_m)
     z = readings.range_m
+    no_echo = readings.no_echo | (z >= p.max_range_m)
     sd = sigma_d_m(z, p, res, readings.sigma_pose_m)
-    free_to = np.minimum(free_part_end_m(z, no_echo, p, res, readings.sigma_pose_m), radius)
-    yaw = wrap_angle_closed_low(readings.yaw_rad)
-    lat_var = lateral_variance_m2(p, res, readings.sigma_pose_m)
-    w = readings.weight
-
-    z_bump = np.where(no_echo, np.inf, z)
-    bump_off = readings.bump_offset_rad
-    batch = _Batch(base, off_x, off_y, no_echo, z_bump, sd, free_to, yaw, lat_var, w, bump_off)
+    # free_part_end_m(z, no_echo, p, res, sigma_pose) without computing σd twice.
+    free_end = np.where(no_echo, p.no_echo_free_range_m, z - p.bump_half_width_sigmas * sd)
+    batch = _Batch(
+        base=base,
+        off_x=off[0],
+        off_y=off[1],
+        position=position,
+        no_echo=no_echo,
+        z_bump=np.where(no_echo, np.inf, z),
+        sd=sd,
+        free_to=np.minimum(free_end, radius),
+        yaw=wrap_angle_closed_low(readings.yaw_rad),
+        lat_var=lateral_variance_m2(p, res, readings.sigma_pose_m),
+        w=readings.weight,
+        bump_off=readings.bump_offset_rad,
+    )
     acc = _Accumulator()
-    distinct = bucket[:1] if bucket.min() == bucket.max() else np.unique(bucket)
+    distinct = bucket[:1] if one_position or bucket.min() == bucket.max() else np.unique(bucket)
     if distinct.size <= FEW_BUCKETS:
         # One table per bucket (built on first use, ~4 ms each at 0.1 m).
         for b in distinct.tolist():
             table = polar_table(res, radius, bins, b % bins, b // bins)
             part = batch if distinct.size == 1 else batch.take(np.flatnonzero(bucket == b))
-            zeros = np.zeros(len(part.w), np.int64)
-            _fuse(acc, p, res, ncols, table, table.flat_offsets(ncols)[0], zeros, table, part)
+            _fuse(acc, p, res, ncols, table, table.flat_offsets(ncols)[0], None, table, part)
     else:
         stacked = table_set(res, radius, bins)
         offsets = stacked.entry_offsets(ncols)
@@ -422,14 +441,34 @@ def integrate(
 #: stacked TableSet (one pass, but built for all buckets at once: ~0.3 s at 0.1 m, once).
 FEW_BUCKETS = 4
 
+#: Near-zone pairs of one sensor position above which range and bearing are computed once per
+#: table entry rather than once per pair (overlapping cones share most entries; below this the
+#: bookkeeping costs more than it saves). Either way the values are the same.
+SHARED_ENTRIES_MIN_PAIRS = 0
+
+
+def _cells_and_offsets(
+    xy: FloatArray, origin: FloatArray, res: float, bins: int
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """Sensor positions ``xy`` (2, N): their cells (column, row), sub-cell buckets, and offsets
+    from their bucket's centre (the origin of its polar table), metres."""
+    uv = (xy - origin) / res
+    cell = np.floor(uv).astype(np.int64)
+    sub = np.minimum(((uv - cell) * bins).astype(np.int64), bins - 1)
+    off: FloatArray = (cell + (sub + 0.5) / bins - uv) * res
+    return cell, sub, off
+
 
 @dataclass(frozen=True)
 class _Batch:
-    """Per-reading quantities of ``integrate`` (see there)."""
+    """Per-reading quantities of ``integrate`` (see there). ``position``: (base, off_x, off_y)
+    when every reading was taken at one sensor position (``off_x``/``off_y`` then hold that
+    position only)."""
 
     base: IntArray
     off_x: FloatArray
     off_y: FloatArray
+    position: tuple[int, float, float] | None
     no_echo: BoolArray
     z_bump: FloatArray
     sd: FloatArray
@@ -440,7 +479,16 @@ class _Batch:
     bump_off: FloatArray
 
     def take(self, idx: IntArray) -> _Batch:
-        return _Batch(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+        """The readings ``idx`` of a batch from several sensor positions."""
+        fields = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "position"}
+        return _Batch(position=None, **{f: v[idx] for f, v in fields.items()})
+
+
+def _uniform(values: FloatArray) -> float | None:
+    """The one value of an array whose elements are all equal, else None (so a batch from one
+    sensor position, one weight or one σ works on scalars instead of per-pair gathers)."""
+    first = float(values[0])
+    return first if bool((values == first).all()) else None
 
 
 def _fuse(
@@ -450,59 +498,154 @@ def _fuse(
     ncols: int,
     tab: PolarTable | TableSet,
     entry_off: IntArray,
-    lut_base: IntArray,
+    lut_base: IntArray | None,
     single: PolarTable | None,
     b: _Batch,
 ) -> None:
     """Free part and occupied bump of the readings in ``b`` into ``acc``; ``lut_base`` selects
-    each reading's bucket table in ``tab``; ``single`` is set when ``tab`` is one table.
+    each reading's bucket table in ``tab`` (None: ``tab`` is the one table ``single``).
 
     Two zones per reading: the rings wholly before ``free_to`` (free, from the table), and the
     near zone from the ring ``free_to`` falls in to the last ring of the bump, where range and
-    bearing are recomputed exactly from the true sensor position and the profile evaluated."""
+    bearing are recomputed exactly from the true sensor position and the profile evaluated.
+    Each cell's increments reach ``acc`` in the same order whichever way they are computed
+    (free part, then the near zone's free cells, then the bump; by reading within each), so
+    the sum per cell does not depend on the route."""
     k = p.bump_half_width_sigmas
     cone = p.cone_half_width_rad
     ring_w = tab.ring_width_m
     free_cone = p.free_cone_rad
-    j_lo, j_hi = _bearing_steps(tab.lut_cols, b.yaw - cone, b.yaw + cone)
+    j_lo, j_hi = _bearing_steps(b.yaw, cone)
+    if b.position is not None:
+        one_cell = single is not None
+        base0, pos_x, pos_y = b.position
+    else:
+        one_cell = single is not None and int(b.base.min()) == int(b.base.max())
+        base0 = int(b.base[0])
+    w = _uniform(b.w)
 
     # Rings that end below free_to: wholly free. The cone's edge misses count l_miss_edge: the
     # whole cone at that, plus the free cone at the rest of l_miss.
     n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
     parts = [(j_lo, j_hi, p.l_miss_edge)]
     if free_cone < cone:
-        f_lo, f_hi = _bearing_steps(tab.lut_cols, b.yaw - free_cone, b.yaw + free_cone)
+        f_lo, f_hi = _bearing_steps(b.yaw, free_cone)
         parts.append((f_lo, f_hi, p.l_miss - p.l_miss_edge))
     for lo, hi, miss in parts:
         if miss == 0.0:
             continue
-        full = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, 0 * n_full, n_full, lo, hi)
-        if single is not None and b.base.min() == b.base.max():
-            _free_by_difference_array(acc, single, ncols, int(b.base[0]), full, b.w * miss)
+        full = _slices(tab, lut_base, None, n_full, lo, hi)
+        if single is not None and one_cell:
+            _free_by_difference_array(acc, single, ncols, base0, full, b.w * miss)
         else:
-            ri, ei = _pairs(full)
+            length = full.stop - full.start
+            ri = np.repeat(full.reading, length)
+            ei = _expand(full.start, length, ri.shape[0])
             acc.add(entry_off[ei] + b.base[ri], miss * b.w[ri])
 
     # Near zone: the ring where the free part ends, up to the bump's last ring (echoes only).
-    bump_end = np.where(b.no_echo, 0.0, b.z_bump + k * b.sd + res)
+    # The bump's cells lie within k σd of the echo, and a table entry's range differs from the
+    # true one by at most the sensor's offset from its bucket centre: rings beyond hold none.
+    slack = (
+        math.hypot(pos_x, pos_y)
+        if b.position is not None
+        else float(np.hypot(b.off_x, b.off_y).max())
+    ) + 1e-9
+    bump_end = np.where(b.no_echo, 0.0, b.z_bump + (BUMP_REACH_MARGIN * k) * b.sd + slack)
     last = np.where(b.no_echo, n_full, np.floor(bump_end / ring_w).astype(np.int64))
     count = np.where((b.free_to > 0.0) | ~b.no_echo, np.maximum(last, n_full) - n_full + 1, 0)
-    near = _slices(tab.lut, tab.lut_cols, tab.n_rings, lut_base, n_full, count, j_lo, j_hi)
-    ri, ei = _pairs(near)
-    if ri.size == 0:
+    near = _slices(tab, lut_base, n_full, count, j_lo, j_hi)
+    length = near.stop - near.start
+    ri = np.repeat(near.reading, length)
+    n_pairs = ri.shape[0]
+    if n_pairs == 0:
         return
-    dx = tab.dx_m[ei] + b.off_x[ri]
-    dy = tab.dy_m[ei] + b.off_y[ri]
-    r = np.hypot(dx, dy)
-    th = wrap_angle_closed_low(np.arctan2(dy, dx) - b.yaw[ri])
-    free = (r < b.free_to[ri]) & (np.abs(th) <= cone)
-    near_miss = np.where(np.abs(th[free]) <= free_cone, p.l_miss, p.l_miss_edge)
-    acc.add(entry_off[ei[free]] + b.base[ri[free]], near_miss * b.w[ri[free]])
-    # b.z_bump is +inf for no-echo readings, so they never get the bump.
-    # an offset bump still ends at the cone's edge (inf: outside any bump)
-    bump_th = np.where(np.abs(th) <= cone, th - b.bump_off[ri], np.inf)
-    inside, inc = bump_increments(r, bump_th, b.z_bump[ri], b.sd[ri], b.lat_var[ri], p)
-    acc.add(entry_off[ei[inside]] + b.base[ri[inside]], inc * b.w[ri[inside]])
+    if b.position is not None and one_cell and n_pairs >= SHARED_ENTRIES_MIN_PAIRS:
+        # One sensor position: range and bearing of each table entry once, then per pair.
+        entries, which = _distinct_entries(near.start, near.stop, length, n_pairs)
+        ei = entries[which]
+        dx_e = tab.dx_m[entries] + pos_x
+        dy_e = tab.dy_m[entries] + pos_y
+        r = np.hypot(dx_e, dy_e)[which]
+        th = np.arctan2(dy_e, dx_e)[which]
+    else:
+        ei = _expand(near.start, length, n_pairs)
+        dx = tab.dx_m[ei] + (b.off_x[ri] if b.position is None else pos_x)
+        dy = tab.dy_m[ei] + (b.off_y[ri] if b.position is None else pos_y)
+        r = np.hypot(dx, dy)
+        th = np.arctan2(dy, dx)
+    # wrap_angle_closed_low(bearing - yaw), in place
+    th -= b.yaw[ri]
+    th += math.pi
+    np.remainder(th, TWO_PI, out=th)
+    th -= math.pi
+    abs_th = np.abs(th)
+    in_cone = abs_th <= cone
+    base_of = (lambda i: base0) if one_cell else (lambda i: b.base[ri[i]])
+
+    free = np.flatnonzero(in_cone & (r < b.free_to[ri]))
+    if free.size:
+        miss_f: FloatArray | float = (
+            np.where(abs_th[free] <= free_cone, p.l_miss, p.l_miss_edge)
+            if p.l_miss_edge != p.l_miss
+            else p.l_miss
+        )
+        acc.add(entry_off[ei[free]] + base_of(free), _weighted(miss_f, b.w, w, ri, free))
+
+    # The bump (b.z_bump is +inf for no-echo readings, so they never get it), on the pairs that
+    # can get it: in the cone (an offset bump still ends at the cone's edge) and within k σd of
+    # the echo (with a margin, so bump_increments' own test decides).
+    near_echo = np.abs(r - b.z_bump[ri]) <= ((BUMP_REACH_MARGIN * k) * b.sd)[ri]
+    cand = np.flatnonzero(in_cone & near_echo)
+    if cand.size == 0:
+        return
+    rc = ri[cand]
+    bump_off = _uniform(b.bump_off)
+    th_c = th[cand] if bump_off == 0.0 else th[cand] - b.bump_off[rc]
+    inside, inc = bump_increments(r[cand], th_c, b.z_bump[rc], b.sd[rc], b.lat_var[rc], p)
+    hit = cand[inside]
+    acc.add(entry_off[ei[hit]] + base_of(hit), _weighted(inc, b.w, w, ri, hit))
+
+
+#: ``|r - z| <= k σd`` times this is a superset of ``bump_increments``' range test (its
+#: rounding is far below the margin).
+BUMP_REACH_MARGIN = 1.000001
+
+
+def _weighted(
+    value: FloatArray | float, w: FloatArray, w_one: float | None, ri: IntArray, idx: IntArray
+) -> FloatArray:
+    """``value * w[ri[idx]]`` (the pairs' readings' weights), a scalar weight when they share
+    one."""
+    out: FloatArray = np.multiply(value, w[ri[idx]] if w_one is None else w_one)
+    if out.ndim == 0:
+        out = np.full(idx.shape[0], float(out))
+    return out
+
+
+def _distinct_entries(
+    start: NDArray[np.int32], stop: NDArray[np.int32], length: IntArray, n_pairs: int
+) -> tuple[IntArray, IntArray]:
+    """The distinct table entries of slices (sorted), and for each (slice, entry) pair, slice
+    by slice, the index of its entry among them: the slices merged into disjoint runs."""
+    order = np.argsort(start)
+    s, e = start[order].astype(np.int64), stop[order].astype(np.int64)
+    reach = np.maximum.accumulate(e)
+    opens = np.empty(s.shape[0], np.bool_)
+    opens[0] = True
+    np.greater(s[1:], reach[:-1], out=opens[1:])
+    run_of_sorted = np.cumsum(opens) - 1
+    run_start = s[opens]
+    closes = np.empty_like(opens)
+    closes[:-1] = opens[1:]
+    closes[-1] = True
+    run_len = reach[closes] - run_start
+    run_first = np.cumsum(run_len) - run_len
+    entries = _expand(run_start, run_len, int(run_len.sum()))
+    run = np.empty_like(run_of_sorted)
+    run[order] = run_of_sorted
+    which = _expand(start - run_start[run] + run_first[run], length, n_pairs)
+    return entries, which
 
 
 class _Accumulator:
@@ -520,13 +663,14 @@ class _Accumulator:
     def summed(self) -> tuple[IntArray, FloatArray]:
         if not self.flat:
             return np.zeros(0, np.int64), np.zeros(0, np.float64)
-        flat = np.concatenate(self.flat)
-        inc = np.concatenate(self.inc)
+        flat = self.flat[0] if len(self.flat) == 1 else np.concatenate(self.flat)
+        inc = self.inc[0] if len(self.inc) == 1 else np.concatenate(self.inc)
         lo = int(flat.min())
         total = np.bincount(flat - lo, weights=inc)
-        touched: IntArray = np.flatnonzero(total).astype(np.int64)
+        touched: IntArray = np.flatnonzero(total).astype(np.int64, copy=False)
         values: FloatArray = np.asarray(total[touched], np.float64)
-        return touched + lo, values
+        touched += lo
+        return touched, values
 
 
 def _free_by_difference_array(
@@ -543,21 +687,35 @@ def _free_by_difference_array(
     O(reading-cell pairs). Falls back to the pairs when those are fewer."""
     entry_off, cell_off = table.flat_offsets(ncols)
     n_entries = table.key.shape[0]
-    if n_entries > 2 * int((full.stop - full.start).sum()):
-        ri, ei = _pairs(full)
-        acc.add(entry_off[ei] + base, increment[ri])
+    length = full.stop - full.start
+    total = int(length.sum())
+    if n_entries > 2 * total:
+        ri = np.repeat(full.reading, length)
+        acc.add(entry_off[_expand(full.start, length, total)] + base, increment[ri])
         return
-    size = n_entries + 1
     if increment.min() == increment.max():
-        diff = np.bincount(full.start, minlength=size) - np.bincount(full.stop, minlength=size)
-        cover = np.cumsum(diff) * float(increment[0])
+        # Integer coverage counts, over the rings the slices reach (zero beyond); the increments
+        # (count x increment, as floats) only for the cells covered.
+        size = int(table.ring_entries[full.rings]) + 1
+        cells = int(table.ring_cells[full.rings])
+        counts = np.bincount(full.start, minlength=size)
+        counts -= np.bincount(full.stop, minlength=size)
+        np.cumsum(counts, out=counts)
+        c_cell, c_twin = counts[table.cell_pos[:cells]], counts[table.twin_pos[:cells]]
+        nz = np.flatnonzero(c_cell + c_twin)
+        inc = float(increment[0])
+        per_cell = c_cell[nz] * inc + c_twin[nz] * inc
     else:
-        inc = increment[full.reading]
-        diff = np.bincount(full.start, weights=inc, minlength=size)
-        cover = np.cumsum(diff - np.bincount(full.stop, weights=inc, minlength=size))
-    per_cell = cover[table.cell_pos] + cover[table.twin_pos]
-    nz = np.flatnonzero(per_cell)
-    acc.add(cell_off[nz] + base, per_cell[nz])
+        # Float coverage over the whole table: the cumsum's rounding leaves residues past the
+        # slices, and those are part of the result.
+        inc_s = increment[full.reading]
+        size = n_entries + 1
+        diff = np.bincount(full.start, weights=inc_s, minlength=size)
+        cover = np.cumsum(diff - np.bincount(full.stop, weights=inc_s, minlength=size))
+        per_cell = cover[table.cell_pos] + cover[table.twin_pos]
+        nz = np.flatnonzero(per_cell)
+        per_cell = per_cell[nz]
+    acc.add(cell_off[nz] + base, per_cell)
 
 
 def warm_up(resolution_m: float, params: SensorModelParams | None = None) -> None:
