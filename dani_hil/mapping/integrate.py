@@ -531,12 +531,15 @@ def _fuse(
     if free_cone < cone:
         f_lo, f_hi = _bearing_steps(b.yaw, free_cone)
         parts.append((f_lo, f_hi, p.l_miss - p.l_miss_edge))
+    # With one free part a cell's two table entries may go in as two increments: the sum of
+    # the two comes first either way.
+    one_part = sum(miss != 0.0 for _, _, miss in parts) == 1
     for lo, hi, miss in parts:
         if miss == 0.0:
             continue
         full = _slices(tab, lut_base, None, n_full, lo, hi)
         if single is not None and one_cell:
-            _free_by_difference_array(acc, single, ncols, base0, full, b.w * miss)
+            _free_by_difference_array(acc, single, ncols, base0, full, b.w * miss, one_part)
         else:
             length = full.stop - full.start
             ri = np.repeat(full.reading, length)
@@ -617,6 +620,8 @@ def _weighted(
 ) -> FloatArray:
     """``value * w[ri[idx]]`` (the pairs' readings' weights), a scalar weight when they share
     one."""
+    if w_one == 1.0 and isinstance(value, np.ndarray):
+        return value  # x * 1.0 is x
     out: FloatArray = np.multiply(value, w[ri[idx]] if w_one is None else w_one)
     if out.ndim == 0:
         out = np.full(idx.shape[0], float(out))
@@ -680,11 +685,13 @@ def _free_by_difference_array(
     base: int,
     full: _Slices,
     increment: FloatArray,
+    per_entry: bool,
 ) -> None:
     """Free increments of slices of readings that all stand in one cell (a sweep from a
     standing robot): a difference array over the table entries (each slice adds at its start
     and subtracts at its stop; a cumsum gives the coverage), O(slices + table) instead of
-    O(reading-cell pairs). Falls back to the pairs when those are fewer."""
+    O(reading-cell pairs). Falls back to the pairs when those are fewer. ``per_entry``: the
+    increments of a cell's two entries may go in separately (else as their sum)."""
     entry_off, cell_off = table.flat_offsets(ncols)
     n_entries = table.key.shape[0]
     length = full.stop - full.start
@@ -701,9 +708,13 @@ def _free_by_difference_array(
         counts = np.bincount(full.start, minlength=size)
         counts -= np.bincount(full.stop, minlength=size)
         np.cumsum(counts, out=counts)
+        inc = float(increment[0])
+        if per_entry:
+            covered = np.flatnonzero(counts)
+            acc.add(entry_off[covered] + base, np.asarray(counts[covered] * inc, np.float64))
+            return
         c_cell, c_twin = counts[table.cell_pos[:cells]], counts[table.twin_pos[:cells]]
         nz = np.flatnonzero(c_cell + c_twin)
-        inc = float(increment[0])
         per_cell = c_cell[nz] * inc + c_twin[nz] * inc
     else:
         # Float coverage over the whole table: the cumsum's rounding leaves residues past the
