@@ -151,9 +151,11 @@ class PolarTable:
     (0, 0), sorted by ``key = ring * RING_STRIDE + bearing + 2π``; each cell appears twice, once
     with its bearing in [-π, π) and once shifted by ±2π, so a cone never wraps.
 
-    ``lut[ring * lut_cols + j]`` is the first entry of ``ring`` whose shifted bearing is
+    ``lut[j * n_rings + ring]`` is the first entry of ``ring`` whose shifted bearing is
     ``>= j * LUT_STEP_RAD``, so the cells of a ring within a bearing interval are one contiguous
-    slice found by two look-ups (cheaper than ``np.searchsorted`` on thousands of queries)."""
+    slice found by two look-ups (cheaper than ``np.searchsorted`` on thousands of queries).
+    Column-major: a cone's look-ups over its rings are neighbours in memory, a few cache lines
+    per reading rather than one per ring (the LUT is far larger than the part a sweep reads)."""
 
     key: FloatArray
     range_m: FloatArray
@@ -241,7 +243,7 @@ def polar_table(
         dy_m=np.concatenate([dy_k, dy_k])[order],
         ring_width_m=ring_width,
         n_rings=n_rings,
-        lut=lut.astype(np.int32).ravel(),
+        lut=np.ascontiguousarray(lut.T, np.int32).ravel(),
         lut_cols=int(lut.shape[1]),
         cell_pos=position[:n_cells][by_ring],
         twin_pos=position[n_cells:][by_ring],
@@ -342,7 +344,7 @@ def _slices(
 ) -> _Slices:
     """The slices of rings ``[ring_first, ring_first + ring_count)`` (from ring 0 when
     ``ring_first`` is None) and bearing steps ``[j_lo, j_hi)`` of each reading."""
-    n_rings, cols = tab.n_rings, tab.lut_cols
+    n_rings = tab.n_rings
     if ring_first is None:
         count = np.minimum(np.maximum(ring_count, 0), n_rings)
         ends = count
@@ -354,11 +356,11 @@ def _slices(
     reading = np.repeat(np.arange(count.shape[0]), count)
     first = np.cumsum(count) - count
     ring = np.arange(total) - np.repeat(first if ring_first is None else first - ring_first, count)
-    row0 = ring * cols
     if lut_base is not None:
-        row0 += lut_base[reading]
+        ring = ring + lut_base[reading]
     lut = tab.lut
-    return _Slices(reading, lut[row0 + j_lo[reading]], lut[row0 + j_hi[reading]], rings)
+    start = lut[ring + (j_lo * n_rings)[reading]]
+    return _Slices(reading, start, lut[ring + (j_hi * n_rings)[reading]], rings)
 
 
 def integrate(
