@@ -72,6 +72,18 @@ def scene_help(example: str) -> str:
     return f"built-in name ({names}), random:SEED, or a TOML file; e.g. {example}"
 
 
+def add_robot_radius(p: argparse.ArgumentParser) -> None:
+    """``--robot-radius``: the clearance a scene's start and goal are checked for."""
+    p.add_argument(
+        "--robot-radius",
+        type=float,
+        default=DEFAULT_ROBOT_RADIUS_M,
+        metavar="M",
+        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M}); "
+        "e.g. --robot-radius 0.18",
+    )
+
+
 def add_verbose(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("-v", "--verbose", action="store_true", help=f"log {what}; e.g. -v")
 
@@ -434,14 +446,7 @@ def truth_parser() -> OneLineParser:
         metavar="DIR",
         help="folder for truth.pgm + truth.yaml; e.g. --out truth/paper-1",
     )
-    p.add_argument(
-        "--robot-radius",
-        type=float,
-        default=DEFAULT_ROBOT_RADIUS_M,
-        metavar="M",
-        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M}); "
-        "e.g. --robot-radius 0.18",
-    )
+    add_robot_radius(p)
     add_verbose(p, "the scene and the map's size to stderr")
     return p
 

@@ -15,8 +15,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from mock_device.cli import OneLineParser, add_verbose, log_scene, scene_help, setup_logging
-from mock_device.scene import DEFAULT_ROBOT_RADIUS_M, Scene, SceneError, load_scene
+from mock_device.cli import (
+    OneLineParser,
+    add_robot_radius,
+    add_verbose,
+    log_scene,
+    scene_help,
+    setup_logging,
+)
+from mock_device.scene import Scene, SceneError, load_scene
 
 PROG = "mock_device info"
 EXAMPLES = """examples:
@@ -54,14 +61,7 @@ def info_parser() -> OneLineParser:
         epilog=EXAMPLES,
     )
     p.add_argument("scene", metavar="SCENE", help=scene_help("paper-1"))
-    p.add_argument(
-        "--robot-radius",
-        type=float,
-        default=DEFAULT_ROBOT_RADIUS_M,
-        metavar="M",
-        help=f"the start and goal need this clearance (default {DEFAULT_ROBOT_RADIUS_M}); "
-        "e.g. --robot-radius 0.18",
-    )
+    add_robot_radius(p)
     add_verbose(p, "the scene's size to stderr")
     return p
 

@@ -30,6 +30,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from dani_hil.mission.report import STRICT_KEYS  # the summary's strict map figures
+
 DEFAULT_SCENES = ["paper-1", "paper-2", "paper-3", *(f"random:{i}" for i in range(1, 21))]
 
 
@@ -42,18 +44,6 @@ def known_area_m2(out_dir: Path) -> float | None:
     if not path.exists():
         return None
     return area_of(load_npz(path)[0])
-
-
-#: The mission summary's strict map figures (``mission.report.STRICT_KEYS``), copied per run.
-STRICT_KEYS = (
-    "strict_precision",
-    "strict_recall",
-    "strict_f1",
-    "surface_distance_median_m",
-    "surface_distance_p90_m",
-    "surface_within_0_05_m",
-    "surface_within_0_10_m",
-)
 
 
 def strict_row(scores: dict[str, Any]) -> dict[str, Any]:
