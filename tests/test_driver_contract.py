@@ -142,11 +142,14 @@ def test_telemetry_carries_host_time_of_the_reading(
     # ENCODERS at 50 Hz device time = 250 Hz real at rtf 5: spacing ~4 ms. (The median: the
     # mock pauses its clock when starved, and the sync then corrects the mapping by a step.)
     # On a starved machine the mock's real rate falls below its nominal rtf, so the spacing is
-    # checked against the clock rate the sync fitted, and that rate against the nominal one.
+    # checked against the clock rate the sync fitted, and that rate against the nominal one;
+    # the fit is over a window while the starved mock's rate keeps changing: 10 % (at load 3
+    # on 2 cores the median spacing came 6.5 % off). Stamping on arrival instead would bunch
+    # the readings a read delivers at once (a median spacing near 0).
     spacing = statistics.median(b - a for a, b in itertools.pairwise(times))
     rate = robot.health().link.clock_rate
     assert rate is not None and rate == pytest.approx(rtf, rel=0.2)
-    assert spacing == pytest.approx(0.020 / rate, rel=0.02)
+    assert spacing == pytest.approx(0.020 / rate, rel=0.1)
     state = robot.state
     assert state.encoders is not None and state.sonar is not None and state.status is not None
     assert 0 <= state.sonar.range_m <= 3.0

@@ -79,7 +79,8 @@ def test_bit_errors_never_reach_listeners_and_losses_are_counted_exactly() -> No
         robot.subscribe(others.append, [SonarReading, StatusReport])
         robot.subscribe(heartbeats.append, [DeviceHeartbeat])
         start = robot.health().link.rx_frames
-        wait_for(lambda: robot.health().link.rx_frames - start >= 100_000, 45, "100k frames")
+        # ~10 s on an idle machine; the mock slows to the host's pace when it is loaded
+        wait_for(lambda: robot.health().link.rx_frames - start >= 100_000, 240, "100k frames")
         health = robot.health().link
     received = health.rx_frames - start
     assert received >= 100_000
