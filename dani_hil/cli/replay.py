@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,8 @@ from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live
 from dani_hil.errors import ConfigError, DaniHilError
 
 PROG = "dani-hil replay"
+#: Real seconds the Foxglove server keeps running after the last message (its queues drain).
+FLUSH_BEFORE_STOP_S = 0.5
 
 
 EXAMPLES = """examples:
@@ -175,6 +178,9 @@ def stream_to_foxglove(path: Path, address: str, speed: float) -> dict[str, Any]
         while not live.subscribed.wait(0.2):
             pass
         report = stream(recorded, live, speed, on_time=live.broadcast_time)
+        # the server sends from its own queues: stopping it at once can drop the last
+        # messages before a client has them (seen in CI: the recording's last pose)
+        time.sleep(FLUSH_BEFORE_STOP_S)
     except KeyboardInterrupt:
         report = {"interrupted": True}
     finally:
