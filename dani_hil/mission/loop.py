@@ -50,7 +50,6 @@ from dani_hil.mission.settings import (
     MissionSettings,
     MissionState,
     TrajectoryRow,
-    replace_settings,
 )
 from dani_hil.mission.sweep import StaticSweep
 from dani_hil.planning import (
@@ -67,17 +66,7 @@ from dani_hil.robot.config import RobotConfig, robot_config_for
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.robot.pose_filter import PoseFilter
 
-__all__ = [
-    "ExitReason",
-    "Mission",
-    "MissionProgress",
-    "MissionRecorder",
-    "MissionResult",
-    "MissionSettings",
-    "MissionState",
-    "TrajectoryRow",
-    "replace_settings",
-]
+__all__ = ["Mission"]  # the package (dani_hil.mission) exports the rest
 
 log = logging.getLogger(__name__)
 
