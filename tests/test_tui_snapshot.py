@@ -9,7 +9,7 @@ import math
 import queue
 import time
 
-from dani_hil.driver import FrameReceived, open_robot
+from dani_hil.driver import EncoderReading, FrameReceived, SonarReading, open_robot
 from dani_hil.protocol.messages import ParamId, Sonar, SonarStatus, Status, StatusFlag
 from dani_hil.robot.config import RobotConfig
 from dani_hil.tui.app import create_app
@@ -55,16 +55,14 @@ def one_sweep_from_the_seeded_mock() -> tuple[list[Sonar], RobotConfig]:
 def test_main_screen_snapshot_on_the_seeded_mock(snap_compare) -> None:
     sweep, config = one_sweep_from_the_seeded_mock()
     live = LiveMap(config)
-    live.add_pose(0.0, 0.0, 0.0, 0.0)
-    live.add_pose(1.0, 0.0, 0.0, 0.0)
-    for reading in sweep:
-        live.add_sonar(
-            0.5,
-            math.radians(reading.servo_angle_cdeg / 100),
-            reading.range_mm / 1000,
-            reading.status != SonarStatus.OK,
-        )
-    assert live.flush() == len(sweep)
+    live.add(EncoderReading(0.0, 0, 0, 0, 0))
+    live.add(EncoderReading(1.0, 1_000_000, 0, 0, 0))
+    for k, reading in enumerate(sweep):
+        angle_rad = math.radians(reading.servo_angle_cdeg / 100)
+        status = SonarStatus(reading.status)
+        live.add(SonarReading(0.5, 500_000 + k, angle_rad, reading.range_mm / 1000, status, k))
+    fused = live.flush()
+    assert fused == len(sweep) - 1  # the last echo waits for the ping that confirms it
     beam = next(r for r in sweep if r.servo_angle_cdeg == 3000)
     # Timed figures (link rates, RTT, battery) are fixed: only the sweep comes from the mock.
     script = [
@@ -83,7 +81,7 @@ def test_main_screen_snapshot_on_the_seeded_mock(snap_compare) -> None:
                 last_heard_s=0.0,
             ),
         ),
-        FeedStep(0.0, LogLine(0.0, "info", f"{len(sweep)} readings of one sweep fused")),
+        FeedStep(0.0, LogLine(0.0, "info", f"{fused} readings of one sweep fused")),
     ]
     feed = ScriptedFeed(script, time_scale=0)
     app = create_app(feed, stale_after_s=None)

@@ -408,9 +408,12 @@ class MissionMapper:
         self._before = None
         self._fuse(readings, static_pose=True)
 
-    def fuse_covered(self) -> None:
-        """What every control step fuses first: the pending readings the pose history covers."""
-        self._fuse(self._take_covered())
+    def fuse_covered(self) -> int:
+        """What every control step fuses first: the pending readings the pose history covers;
+        returns how many it fused."""
+        covered = self._take_covered()
+        self._fuse(covered)
+        return len(covered)
 
     def shed_covered(self) -> int:
         """What a step far behind does instead: drop those readings (counted, not fused);

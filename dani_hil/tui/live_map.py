@@ -1,103 +1,109 @@
-"""The map the monitor builds while you drive: odometry pose history + sonar -> OccupancyGrid.
+"""The map the monitor builds while you drive: the mission's own map update on its telemetry.
 
-Readings are buffered and fused in batches (one ``integrate`` call per screen refresh), each at
-the pose interpolated at its own device-stamped time, as the mapping package prescribes.
+Encoder samples go into a pose filter and sonar readings into a ``MissionMapper``, as in a
+mission and its replay: the same sensor model and settings, each reading placed with the pose
+at its own device time, an echo fused only once a neighbouring ping confirms it, one batch per
+``flush`` (one per screen refresh in the monitor).
 """
 
 from __future__ import annotations
 
-import collections
 import logging
-import math
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from dani_hil.driver import EncoderReading, SonarReading
 from dani_hil.mapping.files import save_map
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mapping.integrate import integrate
-from dani_hil.mapping.poses import readings_from_samples
 from dani_hil.mapping.sensor_model import SensorModelParams
+from dani_hil.mission.mapper import MissionMapper
+from dani_hil.mission.settings import MissionSettings
 from dani_hil.robot.config import RobotConfig
+from dani_hil.robot.odometry import Pose2D
+from dani_hil.robot.pose_filter import Covariance, PoseFilter
 from dani_hil.tui.model import MapView
 
 log = logging.getLogger(__name__)
 
-POSE_HISTORY = 2000  # poses kept for interpolation (40 s of 50 Hz encoders)
+POSE_HISTORY = 8192  # pose filter samples kept for placing readings (the mission's figure)
+#: The monitor's first grid: this far around the start each way (it grows as readings need).
+HALF_SIZE_M = 3.0
+
+Telemetry = EncoderReading | SonarReading
 
 
 class LiveMap:
+    """A grid fed with the monitor's telemetry through the mission's ``MissionMapper``.
+
+    ``settings``: the mission settings the map update reads (default: the mission's defaults,
+    the robot at its start pose); ``grid``: the grid to fuse into (default: ``HALF_SIZE_M``
+    around the start pose at the settings' resolution). Not thread-safe: ``MapThread`` owns
+    it."""
+
     def __init__(
-        self, config: RobotConfig, *, resolution_m: float = 0.1, half_size_m: float = 3.0
+        self,
+        config: RobotConfig,
+        settings: MissionSettings | None = None,
+        grid: OccupancyGrid | None = None,
     ) -> None:
         self.config = config
-        model = config.sonar_model
-        self.params = SensorModelParams(
-            max_range_m=model.max_range_m,
-            cone_half_width_rad=model.beam_width_rad / 2,
-            servo_window_rad=(
-                math.radians(model.stable_window_deg[0]),
-                math.radians(model.stable_window_deg[1]),
-            ),
-        )
-        self.grid = OccupancyGrid.centered((0.0, 0.0), half_size_m, resolution_m)
-        self._pose_t: collections.deque[float] = collections.deque(maxlen=POSE_HISTORY)
-        self._poses: collections.deque[tuple[float, float, float]] = collections.deque(
-            maxlen=POSE_HISTORY
-        )
-        self._pending: list[tuple[float, float, float, bool]] = []
+        self.settings = settings if settings is not None else MissionSettings(goal_xy_m=(0.0, 0.0))
+        start = self.settings.start_pose
+        if grid is None:
+            grid = OccupancyGrid.centered(
+                (start.x_m, start.y_m), HALF_SIZE_M, self.settings.grid.resolution_m
+            )
+        self.grid = grid
+        self.readings_fused = 0
         self._view: MapView | None = None
         self._view_revision = -1
-        self.readings_fused = 0
+        self._t0_us: int | None = None
+        self.filter, self.mapper = self._fresh(start, None)
 
-    def add_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
-        if self._pose_t and t_s <= self._pose_t[-1]:
-            return
-        self._pose_t.append(t_s)
-        self._poses.append((x_m, y_m, yaw_rad))
+    @property
+    def params(self) -> SensorModelParams:
+        """The sensor model the map is built with (the mission's, from the configuration)."""
+        return self.mapper.model
 
-    def add_sonar(self, t_s: float, servo_rad: float, range_m: float, no_echo: bool) -> None:
-        self._pending.append((t_s, servo_rad, range_m, no_echo))
+    def _fresh(self, pose: Pose2D, cov: Covariance | None) -> tuple[PoseFilter, MissionMapper]:
+        """A pose filter from ``pose`` and a mapper on the grid, on a new time base."""
+        self._t0_us = None
+        pose_filter = PoseFilter(
+            self.config, start=pose, start_cov=cov, history_capacity=POSE_HISTORY
+        )
+        mapper = MissionMapper(self.settings, self.config, pose_filter, self.grid, self._device_s)
+        return pose_filter, mapper
+
+    def _device_s(self, device_time_us: int) -> float:
+        """Device seconds since the first encoder sample (the mission's time base)."""
+        if self._t0_us is None:
+            self._t0_us = device_time_us
+        return (device_time_us - self._t0_us) * 1e-6
+
+    def add(self, event: Telemetry) -> None:
+        """One reading, in arrival order: an encoder sample moves the pose filter, a sonar
+        reading waits in the mapper until the pose history covers it (none before the first
+        encoder sample, which sets the time base)."""
+        if isinstance(event, EncoderReading):
+            t = self._device_s(event.device_time_us)
+            newest = self.filter.t_s
+            if newest is not None and t < newest:
+                # a restarted device: a new time base and mapper on the same grid and pose
+                log.info("device clock went back %.2f s: map time base restarted", newest - t)
+                self.filter, self.mapper = self._fresh(self.filter.pose, self.filter.cov)
+                t = self._device_s(event.device_time_us)
+            self.filter.update_encoders(t, event.left_ticks, event.right_ticks)
+        elif self._t0_us is not None:
+            self.mapper.add_reading(event)
 
     def flush(self) -> int:
-        """Fuse the readings the pose history covers; returns how many were fused."""
-        return self.fuse(self.take_pending())
-
-    def take_pending(self) -> tuple[list[tuple[float, float, float, bool]], np.ndarray, np.ndarray]:
-        """The readings the pose history covers, with a copy of that history (cheap; the
-        expensive ``fuse`` can then run without holding the caller's lock)."""
-        if not self._pending or len(self._pose_t) < 2:
-            return [], np.zeros(0), np.zeros((0, 3))
-        latest = self._pose_t[-1]
-        ready = [r for r in self._pending if r[0] <= latest]
-        self._pending = [r for r in self._pending if r[0] > latest]
-        return ready, np.array(self._pose_t), np.array(self._poses)
-
-    def fuse(
-        self, pending: tuple[list[tuple[float, float, float, bool]], np.ndarray, np.ndarray]
-    ) -> int:
-        ready, pose_t, poses = pending
-        if not ready:
-            return 0
-        t, servo, rng, no_echo = (np.array(col) for col in zip(*ready, strict=True))
-        mount = self.config.sonar_mount
-        readings = readings_from_samples(
-            t,
-            servo,
-            rng,
-            no_echo.astype(bool),
-            pose_t,
-            poses,
-            self.params,
-            mount.sonar_offset_x_m,
-            mount.sonar_offset_y_m,
-            mount.sonar_yaw_offset_rad,
-        )
-        integrate(self.grid, readings, self.params)
-        self.readings_fused += len(ready)
-        return len(ready)
+        """Fuse the readings the pose history covers (one batch); returns how many."""
+        fused = self.mapper.fuse_covered()
+        self.readings_fused += fused
+        return fused
 
     def view(self) -> MapView:
         """A MapView of the current grid (a new one only when the grid changed)."""
@@ -121,12 +127,13 @@ class LiveMap:
 
 
 class MapThread:
-    """Runs a LiveMap's fusion in its own thread.
+    """Runs a LiveMap in its own thread.
 
     Fusing a batch can take a second when the robot enters new sub-cell buckets (the mapper
     builds a polar table for each): done in the controller's loop it would delay an e-stop or
-    the teleop deadman by as much. Samples go in under a lock; the thread fuses every
-    ``period_s`` and keeps the latest MapView; saves run here too, reported by ``on_saved``.
+    the teleop deadman by as much. Readings go into an inbox under a lock; every ``period_s``
+    the thread feeds them to the LiveMap, fuses and keeps the latest MapView; saves run here
+    too, reported by ``on_saved``.
     """
 
     def __init__(self, live: LiveMap, period_s: float = 0.1) -> None:
@@ -135,6 +142,7 @@ class MapThread:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
+        self._inbox: list[Telemetry] = []
         self._view: MapView | None = None
         self._save_requests: list[tuple[Path, np.ndarray | None, Callable[[str], None]]] = []
         self._thread = threading.Thread(target=self._loop, name="tui-mapper", daemon=True)
@@ -149,13 +157,10 @@ class MapThread:
         if self._thread.is_alive():
             self._thread.join(timeout_s)
 
-    def add_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
+    def add(self, event: Telemetry) -> None:
+        """An encoder sample or a sonar reading, in arrival order (any thread)."""
         with self._lock:
-            self.live.add_pose(t_s, x_m, y_m, yaw_rad)
-
-    def add_sonar(self, t_s: float, servo_rad: float, range_m: float, no_echo: bool) -> None:
-        with self._lock:
-            self.live.add_sonar(t_s, servo_rad, range_m, no_echo)
+            self._inbox.append(event)
 
     def view(self) -> MapView | None:
         return self._view
@@ -175,9 +180,11 @@ class MapThread:
             saves: list[tuple[Path, np.ndarray | None, Callable[[str], None]]] = []
             try:
                 with self._lock:
-                    pending = self.live.take_pending()
+                    inbox, self._inbox = self._inbox, []
                     saves, self._save_requests = self._save_requests, []
-                self.live.fuse(pending)
+                for event in inbox:
+                    self.live.add(event)
+                self.live.flush()
                 self._view = self.live.view()
                 for out_dir, path_xy, on_done in saves:
                     files = self.live.save(out_dir, path_xy)

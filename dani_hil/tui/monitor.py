@@ -317,12 +317,12 @@ class MonitorController:
             pose = self.odometry.update(event.left_ticks, event.right_ticks)
             self.state.set_pose(self._pose_view(pose))
             if self.mapper is not None:
-                self.mapper.add_pose(event.t_s, pose.x_m, pose.y_m, pose.yaw_rad)
+                self.mapper.add(event)
         elif isinstance(event, SonarReading):
             echo = event.status == SonarStatus.OK
             self.state.on_sonar(event.angle_rad, event.range_m, echo=echo)
             if self.mapper is not None:
-                self.mapper.add_sonar(event.t_s, event.angle_rad, event.range_m, not echo)
+                self.mapper.add(event)
         elif isinstance(event, StatusReport):
             self.state.on_status(event.battery_v, int(event.flags))
         elif isinstance(event, DeviceLog):
