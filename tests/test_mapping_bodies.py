@@ -9,16 +9,13 @@ import numpy as np
 
 from dani_hil.mapping.bodies import echoes_on_bodies
 from dani_hil.mapping.grid import OccupancyGrid
-from dani_hil.mission.mapper import (
-    FusedBatch,
-    ReportedMap,
-    fuse_sonar,
-    sensor_model_params,
-    without_body_echoes,
-)
+from dani_hil.mapping.reported import ReportedMap
+from dani_hil.mapping.sonar_batch import fuse_batch
+from dani_hil.mission.mapper import place_readings, sensor_model_params, without_body_echoes
 from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol import SonarStatus
 from dani_hil.robot.config import RobotConfig
+from tests.test_mapping_occlusion import rebuild
 
 HALF_BEAM = math.radians(7.5)
 
@@ -66,9 +63,11 @@ def test_body_echoes_add_no_wall_live_or_rebuilt() -> None:
 
     grid = OccupancyGrid.centered((0.0, 0.0), 2.0, settings.grid.resolution_m)
     log = ReportedMap()
-    sx, sy, syaw = fuse_sonar(grid, poses, sigma, servo, fused, status, config, model, None)
-    log.add(FusedBatch(poses, sigma, servo, fused, status, sx, sy, syaw))
-    rebuilt, dropped = log.rebuild(grid, config, model, None, settings)
+    batch = place_readings(poses, sigma, servo, fused, status, config, model)
+    fuse_batch(grid, batch, model, None)
+    log.add(batch)
+    sx, sy, syaw = batch.sensor_x_m, batch.sensor_y_m, batch.sensor_yaw_rad
+    rebuilt, dropped = rebuild(log, grid, config, model, None, settings)
     for g in (grid, rebuilt):
         ex = sx + 1.2 * np.cos(syaw)
         ey = sy + 1.2 * np.sin(syaw)

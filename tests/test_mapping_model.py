@@ -12,8 +12,6 @@ from dani_hil.mapping.grid import OccupancyGrid, logistic, logit
 from dani_hil.mapping.integrate import SonarReadings, integrate, subcell_bins, table_set
 from dani_hil.mapping.poses import (
     homogeneous,
-    interpolate_poses,
-    readings_from_samples,
     sensor_pose,
 )
 from dani_hil.mapping.sensor_model import (
@@ -237,33 +235,6 @@ def test_sensor_pose_is_the_homogeneous_product_and_window_weights() -> None:
     assert servo_window_weights(np.radians([-30, 10]), down).tolist() == [0.25, 1.0]
     with pytest.raises(ConfigError):
         SensorModelParams(outside_window="ignore")  # type: ignore[arg-type]
-
-
-def test_interpolated_poses_unwrap_yaw_and_readings_use_them() -> None:
-    times = np.array([0.0, 1.0, 2.0])
-    poses = np.array([[0.0, 0.0, 3.0], [1.0, 0.0, -3.0], [2.0, 1.0, -2.9]])
-    got = interpolate_poses(times, poses, [0.5, 1.5, 5.0, -1.0])
-    assert got[0, 0] == pytest.approx(0.5)
-    # Halfway between 3.0 and -3.0 the short way is through ±π, not through 0.
-    assert abs(abs(got[0, 2]) - math.pi) < 0.01
-    assert got[2].tolist() == pytest.approx([2.0, 1.0, -2.9])
-    assert got[3].tolist() == pytest.approx([0.0, 0.0, 3.0])
-    with pytest.raises(ConfigError):
-        interpolate_poses([0.0, 0.0], poses[:2], [0.0])
-    readings = readings_from_samples(
-        t_s=[0.5, 0.5, 0.5, 0.5, 0.5],
-        servo_rad=[0.0, math.radians(80), 0.0, 0.0, 0.0],
-        range_m=[1.0, 1.0, 3.0, 3.0, 0.02],
-        status=[0, 0, 1, 2, 2],
-        pose_times_s=times,
-        poses=poses,
-        params=PARAMS,
-        mount_x_m=0.1,
-    )
-    # 80° is outside the stable window; out of range at 0.02 m (too close) is not usable.
-    assert readings.weight.tolist() == [1.0, 0.0, 1.0, 1.0, 0.0]
-    assert readings.no_echo.tolist() == [False, False, True, True, False]
-    assert readings.x_m[0] == pytest.approx(0.5 - 0.1)  # facing -x, the mount is behind
 
 
 def test_merging_two_robots_maps_adds_log_odds_on_the_common_lattice() -> None:

@@ -17,12 +17,29 @@ from dani_hil.mapping.occlusion import (
     wall_end_caps,
     wall_extensions,
 )
-from dani_hil.mission.mapper import FusedBatch, ReportedMap, fuse_sonar, sensor_model_params
+from dani_hil.mapping.reported import ReportedMap
+from dani_hil.mapping.sensor_model import SensorModelParams
+from dani_hil.mapping.sonar_batch import fuse_batch
+from dani_hil.mission.mapper import place_readings, sensor_model_params
 from dani_hil.mission.settings import MissionSettings, replace_settings
 from dani_hil.protocol import SonarStatus
 from dani_hil.robot.config import RobotConfig
 
 RES = 0.1
+
+
+def rebuild(
+    log: ReportedMap,
+    live: OccupancyGrid,
+    config: RobotConfig,
+    model: SensorModelParams,
+    no_echo_model: SensorModelParams | None,
+    settings: MissionSettings,
+) -> tuple[OccupancyGrid, int]:
+    """``log.rebuild`` as the mission calls it (``MissionMapper.reported_grid``)."""
+    return log.rebuild(live, model, no_echo_model, settings.reported_map,
+                       0.5 * config.sonar_model.beam_width_rad,
+                       0.5 * settings.planner.robot_radius_m)  # fmt: skip
 
 
 def cells(
@@ -73,8 +90,9 @@ def _fuse(
     sigma, servo = np.zeros(n), np.zeros(n)
     rng = np.array(ranges)
     status = np.full(n, int(SonarStatus.OK))
-    sx, sy, syaw = fuse_sonar(grid, poses, sigma, servo, rng, status, config, model, None)
-    log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
+    batch = place_readings(poses, sigma, servo, rng, status, config, model)
+    fuse_batch(grid, batch, model, None)
+    log.add(batch)
 
 
 def test_the_beam_edge_near_the_echo_is_a_corner_well_before_it_a_wall_looked_through() -> None:
@@ -97,7 +115,7 @@ def _rebuild(
         goal_xy_m=(1.0, 0.0), wall_extension_m=extension_m, explained_silence_margin_m=None
     )
     model = sensor_model_params(config, settings)
-    return log.rebuild(live, config, model, None, settings)
+    return rebuild(log, live, config, model, None, settings)
 
 
 def test_with_nothing_left_out_the_rebuild_is_the_live_grid() -> None:
@@ -267,8 +285,8 @@ def test_the_rebuild_keeps_a_grazing_reading_past_where_the_robot_crossed_the_li
     settings = MissionSettings.build(goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None)
     model = sensor_model_params(config, settings)
     no_path = replace_settings(settings, wall_extension_ends_on_path=False)
-    assert log.rebuild(live, config, model, None, no_path)[1] == 1  # it grazes
-    assert log.rebuild(live, config, model, None, settings)[1] == 0  # no wall past x = 0
+    assert rebuild(log, live, config, model, None, no_path)[1] == 1  # it grazes
+    assert rebuild(log, live, config, model, None, settings)[1] == 0  # no wall past x = 0
 
 
 def test_a_blob_or_a_weak_wall_is_not_continued() -> None:
@@ -333,9 +351,9 @@ def test_the_rebuild_leaves_out_a_beam_down_a_box_side_it_never_heard() -> None:
         goal_xy_m=(1.0, 0.0), explained_silence_margin_m=None, wall_end_cap_m=None
     )
     model = sensor_model_params(config, settings)
-    assert log.rebuild(live, config, model, None, settings)[1] == 0
+    assert rebuild(log, live, config, model, None, settings)[1] == 0
     capped = replace_settings(settings, wall_end_cap_m=0.5)  # the default
-    rebuilt, dropped = log.rebuild(live, config, model, None, capped)
+    rebuilt, dropped = rebuild(log, live, config, model, None, capped)
     assert dropped == 1
     assert not rebuilt.log_odds.any()
 
@@ -351,10 +369,11 @@ def _rebuild_silent(live: OccupancyGrid, yaw: float, margin_m: float | None) -> 
     poses, sigma, servo = np.array([[0.0, 0.05, yaw]]), np.zeros(1), np.zeros(1)
     rng, status = np.array([model.max_range_m]), np.array([int(SonarStatus.NO_ECHO)])
     probe = OccupancyGrid.centered((0.0, 0.0), 2.0, RES)
-    sx, sy, syaw = fuse_sonar(probe, poses, sigma, servo, rng, status, config, model, quiet)
-    log.add(FusedBatch(poses, sigma, servo, rng, status, sx, sy, syaw))
+    batch = place_readings(poses, sigma, servo, rng, status, config, model)
+    fuse_batch(probe, batch, model, quiet)
+    log.add(batch)
     s = replace_settings(settings, wall_extension_m=1.1, explained_silence_margin_m=margin_m)
-    rebuilt, _ = log.rebuild(live, config, model, quiet, s)
+    rebuilt, _ = rebuild(log, live, config, model, quiet, s)
     return rebuilt
 
 

@@ -6,7 +6,7 @@ cannot have been a direct echo along the whole cone: a mirror bounce that came b
 the wall (paper Fig. 3a), a convex corner further on that echoed while the face in front met
 the beam at a specular angle, or a cone whose edge grazed a wall that never echoes. Such a
 reading is what erases walls and leaves free cells behind them, so the mission's reported map is
-rebuilt without it (``dani_hil.mission.mapper.ReportedMap``).
+rebuilt without it (``dani_hil.mapping.reported.ReportedMap``).
 
 The test is geometric: rays at a few bearings across the beam, sampled every quarter cell, each
 looked up in the reference grid.

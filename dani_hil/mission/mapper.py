@@ -1,37 +1,29 @@
 """The mission's map update: its sensor model from the robot configuration, one batch of sonar
-readings placed at their poses (Eq. 8) and fused into the grid, and the reported map rebuilt at
-the end without the readings that looked through walls."""
+readings placed at their poses (Eq. 8) and fused into the grid (``mapping.sonar_batch``), and
+the reported map rebuilt at the end without the readings that looked through walls
+(``mapping.reported``). The mission, its replay and the monitor's live map all use it."""
 
 from __future__ import annotations
 
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage
 
 from dani_hil.driver import SonarReading
 from dani_hil.errors import PoseUnavailable
 from dani_hil.mapping.bodies import echoes_on_bodies
 from dani_hil.mapping.echoes import confirmed_echoes, edge_offsets, slope_offsets
-from dani_hil.mapping.files import FREE_THRESH
 from dani_hil.mapping.frontier import trim_free_frontier
 from dani_hil.mapping.grid import OccupancyGrid, logistic
-from dani_hil.mapping.integrate import SonarReadings, integrate
-from dani_hil.mapping.occlusion import (
-    WallExtensions,
-    first_wall_m,
-    grazes_extensions,
-    looks_through_walls,
-    merge_extensions,
-    wall_end_caps,
-    wall_extensions,
-)
+from dani_hil.mapping.occlusion import wall_end_caps
 from dani_hil.mapping.poses import sensor_pose
-from dani_hil.mapping.sensor_model import SensorModelParams, free_part_end_m, servo_window_weights
+from dani_hil.mapping.reported import FREE_LOG_ODDS, ReportedMap
+from dani_hil.mapping.sensor_model import SensorModelParams, servo_window_weights
+from dani_hil.mapping.sonar_batch import SonarBatch, fuse_batch
 from dani_hil.mission.settings import MissionSettings
 from dani_hil.protocol.messages import SonarStatus
 from dani_hil.robot.config import RobotConfig
@@ -40,8 +32,6 @@ from dani_hil.robot.pose_filter import PoseFilter
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
 log = logging.getLogger(__name__)
-#: The map files' free threshold as log-odds: the free cells that tell a wall's seen side.
-FREE_LOG_ODDS = math.log(FREE_THRESH / (1.0 - FREE_THRESH))
 
 
 def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> SensorModelParams:
@@ -71,48 +61,28 @@ def sensor_model_params(config: RobotConfig, settings: MissionSettings) -> Senso
     )
 
 
-def fuse_sonar(
-    grid: OccupancyGrid,
+def place_readings(
     poses: FloatArray,
     sigma_pose_m: FloatArray,
     servo_rad: FloatArray,
     range_m: FloatArray,
-    status: npt.NDArray[np.int_],
+    status: IntArray,
     config: RobotConfig,
     echo_model: SensorModelParams,
-    no_echo_model: SensorModelParams | None = None,
     bump_offset_rad: FloatArray | float = 0.0,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Fuse sonar readings taken at robot ``poses`` (N, 3) into ``grid``; returns the sensor
-    poses (x, y, yaw arrays, Eq. 8 with the config's mount). ``bump_offset_rad``: where each
-    echo's bump lies off its axis (``dani_hil.mapping.echoes.edge_offsets``).
-
-    OK and OUT_OF_RANGE readings are one batch under ``echo_model`` (OUT_OF_RANGE as a free
-    cone to its ``no_echo_free_range_m``); NO_ECHO readings a second batch under
-    ``no_echo_model`` (skipped when None or its free range is 0)."""
+) -> SonarBatch:
+    """Sonar readings taken at robot ``poses`` (N, 3) as one batch to fuse: their sensor poses
+    (Eq. 8 with the config's mount) and servo window weights under ``echo_model``.
+    ``bump_offset_rad``: where each echo's bump lies off its axis
+    (``dani_hil.mapping.echoes.edge_offsets``)."""
     mount = config.sonar_mount
     sx, sy, syaw = sensor_pose(
         poses[:, 0], poses[:, 1], poses[:, 2], servo_rad,
         mount.sonar_offset_x_m, mount.sonar_offset_y_m, mount.sonar_yaw_offset_rad,
     )  # fmt: skip
     weight = servo_window_weights(servo_rad + mount.sonar_yaw_offset_rad, echo_model)
-    silent = status == SonarStatus.NO_ECHO
-    echo = ~silent
-    if echo.any():
-        far = status[echo] != SonarStatus.OK
-        offset = np.broadcast_to(np.asarray(bump_offset_rad, np.float64), status.shape)[echo]
-        batch = SonarReadings.from_arrays(
-            sx[echo], sy[echo], syaw[echo], range_m[echo], far, sigma_pose_m[echo], weight[echo],
-            offset,
-        )  # fmt: skip
-        integrate(grid, batch, echo_model)
-    if silent.any() and no_echo_model is not None and no_echo_model.no_echo_free_range_m > 0:
-        batch = SonarReadings.from_arrays(
-            sx[silent], sy[silent], syaw[silent], range_m[silent], True,
-            sigma_pose_m[silent], weight[silent],
-        )  # fmt: skip
-        integrate(grid, batch, no_echo_model)
-    return sx, sy, syaw
+    return SonarBatch(poses, sigma_pose_m, servo_rad, range_m, status, sx, sy, syaw, weight,
+                      bump_offset_rad)  # fmt: skip
 
 
 #: How far an echo may lie off another robot's disc and still be from it: the robots' poses
@@ -145,224 +115,13 @@ def without_body_echoes(
     return np.where(on_body, np.nan, range_m) if on_body.any() else range_m
 
 
-#: A wall the beam's edges meet this close to the end of its free part is most often the
-#: other side of the concave corner the echo came from, not a wall it looked through: those
-#: readings stay. Measured on recorded runs (docs/mapping-design.md).
-CORNER_MARGIN_M = 0.4
-
-
-@dataclass(frozen=True)
-class FusedBatch:
-    """One ``fuse_sonar`` call's inputs (the status as mapped) and the sensor poses it placed."""
-
-    poses: FloatArray
-    sigma_pose_m: FloatArray
-    servo_rad: FloatArray
-    range_m: FloatArray
-    status: npt.NDArray[np.int_]
-    sensor_x_m: FloatArray
-    sensor_y_m: FloatArray
-    sensor_yaw_rad: FloatArray
-    bump_offset_rad: FloatArray | float = 0.0
-
-
-class ReportedMap:
-    """Every batch the mission fused, to rebuild the reported map once the run is over.
-
-    The live grid is built as the robot goes, and the planner needs it then; a mirror bounce
-    or a grazing cone that erased a wall before the robot had seen that wall stays erased in
-    it. At the end the run's own map knows those walls: the rebuild fuses the same batches
-    again, in the same order, without the readings that look through a cell the live grid
-    holds at ``min_log_odds`` or more (``dani_hil.mapping.occlusion``): along the beam's axis
-    up to half a cell before its free part ends, or along either edge of the beam (the sonar's
-    full width, wider than the free cone: the echo is the nearest surface anywhere in it) up to
-    ``CORNER_MARGIN_M`` before that end, or whose axis or either edge crosses the continuation
-    of a straight piece of such wall at a shallow incidence before that end
-    (``occlusion.grazes_extensions``; an edge too: beside a concave corner the echo comes from
-    the corner's far wall while the beam's edge sweeps the near one, which never echoes at that
-    incidence). A continuation ends where the robot drove, and reaches on to a wall across its
-    line (a room's corner) when there is one within ``wall_corner_reach_m``. A cap across a
-    wall's end, on the side the robot did not see (a box's side face, which turns away from
-    the sensor at the box's corner), counts as a continuation (``wall_end_cap_m``). With no reading
-    left out it is the live grid, cell for cell. A NO_ECHO reading
-    whose axis meets a wall of the live grid is explained by that wall (met at a specular
-    incidence): it may clear its cone nearly up to it, when that longer cone passes the same
-    tests (``MissionSettings.reported_map.explained_silence_margin_m``)."""
-
-    def __init__(self) -> None:
-        self.batches: list[FusedBatch] = []
-
-    def add(self, batch: FusedBatch) -> None:
-        self.batches.append(batch)
-
-    def rebuild(
-        self,
-        live: OccupancyGrid,
-        config: RobotConfig,
-        echo_model: SensorModelParams,
-        no_echo_model: SensorModelParams | None,
-        settings: MissionSettings,
-    ) -> tuple[OccupancyGrid, int]:
-        """The grid rebuilt on ``live``'s lattice and the number of readings left out: without
-        the readings that look through a cell of ``live`` at ``reported_map.occluded_wall_log_odds``
-        or more (None: ``live`` itself, nothing left out). With
-        ``reported_map.wall_extension_m`` (or ``wall_end_cap_m``), also without the readings whose
-        axis or beam edge crosses a wall's continuation (``occlusion.wall_extensions``; ended
-        where the robot drove, and reaching ``reported_map.wall_corner_reach_m`` to another wall)
-        or a cap across a wall's end (``occlusion.wall_end_caps``) at an incidence above
-        ``reported_map.wall_extension_incidence_rad`` (``unheard_walls``). With
-        ``reported_map.explained_silence_margin_m`` (and a ``no_echo_model``), a NO_ECHO reading
-        whose axis meets a wall of ``live`` clears its cone up to that far before the wall,
-        when the longer cone passes the same tests."""
-        min_log_odds = settings.reported_map.occluded_wall_log_odds
-        if min_log_odds is None:
-            return live, 0
-        grid = OccupancyGrid(np.zeros_like(live.log_odds), live.resolution_m, live.origin_xy_m)
-        extensions = self.unheard_walls(live, min_log_odds, settings)
-        tests = _WallTests(live, min_log_odds, 0.5 * config.sonar_model.beam_width_rad, extensions,
-                           settings.reported_map.wall_extension_incidence_rad)  # fmt: skip
-        res = live.resolution_m
-        silent_range = 0.0 if no_echo_model is None else no_echo_model.no_echo_free_range_m
-        dropped = 0
-        explained: list[_ExplainedSilence] = []
-        margin_m = settings.reported_map.explained_silence_margin_m
-        for b in self.batches:
-            silent = b.status == SonarStatus.NO_ECHO
-            far = (b.status != SonarStatus.OK) | (b.range_m >= echo_model.max_range_m)
-            free_to = free_part_end_m(b.range_m, far, echo_model, res, b.sigma_pose_m)
-            free_to = np.where(silent, silent_range, free_to) - 0.5 * res  # the wall's half cell
-            free_to = np.nan_to_num(free_to, nan=0.0)  # not fused (an echo off another robot)
-            x, y, yaw = b.sensor_x_m, b.sensor_y_m, b.sensor_yaw_rad
-            through = tests.refute(x, y, yaw, free_to)
-            dropped += int(through.sum())
-            range_m = np.where(through, np.nan, b.range_m)
-            if no_echo_model is not None and margin_m is not None:
-                # the wall a silent axis meets, and the longer cone tested as any other
-                idx = np.nonzero(silent & ~through)[0]
-                reach = first_wall_m(live, x[idx], y[idx], yaw[idx], echo_model.max_range_m,
-                                     min_log_odds) - margin_m  # fmt: skip
-                longer = np.isfinite(reach) & (reach >= silent_range + res)
-                idx, reach = idx[longer], reach[longer]
-                kept = ~tests.refute(x[idx], y[idx], yaw[idx], reach)
-                idx, reach = idx[kept], reach[kept]
-                range_m[idx] = np.nan  # fused below with its longer cone
-                weight = servo_window_weights(
-                    b.servo_rad[idx] + config.sonar_mount.sonar_yaw_offset_rad, echo_model
-                )
-                explained.append(_ExplainedSilence(x[idx], y[idx], yaw[idx], reach,
-                                                   b.sigma_pose_m[idx], weight))  # fmt: skip
-            fuse_sonar(
-                grid, b.poses, b.sigma_pose_m, b.servo_rad, range_m,
-                b.status, config, echo_model, no_echo_model, b.bump_offset_rad,
-            )  # fmt: skip
-        if explained and no_echo_model is not None:
-            _fuse_explained_silences(grid, explained, no_echo_model)
-        return grid, dropped
-
-    def unheard_walls(
-        self, live: OccupancyGrid, min_log_odds: float, settings: MissionSettings
-    ) -> WallExtensions | None:
-        """Where the rebuild supposes walls that ``live`` lacks, as the sonar would not have
-        heard them at a shallow incidence: the continuations of its straight pieces of wall
-        (``reported_map.wall_extension_m``) and the caps across their ends
-        (``reported_map.wall_end_cap_m``), both ended where the robot drove
-        (``reported_map.wall_extension_ends_on_path``). None when both are off."""
-        r = settings.reported_map
-        if r.wall_extension_m is None and r.wall_end_cap_m is None:
-            return None
-        passed = None
-        if r.wall_extension_ends_on_path:
-            passed = self.passed_cells(live, 0.5 * settings.planner.robot_radius_m)
-        parts = []
-        if r.wall_extension_m is not None:
-            parts.append(wall_extensions(live, min_log_odds, r.wall_extension_m, passed,
-                                         r.wall_corner_reach_m))  # fmt: skip
-        if r.wall_end_cap_m is not None:
-            parts.append(wall_end_caps(live, min_log_odds, FREE_LOG_ODDS, r.wall_end_cap_m,
-                                       passed))  # fmt: skip
-        return parts[0] if len(parts) == 1 else merge_extensions(*parts)
-
-    def passed_cells(self, grid: OccupancyGrid, radius_m: float) -> npt.NDArray[np.bool_]:
-        """Cells of ``grid`` within ``radius_m`` of a pose the robot took a reading at."""
-        passed = np.zeros(grid.log_odds.shape, np.bool_)
-        if not self.batches:
-            return passed
-        xy = np.concatenate([b.poses[:, :2] for b in self.batches])
-        rows, cols = grid.world_to_grid(xy[:, 0], xy[:, 1])
-        inside = grid.contains(rows, cols)
-        passed[rows[inside], cols[inside]] = True
-        r = round(radius_m / grid.resolution_m)
-        if r > 0:
-            dr, dc = np.mgrid[-r : r + 1, -r : r + 1]
-            passed = ndimage.binary_dilation(passed, dr * dr + dc * dc <= r * r)
-        return passed
-
-
-@dataclass(frozen=True)
-class _WallTests:
-    """The rebuild's test of a reading's free cone against the walls of the live grid."""
-
-    live: OccupancyGrid
-    min_log_odds: float
-    half_beam_rad: float  # the sonar's full width: the echo is the nearest surface in it
-    extensions: WallExtensions | None
-    extension_incidence_rad: float
-
-    def refute(
-        self, x: FloatArray, y: FloatArray, yaw: FloatArray, free_to_m: FloatArray
-    ) -> npt.NDArray[np.bool_]:
-        """Cones (sensor at ``x, y`` along ``yaw``, free to ``free_to_m``) whose axis meets a
-        wall before that end, whose edges meet one ``CORNER_MARGIN_M`` before it, or one of
-        whose rays grazes a wall's continuation before it."""
-        live, lo = self.live, self.min_log_odds
-        edges = self.half_beam_rad * np.array([-1.0, 1.0])
-        out = looks_through_walls(live, x, y, yaw, free_to_m, [0.0], lo)
-        out |= looks_through_walls(live, x, y, yaw, free_to_m - CORNER_MARGIN_M, edges, lo)
-        if self.extensions is not None:
-            rays = np.array([edges[0], 0.0, edges[1]])
-            out |= grazes_extensions(live, self.extensions, x, y, yaw, free_to_m,
-                                     self.extension_incidence_rad, rays)  # fmt: skip
-        return out
-
-
-@dataclass(frozen=True)
-class _ExplainedSilence:
-    """NO_ECHO readings of one batch (sensor poses) and how far each clears its cone."""
-
-    x_m: FloatArray
-    y_m: FloatArray
-    yaw_rad: FloatArray
-    free_to_m: FloatArray
-    sigma_pose_m: FloatArray
-    weight: FloatArray
-
-
-def _fuse_explained_silences(
-    grid: OccupancyGrid, explained: list[_ExplainedSilence], no_echo_model: SensorModelParams
-) -> None:
-    """Fuse free cones of per-reading lengths: the sensor model clears a NO_ECHO reading's cone
-    to one ``no_echo_free_range_m``, so the readings go in groups of one cell of length each."""
-    res = grid.resolution_m
-    x, y, yaw, free_to, sigma, weight = (
-        np.concatenate([getattr(e, f.name) for e in explained]) for f in fields(_ExplainedSilence)
-    )
-    cells = np.floor(free_to / res).astype(np.int64)
-    for n in np.unique(cells):
-        group = cells == n
-        model = replace(no_echo_model, no_echo_free_range_m=float(n) * res)
-        batch = SonarReadings.from_arrays(
-            x[group], y[group], yaw[group], no_echo_model.max_range_m, True, sigma[group],
-            weight[group],
-        )  # fmt: skip
-        integrate(grid, batch, model)
-
-
 class MissionMapper:
-    """The mission's map, fed the same way by the live loop and by a replay: sonar readings
-    wait until the pose history covers them (and, with echo confirmation, for the ping after
-    them), then each batch is placed with the pose at each reading's own time and fused
-    (``fuse_sonar``); every batch is kept for the reported map's rebuild (``ReportedMap``).
-    It also keeps the recent echoes (world frame) the front stop and the echo guard read.
+    """The mission's map, fed the same way by the live loop, a replay and the monitor: sonar
+    readings wait until the pose history covers them (and, with echo confirmation, for the ping
+    after them), then each batch is placed with the pose at each reading's own time and fused
+    (``place_readings``, ``fuse_batch``); every batch is kept for the reported map's rebuild
+    (``ReportedMap``). It also keeps the recent echoes (world frame) the front stop and the
+    echo guard read.
 
     ``device_s`` turns a reading's device time (us) into the mission's device seconds."""
 
@@ -461,13 +220,11 @@ class MissionMapper:
                                             self.other_robots_xy(),
                                             self.settings.planner.robot_radius_m,
                                             BODY_ECHO_MARGIN_M)  # fmt: skip
-        sx, sy, syaw = fuse_sonar(
-            self.grid, means, sigma_pose, servo, fused_rng, mapped, self.config, self.model,
-            self.no_echo_model, bump_offset,
-        )  # fmt: skip
-        self._fused.add(
-            FusedBatch(means, sigma_pose, servo, fused_rng, mapped, sx, sy, syaw, bump_offset)
-        )
+        batch = place_readings(means, sigma_pose, servo, fused_rng, mapped, self.config,
+                               self.model, bump_offset)  # fmt: skip
+        fuse_batch(self.grid, batch, self.model, self.no_echo_model)
+        self._fused.add(batch)
+        sx, sy, syaw = batch.sensor_x_m, batch.sensor_y_m, batch.sensor_yaw_rad
         # echoes for the front stop and the echo guard, in the world frame (kept while young
         # enough for either, also while the robot stands and nothing reads them)
         self.forget_echoes_before(float(t[-1]) - self.echoes_memory_s())
@@ -598,8 +355,9 @@ class MissionMapper:
         if rebuild and s.reported_map.occluded_wall_log_odds is not None:
             try:
                 grid, dropped = self._fused.rebuild(
-                    grid, self.config, self.model, self.no_echo_model, s
-                )
+                    grid, self.model, self.no_echo_model, s.reported_map,
+                    0.5 * self.config.sonar_model.beam_width_rad, 0.5 * s.planner.robot_radius_m,
+                )  # fmt: skip
                 log.info("reported map: %d readings that looked through walls left out", dropped)
             except Exception:  # the run's map must still be written: report the live grid
                 log.exception("reported map: rebuild failed, the live grid is reported")

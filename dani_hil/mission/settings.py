@@ -362,7 +362,7 @@ class ReportedMapSettings:
     )
     # The reported map is rebuilt from the run's batches without the readings whose beam looks
     # through a cell the live grid ends up holding at this log-odds or more (about two echoes;
-    # dani_hil.mission.mapper.ReportedMap): mirror bounces and grazing beams that erased a
+    # dani_hil.mapping.reported.ReportedMap): mirror bounces and grazing beams that erased a
     # wall before the robot had seen it. None reports the live grid.
     occluded_wall_log_odds: float | None = setting(
         2.0,
