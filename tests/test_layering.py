@@ -106,7 +106,9 @@ MISSION_MODULE_IMPORTS = {
     "safety": {"settings"},
     "sweep": set[str](),
     "progress": {"settings"},
-    "loop": {"mapper", "progress", "safety", "settings", "sweep"},
+    "pilot": {"mapper", "safety", "settings"},
+    "track": {"mapper", "progress", "settings"},
+    "loop": {"mapper", "pilot", "progress", "settings", "sweep", "track"},
     "__init__": {"loop", "progress", "settings"},
 }
 

@@ -33,13 +33,15 @@ from the mission's thread after the sweep and after every control step; ``Missio
 returns the latest one from any thread. ``request_stop()``, ``set_goal()`` and ``set_paused()``
 are thread-safe. No printing here: the CLI prints, the mission logs.
 
-Modules: ``loop`` (Mission: connect, sweep, cadence, control step, stop), ``mapper``
-(MissionMapper: pending readings, echo confirmation, fusion, the reported map's rebuild; live
-runs and replay feed it the same way), ``safety`` (the checks on a commanded motion, pure
-functions), ``sweep`` (which readings make the static sweep), ``progress`` (the recorder's
-interface, the trail, recorded settings and decisions, the host's figures), ``settings``
-(MissionSettings, states, progress and result types), ``report`` (summary.json and the run's
-files).
+Modules: ``loop`` (Mission: connect, sweep, cadence, the control step's commands, stop),
+``track`` (RunTrack: telemetry -> time base, pose, trajectory, the readings for the mapper;
+progress snapshots and the result), ``pilot`` (Pilot: plan, twist, checks, wheel speeds, or the
+end), ``mapper`` (MissionMapper: pending readings, echo confirmation, fusion, the reported
+map's rebuild; live runs, replay and the monitor's live map feed it the same way), ``safety``
+(the checks on a commanded motion, pure functions), ``sweep`` (which readings make the static
+sweep), ``progress`` (the recorder's interface, the trail, recorded settings and decisions, the
+host's figures), ``settings`` (MissionSettings, states, progress and result types), ``report``
+(summary.json and the run's files).
 """
 
 from dani_hil.mission.loop import Mission

@@ -5,7 +5,6 @@ prints."""
 
 from __future__ import annotations
 
-import collections
 import logging
 import math
 import queue
@@ -33,15 +32,14 @@ from dani_hil.errors import ConnectionError_, DaniHilError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission.mapper import MissionMapper
+from dani_hil.mission.pilot import Pilot
 from dani_hil.mission.progress import (
     HostMeter,
     MissionRecorder,
-    Trail,
     decision_record,
     peak_rss_mb,
     recorded_settings,
 )
-from dani_hil.mission.safety import safe_speed, sonar_mount_xy_m, wheel_speeds
 from dani_hil.mission.settings import (
     ExitReason,
     HostReport,
@@ -49,17 +47,9 @@ from dani_hil.mission.settings import (
     MissionResult,
     MissionSettings,
     MissionState,
-    TrajectoryRow,
 )
 from dani_hil.mission.sweep import StaticSweep
-from dani_hil.planning import (
-    Decision,
-    Navigator,
-    NavStatus,
-    PlannerParams,
-    TwistLimits,
-    heading_to_twist,
-)
+from dani_hil.mission.track import DeviceView, RunTrack, first_grid
 from dani_hil.planning.others import stamp_bodies
 from dani_hil.protocol.messages import StatusFlag
 from dani_hil.robot.config import RobotConfig, robot_config_for
@@ -77,8 +67,6 @@ QUEUED_TELEMETRY_BUDGET_S = 0.1
 #: slow host may run at a quarter of its rtf before this ends the run).
 REAL_TIME_FACTOR = 4.0
 REAL_TIME_SLACK_S = 2.0
-#: Control steps whose command delay the echo guard's look-ahead covers (the longest of them).
-REACTION_STEPS = 20
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int_]
@@ -140,28 +128,17 @@ class Mission:
         # run state
         self.robot: Robot | None = None
         self.config: RobotConfig | None = None
-        self._filter: PoseFilter | None = None
-        self.mapper: MissionMapper | None = None  # the map update (once the config is known)
-        self._navigator = Navigator(settings.planner)
+        self._track = RunTrack()  # telemetry -> time base, pose, trajectory, map update
+        self._pilot = Pilot(settings)  # the navigator and what the control steps decided
         self._state = MissionState.CONNECTING
-        self._decision: Decision | None = None
-        self._step_decision: Decision | None = None  # the current control step's, if it planned
         self._detail = ""
-        self._t0_us: int | None = None
-        self._t_now_s = 0.0
-        self._trajectory: list[TrajectoryRow] = []
-        self._trail = Trail()  # for observers
-        self._truth: list[TrajectoryRow] = []
-        self._readings = 0
         self._collisions = 0
         self._flags = StatusFlag(0)
         self._battery_v = math.nan
         self._wheel_cmd = (0.0, 0.0)
-        # How late commands land: device seconds from a step's encoder sample to the newest
-        # sample read once its command is sent (queue lag + the step's own time x rtf), over
-        # the last REACTION_STEPS steps; the echo guard looks that much further ahead.
+        # How late commands land (queue lag + the step's own time x rtf): from this step's
+        # encoder sample to the newest one read once its command is sent (Pilot.reaction_s).
         self._step_sample_us: int | None = None
-        self._reactions_s: collections.deque[float] = collections.deque(maxlen=REACTION_STEPS)
         self._last_encoder_wall = time.monotonic()
         self._linked = True
         self._last_rearm_s = -math.inf
@@ -170,11 +147,8 @@ class Mission:
         self._failsafe_seen = False
         self._next_map_record_s = 0.0
         self._next_pose_record_s = 0.0  # device s: poses recorded at >= 10 Hz (live views)
-        self._last_handled_us: dict[str, int] = {}  # newest device time handled, per kind
         self.result: MissionResult | None = None  # set when run() ends (also on Ctrl-C)
-        self._unreachable_since_s: float | None = None
         self._lagged_steps = 0  # control steps braked because the host was behind
-        self._lag_warned_s = -math.inf
         #: Other robots' (x, y) in the map frame (a fleet: ``dani_hil.fleet``): the planner keeps
         #: clear of them as of obstacles; they are not written into the map. None: alone.
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
@@ -183,6 +157,11 @@ class Mission:
         self._rtf = 1.0  # the device clock's rate (HELLO_ACK), for the real-time checks
         self._wall_deadline = math.inf  # host time at which max_time_s x (1 / rtf) is past
         self._host = HostMeter()
+
+    @property
+    def mapper(self) -> MissionMapper | None:
+        """The map update (None before the configuration is known)."""
+        return self._track.mapper
 
     @property
     def sensor_model(self) -> SensorModelParams | None:
@@ -197,6 +176,10 @@ class Mission:
     def _the_mapper(self) -> MissionMapper:
         assert self.mapper is not None, "prepare_offline() or run() first"
         return self.mapper
+
+    def _the_filter(self) -> PoseFilter:
+        assert self._track.filter is not None, "prepare_offline() or run() first"
+        return self._track.filter
 
     # -- thread-safe controls ----------------------------------------------------------------
     def request_stop(self, reason: ExitReason = ExitReason.INTERRUPTED, detail: str = "") -> None:
@@ -280,7 +263,7 @@ class Mission:
                 log.exception("mission failed")
                 reason, detail, error = ExitReason.ERROR, f"{type(exc).__name__}: {exc}", exc
             finally:
-                self._host.navigation_ends(self._t_now_s)
+                self._host.navigation_ends(self._track.t_now_s)
                 self._state = MissionState.STOPPING
                 if robot is not None:
                     motors_stopped = self._stop_motors(robot)
@@ -304,7 +287,7 @@ class Mission:
             self.recorder.record_settings(
                 "mission_end",
                 {"exit_reason": reason.value, "detail": detail,
-                 "last_handled_us": self._last_handled_us},
+                 "last_handled_us": self._track.last_handled_us},
             )  # fmt: skip
         self._publish(reason.value)
         if self.recorder is not None and result.grid is not None:  # after the live grid's
@@ -317,7 +300,7 @@ class Mission:
         """After the loop: the readings already queued go into the trajectory (no fusing), so
         the last rows also have their true pose; a replay stops at the same samples."""
         kinds = (EncoderReading, SonarReading, TruthPoseReport)
-        if self._filter is None:
+        if self._track.filter is None:
             return
         # A host far behind may hold many seconds of telemetry: a stop must stay prompt.
         budget_end = time.monotonic() + QUEUED_TELEMETRY_BUDGET_S
@@ -351,11 +334,9 @@ class Mission:
     # -- offline (dani_hil.recording.session): the same telemetry -> pose -> map, no robot ---
     def prepare_offline(self, config: RobotConfig) -> None:
         """Pose filter, sensor model and an empty grid for ``config`` (no robot needed)."""
-        s = self.settings
         self.config = config
-        self._filter = PoseFilter(self.config, start=s.start_pose, history_capacity=8192)
-        self.mapper = MissionMapper(s, config, self._filter, self._new_grid(), self._device_s)
-        self.mapper.other_robots_xy = self.other_robots_xy
+        mapper = self._track.prepare(self.settings, config, self._new_grid())
+        mapper.other_robots_xy = self.other_robots_xy
 
     def handle_telemetry(self, event: EncoderReading | SonarReading | TruthPoseReport) -> None:
         """One reading, exactly as the live loop handles it (no commands are sent)."""
@@ -383,14 +364,7 @@ class Mission:
         return self._result(exit_reason, detail, None, True, wall_start)
 
     def _new_grid(self) -> OccupancyGrid:
-        s = self.settings
-        goal = self.goal_xy_m
-        sx, sy = s.start_pose.x_m, s.start_pose.y_m
-        grid = OccupancyGrid.centered((sx, sy), 1.0, s.grid.resolution_m)
-        m = s.grid.map_margin_m
-        grid.ensure_covers(min(sx, goal[0]) - m, min(sy, goal[1]) - m,
-                           max(sx, goal[0]) + m, max(sy, goal[1]) + m)  # fmt: skip
-        return grid
+        return first_grid(self.settings, self.goal_xy_m)
 
     def _setup(self, robot: Robot) -> None:
         s = self.settings
@@ -413,11 +387,6 @@ class Mission:
         log.info("config: %s; goal %s; start %s", self.config.geometry, goal, s.start_pose)
 
     # -- telemetry ---------------------------------------------------------------------------
-    def _device_s(self, device_time_us: int) -> float:
-        if self._t0_us is None:
-            self._t0_us = device_time_us
-        return (device_time_us - self._t0_us) * 1e-6
-
     def _drain(
         self,
         robot: Robot,
@@ -458,7 +427,7 @@ class Mission:
             raise _Stop(
                 ExitReason.MAX_TIME,
                 f"--max-time {self.settings.run.max_time_s:g} s reached by real time x rtf "
-                f"{self._rtf:g} (the host had handled {self._t_now_s:.1f} s of device time)",
+                f"{self._rtf:g} (the host had handled {self._track.t_now_s:.1f} s of device time)",
             )
         silent = now - self._last_encoder_wall
         if silent > self.settings.limits.telemetry_timeout_s:
@@ -469,7 +438,7 @@ class Mission:
         if isinstance(event, EncoderReading):
             self._last_encoder_wall = time.monotonic()
             if (
-                self._t0_us is None
+                self._track.t0_us is None
                 and robot is not None
                 and self.settings.run.max_time_s is not None
             ):
@@ -478,30 +447,15 @@ class Mission:
                 # mock holding its clock for a slow reader) before this ends the run first.
                 real_s = REAL_TIME_FACTOR * self.settings.run.max_time_s / self._rtf
                 self._wall_deadline = event.t_s + real_s + REAL_TIME_SLACK_S
-            t = self._device_s(event.device_time_us)
-            assert self._filter is not None
-            pose = self._filter.update_encoders(t, event.left_ticks, event.right_ticks)
-            self._t_now_s = max(self._t_now_s, t)
-            self._last_handled_us["encoders"] = event.device_time_us
-            self._trajectory.append(TrajectoryRow(t, pose.x_m, pose.y_m, pose.yaw_rad))
-            if len(self._trajectory) % Trail.EVERY == 1:
-                self._trail.add(pose.x_m, pose.y_m)
+            t, pose = self._track.on_encoders(event)
             if self.recorder is not None and t >= self._next_pose_record_s:
                 # between control steps too (the static sweep, a braked host)
                 self._next_pose_record_s = t + 0.1
-                self.recorder.record_pose(time.monotonic(), pose, self._filter.cov)
+                self.recorder.record_pose(time.monotonic(), pose, self._the_filter().cov)
         elif isinstance(event, SonarReading):
-            if self._t0_us is None:
-                return  # no time base yet: readings before the first encoder sample
-            self._readings += 1
-            self._last_handled_us["sonar"] = event.device_time_us
-            self._the_mapper().add_reading(event)
+            self._track.on_sonar(event)
         elif isinstance(event, TruthPoseReport):
-            if self._t0_us is None:
-                return
-            t = self._device_s(event.device_time_us)
-            self._last_handled_us["truth"] = event.device_time_us
-            self._truth.append(TrajectoryRow(t, event.x_m, event.y_m, event.yaw_rad))
+            self._track.on_truth(event)
         elif isinstance(event, StatusReport):
             self._on_status(robot, event)
         elif isinstance(event, Disconnected):
@@ -533,14 +487,14 @@ class Mission:
     def _rearm(self, robot: Robot, *, force: bool = False) -> None:
         """ARM again after the failsafe stopped the robot (the host was late with a command:
         the robot braked, as it must; the next fresh command may move it again)."""
-        if not force and self._t_now_s - self._last_rearm_s < 0.3:
+        if not force and self._track.t_now_s - self._last_rearm_s < 0.3:
             return
-        self._last_rearm_s = self._t_now_s
+        self._last_rearm_s = self._track.t_now_s
         self._failsafe_seen = False
         self._rearms += 1
         # On a loaded host a late command brakes the robot now and then; the time it stood
         # braked must not add up to a "stuck" verdict (--max-time still bounds the mission).
-        self._navigator.restart_progress()
+        self._pilot.navigator.restart_progress()
         log.info("device failsafe latched (host late): re-arming (%d)", self._rearms)
         try:
             robot.arm()
@@ -562,7 +516,7 @@ class Mission:
         collected = sweep.readings
 
         def after(event: object) -> None:
-            if not isinstance(event, SonarReading) or self._t0_us is None:
+            if not isinstance(event, SonarReading) or self._track.t0_us is None:
                 return
             if sweep.offer(event):
                 raise _SweepDone
@@ -572,31 +526,33 @@ class Mission:
                 self._drain(robot, events, 0.2, after)
             except _SweepDone:
                 break
-            since_s = self._t_now_s - self._device_s(max(self._sweep_after_us, self._t0_us or 0))
-            if self._t0_us is not None and since_s > s.sweep.timeout_s:
+            since_s = self._track.t_now_s - self._track.device_s(
+                max(self._sweep_after_us, self._track.t0_us or 0)
+            )
+            if self._track.t0_us is not None and since_s > s.sweep.timeout_s:
                 raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep.timeout_s:g} s")
         log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
         self.integrate_static_sweep(collected)
         if self.recorder is not None:
-            assert self._t0_us is not None
+            assert self._track.t0_us is not None
             self.recorder.record_settings(
                 "static_sweep",
-                {"t0_us": self._t0_us, "first_us": collected[0].device_time_us,
+                {"t0_us": self._track.t0_us, "first_us": collected[0].device_time_us,
                  "last_us": collected[-1].device_time_us, "readings": len(collected)},
             )  # fmt: skip
         log.info(
             "static sweep: %d readings over %.2f .. %.2f s fused",
             len(collected),
-            self._device_s(collected[0].device_time_us),
-            self._device_s(collected[-1].device_time_us),
+            self._track.device_s(collected[0].device_time_us),
+            self._track.device_s(collected[-1].device_time_us),
         )
 
     # -- navigation --------------------------------------------------------------------------
     def _navigate(self, robot: Robot, events: queue.Queue[object]) -> None:
         s = self.settings
         self._state = MissionState.NAVIGATING
-        next_control_s = self._t_now_s
-        self._host.navigation_begins(self._t_now_s)
+        next_control_s = self._track.t_now_s
+        self._host.navigation_begins(self._track.t_now_s)
 
         def after(event: object) -> None:
             # A control step runs right after the encoder sample that reaches its deadline
@@ -604,12 +560,14 @@ class Mission:
             nonlocal next_control_s
             if not isinstance(event, EncoderReading):
                 return
-            if s.run.max_time_s is not None and self._t_now_s >= s.run.max_time_s:
+            if s.run.max_time_s is not None and self._track.t_now_s >= s.run.max_time_s:
                 raise _Stop(ExitReason.MAX_TIME, f"--max-time {s.run.max_time_s:g} s reached")
-            if self._t_now_s < next_control_s:
+            if self._track.t_now_s < next_control_s:
                 return
             # skip missed periods rather than running them in a burst
-            periods = math.floor((self._t_now_s - next_control_s) / s.run.control_period_s) + 1
+            periods = (
+                math.floor((self._track.t_now_s - next_control_s) / s.run.control_period_s) + 1
+            )
             next_control_s += periods * s.run.control_period_s
             if self.recorder is not None:
                 self.recorder.record_step(event.device_time_us)
@@ -617,7 +575,7 @@ class Mission:
             began = time.monotonic()
             lag = _queue_lag_s(robot, event)
             self._host.step_lag(lag)
-            self._step_decision = None
+            self._pilot.step_decision = None
             self._step_shed = 0
             try:
                 if (
@@ -667,7 +625,7 @@ class Mission:
         self._publish("")
 
     def _control_step(self, robot: Robot) -> None:
-        assert self._filter is not None and self.grid is not None
+        assert self.grid is not None and self.config is not None
         self.integrate_covered()
         if self._failsafe_seen and not self._flags & StatusFlag.ESTOP:
             self._rearm(robot)
@@ -677,102 +635,27 @@ class Mission:
             self._publish("")
             return
         self._state = MissionState.NAVIGATING
-        pose = self._filter.pose
+        pose = self._the_filter().pose
         goal = self.goal_xy_m
         prob = self._planning_probability(self.grid)
         if self.other_robots_xy is not None:
             prob = stamp_bodies(prob, self.grid.resolution_m, self.grid.origin_xy_m,
                                 self.other_robots_xy(), self.settings.planner.robot_radius_m,
                                 (pose.x_m, pose.y_m))  # fmt: skip
-        decision = self._navigator.step(
-            prob,
-            self.grid.resolution_m,
-            self.grid.origin_xy_m,
-            (pose.x_m, pose.y_m, pose.yaw_rad),
-            goal,
-        )
-        self._decision = self._step_decision = decision
-        self._detail = decision.reason
-        if decision.status is NavStatus.REACHED:
-            self._command(robot, 0.0, 0.0)
-            raise _Stop(ExitReason.REACHED, decision.reason)
-        if decision.status is NavStatus.UNREACHABLE:
-            # One noisy reading can close a gap for a moment: stand still and keep mapping for
-            # a full sweep; only a verdict that lasts that long ends the mission.
-            if self._unreachable_since_s is None:
-                self._unreachable_since_s = self._t_now_s
-            if (
-                self._t_now_s - self._unreachable_since_s
-                >= self.settings.navigation.unreachable_confirm_s
-            ):
-                raise _Stop(ExitReason.UNREACHABLE, f"goal unreachable: {decision.reason}")
-            self._command(robot, 0.0, 0.0)
-            self._detail = f"{decision.reason}: standing still, mapping to confirm"
-            self._publish("")
-            return
-        self._unreachable_since_s = None
-        if decision.status is NavStatus.STUCK:
-            raise _Stop(ExitReason.STUCK, f"stuck: {decision.reason}")
-        assert decision.heading_rad is not None
-        v, omega = heading_to_twist(
-            pose.yaw_rad, decision.heading_rad, decision.distance_to_goal_m, self._twist_limits()
-        )
-        checked = self.settings.planner
-        if decision.passage:  # the navigator found the way through a narrower passage
-            checked = checked.through_passages()
-            v = min(v, self.settings.navigation.passage_speed_m_s)
-        v = self._safe_speed(prob, pose, v, checked, omega)
-        left, right = self._wheels(v, omega)
-        log.debug(
-            "t %.2f pose (%.2f, %.2f, %.0f deg) %s heading %.0f deg v %.2f w %.2f: %s",
-            self._t_now_s, pose.x_m, pose.y_m, math.degrees(pose.yaw_rad), decision.mode,
-            math.degrees(decision.heading_rad), v, omega, self._detail,
-        )  # fmt: skip
-        self._command(robot, left, right)
+        steering = self._pilot.steer(prob, self.grid, pose, goal, self._track.t_now_s, self.config,
+                                     self._wheel_limit(), self._the_mapper())  # fmt: skip
+        self._detail = self._pilot.detail
+        if steering.wheels_rad_s is not None:
+            self._command(robot, *steering.wheels_rad_s)
+        if steering.stop is not None:
+            raise _Stop(*steering.stop)
         self._publish("")
-
-    def _twist_limits(self) -> TwistLimits:
-        assert self.config is not None
-        limits = self.config.limits
-        return TwistLimits(
-            max_speed_m_s=min(self.settings.safety.max_speed_m_s, limits.max_v_m_s),
-            max_turn_rate_rad_s=limits.max_omega_rad_s,
-            half_wheelbase_m=self.config.geometry.half_wheelbase_m,
-            wheel_radius_m=min(
-                self.config.geometry.wheel_radius_left_m, self.config.geometry.wheel_radius_right_m
-            ),
-            max_wheel_speed_rad_s=self._wheel_limit(),
-        )
 
     def _wheel_limit(self) -> float:
         assert self.config is not None and self.robot is not None
         return min(
             self.config.limits.max_wheel_speed_rad_s, self.robot.geometry.max_wheel_speed_rad_s
         )
-
-    def _safe_speed(
-        self, prob: FloatArray, pose: Pose2D, v: float, checked: PlannerParams, omega: float = 0.0
-    ) -> float:
-        """Forward speed after the safety checks (``dani_hil.mission.safety.safe_speed``); the
-        step's detail says why when they zeroed it."""
-        mapper = self._the_mapper()
-        assert self.config is not None
-        if v > 0.0:
-            mapper.forget_echoes_before(self._t_now_s - mapper.echoes_memory_s())
-        grid = mapper.grid
-        v, why = safe_speed(
-            prob, grid.resolution_m, grid.origin_xy_m, pose, v, omega, checked, self.settings,
-            mapper.recent_echoes, self._t_now_s, sonar_mount_xy_m(self.config),
-            0.5 * self.config.sonar_model.beam_width_rad, self._reaction_s(),
-        )  # fmt: skip
-        if why is not None:
-            self._detail = why
-        return v
-
-    def _wheels(self, v: float, omega: float) -> tuple[float, float]:
-        """Wheel speeds of (v, omega) with the configured geometry, clipped to the limit."""
-        assert self.config is not None
-        return wheel_speeds(v, omega, self.config.geometry, self._wheel_limit())
 
     def _command(self, robot: Robot, left: float, right: float) -> None:
         try:
@@ -783,19 +666,15 @@ class Mission:
         self._wheel_cmd = (left, right)
         newest = robot.newest_encoders
         if newest is not None and self._step_sample_us is not None:
-            self._reactions_s.append(
+            self._pilot.command_landed(
                 max(0.0, (newest.device_time_us - self._step_sample_us) * 1e-6)
             )
-
-    def _reaction_s(self) -> float:
-        """The longest recent delay from a step's sample to its command (device s)."""
-        return max(self._reactions_s, default=0.0)
 
     # -- reporting ---------------------------------------------------------------------------
     def _decision_record(self) -> dict[str, Any]:
         """The last control step for the recording (``progress.decision_record``)."""
-        return decision_record(self._state, self._detail, self._step_decision, self._wheel_cmd,
-                               self._step_shed)  # fmt: skip
+        return decision_record(self._state, self._detail, self._pilot.step_decision,
+                               self._wheel_cmd, self._step_shed)  # fmt: skip
 
     def _record_progress(self, pose: Pose2D | None, cov: FloatArray | None) -> None:
         recorder = self.recorder
@@ -803,48 +682,25 @@ class Mission:
             return
         t_host = time.monotonic()
         recorder.record_pose(t_host, (pose.x_m, pose.y_m, pose.yaw_rad), cov)
-        self._next_pose_record_s = self._t_now_s + 0.1
+        self._next_pose_record_s = self._track.t_now_s + 0.1
         done = self._state is MissionState.DONE
-        if self.grid is not None and (done or self._t_now_s >= self._next_map_record_s):
-            self._next_map_record_s = self._t_now_s + 2.0  # device seconds
+        if self.grid is not None and (done or self._track.t_now_s >= self._next_map_record_s):
+            self._next_map_record_s = self._track.t_now_s + 2.0  # device seconds
             recorder.record_map(t_host, self.grid)
 
     def _planning_probability(self, grid: OccupancyGrid) -> FloatArray:
         """What the planner and the wheels' checks read (``MissionMapper.planning_probability``)."""
         mapper = self._the_mapper()
         assert grid is mapper.grid
-        return mapper.planning_probability(self._t_now_s)
+        return mapper.planning_probability(self._track.t_now_s)
 
     def _publish(self, exit_reason: str) -> None:
-        grid = self.grid
-        pose_cov = None
-        pose = None
-        if self._filter is not None and self._filter.t_s is not None:
-            pose, pose_cov = self._filter.pose, self._filter.cov
-        self._record_progress(pose, pose_cov)
-        truth = self._truth[-1] if self._truth else None
-        progress = MissionProgress(
-            state=self._state,
-            exit_reason=exit_reason,
-            detail=self._detail,
-            t_s=self._t_now_s,
-            pose=pose,
-            pose_cov=pose_cov,
-            truth=None if truth is None else Pose2D(truth.x_m, truth.y_m, truth.yaw_rad),
-            goal_xy_m=self.goal_xy_m,
-            decision=self._decision,
-            trajectory_xy_m=self._trail.xy(),
-            map_probability=None if self.mapper is None else self.mapper.probability(),
-            map_resolution_m=self.settings.grid.resolution_m if grid is None else grid.resolution_m,
-            map_origin_xy_m=(0.0, 0.0) if grid is None else grid.origin_xy_m,
-            map_revision=0 if grid is None else grid.revision,
-            readings=self._readings,
-            collisions=self._collisions,
-            wheel_cmd_rad_s=self._wheel_cmd,
-            status_flags=int(self._flags),
-            battery_v=self._battery_v,
-            last_beam=None if self.mapper is None else self.mapper.last_beam,
-        )
+        progress = self._track.progress(
+            self._state, exit_reason, self._detail, self.goal_xy_m, self._pilot.decision,
+            self.settings.grid.resolution_m, DeviceView(self._collisions, self._wheel_cmd,
+                                                        int(self._flags), self._battery_v),
+        )  # fmt: skip
+        self._record_progress(progress.pose, progress.pose_cov)
         with self._lock:
             self._progress = progress
         if self.on_progress is not None:
@@ -861,37 +717,14 @@ class Mission:
         motors_stopped: bool,
         wall_start: float,
     ) -> MissionResult:
-        xy = np.array([(r.x_m, r.y_m) for r in self._trajectory]).reshape(-1, 2)
-        path = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-        final = None
-        if self._filter is not None and self._filter.t_s is not None:
-            final = self._filter.pose
-        sim_truth = bool(self._truth)
         # An interrupted run reports its live grid: the rebuild fuses every batch again (about
         # a second for a whole mission), and a stop must be prompt.
         rebuild = reason is not ExitReason.INTERRUPTED
-        grid = None if self.mapper is None else self.mapper.reported_grid(rebuild)
-        return MissionResult(
-            reached_goal=reason is ExitReason.REACHED,
-            exit_reason=reason.value,
-            detail=detail,
-            collisions=self._collisions,
-            sim_time_s=self._t_now_s,
-            wall_time_s=time.monotonic() - wall_start,
-            path_length_m=path,
-            readings=self._readings,
-            grid=grid,
-            trajectory=list(self._trajectory),
-            truth=list(self._truth),
-            final_pose=final,
-            goal_xy_m=self.goal_xy_m,
-            config=self.config,
-            motors_stopped=motors_stopped,
-            sim_truth=sim_truth,
-            error=error,
-            lagged_steps=self._lagged_steps,
-            host=self._host_report("rebuilt" if rebuild else "live"),
-        )
+        return self._track.result(
+            reason, detail, error, motors_stopped, time.monotonic() - wall_start, rebuild,
+            self.goal_xy_m, self.config, self._collisions, self._lagged_steps,
+            self._host_report("rebuilt" if rebuild else "live"),
+        )  # fmt: skip
 
     def _host_report(self, reported_map: str) -> HostReport:
         host = self._host
@@ -902,7 +735,9 @@ class Mission:
             braked_steps=self._lagged_steps,
             shed_readings=0 if self.mapper is None else self.mapper.shed_readings,
             events_dropped=0 if self.robot is None else self.robot.events_dropped,
-            rejected_encoder_samples=0 if self._filter is None else self._filter.rejected_samples,
+            rejected_encoder_samples=(
+                0 if self._track.filter is None else self._track.filter.rejected_samples
+            ),
             max_lag_s=host.max_lag_s,
             step_ms_p50=host.step_ms_percentile(50),
             step_ms_p99=host.step_ms_percentile(99),
