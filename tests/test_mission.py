@@ -302,6 +302,11 @@ def test_unreachable_goal_exits_non_zero_and_says_so(tmp_path: Path) -> None:
         (("--port", "mock:no-such-scene"), "no-such-scene"),
         (("--port", "/dev/ttyUSB9"), "--goal"),
         (("--port", "mock:paper-1", "--config", "/nonexistent/robot.toml"), "robot.toml"),
+        (("--port", "mock:paper-1", "--set", "sensor.p_miss=abc"), "sensor.p_miss='abc'"),
+        (("--port", "mock:paper-1", "--set", "grid.resolution_m=0"), "must be positive"),
+        (("--port", "mock:paper-1", "--set", "no_such_setting=1"), "unknown mission setting"),
+        (("--port", "mock:paper-1", "--set", "p_miss"), "expected NAME=VALUE"),
+        (("--port", "mock:paper-1", "--max-time", "5", "--set", "run.max_time_s=3"), "give one"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(args: tuple[str, ...], needle: str) -> None:
@@ -310,6 +315,26 @@ def test_bad_arguments_are_one_line_and_exit_2(args: tuple[str, ...], needle: st
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], done.stderr
     assert done.stdout == ""
+
+
+def test_set_changes_the_missions_settings_by_dotted_name(tmp_path: Path) -> None:
+    from dani_hil.recording.reader import read_recording
+
+    url = f"mock:paper-1?seed=1&rtf={RTF}"
+    done = run_cli("--port", url, "--headless", "--out", str(tmp_path), "--set",
+                   "run.max_time_s=8", "--set", "safety.max_speed_m_s=0.15", "--set",
+                   "echo_confirm_m=0.05")  # fmt: skip
+    assert done.returncode == 1, done.stderr  # not reached: the run ends at 8 device s
+    summary = last_json(done.stdout)
+    assert summary["exit_reason"] == "max_time"
+    assert float(summary["sim_time_s"]) < 8.5  # type: ignore[arg-type]
+    recorded = read_recording(tmp_path / "session.mcap").metadata["mission"]
+    changed = {
+        k: json.loads(recorded[k]) for k in ("max_time_s", "max_speed_m_s", "echo_confirm_m")
+    }
+    assert changed == {"max_time_s": 8.0, "max_speed_m_s": 0.15, "echo_confirm_m": 0.05}
+    listed = run_cli("--list-settings", timeout_s=60)
+    assert listed.returncode == 0 and "safety.max_speed_m_s = " in listed.stdout
 
 
 def test_no_device_is_one_line_and_non_zero(tmp_path: Path) -> None:

@@ -1,20 +1,24 @@
 """Helpers shared by the sub-commands: one-line argument errors, the options every command
-spells the same way (``--port URL`` with its ``DANI_HIL_PORT`` default, ``-v``), colour that
-honours ``NO_COLOR``, and how the commands that drive the robot take SIGINT and SIGTERM."""
+spells the same way (``--port URL`` with its ``DANI_HIL_PORT`` default, ``-v``, ``--set
+NAME=VALUE`` and ``--list-settings`` for the mission settings), colour that honours
+``NO_COLOR``, and how the commands that drive the robot take SIGINT and SIGTERM."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any, NoReturn
+
+from dani_hil.errors import ConfigError
 
 PORT_ENV = "DANI_HIL_PORT"
 PORT_HELP = (
@@ -100,6 +104,45 @@ def use_colour(mode: str, stream: Any = None) -> bool:
         return False
     target = sys.stdout if stream is None else stream
     return bool(getattr(target, "isatty", lambda: False)())
+
+
+def add_settings_options(parser: argparse.ArgumentParser, set_help: str) -> None:
+    """``--set NAME=VALUE`` (repeatable; ``set_help`` says what it changes) and
+    ``--list-settings``: the mission settings by dotted name (``parse_settings``)."""
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help=set_help)
+    parser.add_argument(
+        "--list-settings",
+        action=_ListSettings,
+        help="print the mission settings (name, default, unit, range, help) and exit; "
+        f"e.g. {parser.prog} --list-settings",
+    )
+
+
+class _ListSettings(argparse.Action):
+    """``--list-settings``: the settings table (``dani_hil.mission.settings``), then exit 0."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object) -> None:
+        from dani_hil.mission.settings import settings_help
+
+        print(settings_help(), flush=True)
+        parser.exit(0)
+
+
+def parse_settings(items: Sequence[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` pairs to a dict, VALUE read as JSON (a bare word stays a string)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--set {item!r}: expected NAME=VALUE")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
 
 
 def fail(prog: str, message: str, code: int = 2) -> int:

@@ -26,7 +26,6 @@ unreadable file, 130 when Ctrl-C ends a --foxglove stream.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -34,7 +33,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dani_hil.cli.common import OneLineParser, add_verbose, fail, setup_logging
+from dani_hil.cli.common import (
+    OneLineParser,
+    add_settings_options,
+    add_verbose,
+    fail,
+    parse_settings,
+    setup_logging,
+)
 from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live
 from dani_hil.errors import ConfigError, DaniHilError
 
@@ -82,50 +88,14 @@ def build_parser() -> OneLineParser:
             "e.g. replay cut.mcap --out again --allow-damaged"
         ),
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="with --out: replace a recorded mission setting (NAME dotted, group.name, or "
+    add_settings_options(
+        p,
+        "with --out: replace a recorded mission setting (NAME dotted, group.name, or "
         "its field name; VALUE is JSON; --list-settings lists them); e.g. --set sensor.p_miss=0.4",
-    )
-    p.add_argument(
-        "--list-settings",
-        action=_ListSettings,
-        help="print the mission settings (name, default, unit, range, help) and exit; "
-        "e.g. dani-hil replay --list-settings",
     )
     add_verbose(p)
     add_foxglove_argument(p)
     return p
-
-
-class _ListSettings(argparse.Action):
-    """``--list-settings``: the settings table (``dani_hil.mission.settings``), then exit 0."""
-
-    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
-        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
-
-    def __call__(self, parser: argparse.ArgumentParser, *_args: object) -> None:
-        from dani_hil.mission.settings import settings_help
-
-        print(settings_help(), flush=True)
-        parser.exit(0)
-
-
-def parse_settings(items: Sequence[str]) -> dict[str, Any]:
-    """``NAME=VALUE`` pairs to a dict, VALUE read as JSON (a bare word stays a string)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not name:
-            raise ConfigError(f"--set {item!r}: expected NAME=VALUE")
-        try:
-            out[name] = json.loads(text)
-        except json.JSONDecodeError:
-            out[name] = text
-    return out
 
 
 def info_text(path: Path) -> tuple[str, str]:

@@ -1,10 +1,13 @@
 """`dani-hil run`: one mission to a goal (static sweep map, then map, plan and drive).
 
 dani-hil run --port URL [--goal X,Y] [--start-pose X,Y,YAW_DEG] [--headless] [--out DIR]
-             [--max-time S] [--config FILE] [--record FILE.mcap] [--foxglove [HOST:PORT]] [-v]
+             [--max-time S] [--config FILE] [--record FILE.mcap] [--set NAME=VALUE ...]
+             [--list-settings] [--foxglove [HOST:PORT]] [-v]
 
 On ``mock:SCENE?seed=N&rtf=X`` the goal and the start pose default to the scene's (so the map
-frame is the scene frame) and the map is scored against the scene's truth. In a terminal the
+frame is the scene frame) and the map is scored against the scene's truth. ``--set NAME=VALUE``
+changes a mission setting (NAME dotted or the field's own, VALUE JSON; ``--list-settings``
+prints the table), checked before anything connects. In a terminal the
 mission runs inside the TUI; otherwise (or with --headless) the summary JSON is printed as one
 line. Exit code: 0 goal reached, 1 not reached or a connection/device error, 2 bad arguments,
 130 interrupted.
@@ -27,16 +30,19 @@ from dani_hil.cli.common import (
     OneLineParser,
     StopOnSignals,
     add_port,
+    add_settings_options,
     add_verbose,
     fail,
+    parse_settings,
     port_of,
     setup_logging,
 )
 from dani_hil.cli.foxglove_option import add_foxglove_argument, open_live, with_live
-from dani_hil.errors import ConfigError, DaniHilError
+from dani_hil.errors import ConfigError, DaniHilError, LocalError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.truth_geometry import SceneGeometry
 from dani_hil.mission import ExitReason, Mission, MissionResult, MissionSettings, replace_settings
+from dani_hil.mission.settings import checked_overrides
 from dani_hil.robot.config import load_robot_config
 from dani_hil.robot.odometry import Pose2D
 from dani_hil.transport.mock_scene import mock_scene_of, scene_info, scene_truth
@@ -62,6 +68,8 @@ EXAMPLES = """examples:
   dani-hil run --port mock:paper-1?seed=3&rtf=10 --out out/run1
   dani-hil run --port /dev/ttyUSB0 --goal 3.5,1.2 --config robot.toml --max-time 300
   DANI_HIL_PORT=/dev/ttyUSB0 dani-hil run --goal 2,0 --headless -v
+  dani-hil run --port mock:paper-1?seed=3 --set safety.max_speed_m_s=0.2 --set sensor.p_miss=0.4
+  dani-hil run --list-settings                         (every setting: default, unit, range)
 """
 
 
@@ -100,6 +108,11 @@ def build_parser() -> OneLineParser:
         "e.g. --record run1.mcap"
     )
     p.add_argument("--record", type=Path, metavar="FILE.mcap", help=record)
+    add_settings_options(
+        p,
+        "change a mission setting (NAME dotted, group.name, or its field name; VALUE is JSON; "
+        "--list-settings lists them); e.g. --set safety.max_speed_m_s=0.2",
+    )
     f = p.add_argument_group("fleet (docs/fleet.md; needs pip install 'dani-hil[fleet]')")
     f.add_argument(
         "--fleet",
@@ -138,11 +151,18 @@ def _settings(args: argparse.Namespace, url: str) -> tuple[MissionSettings, str 
     if goal is None:
         raise ConfigError("--goal X,Y is required (only a mock: scene has a default goal)")
     start = start or (0.0, 0.0, 0.0)
-    settings = MissionSettings.build(
-        goal_xy_m=(goal[0], goal[1]),
-        start_pose=Pose2D(start[0], start[1], math.radians(start[2])),
-        max_time_s=max_time,
-    )
+    overrides = checked_overrides(parse_settings(args.set))
+    if max_time is not None and "max_time_s" in overrides:
+        raise ConfigError("--max-time and --set run.max_time_s: give one of them")
+    changes: dict[str, object] = {"max_time_s": max_time, **overrides}
+    try:
+        settings = MissionSettings.build(
+            (goal[0], goal[1]), Pose2D(start[0], start[1], math.radians(start[2])), **changes
+        )
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, LocalError) as exc:  # a value its group cannot take
+        raise ConfigError(f"mission settings: {exc}") from None
     return settings, scene
 
 

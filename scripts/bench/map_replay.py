@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def replay_runs(args: argparse.Namespace, runs_dirs: list[Path]) -> dict[str, Any]:
-    from dani_hil.cli.replay import parse_settings
+    from dani_hil.cli.common import parse_settings
     from dani_hil.errors import ConfigError
 
     try:
