@@ -20,7 +20,7 @@ from dani_hil.driver import EncoderReading, Robot, TruthPoseReport
 from dani_hil.errors import DaniHilError, Interrupted, LinkTimeout, RemoteError
 from dani_hil.protocol.messages import PARAMS, Capability, ParamId, StatusFlag
 from dani_hil.robot.config import Geometry, RobotConfig
-from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta
+from dani_hil.robot.odometry import ORIGIN, Pose2D, step_pose, tick_delta, wheel_speeds
 from dani_hil.robot.umbmark import DEFAULT_DRIVE, DriveParams, MoveExecutor, WheelMove
 
 EVENT_TIMEOUT_S = 2.0  # real seconds without an encoder sample: the link is gone
@@ -330,7 +330,6 @@ def return_to_pose(
                 else:
                     still = 0
                     omega = math.copysign(max(0.05, min(1.5, 3.0 * abs(error))), error)
-            left = (v - omega * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
-            right = (v + omega * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
+            left, right = wheel_speeds(geometry, v, omega)
             scale = max(1.0, abs(left) / limit, abs(right) / limit)
             command(left / scale, right / scale)

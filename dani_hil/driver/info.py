@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from dani_hil.protocol.messages import Capability, HelloAck
+from dani_hil.robot import odometry
 
 # MOTOR_CMD carries i16 mrad/s: nothing faster can be sent at all.
 WIRE_MAX_WHEEL_SPEED_RAD_S = 32.767
@@ -92,6 +93,4 @@ def wheel_speeds(geometry: DriveGeometry, v_m_s: float, omega_rad_s: float) -> t
     v = (r_R w_R + r_L w_L) / 2, omega = (r_R w_R - r_L w_L) / (2 l)."""
     if geometry.wheel_radius_left_m <= 0 or geometry.wheel_radius_right_m <= 0:
         raise ValueError("wheel radii must be positive")
-    left = (v_m_s - omega_rad_s * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
-    right = (v_m_s + omega_rad_s * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
-    return left, right
+    return odometry.wheel_speeds(geometry, v_m_s, omega_rad_s)

@@ -20,6 +20,7 @@ from dani_hil.planning import (
     echoes_in_robot_frame,
     motion_is_safe,
 )
+from dani_hil.robot import odometry
 from dani_hil.robot.config import Geometry, RobotConfig
 from dani_hil.robot.odometry import Pose2D
 
@@ -139,8 +140,7 @@ def wheel_speeds(
     v: float, omega: float, geometry: Geometry, limit_rad_s: float
 ) -> tuple[float, float]:
     """Wheel speeds of (v, omega) with ``geometry``, scaled together to ``limit_rad_s``."""
-    left = (v - omega * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
-    right = (v + omega * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
+    left, right = odometry.wheel_speeds(geometry, v, omega)
     fastest = max(abs(left), abs(right))
     if fastest > limit_rad_s:
         left, right = left * limit_rad_s / fastest, right * limit_rad_s / fastest

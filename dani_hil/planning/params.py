@@ -58,8 +58,6 @@ class PlannerParams:
     # A passage is also taken when the way that keeps the usual keep-out is longer by more than
     # this: that way often leaves the known map through a gap of unknown cells in a corner.
     passage_saving_m: float = 2.0
-    sonar_stop_distance_m: float = 0.25  # a valid echo this close in the motion's cone: stop
-    sonar_stop_half_angle_rad: float = math.radians(30.0)
     # Occupancy interpretation.
     occupied_threshold: float = 0.65
     unknown_band: float = 0.02
@@ -81,8 +79,6 @@ class PlannerParams:
             "step_m": self.step_m,
             "fov_rad": self.fov_rad,
             "goal_tolerance_m": self.goal_tolerance_m,
-            "sonar_stop_distance_m": self.sonar_stop_distance_m,
-            "sonar_stop_half_angle_rad": self.sonar_stop_half_angle_rad,
             "stuck_travel_m": self.stuck_travel_m,
         }
         for name, value in positive.items():

@@ -20,7 +20,7 @@ Encoder counts are i32 on the wire and wrap: differences are taken modulo 2**32 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -93,6 +93,25 @@ def _sinc_half_array(dyaw: NDArray[np.float64]) -> NDArray[np.float64]:
     small = np.abs(u) < _SINC_SERIES_BELOW
     safe_u = np.where(small, 1.0, u)
     return np.where(small, 1.0 - u2 / 6.0 + u2 * u2 / 120.0, np.sin(safe_u) / safe_u)
+
+
+class WheelGeometry(Protocol):
+    """The drive's geometry the kinematics need (``Geometry`` and ``RobotConfig`` have it)."""
+
+    @property
+    def wheel_radius_left_m(self) -> float: ...
+    @property
+    def wheel_radius_right_m(self) -> float: ...
+    @property
+    def half_wheelbase_m(self) -> float: ...
+
+
+def wheel_speeds(geometry: WheelGeometry, v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
+    """(left, right) wheel angular velocities in rad/s for body speed v and turn rate omega
+    (the inverse kinematics): v = (r_R w_R + r_L w_L) / 2, omega = (r_R w_R - r_L w_L) / (2 l)."""
+    left = (v_m_s - omega_rad_s * geometry.half_wheelbase_m) / geometry.wheel_radius_left_m
+    right = (v_m_s + omega_rad_s * geometry.half_wheelbase_m) / geometry.wheel_radius_right_m
+    return left, right
 
 
 def step_pose(pose: Pose2D, ds_left_m: float, ds_right_m: float, half_wheelbase_m: float) -> Pose2D:
