@@ -183,7 +183,7 @@ def test_a_listener_that_raises_is_one_logged_line_and_an_event(
     def broken(event: Any) -> None:
         raise RuntimeError("listener bug")
 
-    caplog.set_level(logging.INFO, logger="dani_hil.driver.robot")
+    caplog.set_level(logging.INFO, logger="dani_hil.driver")
     unsubscribe = robot.subscribe(broken, [DeviceHeartbeat, EncoderReading])
     wait_for(lambda: events.of(ListenerError), 5.0, "a ListenerError event")
     unsubscribe()

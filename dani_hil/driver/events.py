@@ -9,13 +9,25 @@ timestamp unwrapped to a monotone count. For everything else ``t_s`` is the arri
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Any
 
 from dani_hil.driver.info import DeviceInfo
 from dani_hil.errors import DeviceNack
 from dani_hil.protocol.base import Message
-from dani_hil.protocol.messages import LogSeverity, SonarStatus, StatusFlag
+from dani_hil.protocol.link import LinkHealth
+from dani_hil.protocol.messages import (
+    Encoders,
+    Heartbeat,
+    Log,
+    LogSeverity,
+    Sonar,
+    SonarStatus,
+    Status,
+    StatusFlag,
+    TruthPose,
+)
 
 
 class ConnectionState(enum.Enum):
@@ -192,3 +204,75 @@ Event = (
 )
 
 OPT_IN_EVENTS: tuple[type, ...] = (FrameReceived, RawBytes)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """The latest of everything, readable without waiting (None until first received)."""
+
+    connection: ConnectionState
+    info: DeviceInfo | None
+    encoders: EncoderReading | None
+    status: StatusReport | None
+    sonar: SonarReading | None
+    truth: TruthPoseReport | None
+    device_heartbeat: DeviceHeartbeat | None
+
+
+@dataclass(frozen=True, slots=True)
+class RobotHealth:
+    link: LinkHealth
+    connection: ConnectionState
+    reconnects: int
+    listener_errors: int
+    events_dropped: int  # listener queue overflow (listeners far too slow)
+
+
+def telemetry_event(
+    message: Message, t_s: float, device_time_us: int, seq: int, rx_frames: int, frames_lost: int
+) -> Event | None:
+    """The event a received message becomes, in SI units (None: no event of its own).
+    ``t_s``: when it was taken (host clock); ``rx_frames`` and ``frames_lost``: the host's
+    counts, which a device heartbeat carries beside the device's own."""
+    t_dev = device_time_us
+    out: Event
+    if isinstance(message, Sonar):
+        out = SonarReading(
+            t_s,
+            t_dev,
+            math.radians(message.servo_angle_cdeg / 100),
+            message.range_mm / 1000,
+            _enum(SonarStatus, message.status),
+            seq,
+        )
+    elif isinstance(message, Encoders):
+        out = EncoderReading(t_s, t_dev, message.left_ticks, message.right_ticks, seq)
+    elif isinstance(message, Status):
+        out = StatusReport(t_s, t_dev, message.battery_mv / 1000, StatusFlag(message.flags))
+    elif isinstance(message, TruthPose):
+        out = TruthPoseReport(
+            t_s, t_dev, message.x_um * 1e-6, message.y_um * 1e-6, message.yaw_urad * 1e-6
+        )
+    elif isinstance(message, Heartbeat):
+        out = DeviceHeartbeat(
+            t_s,
+            message.rx_frames,
+            message.rx_bad_frames,
+            message.tx_frames,
+            StatusFlag(message.state_flags),
+            rx_frames,
+            frames_lost,
+        )
+    elif isinstance(message, Log):
+        text = message.text.decode("utf-8", errors="replace")
+        out = DeviceLog(t_s, _enum(LogSeverity, message.severity), text)
+    else:
+        return None
+    return out
+
+
+def _enum(kind: Any, value: int) -> Any:
+    try:
+        return kind(value)
+    except ValueError:
+        return value

@@ -29,11 +29,9 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from typing import Any
 
 from dani_hil.driver.events import (
-    OPT_IN_EVENTS,
     BadFrameSeen,
     CommandRefused,
     ConnectAttemptFailed,
@@ -41,17 +39,17 @@ from dani_hil.driver.events import (
     ConnectionState,
     ConnectionStateChanged,
     DeviceHeartbeat,
-    DeviceLog,
     Disconnected,
     EncoderReading,
-    Event,
     FrameReceived,
-    ListenerError,
     RawBytes,
     ReaderError,
+    RobotHealth,
+    RobotState,
     SonarReading,
     StatusReport,
     TruthPoseReport,
+    telemetry_event,
 )
 from dani_hil.driver.info import (
     WIRE_MAX_WHEEL_SPEED_RAD_S,
@@ -60,6 +58,7 @@ from dani_hil.driver.info import (
     DriveGeometry,
     wheel_speeds,
 )
+from dani_hil.driver.listeners import Listener, Listeners
 from dani_hil.errors import (
     ConnectionError_,
     DaniHilError,
@@ -78,7 +77,6 @@ from dani_hil.protocol.link import (
     Link,
     Linked,
     LinkEvent,
-    LinkHealth,
     LinkState,
     Received,
     UnsolicitedNack,
@@ -87,61 +85,21 @@ from dani_hil.protocol.messages import (
     BY_ID,
     Arm,
     Capability,
-    Encoders,
     Estop,
-    Heartbeat,
-    Log,
-    LogSeverity,
     MotorCmd,
     ParamGet,
     ParamId,
     ParamSet,
     ParamValue,
     ServoSet,
-    Sonar,
-    SonarStatus,
-    Status,
-    StatusFlag,
     Stop,
     SweepConfig,
-    TruthPose,
 )
 from dani_hil.transport import Endpoint, Transport, open_endpoint
 
 log = logging.getLogger(__name__)
-_STOP = object()  # tells the dispatcher that close() has queued the last event
 HOLD_READER_MAX_S = 0.5  # the longest the reader waits for a slow consumer at a time
 HOLD_READER_POLL_S = 0.002
-
-Listener = Callable[[Any], None]
-
-
-@dataclass(frozen=True, slots=True)
-class RobotState:
-    """The latest of everything, readable without waiting (None until first received)."""
-
-    connection: ConnectionState
-    info: DeviceInfo | None
-    encoders: EncoderReading | None
-    status: StatusReport | None
-    sonar: SonarReading | None
-    truth: TruthPoseReport | None
-    device_heartbeat: DeviceHeartbeat | None
-
-
-@dataclass(frozen=True, slots=True)
-class RobotHealth:
-    link: LinkHealth
-    connection: ConnectionState
-    reconnects: int
-    listener_errors: int
-    events_dropped: int  # listener queue overflow (listeners far too slow)
-
-
-@dataclass
-class _Subscription:
-    callback: Listener
-    types: tuple[type, ...] | None  # None: every event except the opt-in ones
 
 
 class _Waiter:
@@ -184,21 +142,15 @@ class Robot:
         self._transport: Transport | None = None
         self._connection = ConnectionState.DISCONNECTED
         self._waiters: dict[int, _Waiter] = {}
-        self._subs: list[_Subscription] = []
-        self._events: queue.Queue[Any] = queue.Queue(maxsize=event_queue_size)
+        self._listeners = Listeners(clock, event_queue_size)
+        self._emit = self._listeners.emit
         self._open_error: DaniHilError | None = None  # why the first link is not up (yet)
         self._handshake_failure: tuple[str, BaseException | None] | None = None
         self._ever_linked = False
         self.reconnects = 0
-        self.listener_errors = 0
-        self.events_dropped = 0
-        # (queue, events): the reader waits while a consumer holds more than that (events())
-        self._hold_reader: list[tuple[queue.Queue[Any], int]] = []
         self._reader_resumed_at = -math.inf
         self._hold_free_until = -math.inf
         self.reader_held_s = 0.0  # real seconds the reader waited for its consumers in total
-        self._raw_wanted = False
-        self._frames_wanted = False
         self._info: DeviceInfo | None = None
         self._encoders: EncoderReading | None = None
         self._status: StatusReport | None = None
@@ -206,7 +158,9 @@ class Robot:
         self._truth: TruthPoseReport | None = None
         self._device_heartbeat: DeviceHeartbeat | None = None
         self._threads = [
-            threading.Thread(target=self._guarded(self._dispatch_loop), name="robot-dispatch"),
+            threading.Thread(
+                target=self._guarded(self._listeners.dispatch_loop), name="robot-dispatch"
+            ),
             threading.Thread(target=self._guarded(self._reader_loop), name="robot-reader"),
             threading.Thread(target=self._guarded(self._ticker_loop), name="robot-ticker"),
         ]
@@ -284,7 +238,7 @@ class Robot:
             self._fail_waiters(ConnectionError_("robot closed"))
         self._set_connection(ConnectionState.CLOSED)
         if dispatcher.is_alive():
-            self._events.put(_STOP)  # after every event already queued
+            self._listeners.stop()  # after every event already queued
             if dispatcher is not threading.current_thread():
                 dispatcher.join(timeout=3.0)
         self.endpoint.close()
@@ -295,29 +249,14 @@ class Robot:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ---- listeners ------------------------------------------------------------------------
+    # ---- listeners (dani_hil.driver.listeners) -------------------------------------------
 
     def subscribe(
         self, callback: Listener, types: Iterable[type] | None = None
     ) -> Callable[[], None]:
         """Call ``callback(event)`` (in the dispatcher thread) for each event of ``types``; all
         events but FrameReceived/RawBytes if None. Returns a function that unsubscribes."""
-        sub = _Subscription(callback, tuple(types) if types is not None else None)
-        with self._lock:
-            self._subs = [*self._subs, sub]
-            self._update_opt_ins()
-
-        def unsubscribe() -> None:
-            with self._lock:
-                self._subs = [s for s in self._subs if s is not sub]
-                self._update_opt_ins()
-
-        return unsubscribe
-
-    def _update_opt_ins(self) -> None:
-        # Raw bytes and per-frame events cost a little per read: only built when wanted.
-        self._raw_wanted = any(s.types and RawBytes in s.types for s in self._subs)
-        self._frames_wanted = any(s.types and FrameReceived in s.types for s in self._subs)
+        return self._listeners.subscribe(callback, types)
 
     def events(
         self,
@@ -334,61 +273,21 @@ class Robot:
         device runs at the consumer's pace instead of ahead of it. It never waits while a
         command waits for its answer, nor longer than ``HOLD_READER_MAX_S`` at a time (then it
         reads freely for as long)."""
-        q: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
-        if hold_reader_above is not None:
-            self._hold_reader.append((q, hold_reader_above))
-
-        def put(event: Any) -> None:
-            try:
-                q.put_nowait(event)
-            except queue.Full:
-                self.events_dropped += 1  # counted in health(), like the dispatcher's own
-
-        self.subscribe(put, types)
-        return q
+        return self._listeners.events(types, maxsize, hold_reader_above)
 
     def release_reader_hold(self, q: queue.Queue[Any]) -> None:
         """The consumer of ``q`` (an ``events(hold_reader_above=...)`` queue) is done with it:
         the reader no longer waits for it."""
-        self._hold_reader = [(held, n) for held, n in self._hold_reader if held is not q]
+        self._listeners.release_reader_hold(q)
 
-    def _emit(self, event: Event) -> None:
-        # The subscribers at emit time go with the event: one that subscribes later (after
-        # open_robot returned, say) does not get what happened before it subscribed.
-        try:
-            self._events.put_nowait((event, self._subs))
-        except queue.Full:
-            self.events_dropped += 1
+    @property
+    def events_dropped(self) -> int:
+        """Events lost to a full queue (the dispatcher's or a consumer's: far too slow)."""
+        return self._listeners.events_dropped
 
-    def _dispatch_loop(self) -> None:
-        while True:
-            item = self._events.get()
-            if item is _STOP:
-                return
-            event, subs = item
-            self._deliver(event, subs)
-
-    def _deliver(self, event: Any, subs: list[_Subscription]) -> None:
-        for sub in subs:
-            if sub.types is None:
-                if isinstance(event, OPT_IN_EVENTS):
-                    continue
-            elif not isinstance(event, sub.types):
-                continue
-            try:
-                sub.callback(event)
-            except Exception as exc:
-                self.listener_errors += 1  # one line; the traceback at debug level
-                log.error(
-                    "listener %r raised on %s: %s: %s",
-                    sub.callback,
-                    type(event).__name__,
-                    type(exc).__name__,
-                    exc,
-                )
-                log.debug("listener traceback", exc_info=exc)
-                if not isinstance(event, ListenerError):  # no error storms
-                    self._deliver(ListenerError(self.clock(), repr(sub.callback), event, exc), subs)
+    @property
+    def listener_errors(self) -> int:
+        return self._listeners.listener_errors
 
     # ---- latest state ---------------------------------------------------------------------
 
@@ -586,7 +485,9 @@ class Robot:
             # The reader sees the same failure on its next read and reconnects.
             log.debug("write failed: %s", exc)
             return
-        if self._raw_wanted:  # stamped like the time-sync requests in it (replay needs t1)
+        if (
+            self._listeners.raw_wanted
+        ):  # stamped like the time-sync requests in it (replay needs t1)
             self._emit(RawBytes(now, "tx", data))
 
     # ---- I/O: the reader owns the connection ----------------------------------------------
@@ -682,7 +583,7 @@ class Robot:
             with self._lock:
                 try:
                     if data:
-                        if self._raw_wanted:
+                        if self._listeners.raw_wanted:
                             self._emit(RawBytes(now, "rx", data))
                         self._handle(self.link.receive(data, now), now)
                         self._flush()
@@ -699,7 +600,7 @@ class Robot:
         """Leave the device's output unread while a consumer that asked for it
         (``events(hold_reader_above=...)``) is behind; see there."""
         if (
-            not self._hold_reader
+            not self._listeners.hold_reader
             or self.link.rtf == 1.0
             or self._connection is not ConnectionState.LINKED
         ):
@@ -711,7 +612,7 @@ class Robot:
             not self._closing.is_set()
             and not self._waiters
             and self.clock() - began < HOLD_READER_MAX_S
-            and any(q.qsize() + self._events.qsize() > n for q, n in self._hold_reader)
+            and self._listeners.consumers_behind()
         ):
             self._closing.wait(HOLD_READER_POLL_S)
         held = self.clock() - began
@@ -790,56 +691,24 @@ class Robot:
 
     def _on_received(self, event: Received) -> None:
         message = event.message
-        if self._frames_wanted:
+        if self._listeners.frames_wanted:
             self._emit(FrameReceived(event.t_rx_s, message, event.seq))
         t_s = event.t_host_s if event.t_host_s is not None else event.t_rx_s
-        t_dev = event.device_time_us or 0
-        out: Event
-        if isinstance(message, Sonar):
-            out = SonarReading(
-                t_s,
-                t_dev,
-                math.radians(message.servo_angle_cdeg / 100),
-                message.range_mm / 1000,
-                _enum(SonarStatus, message.status),
-                event.seq,
-            )
+        out = telemetry_event(message, t_s, event.device_time_us or 0, event.seq,
+                              event.rx_frames, event.frames_lost)  # fmt: skip
+        if isinstance(out, SonarReading):
             self._sonar = out
-        elif isinstance(message, Encoders):
-            out = EncoderReading(t_s, t_dev, message.left_ticks, message.right_ticks, event.seq)
+        elif isinstance(out, EncoderReading):
             self._encoders = out
-        elif isinstance(message, Status):
-            out = StatusReport(t_s, t_dev, message.battery_mv / 1000, StatusFlag(message.flags))
+        elif isinstance(out, StatusReport):
             self._status = out
-        elif isinstance(message, TruthPose):
-            out = TruthPoseReport(
-                t_s, t_dev, message.x_um * 1e-6, message.y_um * 1e-6, message.yaw_urad * 1e-6
-            )
+        elif isinstance(out, TruthPoseReport):
             self._truth = out
-        elif isinstance(message, Heartbeat):
-            out = DeviceHeartbeat(
-                t_s,
-                message.rx_frames,
-                message.rx_bad_frames,
-                message.tx_frames,
-                StatusFlag(message.state_flags),
-                event.rx_frames,
-                event.frames_lost,
-            )
+        elif isinstance(out, DeviceHeartbeat):
             self._device_heartbeat = out
-        elif isinstance(message, Log):
-            text = message.text.decode("utf-8", errors="replace")
-            out = DeviceLog(t_s, _enum(LogSeverity, message.severity), text)
-        else:
+        elif out is None:
             return
         self._emit(out)
-
-
-def _enum(kind: Any, value: int) -> Any:
-    try:
-        return kind(value)
-    except ValueError:
-        return value
 
 
 def _command_name(msg_id: int) -> str:
