@@ -94,7 +94,7 @@ def fused_both_ways(settings: MissionSettings) -> tuple[Mission, LiveMap]:
         if isinstance(event, EncoderReading):
             samples += 1
             if samples % 5 == 0:
-                mission.integrate_covered()
+                mission.fuse_covered()
                 live.flush()
     return mission, live
 

@@ -343,10 +343,10 @@ class Mission:
         assert self.robot is None
         self._handle(None, event)  # type: ignore[arg-type]
 
-    def integrate_static_sweep(self, readings: list[SonarReading]) -> None:
+    def fuse_static_sweep(self, readings: list[SonarReading]) -> None:
         self._the_mapper().fuse_static_sweep(readings)
 
-    def integrate_covered(self) -> None:
+    def fuse_covered(self) -> None:
         """What every control step fuses first: the pending readings the pose history covers."""
         self._the_mapper().fuse_covered()
 
@@ -532,7 +532,7 @@ class Mission:
             if self._track.t0_us is not None and since_s > s.sweep.timeout_s:
                 raise _Stop(ExitReason.ERROR, f"no full sweep within {s.sweep.timeout_s:g} s")
         log.debug("sweep angles: %s", [round(math.degrees(r.angle_rad)) for r in collected])
-        self.integrate_static_sweep(collected)
+        self.fuse_static_sweep(collected)
         if self.recorder is not None:
             assert self._track.t0_us is not None
             self.recorder.record_settings(
@@ -606,7 +606,7 @@ class Mission:
         if far_behind:
             self.shed_covered()
         else:
-            self.integrate_covered()
+            self.fuse_covered()
         if not self._behind_warned:
             shed = (
                 ""
@@ -626,7 +626,7 @@ class Mission:
 
     def _control_step(self, robot: Robot) -> None:
         assert self.grid is not None and self.config is not None
-        self.integrate_covered()
+        self.fuse_covered()
         if self._failsafe_seen and not self._flags & StatusFlag.ESTOP:
             self._rearm(robot)
         if self.paused or not self._linked or self._flags & StatusFlag.ESTOP:

@@ -2,7 +2,7 @@
 
 The recorded received bytes go through ``replay:FILE.mcap`` (the same Decoder, Link and Robot
 as live). The telemetry events then go through a :class:`~dani_hil.mission.Mission` prepared
-offline (``prepare_offline``/``handle_telemetry``/``integrate_*``): the same pose filter, the
+offline (``prepare_offline``/``handle_telemetry``/``fuse_*``): the same pose filter, the
 same sensor model and the same batches. Which readings the live mission fused when is a host
 decision, so the mission records it: the static sweep's first/last reading and, per control
 step, the encoder sample right after which the step fused its readings (``/mission/steps``).
@@ -134,7 +134,7 @@ class MissionReplay:
             if plan.sweep_first_us <= event.device_time_us <= plan.sweep_last_us:
                 self._sweep.append(event)
             if event.device_time_us >= plan.sweep_last_us:  # > : its last reading was lost
-                self.mission.integrate_static_sweep(self._sweep)
+                self.mission.fuse_static_sweep(self._sweep)
                 self._swept = True
         elif isinstance(event, EncoderReading):
             steps = plan.steps_us
@@ -148,7 +148,7 @@ class MissionReplay:
                 if event.device_time_us in plan.shed_steps_us:
                     self.mission.shed_covered()
                 else:
-                    self.mission.integrate_covered()
+                    self.mission.fuse_covered()
 
 
 def replay_session(
