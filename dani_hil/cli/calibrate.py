@@ -14,7 +14,7 @@ import datetime as dt
 import json
 import math
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,6 +32,11 @@ from dani_hil.errors import ConfigError, DaniHilError, Interrupted
 
 if TYPE_CHECKING:  # imported when driving: the CLI starts without the driver
     from dani_hil.calibration.driving import StopRequest
+    from dani_hil.calibration.odometry_runs import UmbmarkRuns
+    from dani_hil.calibration.sonar_analysis import SonarCalibration
+    from dani_hil.calibration.sonar_sweep import Sample
+    from dani_hil.driver import Robot
+    from dani_hil.robot.config import RobotConfig
 
 PROG = "dani-hil calibrate"
 
@@ -257,8 +262,6 @@ def _geometry_dict(config: Any) -> dict[str, float]:
 
 def _odometry(args: Any, open_robot: Any) -> int:
     from dani_hil.calibration.driving import StopRequest, arm, simulator_failsafe_in_real_time
-    from dani_hil.calibration.odometry_runs import run_umbmark
-    from dani_hil.robot.umbmark import corrected_config
 
     squares = 2 * args.runs * (1 if args.no_verify else 2)
     stop = StopRequest()  # the first Ctrl-C/SIGTERM: the drive loop stops at its next sample
@@ -272,69 +275,11 @@ def _odometry(args: Any, open_robot: Any) -> int:
         def show(text: str, done: int, total: int) -> None:
             progress.update(task, description=text, completed=done, total=total)
 
-        def prepare(direction: str, number: int) -> None:
-            ask_line(
-                progress,
-                f"{direction} run {number}: put the robot on the start mark, facing along the "
-                "first leg, then press Enter ",
-                stop,
-            )
-
-        def ask_stop(direction: str, number: int, odo: tuple[float, float]) -> tuple[float, float]:
-            while True:
-                text = ask_line(
-                    progress,
-                    f"{direction} run {number}: where did the robot stop, from the start mark "
-                    f"(x forward, y left, m) [{odo[0]:.3f}, {odo[1]:.3f}]: ",
-                    stop,
-                )
-                if not text:
-                    return odo
-                try:
-                    x_text, y_text = text.replace(",", " ").split()
-                    return float(x_text), float(y_text)
-                except ValueError:
-                    sys.stderr.write("  please type two numbers, e.g. 0.012 -0.030\n")
-
         with robot.controlling(), simulator_failsafe_in_real_time(robot):
             arm(robot)
-            before = run_umbmark(
-                robot,
-                config,
-                side_m=args.side,
-                runs=args.runs,
-                ask_stop_position=ask_stop,
-                prepare_run=prepare,
-                progress=lambda t, d, n: show(f"before: {t}", d, n),
-                squares_total=squares,
-                stop=stop,
+            before, calibrated, after = _umbmark_before_after(
+                args, robot, config, _UmbmarkPrompts(progress, stop), show, squares, stop
             )
-            calibrated = corrected_config(config, before.result)
-            record: dict[str, Any] = {
-                "date": now_iso(),
-                "port": args.port,
-                "side_m": args.side,
-                "runs": args.runs,
-                "before": before.summary(),
-                "geometry_before": _geometry_dict(config),
-            }
-            save_with_record(args.config, calibrated, "odometry", record)
-            after = None
-            if not args.no_verify:
-                after = run_umbmark(
-                    robot,
-                    calibrated,
-                    side_m=args.side,
-                    runs=args.runs,
-                    ask_stop_position=ask_stop,
-                    prepare_run=prepare,
-                    progress=lambda t, d, n: show(f"after: {t}", d, n),
-                    squares_done=2 * args.runs,
-                    squares_total=squares,
-                    stop=stop,
-                )
-                record["after"] = after.summary()
-                save_with_record(args.config, calibrated, "odometry", record)
         show("done", squares, squares)
     summary = {
         "config": str(args.config),
@@ -347,7 +292,103 @@ def _odometry(args: Any, open_robot: Any) -> int:
     }
     if args.json:
         print(json.dumps(summary))
-        return 0
+    else:
+        _print_odometry(before, after, calibrated, args.config)
+    return 0
+
+
+class _UmbmarkPrompts:
+    """What the odometry calibration asks the person who moves the robot, on the terminal."""
+
+    def __init__(self, progress: Any, stop: StopRequest) -> None:
+        self.progress = progress
+        self.stop = stop
+
+    def prepare(self, direction: str, number: int) -> None:
+        ask_line(
+            self.progress,
+            f"{direction} run {number}: put the robot on the start mark, facing along the "
+            "first leg, then press Enter ",
+            self.stop,
+        )
+
+    def ask_stop(
+        self, direction: str, number: int, odo: tuple[float, float]
+    ) -> tuple[float, float]:
+        """Where the robot stopped (Enter: where odometry says)."""
+        while True:
+            text = ask_line(
+                self.progress,
+                f"{direction} run {number}: where did the robot stop, from the start mark "
+                f"(x forward, y left, m) [{odo[0]:.3f}, {odo[1]:.3f}]: ",
+                self.stop,
+            )
+            if not text:
+                return odo
+            try:
+                x_text, y_text = text.replace(",", " ").split()
+                return float(x_text), float(y_text)
+            except ValueError:
+                sys.stderr.write("  please type two numbers, e.g. 0.012 -0.030\n")
+
+
+def _umbmark_before_after(
+    args: Any,
+    robot: Robot,
+    config: RobotConfig,
+    prompts: _UmbmarkPrompts,
+    show: Callable[[str, int, int], None],
+    squares: int,
+    stop: StopRequest,
+) -> tuple[UmbmarkRuns, RobotConfig, UmbmarkRuns | None]:
+    """The squares with ``config``, the corrected configuration (written with its record at
+    once), and unless ``--no-verify`` the squares again with it (the record updated)."""
+    from dani_hil.calibration.odometry_runs import run_umbmark
+    from dani_hil.robot.umbmark import corrected_config
+
+    before = run_umbmark(
+        robot,
+        config,
+        side_m=args.side,
+        runs=args.runs,
+        ask_stop_position=prompts.ask_stop,
+        prepare_run=prompts.prepare,
+        progress=lambda t, d, n: show(f"before: {t}", d, n),
+        squares_total=squares,
+        stop=stop,
+    )
+    calibrated = corrected_config(config, before.result)
+    record: dict[str, Any] = {
+        "date": now_iso(),
+        "port": args.port,
+        "side_m": args.side,
+        "runs": args.runs,
+        "before": before.summary(),
+        "geometry_before": _geometry_dict(config),
+    }
+    save_with_record(args.config, calibrated, "odometry", record)
+    after = None
+    if not args.no_verify:
+        after = run_umbmark(
+            robot,
+            calibrated,
+            side_m=args.side,
+            runs=args.runs,
+            ask_stop_position=prompts.ask_stop,
+            prepare_run=prompts.prepare,
+            progress=lambda t, d, n: show(f"after: {t}", d, n),
+            squares_done=2 * args.runs,
+            squares_total=squares,
+            stop=stop,
+        )
+        record["after"] = after.summary()
+        save_with_record(args.config, calibrated, "odometry", record)
+    return before, calibrated, after
+
+
+def _print_odometry(
+    before: UmbmarkRuns, after: UmbmarkRuns | None, calibrated: RobotConfig, path: Path
+) -> None:
     b = before.summary()
     print(
         f"before: E_max,syst {b['e_max_syst_m']:.4f} m, turn error {b['turn_error_deg']:.2f} deg "
@@ -356,7 +397,7 @@ def _odometry(args: Any, open_robot: Any) -> int:
     print(f"E_d = D_R/D_L = {before.result.e_d:.5f}, E_b = {before.result.e_b:.5f}")
     g = calibrated.geometry
     print(
-        f"written to {args.config}: wheel radii {g.wheel_radius_left_m:.5f} / "
+        f"written to {path}: wheel radii {g.wheel_radius_left_m:.5f} / "
         f"{g.wheel_radius_right_m:.5f} m, half wheelbase {g.half_wheelbase_m:.5f} m"
     )
     if after is not None:
@@ -366,7 +407,6 @@ def _odometry(args: Any, open_robot: Any) -> int:
             f"after:  E_max,syst {a['e_max_syst_m']:.4f} m ({factor:.1f}x smaller), "
             f"turn error {a['turn_error_deg']:.2f} deg"
         )
-    return 0
 
 
 def _numbers(text: str, option: str) -> list[float]:
@@ -383,7 +423,7 @@ def _sonar(args: Any, open_robot: Any) -> int:
     import dataclasses
 
     from dani_hil.calibration import sonar_sweep
-    from dani_hil.calibration.sonar_analysis import analyse, angles_from_spec, cell_table
+    from dani_hil.calibration.sonar_analysis import analyse, cell_table
     from dani_hil.calibration.sonar_report import (
         PLOTS_HINT,
         plotting_available,
@@ -391,15 +431,7 @@ def _sonar(args: Any, open_robot: Any) -> int:
         write_plot,
     )
 
-    distances = sorted(_numbers(args.distances, "--distances"))
-    periods = sorted(p / 1000.0 for p in _numbers(args.periods, "--periods"))
-    try:
-        lo, hi, step = (float(v) for v in args.angles.split(","))
-    except ValueError:
-        raise ConfigError(f"--angles {args.angles!r}: expected MIN,MAX,STEP in degrees") from None
-    angles = angles_from_spec(lo, hi, step)
-    if args.samples < 2:
-        raise ConfigError(f"--samples must be >= 2, got {args.samples}")
+    distances, periods, angles = _sonar_grid(args)
     plots = plotting_available()
     if not plots:  # said before the robot moves; the CSV and the config are written anyway
         sys.stderr.write(
@@ -407,51 +439,7 @@ def _sonar(args: Any, open_robot: Any) -> int:
             f"({PLOTS_HINT} adds it)\n"
         )
     on_mock = args.port.startswith("mock:")
-    urls = [sonar_sweep.mock_url_for_distance(args.port, d) for d in distances] if on_mock else []
-    cells = len(distances) * len(periods) * len(angles)
-    samples: list[sonar_sweep.Sample] = []
-    config = None
-    with progress_bar(cells) as (progress, task):
-
-        def show(text: str, done: int, total: int) -> None:
-            progress.update(task, description=text, completed=done, total=total)
-
-        def measure(robot: Any, index: int) -> None:
-            try:
-                samples.extend(
-                    sonar_sweep.collect_at_distance(
-                        robot,
-                        distances[index],
-                        angles,
-                        periods,
-                        args.samples,
-                        progress=show,
-                        cells_done=index * len(periods) * len(angles),
-                        cells_total=cells,
-                    )
-                )
-            finally:
-                with contextlib.suppress(DaniHilError):  # back to the usual sweep
-                    robot.configure_sweep(-math.pi / 2, math.pi / 2, math.radians(3.0), 0.08)
-
-        if on_mock:
-            for index, url in enumerate(urls):
-                with open_robot(url) as robot:
-                    if config is None:
-                        config = config_for(robot, args.config)
-                    measure(robot, index)
-        else:
-            with open_robot(args.port) as robot:
-                config = config_for(robot, args.config)
-                for index, distance in enumerate(distances):
-                    ask_line(
-                        progress,
-                        f"put the robot {distance:g} m from a flat wall, sonar facing it "
-                        "(servo at 0 deg), then press Enter ",
-                    )
-                    measure(robot, index)
-        show("analysing", cells, cells)
-    assert config is not None
+    samples, config = _collect_sonar(args, open_robot, distances, periods, angles)
     table = cell_table(
         [s.distance_m for s in samples],
         [s.period_s for s in samples],
@@ -494,15 +482,96 @@ def _sonar(args: Any, open_robot: Any) -> int:
     save_with_record(args.config, calibrated, "sonar", record)
     if args.json:
         print(json.dumps(summary))
-        return 0
+    else:
+        _print_sonar(result, summary, [csv_path, *([png_path] if plots else []), args.config])
+    return 0
+
+
+def _print_sonar(result: SonarCalibration, summary: dict[str, Any], written: list[Path]) -> None:
     lo_w, hi_w = result.stable_window_deg
     print(
         f"sigma_d(1 m) = {result.sigma_d_m * 1000:.2f} mm, growth "
         f"{result.sigma_d_growth_m_per_m * 1000:.2f} mm per m of range"
     )
     print(f"stable window {lo_w:g}..{hi_w:g} deg, period {result.recommended_period_s * 1000:g} ms")
-    if on_mock:
+    if "sigma_d_true_m" in summary:  # the mock's own figures
+        window_true = tuple(summary["stable_window_true_deg"])
         print(f"mock truth: sigma_d(1 m) = {summary['sigma_d_true_m']}, window {window_true}")
-    written = [csv_path, *([png_path] if plots else []), args.config]
     print(f"written: {', '.join(str(p) for p in written)}")
-    return 0
+
+
+def _sonar_grid(args: Any) -> tuple[list[float], list[float], list[float]]:
+    """The wall distances (m), sample periods (s) and servo angles (deg) to measure at, from
+    the options (ConfigError, one line, for a bad one)."""
+    from dani_hil.calibration.sonar_analysis import angles_from_spec
+
+    distances = sorted(_numbers(args.distances, "--distances"))
+    periods = sorted(p / 1000.0 for p in _numbers(args.periods, "--periods"))
+    try:
+        lo, hi, step = (float(v) for v in args.angles.split(","))
+    except ValueError:
+        raise ConfigError(f"--angles {args.angles!r}: expected MIN,MAX,STEP in degrees") from None
+    angles = angles_from_spec(lo, hi, step)
+    if args.samples < 2:
+        raise ConfigError(f"--samples must be >= 2, got {args.samples}")
+    return distances, periods, angles
+
+
+def _collect_sonar(
+    args: Any,
+    open_robot: Any,
+    distances: list[float],
+    periods: list[float],
+    angles: list[float],
+) -> tuple[list[Sample], Any]:
+    """Every sample at every distance, period and angle, and the robot's configuration: on
+    the mock one scene per distance, on a robot the person moves it to each distance."""
+    from dani_hil.calibration import sonar_sweep
+
+    on_mock = args.port.startswith("mock:")
+    urls = [sonar_sweep.mock_url_for_distance(args.port, d) for d in distances] if on_mock else []
+    cells = len(distances) * len(periods) * len(angles)
+    samples: list[Sample] = []
+    config = None
+    with progress_bar(cells) as (progress, task):
+
+        def show(text: str, done: int, total: int) -> None:
+            progress.update(task, description=text, completed=done, total=total)
+
+        def measure(robot: Any, index: int) -> None:
+            try:
+                samples.extend(
+                    sonar_sweep.collect_at_distance(
+                        robot,
+                        distances[index],
+                        angles,
+                        periods,
+                        args.samples,
+                        progress=show,
+                        cells_done=index * len(periods) * len(angles),
+                        cells_total=cells,
+                    )
+                )
+            finally:
+                with contextlib.suppress(DaniHilError):  # back to the usual sweep
+                    robot.configure_sweep(-math.pi / 2, math.pi / 2, math.radians(3.0), 0.08)
+
+        if on_mock:
+            for index, url in enumerate(urls):
+                with open_robot(url) as robot:
+                    if config is None:
+                        config = config_for(robot, args.config)
+                    measure(robot, index)
+        else:
+            with open_robot(args.port) as robot:
+                config = config_for(robot, args.config)
+                for index, distance in enumerate(distances):
+                    ask_line(
+                        progress,
+                        f"put the robot {distance:g} m from a flat wall, sonar facing it "
+                        "(servo at 0 deg), then press Enter ",
+                    )
+                    measure(robot, index)
+        show("analysing", cells, cells)
+    assert config is not None
+    return samples, config
