@@ -8,8 +8,10 @@ subprocess (the mock on a pty, device time at ``rtf``). Per scene: reached_goal,
 exit_reason, occupied_f1 (and the other map scores), the strict map scores and the distance of
 the occupied cells to the true surface (``mapping.evaluate.evaluate_strict``), known area
 (coverage x the true free area, m², from the map file's free/occupied cells), sim and wall
-time. The last stdout line is ``{"rtf": ..., "config": ..., "scenes": {name: {...}},
-"summary": {...}, "strict": {...}}`` (``strict``: the strict figures over all runs).
+time, and the pose error against the mock's truth (end, worst, heading at the end: odometry
+drift, which shifts every wall mapped after it). The last stdout line is ``{"rtf": ...,
+"config": ..., "scenes": {name: {...}}, "summary": {...}, "strict": {...}}`` (``strict``: the
+strict figures over all runs).
 
 Host figures (``host_*``, from each run's ``summary.json``): CPU seconds per device second while
 navigating, braked steps (the host fell behind), readings shed, control step p50/p99 (ms), the
@@ -46,6 +48,33 @@ def known_area_m2(out_dir: Path) -> float | None:
     return area_of(load_npz(path)[0])
 
 
+def pose_error(out_dir: Path) -> dict[str, Any]:
+    """How far the estimated pose was from the mock's true one (``trajectory.csv``): at the end
+    and at worst (m), and the heading at the end (deg). Drift moves every wall mapped after it,
+    so these explain a map's cells off the true surface. None without the true columns."""
+    import csv
+    import math
+
+    none: dict[str, Any] = {"pose_error_end_m": None, "pose_error_max_m": None,
+                            "yaw_error_end_deg": None}  # fmt: skip
+    path = out_dir / "trajectory.csv"
+    if not path.exists():
+        return none
+    with path.open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("true_x_m")]
+    if not rows:
+        return none
+    err = [math.hypot(float(r["x_m"]) - float(r["true_x_m"]),
+                      float(r["y_m"]) - float(r["true_y_m"])) for r in rows]  # fmt: skip
+    last = rows[-1]
+    yaw = math.remainder(float(last["yaw_rad"]) - float(last["true_yaw_rad"]), 2.0 * math.pi)
+    return {
+        "pose_error_end_m": round(err[-1], 4),
+        "pose_error_max_m": round(max(err), 4),
+        "yaw_error_end_deg": round(math.degrees(yaw), 2),
+    }
+
+
 def strict_row(scores: dict[str, Any]) -> dict[str, Any]:
     """A run's strict figures from its summary's ``map`` (None where it has none)."""
     return {key: scores.get(key) for key in STRICT_KEYS}
@@ -76,6 +105,12 @@ def strict_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "surface_within_0_10_m_mean": mean("surface_within_0_10_m"),
         "surface_within_0_10_m_at_least_0.9": sum(1 for v in near if v >= 0.9),
     }
+
+
+def mean_of(runs: list[dict[str, Any]], key: str) -> float | None:
+    """The mean of ``key`` over the runs that have it."""
+    values = [r[key] for r in runs if r.get(key) is not None]
+    return round(sum(values) / len(values), 4) if values else None
 
 
 def host_figures(summary: dict[str, Any]) -> dict[str, Any]:
@@ -158,6 +193,7 @@ def run_scene(
         "coverage": scores.get("coverage"),
         **strict_row(scores),
         "known_area_m2": known_area_m2(out),
+        **pose_error(out),
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
         "process_wall_s": round(wall, 3),
@@ -206,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         "f1_min": min(f1s) if f1s else None,
         "f1_mean": round(sum(f1s) / len(f1s), 4) if f1s else None,
         "f1_at_least_0.9": sum(1 for f in f1s if f >= 0.9),
+        "pose_error_end_m_mean": mean_of(ok, "pose_error_end_m"),
+        "pose_error_max_m_mean": mean_of(ok, "pose_error_max_m"),
         "sim_time_s": round(sum(r["sim_time_s"] for r in ok), 2),
         "wall_time_s": round(total_wall, 2),
         **host_overall(ok),
