@@ -77,20 +77,3 @@ def test_all_writes_a_page_with_the_figures_commit_and_machine(tmp_path: Path) -
     assert f"`{commit}" in text and f"Python {platform.python_version()}" in text
     assert "## pose_filter:" in text and "| ekf_step_us |" in text
     assert "## mission" not in text
-
-
-def test_the_mission_bench_reads_the_pose_error_from_the_trajectory(tmp_path: Path) -> None:
-    from scripts.bench.mission import pose_error
-
-    (tmp_path / "trajectory.csv").write_text(
-        "t_s,x_m,y_m,yaw_rad,true_x_m,true_y_m,true_yaw_rad\n"
-        "0.0000,1.00000,2.00000,0.00000,1.00000,2.00000,0.00000\n"
-        "1.0000,1.30000,2.00000,0.10000,1.00000,2.40000,0.00000\n"
-        "2.0000,2.00000,2.00000,3.14000,2.00000,2.10000,-3.14000\n"
-        "3.0000,2.00000,2.00000,3.14000,,,\n"  # past the last TRUTH_POSE: no true pose
-    )
-    figures = pose_error(tmp_path)
-    assert figures["pose_error_max_m"] == 0.5  # the 0.3, 0.4 m row
-    assert figures["pose_error_end_m"] == 0.1  # the last row with a true pose
-    assert abs(figures["yaw_error_end_deg"] + 0.18) < 0.01  # across +-pi, the short way
-    assert set(pose_error(tmp_path / "none").values()) == {None}

@@ -19,8 +19,10 @@ written atomically (temp file + ``os.replace``), each on its own: one that canno
 
 from __future__ import annotations
 
+import csv
 import io
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -206,3 +208,27 @@ def write_outputs(
 def _write(path: Path, data: bytes) -> Path:
     atomic_write_bytes(path, data)
     return path
+
+
+def pose_error(trajectory_csv_path: Path) -> dict[str, Any]:
+    """How far the estimated pose was from the mock's true one (a ``trajectory.csv``): at the end
+    and at worst (m), and the heading at the end (deg). Drift moves every wall mapped after it,
+    so these explain a map's cells off the true surface. None without the true columns."""
+    none: dict[str, Any] = {"pose_error_end_m": None, "pose_error_max_m": None,
+                            "yaw_error_end_deg": None}  # fmt: skip
+    path = trajectory_csv_path
+    if not path.exists():
+        return none
+    with path.open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("true_x_m")]
+    if not rows:
+        return none
+    err = [math.hypot(float(r["x_m"]) - float(r["true_x_m"]),
+                      float(r["y_m"]) - float(r["true_y_m"])) for r in rows]  # fmt: skip
+    last = rows[-1]
+    yaw = math.remainder(float(last["yaw_rad"]) - float(last["true_yaw_rad"]), 2.0 * math.pi)
+    return {
+        "pose_error_end_m": round(err[-1], 4),
+        "pose_error_max_m": round(max(err), 4),
+        "yaw_error_end_deg": round(math.degrees(yaw), 2),
+    }

@@ -32,7 +32,10 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from dani_hil.mission.report import STRICT_KEYS  # the summary's strict map figures
+from dani_hil.mission.report import (
+    STRICT_KEYS,  # the summary's strict map figures
+    pose_error,  # drift, from the run's trajectory.csv
+)
 
 DEFAULT_SCENES = ["paper-1", "paper-2", "paper-3", *(f"random:{i}" for i in range(1, 21))]
 
@@ -46,33 +49,6 @@ def known_area_m2(out_dir: Path) -> float | None:
     if not path.exists():
         return None
     return area_of(load_npz(path)[0])
-
-
-def pose_error(out_dir: Path) -> dict[str, Any]:
-    """How far the estimated pose was from the mock's true one (``trajectory.csv``): at the end
-    and at worst (m), and the heading at the end (deg). Drift moves every wall mapped after it,
-    so these explain a map's cells off the true surface. None without the true columns."""
-    import csv
-    import math
-
-    none: dict[str, Any] = {"pose_error_end_m": None, "pose_error_max_m": None,
-                            "yaw_error_end_deg": None}  # fmt: skip
-    path = out_dir / "trajectory.csv"
-    if not path.exists():
-        return none
-    with path.open(newline="") as f:
-        rows = [r for r in csv.DictReader(f) if r.get("true_x_m")]
-    if not rows:
-        return none
-    err = [math.hypot(float(r["x_m"]) - float(r["true_x_m"]),
-                      float(r["y_m"]) - float(r["true_y_m"])) for r in rows]  # fmt: skip
-    last = rows[-1]
-    yaw = math.remainder(float(last["yaw_rad"]) - float(last["true_yaw_rad"]), 2.0 * math.pi)
-    return {
-        "pose_error_end_m": round(err[-1], 4),
-        "pose_error_max_m": round(max(err), 4),
-        "yaw_error_end_deg": round(math.degrees(yaw), 2),
-    }
 
 
 def strict_row(scores: dict[str, Any]) -> dict[str, Any]:
@@ -193,7 +169,7 @@ def run_scene(
         "coverage": scores.get("coverage"),
         **strict_row(scores),
         "known_area_m2": known_area_m2(out),
-        **pose_error(out),
+        **pose_error(out / "trajectory.csv"),
         "sim_time_s": summary["sim_time_s"],
         "wall_time_s": summary["wall_time_s"],
         "process_wall_s": round(wall, 3),
