@@ -11,6 +11,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -83,6 +84,30 @@ def test_paper1_reaches_the_goal_without_collision(
     assert summary["collisions"] == 0
     assert isinstance(summary["readings"], int) and summary["readings"] > 61  # sweep + motion
     assert 4.5 < float(str(summary["path_length_m"])) < 7.0  # start to goal is 5 m
+
+
+def test_a_wheelbase_5_percent_off_drifts_the_pose_but_never_touches_a_wall(
+    tmp_path: Path,
+) -> None:
+    """The last line of defence holds in the robot's own frame: a config whose wheelbase is 5 %
+    wider than the mock's true one turns the pose estimate away from the truth, on a scene
+    whose long wall the robot passes at a shallow angle, and the robot touches nothing."""
+    from dani_hil.mission.report import pose_error
+
+    config = tmp_path / "wide.toml"
+    true_toml = CALIBRATED.read_text()
+    wide = 0.1778 / (86.0 / 90.0) * 1.05
+    config.write_text(re.sub(r"half_wheelbase_m = .*", f"half_wheelbase_m = {wide!r}", true_toml))
+    out = tmp_path / "run"
+    url = f"mock:{SCENES / 'grazing-wall.toml'}?seed=1&rtf={MISSION_RTF}"
+    done = run_cli("--port", url, "--headless", "--out", str(out), "--config", str(config),
+                   "--max-time", "150")  # fmt: skip
+    assert done.returncode in (0, 1), done.stderr
+    summary = last_json(done.stdout)
+    assert summary["collisions"] == 0
+    assert summary["exit_reason"] in ("reached", "stuck", "unreachable", "max_time")
+    drift = pose_error(out / "trajectory.csv")
+    assert drift["pose_error_max_m"] is not None and drift["pose_error_max_m"] > 0.05
 
 
 def test_paper1_writes_every_file_with_the_exact_summary_keys(
