@@ -37,7 +37,7 @@ class RemoteError(DaniHilError):
     """The device, the link or the peer misbehaved."""
 
 
-class ConnectionError_(RemoteError):
+class LinkError(RemoteError):
     """The link could not be opened or was lost."""
 
 
@@ -80,7 +80,7 @@ class HandshakeTimeout(LinkTimeout):
     frames of another protocol version) so a baud or version mismatch is not a bare timeout."""
 
 
-class LinkLost(ConnectionError_):
+class LinkLost(LinkError):
     """An established link went away (port vanished, I/O error, device silent)."""
 
 

@@ -28,7 +28,7 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, DeviceNack, LocalError
+from dani_hil.errors import DeviceNack, LinkError, LocalError
 from dani_hil.protocol import Decoder, Frame
 from dani_hil.protocol.messages import ErrorCode, ParamId, StatusFlag
 from dani_hil.transport.mock import MockEndpoint
@@ -75,7 +75,7 @@ def open_bridged(url: str) -> Robot:
     for attempt in range(3):
         try:
             return open_robot(url)
-        except ConnectionError_:
+        except LinkError:
             if attempt == 2:
                 raise
             time.sleep(0.5)

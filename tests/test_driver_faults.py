@@ -30,7 +30,7 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, HandshakeError, HandshakeTimeout
+from dani_hil.errors import HandshakeError, HandshakeTimeout, LinkError
 from dani_hil.protocol import Decoder, Frame, encode
 from dani_hil.protocol.link import Link
 from dani_hil.protocol.messages import (
@@ -145,7 +145,7 @@ def test_unplug_and_replug_relinks_within_two_seconds_of_the_port_returning() ->
         watcher.start()
         try:
             lost = wait_for(lambda: [e for e in events if isinstance(e, Disconnected)], 5, "lost")
-            with pytest.raises(ConnectionError_):
+            with pytest.raises(LinkError):
                 robot.stop()  # no silent queueing while unplugged
             back = wait_for(
                 lambda: [e for e in events if isinstance(e, Connected) and e.reconnect],
@@ -278,5 +278,5 @@ def test_silent_device_times_out_saying_nothing_came_back() -> None:
 
 
 def test_missing_port_fails_with_the_open_error(tmp_path: Path) -> None:
-    with pytest.raises(ConnectionError_, match="cannot open"):
+    with pytest.raises(LinkError, match="cannot open"):
         open_robot(str(tmp_path / "ttyNONE"), connect_timeout_s=0.5)

@@ -21,7 +21,7 @@ from dani_hil.driver import (
     ReaderError,
 )
 from dani_hil.driver.robot import Robot
-from dani_hil.errors import ConnectionError_, LinkLost
+from dani_hil.errors import LinkError, LinkLost
 from dani_hil.transport import Transport
 from dani_hil.transport.mock import MockEndpoint
 
@@ -73,7 +73,7 @@ def test_an_unexpected_error_opening_the_port_fails_start_at_once_in_one_line(
     events = Events()
     robot.subscribe(events)
     started = time.monotonic()
-    with pytest.raises(ConnectionError_) as info:
+    with pytest.raises(LinkError) as info:
         robot.start(5.0)
     assert time.monotonic() - started < 2.0  # not the 5 s link timeout
     message = str(info.value)
@@ -152,7 +152,7 @@ def test_an_error_escaping_the_reader_after_linking_is_an_event_and_a_disconnect
     wait_for(lambda: events.of(Disconnected), 5.0, "a Disconnected event")
     assert "robot-reader stopped: RuntimeError: close failed" in events.of(Disconnected)[-1].reason
     assert robot.connection is ConnectionState.DISCONNECTED
-    with pytest.raises(ConnectionError_):
+    with pytest.raises(LinkError):
         robot.stop()  # no link: refused at once, not a hang
     assert thread_tracebacks == []
 

@@ -323,7 +323,7 @@ async def test_the_monitor_shows_a_replay_and_refuses_commands(
 ) -> None:
     from dani_hil.driver import open_robot
     from dani_hil.tui.app import create_app
-    from dani_hil.tui.model import LinkState
+    from dani_hil.tui.model import LinkViewState
     from dani_hil.tui.monitor import MonitorController
 
     path, _ = noisy_recording
@@ -336,7 +336,7 @@ async def test_the_monitor_shows_a_replay_and_refuses_commands(
             while not (app.model.device.have_status and app.model.map is not None):
                 assert time.monotonic() < deadline, "no telemetry on screen"
                 await pilot.pause(0.05)
-            assert app.model.link.state is LinkState.CONNECTED
+            assert app.model.link.state is LinkViewState.CONNECTED
             await pilot.press("a")
             deadline = time.monotonic() + 5
             while "there is no robot to command" not in _log(app):

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from dani_hil.errors import ConfigError, ConnectionError_, LinkLost
+from dani_hil.errors import ConfigError, LinkError, LinkLost
 from dani_hil.transport import REGISTRY, open_endpoint, register_scheme, scheme_of
 from dani_hil.transport.mock import mock_command
 from dani_hil.transport.serial_port import SerialEndpoint, parse_serial_url
@@ -95,7 +95,7 @@ def test_serial_url_parsing() -> None:
 
 
 def test_missing_device_is_a_connection_error(tmp_path: Any) -> None:
-    with pytest.raises(ConnectionError_, match="cannot open"):
+    with pytest.raises(LinkError, match="cannot open"):
         open_endpoint(str(tmp_path / "no-such-tty")).connect()
 
 
@@ -120,7 +120,7 @@ def test_pty_open_is_exclusive(pty_pair: tuple[int, str]) -> None:
     endpoint = SerialEndpoint(path)
     first = endpoint.connect()
     try:
-        with pytest.raises(ConnectionError_, match="cannot open"):
+        with pytest.raises(LinkError, match="cannot open"):
             endpoint.connect()
     finally:
         first.close()

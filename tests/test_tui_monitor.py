@@ -10,7 +10,7 @@ import pytest
 from dani_hil.driver import open_robot
 from dani_hil.protocol.messages import ParamId, StatusFlag
 from dani_hil.tui.app import create_app
-from dani_hil.tui.model import LinkState
+from dani_hil.tui.model import LinkViewState
 from dani_hil.tui.monitor import MonitorController
 from dani_hil.tui.screens import ConnectionBanner, HelpScreen
 
@@ -83,7 +83,7 @@ async def test_keys_reach_the_device_and_q_stops_the_robot(robot, tmp_path) -> N
     app = create_app(controller)
     async with app.run_test(size=SIZE) as pilot:
         await wait_for(lambda: app.model.device.have_status, pilot, what="first STATUS")
-        assert app.model.link.state is LinkState.CONNECTED
+        assert app.model.link.state is LinkViewState.CONNECTED
 
         await pilot.press("space")
         await wait_for(lambda: StatusFlag.ESTOP in flags(robot), pilot, what="device e-stop")
@@ -168,7 +168,7 @@ async def test_unplug_shows_disconnected_keeps_working_and_recovers() -> None:
         async with app.run_test(size=SIZE) as pilot:
             banner = app.main_screen.query_one(ConnectionBanner)
             await wait_for(
-                lambda: app.model.link.state is LinkState.DISCONNECTED,
+                lambda: app.model.link.state is LinkViewState.DISCONNECTED,
                 pilot,
                 timeout_s=10.0,
                 what="DISCONNECTED",
@@ -180,7 +180,7 @@ async def test_unplug_shows_disconnected_keeps_working_and_recovers() -> None:
             assert isinstance(app.screen, HelpScreen)
             await pilot.press("escape")
             await wait_for(
-                lambda: app.model.link.state is LinkState.CONNECTED,
+                lambda: app.model.link.state is LinkViewState.CONNECTED,
                 pilot,
                 timeout_s=10.0,
                 what="reconnected",

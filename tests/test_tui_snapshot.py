@@ -15,7 +15,7 @@ from dani_hil.robot.config import RobotConfig
 from dani_hil.tui.app import create_app
 from dani_hil.tui.feed import FeedStep, ScriptedFeed
 from dani_hil.tui.live_map import LiveMap
-from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
+from dani_hil.tui.model import LinkView, LinkViewState, LogLine, PoseView
 from dani_hil.tui.monitor import config_for
 from tests.tui_script import fixed_script
 
@@ -73,7 +73,7 @@ def test_main_screen_snapshot_on_the_seeded_mock(snap_compare) -> None:
         FeedStep(
             0.0,
             LinkView(
-                LinkState.CONNECTED,
+                LinkViewState.CONNECTED,
                 port=MOCK_URL,
                 frames_per_s=128.0,
                 rtt_s=0.0005,

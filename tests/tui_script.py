@@ -6,7 +6,7 @@ import math
 
 from dani_hil.protocol.messages import Log, Nack, Sonar, Status, StatusFlag
 from dani_hil.tui.feed import FeedStep
-from dani_hil.tui.model import LinkState, LinkView, LogLine, MapView, MissionView, PoseView
+from dani_hil.tui.model import LinkView, LinkViewState, LogLine, MapView, MissionView, PoseView
 from dani_hil.tui.synthetic import room_probability_grid
 
 
@@ -14,7 +14,7 @@ def fixed_script() -> list[FeedStep]:
     """A mid-mission state: map, path, a sonar beam, armed and linked."""
     grid = MapView(room_probability_grid(60, 90, seed=3), 0.1, (0.0, 0.0), version=1)
     steps: list[FeedStep] = [
-        FeedStep(0.0, LinkView(LinkState.CONNECTING, port="mock:paper-1?seed=1")),
+        FeedStep(0.0, LinkView(LinkViewState.CONNECTING, port="mock:paper-1?seed=1")),
         FeedStep(0.1, LogLine(0.1, "info", "opening mock:paper-1?seed=1")),
         FeedStep(0.2, grid),
     ]
@@ -47,7 +47,7 @@ def fixed_script() -> list[FeedStep]:
         FeedStep(
             0.85,
             LinkView(
-                LinkState.CONNECTED,
+                LinkViewState.CONNECTED,
                 port="mock:paper-1?seed=1",
                 frames_per_s=72.5,
                 bad_frames={"crc": 2, "cobs": 1},
@@ -65,7 +65,7 @@ def disconnect_step(t_s: float) -> FeedStep:
     return FeedStep(
         t_s,
         LinkView(
-            LinkState.DISCONNECTED,
+            LinkViewState.DISCONNECTED,
             detail="reopening: retry 2 in 1.0 s",
             port="mock:paper-1?seed=1",
             last_heard_s=4.2,

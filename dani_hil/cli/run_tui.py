@@ -30,8 +30,8 @@ from dani_hil.tui.controller import (
 from dani_hil.tui.model import (
     Beam,
     DeviceView,
-    LinkState,
     LinkView,
+    LinkViewState,
     LogLine,
     MapView,
     MissionView,
@@ -89,7 +89,7 @@ def view_model(progress: MissionProgress, port: str) -> ViewModel:
         exit_reason=progress.exit_reason,
         note=progress.detail,
     )
-    link = LinkView(state=LinkState.CONNECTED, port=port)
+    link = LinkView(state=LinkViewState.CONNECTED, port=port)
     return ViewModel(pose, device, link, mission, grid, overlays)
 
 

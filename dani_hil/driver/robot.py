@@ -60,10 +60,10 @@ from dani_hil.driver.info import (
 )
 from dani_hil.driver.listeners import Listener, Listeners
 from dani_hil.errors import (
-    ConnectionError_,
     DaniHilError,
     DeviceNack,
     HandshakeError,
+    LinkError,
     LinkLost,
     LinkTimeout,
     LocalError,
@@ -207,7 +207,7 @@ class Robot:
 
     def _thread_failed(self, exc: Exception) -> None:
         name = threading.current_thread().name
-        error = ConnectionError_(
+        error = LinkError(
             f"{self.endpoint.description}: {name} stopped: {type(exc).__name__}: {exc}"
         )
         log.error("%s", error)
@@ -235,7 +235,7 @@ class Robot:
                 thread.join(timeout=3.0)
         with self._lock:
             self._drop_transport()
-            self._fail_waiters(ConnectionError_("robot closed"))
+            self._fail_waiters(LinkError("robot closed"))
         self._set_connection(ConnectionState.CLOSED)
         if dispatcher.is_alive():
             self._listeners.stop()  # after every event already queued
@@ -356,9 +356,7 @@ class Robot:
         """Queue and write ``message``; for a command, the waiter its answer will complete."""
         with self._lock:
             if self._connection is not ConnectionState.LINKED or self._transport is None:
-                raise ConnectionError_(
-                    f"cannot send {message.NAME}: link is {self._connection.value}"
-                )
+                raise LinkError(f"cannot send {message.NAME}: link is {self._connection.value}")
             token = self.link.send(message, self.clock())
             waiter = None
             if token is not None:
@@ -748,7 +746,7 @@ def open_robot(
 
     ``geometry``: a RobotConfig (or any DriveGeometry) overriding what HELLO_ACK says; the
     speed limit is its ``max_wheel_speed_rad_s`` (default: the device's MAX_WHEEL_SPEED param).
-    Raises HandshakeError (field mismatch), HandshakeTimeout, ConnectionError_ or ConfigError.
+    Raises HandshakeError (field mismatch), HandshakeTimeout, LinkError or ConfigError.
     """
     if baudrate is not None:
         endpoint_options["baudrate"] = baudrate

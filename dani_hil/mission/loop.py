@@ -28,7 +28,7 @@ from dani_hil.driver import (
     TruthPoseReport,
     open_robot,
 )
-from dani_hil.errors import ConnectionError_, DaniHilError
+from dani_hil.errors import DaniHilError, LinkError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import SensorModelParams
 from dani_hil.mission.mapper import MissionMapper
@@ -255,7 +255,7 @@ class Mission:
                 reason, detail = stop.reason, stop.detail
             except KeyboardInterrupt as exc:
                 reason, detail, interrupted = ExitReason.INTERRUPTED, "interrupted (Ctrl-C)", exc
-            except ConnectionError_ as exc:
+            except LinkError as exc:
                 reason, detail, error = ExitReason.LINK_LOST, str(exc), exc
             except DaniHilError as exc:
                 reason, detail, error = ExitReason.ERROR, str(exc), exc
@@ -660,7 +660,7 @@ class Mission:
     def _command(self, robot: Robot, left: float, right: float) -> None:
         try:
             robot.set_wheel_speeds(left, right)
-        except ConnectionError_ as exc:
+        except LinkError as exc:
             log.warning("wheel command not sent: %s", exc)
             left = right = 0.0
         self._wheel_cmd = (left, right)

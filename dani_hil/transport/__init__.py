@@ -54,7 +54,7 @@ class Endpoint(Protocol):
     def description(self) -> str: ...
 
     def connect(self) -> Transport:
-        """Open a new transport; raises ConnectionError_ if the port is not there (yet)."""
+        """Open a new transport; raises LinkError if the port is not there (yet)."""
         ...
 
     def close(self) -> None:

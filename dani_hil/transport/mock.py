@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from typing import IO, Any
 from urllib.parse import parse_qsl, unquote
 
-from dani_hil.errors import ConfigError, ConnectionError_
+from dani_hil.errors import ConfigError, LinkError
 from dani_hil.transport.serial_port import SerialEndpoint, SerialTransport
 
 START_TIMEOUT_S = 20.0
@@ -85,7 +85,7 @@ class MockEndpoint:
             )
         except OSError as exc:
             self._cleanup()
-            raise ConnectionError_(f"cannot start the mock device: {exc}") from exc
+            raise LinkError(f"cannot start the mock device: {exc}") from exc
         try:
             self.port_path = self._read_port_line(start_timeout_s)
         except BaseException:
@@ -110,7 +110,7 @@ class MockEndpoint:
             while not line.endswith(b"\n"):
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise ConnectionError_(
+                    raise LinkError(
                         f"mock device printed no PORT line within {timeout_s:g} s{self._why()}"
                     )
                 if not sel.select(left):
@@ -122,11 +122,11 @@ class MockEndpoint:
                     why = f"mock device exited before its PORT line{self._why()}"
                     if self.process.returncode == 2:  # its usage error: a bad scene or option
                         raise ConfigError(f"{self.url}: {why}")
-                    raise ConnectionError_(why)
+                    raise LinkError(why)
                 line += chunk
         text = line.decode(errors="replace").strip()
         if not text.startswith("PORT "):
-            raise ConnectionError_(f"mock device's first line is {text!r}, expected 'PORT <path>'")
+            raise LinkError(f"mock device's first line is {text!r}, expected 'PORT <path>'")
         return text.removeprefix("PORT ").strip()
 
     def _why(self) -> str:
@@ -144,7 +144,7 @@ class MockEndpoint:
 
     def connect(self) -> SerialTransport:
         if self.process.poll() is not None:
-            raise ConnectionError_(f"mock device is not running{self._why()}")
+            raise LinkError(f"mock device is not running{self._why()}")
         return self._serial.connect()
 
     def close(self) -> None:

@@ -43,7 +43,7 @@ from urllib.parse import parse_qsl, urlsplit
 
 from dani_hil.errors import (
     ConfigError,
-    ConnectionError_,
+    LinkError,
     LinkLost,
     ModbusError,
     ModbusExceptionResponse,
@@ -330,9 +330,9 @@ class ModbusTransport:
         try:
             ok = await asyncio.wait_for(client.connect(), CONNECT_TIMEOUT_S)
         except (TimeoutError, OSError) as exc:
-            raise ConnectionError_(f"cannot open {t.description}: {exc}") from exc
+            raise LinkError(f"cannot open {t.description}: {exc}") from exc
         if not ok or not client.connected:
-            raise ConnectionError_(f"cannot open {t.description}")
+            raise LinkError(f"cannot open {t.description}")
         self.regs = Registers(client, t)
         self._wakeup = asyncio.Event()
         self._worker = asyncio.ensure_future(self._work())

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
 
-from dani_hil.errors import ConfigError, ConnectionError_, ReplayReadOnly
+from dani_hil.errors import ConfigError, LinkError, ReplayReadOnly
 from dani_hil.protocol.base import Message
 from dani_hil.protocol.framing import Decoder, Frame
 from dani_hil.protocol.link import Link, LinkEvent
@@ -132,7 +132,7 @@ class ReplayEndpoint:
 
     def connect(self) -> ReplayTransport:
         if self._connected:
-            raise ConnectionError_(f"{self.path}: a recording replays once")
+            raise LinkError(f"{self.path}: a recording replays once")
         self._connected = True
         return ReplayTransport(self)
 

@@ -23,7 +23,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import serial
 
-from dani_hil.errors import ConfigError, ConnectionError_, LinkLost
+from dani_hil.errors import ConfigError, LinkError, LinkLost
 
 DEFAULT_BAUDRATE = 115200
 DEFAULT_READ_TIMEOUT_S = 0.05
@@ -126,7 +126,7 @@ class SerialEndpoint:
         except ValueError as exc:  # bad URL or parameter: the caller's fault, not the line's
             raise ConfigError(f"cannot open {self.target}: {exc}") from exc
         except (serial.SerialException, OSError) as exc:
-            raise ConnectionError_(f"cannot open {self.description}: {exc}") from exc
+            raise LinkError(f"cannot open {self.description}: {exc}") from exc
         return SerialTransport(port, self.description, self.read_timeout_s if raw_socket else None)
 
     def close(self) -> None:

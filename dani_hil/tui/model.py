@@ -29,7 +29,7 @@ FLAG_ARMED = 16
 FLAG_MOVING = 32
 
 
-class LinkState(enum.Enum):
+class LinkViewState(enum.Enum):
     """Where the controller's connection to the robot stands."""
 
     CONNECTING = "connecting"
@@ -94,7 +94,7 @@ class DeviceView:
 class LinkView:
     """Health of the serial link as the host measures it."""
 
-    state: LinkState = LinkState.CONNECTING
+    state: LinkViewState = LinkViewState.CONNECTING
     detail: str = ""  # e.g. the reconnect state: "retry 3 in 2.0 s"
     port: str = ""
     frames_per_s: float = 0.0

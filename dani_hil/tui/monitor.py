@@ -50,7 +50,7 @@ from dani_hil.tui.controller import (
     Sink,
     StopMotors,
 )
-from dani_hil.tui.model import LinkState, LinkView, LogLine, PoseView
+from dani_hil.tui.model import LinkView, LinkViewState, LogLine, PoseView
 from dani_hil.tui.telemetry import LOG_LEVELS, TelemetryState
 
 if TYPE_CHECKING:
@@ -355,11 +355,11 @@ class MonitorController:
         link = health.link
         connection = health.connection
         if connection is ConnectionState.LINKED:
-            state, detail = LinkState.CONNECTED, ""
+            state, detail = LinkViewState.CONNECTED, ""
         elif connection is ConnectionState.CLOSED:
-            state, detail = LinkState.CLOSED, ""
+            state, detail = LinkViewState.CLOSED, ""
         else:
-            state = LinkState.DISCONNECTED
+            state = LinkViewState.DISCONNECTED
             detail = f"reconnecting: {connection.value}"
         if health.reconnects:
             detail = f"{detail} ({health.reconnects} reconnects)".strip()

@@ -11,7 +11,7 @@ import math
 from rich.text import Text
 from textual.widgets import Log, Static
 
-from dani_hil.tui.model import DeviceView, LinkState, LinkView, LogLine, MissionView, PoseView
+from dani_hil.tui.model import DeviceView, LinkView, LinkViewState, LogLine, MissionView, PoseView
 
 
 def _num(value: float, fmt: str, unit: str = "") -> str:
@@ -117,7 +117,7 @@ class LinkPanel(Panel):
 
     def show(self, link: LinkView) -> None:
         t = Text()
-        style = "bold green" if link.state is LinkState.CONNECTED else "bold white on red"
+        style = "bold green" if link.state is LinkViewState.CONNECTED else "bold white on red"
         t.append(f" {link.state.value.upper()} ", style=style)
         if link.detail:
             t.append(f" {link.detail}")

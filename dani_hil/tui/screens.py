@@ -12,7 +12,7 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import Footer, Static
 
 from dani_hil.tui.grid_view import GridView
-from dani_hil.tui.model import LinkState, LogLine, ViewModel
+from dani_hil.tui.model import LinkViewState, LogLine, ViewModel
 from dani_hil.tui.panels import DevicePanel, LinkPanel, LogPane, MissionPanel, PosePanel
 
 HELP_TEXT = """\
@@ -59,7 +59,7 @@ class ConnectionBanner(Static):
     def show(self, model: ViewModel, estop_pending: bool, zoom: str, stale_s: float | None) -> None:
         link = model.link
         t = Text()
-        alert = link.state is not LinkState.CONNECTED
+        alert = link.state is not LinkViewState.CONNECTED
         if alert:
             t.append(f"{link.state.value.upper()}", style="bold")
             if link.detail:
