@@ -31,6 +31,7 @@ clamp bound inside the batch; otherwise the batch result can only be closer to t
 
 from __future__ import annotations
 
+import enum
 import functools
 import math
 from dataclasses import dataclass
@@ -161,9 +162,8 @@ class PolarTable:
     range_m: FloatArray
     drow: IntArray
     dcol: IntArray
-    #: Cell centre minus bucket centre, metres (per entry).
-    dx_m: FloatArray
-    dy_m: FloatArray
+    #: Cell centre minus bucket centre, metres (per entry): rows dx, dy (one gather for both).
+    dxy_m: FloatArray
     ring_width_m: float
     n_rings: int
     lut: NDArray[np.int32]
@@ -239,8 +239,7 @@ def polar_table(
         range_m=np.concatenate([rng, rng])[order],
         drow=np.concatenate([drow, drow])[order],
         dcol=np.concatenate([dcol, dcol])[order],
-        dx_m=np.concatenate([dx_k, dx_k])[order],
-        dy_m=np.concatenate([dy_k, dy_k])[order],
+        dxy_m=np.stack([np.concatenate([dx_k, dx_k])[order], np.concatenate([dy_k, dy_k])[order]]),
         ring_width_m=ring_width,
         n_rings=n_rings,
         lut=np.ascontiguousarray(lut.T, np.int32).ravel(),
@@ -263,8 +262,7 @@ class TableSet:
     range_m: FloatArray
     drow: IntArray
     dcol: IntArray
-    dx_m: FloatArray
-    dy_m: FloatArray
+    dxy_m: FloatArray
     ring_width_m: float
     n_rings: int
     lut: NDArray[np.int32]
@@ -296,8 +294,7 @@ def table_set(resolution_m: float, radius_m: float, bins: int) -> TableSet:
         range_m=np.concatenate([t.range_m for t in tables]),
         drow=np.concatenate([t.drow for t in tables]),
         dcol=np.concatenate([t.dcol for t in tables]),
-        dx_m=np.concatenate([t.dx_m for t in tables]),
-        dy_m=np.concatenate([t.dy_m for t in tables]),
+        dxy_m=np.concatenate([t.dxy_m for t in tables], axis=1),
         ring_width_m=tables[0].ring_width_m,
         n_rings=tables[0].n_rings,
         lut=np.concatenate([t.lut + np.int32(f) for t, f in zip(tables, first, strict=True)]),
@@ -310,16 +307,17 @@ def _bearing_steps(yaw: FloatArray, half_rad: float) -> tuple[IntArray, IntArray
     """LUT columns of the bearing intervals ``yaw ± half_rad`` (rounded to the LUT step). With
     ``yaw`` in [-π, π) and ``half_rad`` below π/2 (SensorModelParams checks it) the shifted
     bearings lie in (π/2, 7π/2), inside the LUT's [0, 4π): no clipping needed."""
-    lo = np.rint((yaw - half_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64)
-    hi = np.rint((yaw + half_rad + TWO_PI) / LUT_STEP_RAD).astype(np.int64)
-    return lo, hi
+    # Both edges in one pass (yaw - (-h) is yaw + h, bit for bit).
+    edges = np.array([[half_rad], [-half_rad]])
+    steps = np.rint((yaw - edges + TWO_PI) / LUT_STEP_RAD).astype(np.int64)
+    return steps[0], steps[1]
 
 
 def _expand(start: NDArray[np.integer[Any]], length: IntArray, total: int) -> IntArray:
     """Concatenation of ``arange(start[i], start[i] + length[i])`` over i (``total`` elements in
     all), without a loop."""
-    first = np.cumsum(length) - length
-    out: IntArray = np.arange(total) + np.repeat(start - first, length)
+    first = np.add.accumulate(length) - length
+    out: IntArray = np.arange(total) + (start - first).repeat(length)
     return out
 
 
@@ -334,33 +332,52 @@ class _Slices:
     rings: int  # the rings below this one hold every slice
 
 
+#: One group of slices: per reading, the first ring (None: ring 0), how many rings, and the
+#: bearing steps ``[j_lo, j_hi)``.
+_Group = tuple[IntArray | None, IntArray, IntArray, IntArray]
+
+
 def _slices(
-    tab: PolarTable | TableSet,
-    lut_base: IntArray | None,
-    ring_first: IntArray | None,
-    ring_count: IntArray,
-    j_lo: IntArray,
-    j_hi: IntArray,
-) -> _Slices:
-    """The slices of rings ``[ring_first, ring_first + ring_count)`` (from ring 0 when
-    ``ring_first`` is None) and bearing steps ``[j_lo, j_hi)`` of each reading."""
+    tab: PolarTable | TableSet, lut_base: IntArray | None, groups: list[_Group]
+) -> list[_Slices]:
+    """The slices of each group's rings ``[ring_first, ring_first + ring_count)`` and bearing
+    steps ``[j_lo, j_hi)`` of each reading, all groups expanded at once (the free part and the
+    near zone of a batch cost one pass, not one each)."""
     n_rings = tab.n_rings
-    if ring_first is None:
-        count = np.minimum(np.maximum(ring_count, 0), n_rings)
-        ends = count
-    else:
-        count = np.minimum(np.maximum(ring_count, 0), np.maximum(n_rings - ring_first, 0))
-        ends = ring_first + count
-    total = int(count.sum())
-    rings = int(ends.max()) if ends.size else 0
-    reading = np.repeat(np.arange(count.shape[0]), count)
-    first = np.cumsum(count) - count
-    ring = np.arange(total) - np.repeat(first if ring_first is None else first - ring_first, count)
+    n = groups[0][1].shape[0]
+    counts, ends, lut_at = [], [], []
+    for ring_first, ring_count, j_lo, _ in groups:
+        if ring_first is None:
+            count = np.minimum(np.maximum(ring_count, 0), n_rings)
+            ends.append(count)
+            lut_at.append(j_lo * n_rings)
+        else:
+            room = np.maximum(n_rings - ring_first, 0)
+            count = np.minimum(np.maximum(ring_count, 0), room)
+            ends.append(ring_first + count)
+            lut_at.append(j_lo * n_rings + ring_first)
+        counts.append(count)
+    count = np.concatenate(counts)
+    # Per segment (group, reading): the LUT index of its first slice's start, and how far its
+    # stops lie from its starts; the k-th slice of a segment is k entries further on.
+    at = np.concatenate(lut_at)
     if lut_base is not None:
-        ring = ring + lut_base[reading]
-    lut = tab.lut
-    start = lut[ring + (j_lo * n_rings)[reading]]
-    return _Slices(reading, start, lut[ring + (j_hi * n_rings)[reading]], rings)
+        at += np.concatenate([lut_base] * len(groups))
+    span = np.concatenate([(g[3] - g[2]) * n_rings for g in groups])
+    first = np.add.accumulate(count) - count
+    seg = np.arange(count.shape[0]).repeat(count)
+    index = np.arange(seg.shape[0]) + (at - first)[seg]
+    start = tab.lut[index]
+    stop = tab.lut[index + span[seg]]
+    out, cut = [], 0
+    for g, (c, e) in enumerate(zip(counts, ends, strict=True)):
+        size = int(np.add.reduce(c))
+        rings = int(np.maximum.reduce(e)) if e.size else 0
+        part = slice(cut, cut + size)
+        reading = seg[part] - g * n if g else seg[part]
+        out.append(_Slices(reading, start[part], stop[part], rings))
+        cut += size
+    return out
 
 
 def integrate(
@@ -369,13 +386,13 @@ def integrate(
     """Fuse ``readings`` into ``grid`` (growing it as needed); returns the number of cells
     changed. See the module docstring for the method and the clamping order."""
     p = SensorModelParams() if params is None else params
-    ok = np.isfinite(readings.x_m)
-    ok &= np.isfinite(readings.y_m)
-    ok &= np.isfinite(readings.yaw_rad)
-    ok &= np.isfinite(readings.range_m)
-    ok &= readings.weight > 0.0
-    ok &= readings.range_m >= 0.0
-    if not ok.all():
+    if not _all_usable(readings):
+        ok = np.isfinite(readings.x_m)
+        ok &= np.isfinite(readings.y_m)
+        ok &= np.isfinite(readings.yaw_rad)
+        ok &= np.isfinite(readings.range_m)
+        ok &= readings.weight > 0.0
+        ok &= readings.range_m >= 0.0
         readings = readings.select(ok)
     n = len(readings)
     if n == 0:
@@ -383,48 +400,56 @@ def integrate(
     res = grid.resolution_m
     radius = p.max_range_m + TABLE_MARGIN_M
     x, y = readings.x_m, readings.y_m
-    x_lo, x_hi, y_lo, y_hi = float(x.min()), float(x.max()), float(y.min()), float(y.max())
+    x_lo, x_hi = float(np.minimum.reduce(x)), float(np.maximum.reduce(x))
+    y_lo, y_hi = float(np.minimum.reduce(y)), float(np.maximum.reduce(y))
     pad = radius + res
     grid.ensure_covers(x_lo - pad, y_lo - pad, x_hi + pad, y_hi + pad)
     ncols = grid.log_odds.shape[1]
     bins = subcell_bins(res)
+    ox, oy = grid.origin_xy_m
     # A sweep from a standing robot has one sensor position: its cell and offset once.
-    one_position = x_lo == x_hi and y_lo == y_hi
-    xy = np.array([[x_lo], [y_lo]]) if one_position else np.stack((x, y))
-    origin = np.array(grid.origin_xy_m).reshape(2, 1)
-    cell, sub, off = _cells_and_offsets(xy, origin, res, bins)
-    bucket = sub[1] * bins + sub[0]
-    base = cell[1] * ncols + cell[0]
-    position = (int(base[0]), float(off[0, 0]), float(off[1, 0])) if one_position else None
-    if one_position:
-        base, bucket = np.full(n, base[0]), bucket[:1]
+    position: tuple[int, float, float] | None = None
+    if x_lo == x_hi and y_lo == y_hi:
+        col, sub_x, off_x = _cell_and_offset(x_lo, ox, res, bins)
+        row, sub_y, off_y = _cell_and_offset(y_lo, oy, res, bins)
+        position = (row * ncols + col, off_x, off_y)
+        bucket = np.array([sub_y * bins + sub_x])
+        base = np.full(n, position[0])
+        offs = np.array([[off_x], [off_y]])
+    else:
+        origin = np.array([[ox], [oy]])
+        cell, sub, offs = _cells_and_offsets(np.stack((x, y)), origin, res, bins)
+        bucket = sub[1] * bins + sub[0]
+        base = cell[1] * ncols + cell[0]
 
     z = readings.range_m
     no_echo = readings.no_echo | (z >= p.max_range_m)
-    sd = sigma_d_m(z, p, res, readings.sigma_pose_m)
+    sigma_one = _uniform(readings.sigma_pose_m)
+    sigma_pose = readings.sigma_pose_m if sigma_one is None else sigma_one
+    cols = np.empty((len(_Row), n))
+    sd = sigma_d_m(z, p, res, sigma_pose)
+    cols[_Row.SD] = sd
     # free_part_end_m(z, no_echo, p, res, sigma_pose) without computing σd twice.
     free_end = np.where(no_echo, p.no_echo_free_range_m, z - p.bump_half_width_sigmas * sd)
-    batch = _Batch(
-        base=base,
-        off_x=off[0],
-        off_y=off[1],
-        position=position,
-        no_echo=no_echo,
-        z_bump=np.where(no_echo, np.inf, z),
-        sd=sd,
-        free_to=np.minimum(free_end, radius),
-        yaw=wrap_angle_closed_low(readings.yaw_rad),
-        lat_var=lateral_variance_m2(p, res, readings.sigma_pose_m),
-        w=readings.weight,
-        bump_off=readings.bump_offset_rad,
-    )
+    np.minimum(free_end, radius, out=cols[_Row.FREE_TO])
+    np.multiply(BUMP_REACH_MARGIN * p.bump_half_width_sigmas, sd, out=cols[_Row.REACH])
+    cols[_Row.Z_BUMP] = z
+    cols[_Row.Z_BUMP, no_echo] = np.inf
+    cols[_Row.YAW] = wrap_angle_closed_low(readings.yaw_rad)
+    cols[_Row.LAT_VAR] = lateral_variance_m2(p, res, sigma_pose)
+    cols[_Row.BUMP_OFF] = readings.bump_offset_rad
+    cols[_Row.W] = readings.weight
+    batch = _Batch(cols=cols, off=offs, base=base, position=position, no_echo=no_echo)
     acc = _Accumulator()
-    distinct = bucket[:1] if one_position or bucket.min() == bucket.max() else np.unique(bucket)
+    if bucket.shape[0] == 1 or np.minimum.reduce(bucket) == np.maximum.reduce(bucket):
+        distinct = bucket[:1]
+    else:
+        distinct = np.unique(bucket)
     if distinct.size <= FEW_BUCKETS:
         # One table per bucket (built on first use, ~4 ms each at 0.1 m).
         for b in distinct.tolist():
             table = polar_table(res, radius, bins, b % bins, b // bins)
-            part = batch if distinct.size == 1 else batch.take(np.flatnonzero(bucket == b))
+            part = batch if distinct.size == 1 else batch.take((bucket == b).nonzero()[0])
             _fuse(acc, p, res, ncols, table, table.flat_offsets(ncols)[0], None, table, part)
     else:
         stacked = table_set(res, radius, bins)
@@ -446,7 +471,28 @@ FEW_BUCKETS = 4
 #: Near-zone pairs of one sensor position above which range and bearing are computed once per
 #: table entry rather than once per pair (overlapping cones share most entries; below this the
 #: bookkeeping costs more than it saves). Either way the values are the same.
-SHARED_ENTRIES_MIN_PAIRS = 0
+SHARED_ENTRIES_MIN_PAIRS = 6000
+
+
+def _all_usable(r: SonarReadings) -> bool:
+    """Whether every reading is finite, with a weight above 0 and a range of at least 0: a
+    sum is finite only when its terms are (an overflow only sends a batch the long way), so a
+    few reductions instead of a mask over the batch."""
+    add = np.add.reduce
+    total = add(r.x_m) + add(r.y_m) + add(r.yaw_rad) + add(r.range_m)
+    return (
+        math.isfinite(total)
+        and np.minimum.reduce(r.range_m) >= 0.0
+        and np.minimum.reduce(r.weight) > 0.0
+    )
+
+
+def _cell_and_offset(v: float, origin: float, res: float, bins: int) -> tuple[int, int, float]:
+    """``_cells_and_offsets`` of one coordinate in plain floats (the same arithmetic)."""
+    u = (v - origin) / res
+    cell = math.floor(u)
+    sub = min(int((u - cell) * bins), bins - 1)
+    return cell, sub, (cell + (sub + 0.5) / bins - u) * res
 
 
 def _cells_and_offsets(
@@ -461,36 +507,77 @@ def _cells_and_offsets(
     return cell, sub, off
 
 
+class _Row(enum.IntEnum):
+    """Rows of ``_Batch.cols``, in the order the near zone gathers them (YAW..Z_BUMP per pair,
+    Z_BUMP..BUMP_OFF per bump candidate: one gather each)."""
+
+    YAW = 0
+    FREE_TO = 1
+    #: how far from the echo a cell can get the bump: k σd (with BUMP_REACH_MARGIN)
+    REACH = 2
+    #: the echo's range, +inf without one
+    Z_BUMP = 3
+    SD = 4
+    LAT_VAR = 5
+    BUMP_OFF = 6
+    W = 7
+
+
 @dataclass(frozen=True)
 class _Batch:
-    """Per-reading quantities of ``integrate`` (see there). ``position``: (base, off_x, off_y)
-    when every reading was taken at one sensor position (``off_x``/``off_y`` then hold that
-    position only)."""
+    """Per-reading quantities of ``integrate`` (see there): ``cols`` (rows ``_Row``, one
+    column per reading), the sensor's offsets from its bucket centre ``off`` (2, N) and its
+    cell ``base``. ``position``: (base, off_x, off_y) when every reading was taken at one
+    sensor position (``off`` then holds that position only)."""
 
+    cols: FloatArray
+    off: FloatArray
     base: IntArray
-    off_x: FloatArray
-    off_y: FloatArray
     position: tuple[int, float, float] | None
     no_echo: BoolArray
-    z_bump: FloatArray
-    sd: FloatArray
-    free_to: FloatArray
-    yaw: FloatArray
-    lat_var: FloatArray
-    w: FloatArray
-    bump_off: FloatArray
 
     def take(self, idx: IntArray) -> _Batch:
         """The readings ``idx`` of a batch from several sensor positions."""
-        fields = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "position"}
-        return _Batch(position=None, **{f: v[idx] for f, v in fields.items()})
+        return _Batch(
+            self.cols.take(idx, axis=1),
+            self.off.take(idx, axis=1),
+            self.base[idx],
+            None,
+            self.no_echo[idx],
+        )
+
+    @property
+    def yaw(self) -> FloatArray:
+        row: FloatArray = self.cols[_Row.YAW]
+        return row
+
+    @property
+    def free_to(self) -> FloatArray:
+        row: FloatArray = self.cols[_Row.FREE_TO]
+        return row
+
+    @property
+    def z_bump(self) -> FloatArray:
+        row: FloatArray = self.cols[_Row.Z_BUMP]
+        return row
+
+    @property
+    def w(self) -> FloatArray:
+        row: FloatArray = self.cols[_Row.W]
+        return row
+
+    @property
+    def bump_off(self) -> FloatArray:
+        row: FloatArray = self.cols[_Row.BUMP_OFF]
+        return row
 
 
 def _uniform(values: FloatArray) -> float | None:
     """The one value of an array whose elements are all equal, else None (so a batch from one
     sensor position, one weight or one σ works on scalars instead of per-pair gathers)."""
     first = float(values[0])
-    return first if bool((values == first).all()) else None
+    same = values.shape[0] == 1 or np.minimum.reduce(values) == np.maximum.reduce(values)
+    return first if same else None
 
 
 def _fuse(
@@ -513,7 +600,6 @@ def _fuse(
     Each cell's increments reach ``acc`` in the same order whichever way they are computed
     (free part, then the near zone's free cells, then the bump; by reading within each), so
     the sum per cell does not depend on the route."""
-    k = p.bump_half_width_sigmas
     cone = p.cone_half_width_rad
     ring_w = tab.ring_width_m
     free_cone = p.free_cone_rad
@@ -522,7 +608,9 @@ def _fuse(
         one_cell = single is not None
         base0, pos_x, pos_y = b.position
     else:
-        one_cell = single is not None and int(b.base.min()) == int(b.base.max())
+        one_cell = single is not None and bool(
+            np.minimum.reduce(b.base) == np.maximum.reduce(b.base)
+        )
         base0 = int(b.base[0])
     w = _uniform(b.w)
 
@@ -535,18 +623,8 @@ def _fuse(
         parts.append((f_lo, f_hi, p.l_miss - p.l_miss_edge))
     # With one free part a cell's two table entries may go in as two increments: the sum of
     # the two comes first either way.
-    one_part = sum(miss != 0.0 for _, _, miss in parts) == 1
-    for lo, hi, miss in parts:
-        if miss == 0.0:
-            continue
-        full = _slices(tab, lut_base, None, n_full, lo, hi)
-        if single is not None and one_cell:
-            _free_by_difference_array(acc, single, ncols, base0, full, b.w * miss, one_part)
-        else:
-            length = full.stop - full.start
-            ri = np.repeat(full.reading, length)
-            ei = _expand(full.start, length, ri.shape[0])
-            acc.add(entry_off[ei] + b.base[ri], miss * b.w[ri])
+    parts = [(lo, hi, miss) for lo, hi, miss in parts if miss != 0.0]
+    one_part = len(parts) == 1
 
     # Near zone: the ring where the free part ends, up to the bump's last ring (echoes only).
     # The bump's cells lie within k σd of the echo, and a table entry's range differs from the
@@ -554,14 +632,31 @@ def _fuse(
     slack = (
         math.hypot(pos_x, pos_y)
         if b.position is not None
-        else float(np.hypot(b.off_x, b.off_y).max())
+        else float(np.maximum.reduce(np.hypot(b.off[0], b.off[1])))
     ) + 1e-9
-    bump_end = np.where(b.no_echo, 0.0, b.z_bump + (BUMP_REACH_MARGIN * k) * b.sd + slack)
+    bump_end = np.where(b.no_echo, 0.0, b.z_bump + b.cols[_Row.REACH] + slack)
     last = np.where(b.no_echo, n_full, np.floor(bump_end / ring_w).astype(np.int64))
-    count = np.where((b.free_to > 0.0) | ~b.no_echo, np.maximum(last, n_full) - n_full + 1, 0)
-    near = _slices(tab, lut_base, n_full, count, j_lo, j_hi)
+    count = np.maximum(last - n_full, 0) + 1
+    if p.no_echo_free_range_m <= 0.0:
+        # a no-echo reading with nothing to clear has no near zone either
+        count[b.no_echo & (b.free_to <= 0.0)] = 0
+    groups: list[_Group] = [(None, n_full, lo, hi) for lo, hi, _ in parts]
+    *fulls, near = _slices(tab, lut_base, [*groups, (n_full, count, j_lo, j_hi)])
+
+    for full, (_, _, miss) in zip(fulls, parts, strict=True):
+        if single is not None and one_cell:
+            inc_one = None if w is None else w * miss
+            _free_by_difference_array(
+                acc, single, ncols, base0, full, b.w * miss, inc_one, one_part
+            )
+        else:
+            length = full.stop - full.start
+            ri = full.reading.repeat(length)
+            ei = _expand(full.start, length, ri.shape[0])
+            acc.add(entry_off[ei] + b.base[ri], miss * b.w[ri])
+
     length = near.stop - near.start
-    ri = np.repeat(near.reading, length)
+    ri = near.reading.repeat(length)
     n_pairs = ri.shape[0]
     if n_pairs == 0:
         return
@@ -569,18 +664,19 @@ def _fuse(
         # One sensor position: range and bearing of each table entry once, then per pair.
         entries, which = _distinct_entries(near.start, near.stop, length, n_pairs)
         ei = entries[which]
-        dx_e = tab.dx_m[entries] + pos_x
-        dy_e = tab.dy_m[entries] + pos_y
-        r = np.hypot(dx_e, dy_e)[which]
-        th = np.arctan2(dy_e, dx_e)[which]
+        d = tab.dxy_m.take(entries, axis=1)
+        d += b.off
+        r = np.hypot(d[0], d[1])[which]
+        th = np.arctan2(d[1], d[0])[which]
     else:
         ei = _expand(near.start, length, n_pairs)
-        dx = tab.dx_m[ei] + (b.off_x[ri] if b.position is None else pos_x)
-        dy = tab.dy_m[ei] + (b.off_y[ri] if b.position is None else pos_y)
-        r = np.hypot(dx, dy)
-        th = np.arctan2(dy, dx)
+        d = tab.dxy_m.take(ei, axis=1)
+        d += b.off if b.position is not None else b.off.take(ri, axis=1)
+        r = np.hypot(d[0], d[1])
+        th = np.arctan2(d[1], d[0])
+    yaw_p, free_to_p, reach_p, z_p = b.cols[: _Row.Z_BUMP + 1].take(ri, axis=1)
     # wrap_angle_closed_low(bearing - yaw), in place
-    th -= b.yaw[ri]
+    th -= yaw_p
     th += math.pi
     np.remainder(th, TWO_PI, out=th)
     th -= math.pi
@@ -588,7 +684,7 @@ def _fuse(
     in_cone = abs_th <= cone
     base_of = (lambda i: base0) if one_cell else (lambda i: b.base[ri[i]])
 
-    free = np.flatnonzero(in_cone & (r < b.free_to[ri]))
+    free = (in_cone & (r < free_to_p)).nonzero()[0]
     if free.size:
         miss_f: FloatArray | float = (
             np.where(abs_th[free] <= free_cone, p.l_miss, p.l_miss_edge)
@@ -600,14 +696,14 @@ def _fuse(
     # The bump (b.z_bump is +inf for no-echo readings, so they never get it), on the pairs that
     # can get it: in the cone (an offset bump still ends at the cone's edge) and within k σd of
     # the echo (with a margin, so bump_increments' own test decides).
-    near_echo = np.abs(r - b.z_bump[ri]) <= ((BUMP_REACH_MARGIN * k) * b.sd)[ri]
-    cand = np.flatnonzero(in_cone & near_echo)
+    near_echo = np.abs(r - z_p) <= reach_p
+    near_echo &= in_cone
+    cand = near_echo.nonzero()[0]
     if cand.size == 0:
         return
-    rc = ri[cand]
-    bump_off = _uniform(b.bump_off)
-    th_c = th[cand] if bump_off == 0.0 else th[cand] - b.bump_off[rc]
-    inside, inc = bump_increments(r[cand], th_c, b.z_bump[rc], b.sd[rc], b.lat_var[rc], p)
+    z_c, sd_c, lat_c, off_c = b.cols[_Row.Z_BUMP : _Row.BUMP_OFF + 1].take(ri[cand], axis=1)
+    th_c = th[cand] if _uniform(b.bump_off) == 0.0 else th[cand] - off_c
+    inside, inc = bump_increments(r[cand], th_c, z_c, sd_c, lat_c, p)
     hit = cand[inside]
     acc.add(entry_off[ei[hit]] + base_of(hit), _weighted(inc, b.w, w, ri, hit))
 
@@ -641,14 +737,14 @@ def _distinct_entries(
     opens = np.empty(s.shape[0], np.bool_)
     opens[0] = True
     np.greater(s[1:], reach[:-1], out=opens[1:])
-    run_of_sorted = np.cumsum(opens) - 1
+    run_of_sorted = np.add.accumulate(opens, dtype=np.int64) - 1
     run_start = s[opens]
     closes = np.empty_like(opens)
     closes[:-1] = opens[1:]
     closes[-1] = True
     run_len = reach[closes] - run_start
-    run_first = np.cumsum(run_len) - run_len
-    entries = _expand(run_start, run_len, int(run_len.sum()))
+    run_first = np.add.accumulate(run_len) - run_len
+    entries = _expand(run_start, run_len, int(np.add.reduce(run_len)))
     run = np.empty_like(run_of_sorted)
     run[order] = run_of_sorted
     which = _expand(start - run_start[run] + run_first[run], length, n_pairs)
@@ -672,11 +768,14 @@ class _Accumulator:
             return np.zeros(0, np.int64), np.zeros(0, np.float64)
         flat = self.flat[0] if len(self.flat) == 1 else np.concatenate(self.flat)
         inc = self.inc[0] if len(self.inc) == 1 else np.concatenate(self.inc)
-        lo = int(flat.min())
-        total = np.bincount(flat - lo, weights=inc)
-        touched: IntArray = np.flatnonzero(total).astype(np.int64, copy=False)
-        values: FloatArray = np.asarray(total[touched], np.float64)
-        touched += lo
+        lo = int(np.minimum.reduce(flat))
+        if lo:
+            flat = flat - lo
+        total = np.asarray(np.bincount(flat, weights=inc), np.float64)
+        touched: IntArray = total.nonzero()[0].astype(np.int64, copy=False)
+        values: FloatArray = total[touched]
+        if lo:
+            touched += lo
         return touched, values
 
 
@@ -687,46 +786,49 @@ def _free_by_difference_array(
     base: int,
     full: _Slices,
     increment: FloatArray,
+    inc_one: float | None,
     per_entry: bool,
 ) -> None:
     """Free increments of slices of readings that all stand in one cell (a sweep from a
     standing robot): a difference array over the table entries (each slice adds at its start
     and subtracts at its stop; a cumsum gives the coverage), O(slices + table) instead of
-    O(reading-cell pairs). Falls back to the pairs when those are fewer. ``per_entry``: the
-    increments of a cell's two entries may go in separately (else as their sum)."""
+    O(reading-cell pairs). Falls back to the pairs when those are fewer. ``inc_one``: the
+    increment when the readings share one (else None); ``per_entry``: the increments of a
+    cell's two entries may go in separately (else as their sum)."""
     entry_off, cell_off = table.flat_offsets(ncols)
     n_entries = table.key.shape[0]
     length = full.stop - full.start
-    total = int(length.sum())
+    total = int(np.add.reduce(length))
     if n_entries > 2 * total:
-        ri = np.repeat(full.reading, length)
+        ri = full.reading.repeat(length)
         acc.add(entry_off[_expand(full.start, length, total)] + base, increment[ri])
         return
-    if increment.min() == increment.max():
+    if inc_one is None and np.minimum.reduce(increment) == np.maximum.reduce(increment):
+        inc_one = float(increment[0])
+    if inc_one is not None:
         # Integer coverage counts, over the rings the slices reach (zero beyond); the increments
         # (count x increment, as floats) only for the cells covered.
         size = int(table.ring_entries[full.rings]) + 1
         cells = int(table.ring_cells[full.rings])
         counts = np.bincount(full.start, minlength=size)
         counts -= np.bincount(full.stop, minlength=size)
-        np.cumsum(counts, out=counts)
-        inc = float(increment[0])
+        np.add.accumulate(counts, out=counts)
         if per_entry:
-            covered = np.flatnonzero(counts)
-            acc.add(entry_off[covered] + base, np.asarray(counts[covered] * inc, np.float64))
+            covered = counts.nonzero()[0]
+            acc.add(entry_off[covered] + base, np.asarray(counts[covered] * inc_one, np.float64))
             return
         c_cell, c_twin = counts[table.cell_pos[:cells]], counts[table.twin_pos[:cells]]
-        nz = np.flatnonzero(c_cell + c_twin)
-        per_cell = c_cell[nz] * inc + c_twin[nz] * inc
+        nz = (c_cell + c_twin).nonzero()[0]
+        per_cell = c_cell[nz] * inc_one + c_twin[nz] * inc_one
     else:
         # Float coverage over the whole table: the cumsum's rounding leaves residues past the
         # slices, and those are part of the result.
         inc_s = increment[full.reading]
         size = n_entries + 1
         diff = np.bincount(full.start, weights=inc_s, minlength=size)
-        cover = np.cumsum(diff - np.bincount(full.stop, weights=inc_s, minlength=size))
+        cover = np.add.accumulate(diff - np.bincount(full.stop, weights=inc_s, minlength=size))
         per_cell = cover[table.cell_pos] + cover[table.twin_pos]
-        nz = np.flatnonzero(per_cell)
+        nz = per_cell.nonzero()[0]
         per_cell = per_cell[nz]
     acc.add(cell_off[nz] + base, per_cell)
 

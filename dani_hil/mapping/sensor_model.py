@@ -212,7 +212,7 @@ def bump_increments(
     dtheta_rad: FloatArray,
     z_m: FloatArray,
     sigma_d: FloatArray,
-    lateral_var_m2: FloatArray,
+    lateral_var_m2: FloatArray | float,
     params: SensorModelParams,
 ) -> tuple[NDArray[np.bool_], FloatArray]:
     """The occupied bump at cells ``(r, θ)`` of readings ``(z, σd, lateral variance)``.
