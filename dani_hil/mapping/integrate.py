@@ -323,59 +323,48 @@ def _expand(start: NDArray[np.integer[Any]], length: IntArray, total: int) -> In
 
 @dataclass(frozen=True)
 class _Slices:
-    """Per reading: which LUT (``lut_base``), rings ``[first, first + count)``, and bearing
-    steps ``[j_lo, j_hi)``; expanded to slices ``start, stop`` of table entries."""
+    """Slices ``start, stop`` of table entries (as the LUT holds them), reading by reading:
+    ``count[i]`` of them for reading i."""
 
-    reading: IntArray  # reading of each slice
-    start: NDArray[np.int32]  # table entries, as the LUT holds them
+    count: IntArray
+    start: NDArray[np.int32]
     stop: NDArray[np.int32]
-    rings: int  # the rings below this one hold every slice
+
+    @functools.cached_property
+    def reading(self) -> IntArray:
+        """The reading of each slice."""
+        out: IntArray = np.arange(self.count.shape[0]).repeat(self.count)
+        return out
 
 
-#: One group of slices: per reading, the first ring (None: ring 0), how many rings, and the
-#: bearing steps ``[j_lo, j_hi)``.
-_Group = tuple[IntArray | None, IntArray, IntArray, IntArray]
+#: One group of slices, per reading: how many (one per ring), the LUT index of the first
+#: one's start (``j_lo * n_rings + first ring``), and how far the stops' LUT indices lie from
+#: the starts' (``(j_hi - j_lo) * n_rings``).
+_Group = tuple[IntArray, IntArray, IntArray]
 
 
 def _slices(
     tab: PolarTable | TableSet, lut_base: IntArray | None, groups: list[_Group]
 ) -> list[_Slices]:
-    """The slices of each group's rings ``[ring_first, ring_first + ring_count)`` and bearing
-    steps ``[j_lo, j_hi)`` of each reading, all groups expanded at once (the free part and the
-    near zone of a batch cost one pass, not one each)."""
-    n_rings = tab.n_rings
-    n = groups[0][1].shape[0]
-    counts, ends, lut_at = [], [], []
-    for ring_first, ring_count, j_lo, _ in groups:
-        if ring_first is None:
-            count = np.minimum(np.maximum(ring_count, 0), n_rings)
-            ends.append(count)
-            lut_at.append(j_lo * n_rings)
-        else:
-            room = np.maximum(n_rings - ring_first, 0)
-            count = np.minimum(np.maximum(ring_count, 0), room)
-            ends.append(ring_first + count)
-            lut_at.append(j_lo * n_rings + ring_first)
-        counts.append(count)
-    count = np.concatenate(counts)
-    # Per segment (group, reading): the LUT index of its first slice's start, and how far its
-    # stops lie from its starts; the k-th slice of a segment is k entries further on.
-    at = np.concatenate(lut_at)
+    """The slices of each group, all groups expanded at once (the free part and the near zone
+    of a batch cost one pass, not one each); ``lut_base`` selects each reading's LUT."""
+    count = np.concatenate([g[0] for g in groups])
+    at = np.concatenate([g[1] for g in groups])
     if lut_base is not None:
         at += np.concatenate([lut_base] * len(groups))
-    span = np.concatenate([(g[3] - g[2]) * n_rings for g in groups])
-    first = np.add.accumulate(count) - count
-    seg = np.arange(count.shape[0]).repeat(count)
-    index = np.arange(seg.shape[0]) + (at - first)[seg]
+    span = np.concatenate([g[2] for g in groups])
+    first = np.add.accumulate(count)
+    total = int(first[-1])
+    first -= count
+    # the k-th slice of a reading's group lies k rings (LUT indices) on from its first
+    index = np.arange(total) + (at - first).repeat(count)
     start = tab.lut[index]
-    stop = tab.lut[index + span[seg]]
+    index += span.repeat(count)
+    stop = tab.lut[index]
     out, cut = [], 0
-    for g, (c, e) in enumerate(zip(counts, ends, strict=True)):
-        size = int(np.add.reduce(c))
-        rings = int(np.maximum.reduce(e)) if e.size else 0
-        part = slice(cut, cut + size)
-        reading = seg[part] - g * n if g else seg[part]
-        out.append(_Slices(reading, start[part], stop[part], rings))
+    for g in groups:
+        size = int(np.add.reduce(g[0]))
+        out.append(_Slices(g[0], start[cut : cut + size], stop[cut : cut + size]))
         cut += size
     return out
 
@@ -614,16 +603,20 @@ def _fuse(
         base0 = int(b.base[0])
     w = _uniform(b.w)
 
-    # Rings that end below free_to: wholly free. The cone's edge misses count l_miss_edge: the
-    # whole cone at that, plus the free cone at the rest of l_miss.
+    # Rings that end below free_to: wholly free (free_to <= radius: below n_rings). The cone's
+    # edge misses count l_miss_edge: the whole cone at that, plus the free cone at the rest of
+    # l_miss.
+    n_rings = tab.n_rings
     n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
-    parts = [(j_lo, j_hi, p.l_miss_edge)]
+    lut_at = j_lo * n_rings
+    cone_span = (j_hi - j_lo) * n_rings
+    parts: list[tuple[IntArray, IntArray, float]] = [(lut_at, cone_span, p.l_miss_edge)]
     if free_cone < cone:
         f_lo, f_hi = _bearing_steps(b.yaw, free_cone)
-        parts.append((f_lo, f_hi, p.l_miss - p.l_miss_edge))
+        parts.append((f_lo * n_rings, (f_hi - f_lo) * n_rings, p.l_miss - p.l_miss_edge))
     # With one free part a cell's two table entries may go in as two increments: the sum of
     # the two comes first either way.
-    parts = [(lo, hi, miss) for lo, hi, miss in parts if miss != 0.0]
+    parts = [part for part in parts if part[2] != 0.0]
     one_part = len(parts) == 1
 
     # Near zone: the ring where the free part ends, up to the bump's last ring (echoes only).
@@ -636,18 +629,21 @@ def _fuse(
     ) + 1e-9
     bump_end = np.where(b.no_echo, 0.0, b.z_bump + b.cols[_Row.REACH] + slack)
     last = np.where(b.no_echo, n_full, np.floor(bump_end / ring_w).astype(np.int64))
-    count = np.maximum(last - n_full, 0) + 1
+    count = np.maximum(last - n_full, 0)
+    count += 1
+    np.minimum(count, n_rings - n_full, out=count)
     if p.no_echo_free_range_m <= 0.0:
         # a no-echo reading with nothing to clear has no near zone either
         count[b.no_echo & (b.free_to <= 0.0)] = 0
-    groups: list[_Group] = [(None, n_full, lo, hi) for lo, hi, _ in parts]
-    *fulls, near = _slices(tab, lut_base, [*groups, (n_full, count, j_lo, j_hi)])
+    groups: list[_Group] = [(n_full, at, span) for at, span, _ in parts]
+    *fulls, near = _slices(tab, lut_base, [*groups, (count, lut_at + n_full, cone_span)])
 
     for full, (_, _, miss) in zip(fulls, parts, strict=True):
         if single is not None and one_cell:
             inc_one = None if w is None else w * miss
+            rings = int(np.maximum.reduce(n_full))
             _free_by_difference_array(
-                acc, single, ncols, base0, full, b.w * miss, inc_one, one_part
+                acc, single, ncols, base0, full, rings, b.w * miss, inc_one, one_part
             )
         else:
             length = full.stop - full.start
@@ -726,12 +722,33 @@ def _weighted(
     return out
 
 
-def _distinct_entries(
-    start: NDArray[np.int32], stop: NDArray[np.int32], length: IntArray, n_pairs: int
-) -> tuple[IntArray, IntArray]:
-    """The distinct table entries of slices (sorted), and for each (slice, entry) pair, slice
-    by slice, the index of its entry among them: the slices merged into disjoint runs."""
-    order = np.argsort(start)
+@dataclass(frozen=True)
+class _Runs:
+    """Slices of table entries merged into disjoint runs, in ascending order: run j holds the
+    entries ``[start[j], start[j] + length[j])``, laid end to end from ``first[j]`` on
+    (``total`` in all); ``of_slice``: the run of each slice."""
+
+    start: IntArray
+    length: IntArray
+    first: IntArray
+    of_slice: IntArray
+    total: int
+
+    def entries(self) -> IntArray:
+        """The entries of the runs, end to end."""
+        return _expand(self.start, self.length, self.total)
+
+    def place(self, start: NDArray[np.integer[Any]]) -> IntArray:
+        """Where each slice's start lies among the runs' entries laid end to end."""
+        run = self.of_slice
+        out: IntArray = start - self.start[run] + self.first[run]
+        return out
+
+
+def _runs(start: NDArray[np.int32], stop: NDArray[np.int32]) -> _Runs:
+    """The slices ``[start, stop)`` merged into disjoint runs (see ``_Runs``)."""
+    # stable: a reading's slices come in ascending order, runs a merge sort keeps
+    order = np.argsort(start, kind="stable")
     s, e = start[order].astype(np.int64), stop[order].astype(np.int64)
     reach = np.maximum.accumulate(e)
     opens = np.empty(s.shape[0], np.bool_)
@@ -744,11 +761,18 @@ def _distinct_entries(
     closes[-1] = True
     run_len = reach[closes] - run_start
     run_first = np.add.accumulate(run_len) - run_len
-    entries = _expand(run_start, run_len, int(np.add.reduce(run_len)))
     run = np.empty_like(run_of_sorted)
     run[order] = run_of_sorted
-    which = _expand(start - run_start[run] + run_first[run], length, n_pairs)
-    return entries, which
+    return _Runs(run_start, run_len, run_first, run, int(np.add.reduce(run_len)))
+
+
+def _distinct_entries(
+    start: NDArray[np.int32], stop: NDArray[np.int32], length: IntArray, n_pairs: int
+) -> tuple[IntArray, IntArray]:
+    """The distinct table entries of slices (sorted), and for each (slice, entry) pair, slice
+    by slice, the index of its entry among them: the slices merged into disjoint runs."""
+    runs = _runs(start, stop)
+    return runs.entries(), _expand(runs.place(start), length, n_pairs)
 
 
 class _Accumulator:
@@ -779,12 +803,18 @@ class _Accumulator:
         return touched, values
 
 
+#: Entries in the rings a standing sweep's free part reaches, per slice, above which its
+#: coverage is counted over the slices' union rather than over all those entries.
+SPARSE_COVER_RATIO = 8
+
+
 def _free_by_difference_array(
     acc: _Accumulator,
     table: PolarTable,
     ncols: int,
     base: int,
     full: _Slices,
+    rings: int,
     increment: FloatArray,
     inc_one: float | None,
     per_entry: bool,
@@ -792,7 +822,8 @@ def _free_by_difference_array(
     """Free increments of slices of readings that all stand in one cell (a sweep from a
     standing robot): a difference array over the table entries (each slice adds at its start
     and subtracts at its stop; a cumsum gives the coverage), O(slices + table) instead of
-    O(reading-cell pairs). Falls back to the pairs when those are fewer. ``inc_one``: the
+    O(reading-cell pairs). Falls back to the pairs when those are fewer. ``rings``: the rings
+    below it hold every slice. ``inc_one``: the
     increment when the readings share one (else None); ``per_entry``: the increments of a
     cell's two entries may go in separately (else as their sum)."""
     entry_off, cell_off = table.flat_offsets(ncols)
@@ -808,8 +839,20 @@ def _free_by_difference_array(
     if inc_one is not None:
         # Integer coverage counts, over the rings the slices reach (zero beyond); the increments
         # (count x increment, as floats) only for the cells covered.
-        size = int(table.ring_entries[full.rings]) + 1
-        cells = int(table.ring_cells[full.rings])
+        size = int(table.ring_entries[rings]) + 1
+        if per_entry and size > SPARSE_COVER_RATIO * full.start.shape[0]:
+            # Many entries per slice (fine cells): the difference array over the slices'
+            # union only (the entries covered, in the same order), not over every entry.
+            runs = _runs(full.start, full.stop)
+            at = runs.place(full.start)
+            counts = np.bincount(at, minlength=runs.total + 1)
+            counts -= np.bincount(at + length, minlength=runs.total + 1)
+            np.add.accumulate(counts, out=counts)
+            covered = runs.entries()
+            inc = np.asarray(counts[: runs.total] * inc_one, np.float64)
+            acc.add(entry_off[covered] + base, inc)
+            return
+        cells = int(table.ring_cells[rings])
         counts = np.bincount(full.start, minlength=size)
         counts -= np.bincount(full.stop, minlength=size)
         np.add.accumulate(counts, out=counts)

@@ -318,6 +318,8 @@ def apply_increments(
 ) -> None:
     """Algorithm 1 for distinct cells: ``l[index] += increment``, then clamp those cells."""
     lo, hi = params.clamp_log_odds
-    vals = log_odds_flat[index].astype(np.float64) + increment
-    np.clip(vals, lo, hi, out=vals)
-    log_odds_flat[index] = vals.astype(np.float32)
+    # float32 + float64 adds in float64; the assignment rounds back to float32
+    vals = np.add(log_odds_flat[index], increment)
+    np.maximum(vals, lo, out=vals)
+    np.minimum(vals, hi, out=vals)
+    log_odds_flat[index] = vals
