@@ -40,13 +40,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dani_hil.angles import wrap_angle_closed_low
 from dani_hil.errors import ConfigError
 from dani_hil.mapping.grid import OccupancyGrid
 from dani_hil.mapping.sensor_model import (
     SensorModelParams,
     apply_increments,
-    bump_increments,
+    bump_increments_in,
     lateral_variance_m2,
     sigma_d_m,
 )
@@ -413,18 +412,20 @@ def integrate(
 
     z = readings.range_m
     no_echo = readings.no_echo | (z >= p.max_range_m)
-    sigma_one = _uniform(readings.sigma_pose_m)
-    sigma_pose = readings.sigma_pose_m if sigma_one is None else sigma_one
+    sigma_pose = readings.sigma_pose_m
     cols = np.empty((len(_Row), n))
     sd = sigma_d_m(z, p, res, sigma_pose)
-    cols[_Row.SD] = sd
+    np.multiply(2.0 * sd, sd, out=cols[_Row.TWO_VAR_D])
     # free_part_end_m(z, no_echo, p, res, sigma_pose) without computing σd twice.
     free_end = np.where(no_echo, p.no_echo_free_range_m, z - p.bump_half_width_sigmas * sd)
     np.minimum(free_end, radius, out=cols[_Row.FREE_TO])
     np.multiply(BUMP_REACH_MARGIN * p.bump_half_width_sigmas, sd, out=cols[_Row.REACH])
     cols[_Row.Z_BUMP] = z
     cols[_Row.Z_BUMP, no_echo] = np.inf
-    cols[_Row.YAW] = wrap_angle_closed_low(readings.yaw_rad)
+    # wrap_angle_closed_low(yaw), in place
+    yaw = np.add(readings.yaw_rad, math.pi, out=cols[_Row.YAW])
+    np.remainder(yaw, TWO_PI, out=yaw)
+    yaw -= math.pi
     cols[_Row.LAT_VAR] = lateral_variance_m2(p, res, sigma_pose)
     cols[_Row.BUMP_OFF] = readings.bump_offset_rad
     cols[_Row.W] = readings.weight
@@ -506,7 +507,8 @@ class _Row(enum.IntEnum):
     REACH = 2
     #: the echo's range, +inf without one
     Z_BUMP = 3
-    SD = 4
+    #: 2 σd², the bump's range variance doubled
+    TWO_VAR_D = 4
     LAT_VAR = 5
     BUMP_OFF = 6
     W = 7
@@ -607,7 +609,8 @@ def _fuse(
     # edge misses count l_miss_edge: the whole cone at that, plus the free cone at the rest of
     # l_miss.
     n_rings = tab.n_rings
-    n_full = np.floor(np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
+    # (non-negative: the cast's truncation is the floor)
+    n_full = (np.maximum(b.free_to, 0.0) / ring_w).astype(np.int64)
     lut_at = j_lo * n_rings
     cone_span = (j_hi - j_lo) * n_rings
     parts: list[tuple[IntArray, IntArray, float]] = [(lut_at, cone_span, p.l_miss_edge)]
@@ -628,7 +631,7 @@ def _fuse(
         else float(np.maximum.reduce(np.hypot(b.off[0], b.off[1])))
     ) + 1e-9
     bump_end = np.where(b.no_echo, 0.0, b.z_bump + b.cols[_Row.REACH] + slack)
-    last = np.where(b.no_echo, n_full, np.floor(bump_end / ring_w).astype(np.int64))
+    last = np.where(b.no_echo, n_full, (bump_end / ring_w).astype(np.int64))
     count = np.maximum(last - n_full, 0)
     count += 1
     np.minimum(count, n_rings - n_full, out=count)
@@ -691,20 +694,25 @@ def _fuse(
 
     # The bump (b.z_bump is +inf for no-echo readings, so they never get it), on the pairs that
     # can get it: in the cone (an offset bump still ends at the cone's edge) and within k σd of
-    # the echo (with a margin, so bump_increments' own test decides).
+    # the echo (with a margin, so bump_increments_in's own test decides).
     near_echo = np.abs(r - z_p) <= reach_p
     near_echo &= in_cone
     cand = near_echo.nonzero()[0]
     if cand.size == 0:
         return
-    z_c, sd_c, lat_c, off_c = b.cols[_Row.Z_BUMP : _Row.BUMP_OFF + 1].take(ri[cand], axis=1)
-    th_c = th[cand] if _uniform(b.bump_off) == 0.0 else th[cand] - off_c
-    inside, inc = bump_increments(r[cand], th_c, z_c, sd_c, lat_c, p)
+    z_c, two_var_c, lat_c, off_c = b.cols[_Row.Z_BUMP : _Row.BUMP_OFF + 1].take(ri[cand], axis=1)
+    if _uniform(b.bump_off) == 0.0:
+        # the candidates are in the cone already
+        inside, inc = bump_increments_in(r[cand], th[cand], z_c, two_var_c, lat_c, p, None)
+    else:
+        th_c = th[cand] - off_c
+        in_cone_c = np.abs(th_c) <= cone
+        inside, inc = bump_increments_in(r[cand], th_c, z_c, two_var_c, lat_c, p, in_cone_c)
     hit = cand[inside]
     acc.add(entry_off[ei[hit]] + base_of(hit), _weighted(inc, b.w, w, ri, hit))
 
 
-#: ``|r - z| <= k σd`` times this is a superset of ``bump_increments``' range test (its
+#: ``|r - z| <= k σd`` times this is a superset of ``bump_increments_in``' range test (its
 #: rounding is far below the margin).
 BUMP_REACH_MARGIN = 1.000001
 

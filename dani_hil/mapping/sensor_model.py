@@ -219,17 +219,34 @@ def bump_increments(
 
     Returns ``(inside, l)``: which cells get the bump (in the cone, ``|r - z| <= kσd`` and, for
     the 2-D model, ``|θ| <= kσθ(r)``) and their ``l_sensor = logit(0.5 + a G)``."""
+    in_cone = np.abs(dtheta_rad) <= params.cone_half_width_rad
+    two_var_d = 2.0 * sigma_d * sigma_d
+    return bump_increments_in(r_m, dtheta_rad, z_m, two_var_d, lateral_var_m2, params, in_cone)
+
+
+def bump_increments_in(
+    r_m: FloatArray,
+    dtheta_rad: FloatArray,
+    z_m: FloatArray,
+    two_var_d: FloatArray,
+    lateral_var_m2: FloatArray | float,
+    params: SensorModelParams,
+    in_cone: NDArray[np.bool_] | None,
+) -> tuple[NDArray[np.bool_], FloatArray]:
+    """``bump_increments`` given ``2 σd²`` and which cells lie in the cone (None: all do), for
+    callers that know them per reading or already tested the cone."""
     k = params.bump_half_width_sigmas
     dr = r_m - z_m
-    expo_d = dr * dr / (2.0 * sigma_d * sigma_d)
-    inside = (np.abs(dtheta_rad) <= params.cone_half_width_rad) & (expo_d <= 0.5 * k * k)
+    expo_d = dr * dr / two_var_d
+    inside = expo_d <= 0.5 * k * k
+    if in_cone is not None:
+        inside &= in_cone
     if params.angular_model == "gaussian_2d":
         st2 = params.sigma_theta_rad**2 + lateral_var_m2 / np.maximum(r_m * r_m, 1e-12)
         expo_t = dtheta_rad * dtheta_rad / (2.0 * st2)
         inside &= expo_t <= 0.5 * k * k
-        expo = expo_d[inside] + expo_t[inside]
-    else:
-        expo = expo_d[inside]
+        expo_d += expo_t
+    expo = expo_d[inside]
     p = 0.5 + params.bump_amplitude * np.exp(-expo)
     return inside, np.log(p / (1.0 - p))
 
