@@ -864,6 +864,13 @@ def _free_by_difference_array(
         counts = np.bincount(full.start, minlength=size)
         counts -= np.bincount(full.stop, minlength=size)
         np.add.accumulate(counts, out=counts)
+        if per_entry and size <= 2 * full.start.shape[0]:
+            # Few entries per slice (coarse cells): every entry of those rings, the ones not
+            # covered with a zero increment (a sum plus ±0.0 is the sum, and a cell whose sum
+            # is 0 stays untouched either way), rather than finding the covered ones.
+            within = entry_off[: size - 1] + base
+            acc.add(within, np.asarray(counts[: size - 1] * inc_one, np.float64))
+            return
         if per_entry:
             covered = counts.nonzero()[0]
             acc.add(entry_off[covered] + base, np.asarray(counts[covered] * inc_one, np.float64))
