@@ -178,6 +178,20 @@ def test_a_standing_sweep_gives_the_same_bits_with_ranges_per_entry_or_per_pair(
     assert (grids[0] > 0).sum() > 10 and (grids[0] < 0).sum() > 100
 
 
+@pytest.mark.parametrize("res", [0.1, 0.02, 0.01])
+def test_a_standing_sweep_gives_the_same_bits_with_free_coverage_over_the_union_or_all(
+    res: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    grids = []
+    for ratio in (0, 10**9):  # coverage counted over the slices' union, or over every entry
+        monkeypatch.setattr(kernel, "SPARSE_COVER_RATIO", ratio)
+        grid = OccupancyGrid.centered((0, 0), 4.0, res)
+        integrate(grid, sweep(), SensorModelParams())
+        grids.append(grid.log_odds)
+    assert grids[0].tobytes() == grids[1].tobytes()
+    assert (grids[0] > 0).sum() > 10 and (grids[0] < 0).sum() > 100
+
+
 def test_a_standing_sweep_matches_the_reference() -> None:
     got = OccupancyGrid.centered((0, 0), 4.0, 0.1)
     want = got.copy()

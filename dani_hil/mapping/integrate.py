@@ -13,10 +13,17 @@ contiguous slice found by a look-up table (``np.searchsorted`` precomputed per 0
 all (reading, cell) pairs of a batch are built at once with ``np.repeat``/``cumsum`` index
 arithmetic, the profile is evaluated on them vectorised, and the increments are summed per cell
 with ``np.bincount``. A sweep from one standing position sums its free cones with a difference
-array over the table instead (integer coverage counts over the rings reached, no per-pair
-work), and computes range and bearing once per table entry its near zones share; the bump's
-profile is evaluated only on the pairs within reach of an echo. Each of these gives the same
-bits as the per-pair evaluation: every cell receives the same increments in the same order.
+array instead (integer coverage counts over the rings reached, or over the union of the
+slices when those rings hold many entries per slice; no per-pair work), and, above a few
+thousand near-zone pairs, computes range and bearing once per table entry its near zones
+share; the bump's profile is evaluated only on the pairs within reach of an echo. Each of
+these gives the same bits as the per-pair evaluation: every cell receives the same increments
+in the same order.
+
+At 0.1 m a sweep's arrays hold a few thousand elements, so the cost of a call is mostly the
+number of numpy calls: the free part and the near zone share one slice expansion, per-reading
+quantities sit in one array (``_Batch.cols``) gathered per pair and per candidate in one
+``take`` each, and reductions go through the ufuncs rather than their Python wrappers.
 
 - Rings wholly before the end of the free part: free, read from the table, whose geometry is
   that of the centre of the sensor's sub-cell bucket (``subcell_bins`` per cell and axis):
