@@ -116,17 +116,19 @@ class SonarReadings:
             raise ConfigError(f"SonarReadings: arrays must be 1-D, got shape {shape}")
         n = shape[0] if shape else 1
 
-        def vec(value: ArrayLike) -> FloatArray:
-            arr = np.broadcast_to(np.asarray(value, np.float64), (n,))
-            return np.ascontiguousarray(arr, np.float64)
+        def vec(value: ArrayLike, dtype: type[np.generic] = np.float64) -> NDArray[Any]:
+            arr = np.asarray(value, dtype)
+            if arr.shape != (n,):
+                # one value for all (np.full: np.broadcast_to costs several times more)
+                arr = np.full(n, arr.reshape(-1)[0], dtype)
+            return np.ascontiguousarray(arr)
 
-        flags = np.broadcast_to(np.asarray(False if no_echo is None else no_echo, np.bool_), (n,))
         return cls(
             x_m=vec(x_m),
             y_m=vec(y_m),
             yaw_rad=vec(yaw_rad),
             range_m=vec(range_m),
-            no_echo=np.ascontiguousarray(flags, np.bool_),
+            no_echo=vec(False if no_echo is None else no_echo, np.bool_),
             sigma_pose_m=vec(sigma_pose_m),
             weight=vec(weight),
             bump_offset_rad=vec(bump_offset_rad),
