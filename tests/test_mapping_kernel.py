@@ -169,12 +169,15 @@ def test_a_standing_sweep_gives_the_same_bits_with_ranges_per_entry_or_per_pair(
     res: float, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     grids = []
-    for threshold in (0, 10**9):  # range and bearing once per table entry, or once per pair
-        monkeypatch.setattr(kernel, "SHARED_ENTRIES_MIN_PAIRS", threshold)
+    # range and bearing once per table entry (found by merging slices, or by marking them),
+    # or once per pair
+    for merged, marked in ((0, 0), (10**9, 10**9), (10**9, 0)):
+        monkeypatch.setattr(kernel, "SHARED_ENTRIES_MIN_PAIRS", merged)
+        monkeypatch.setattr(kernel, "MARKED_ENTRIES_RATIO", marked)
         grid = OccupancyGrid.centered((0, 0), 4.0, res)
         integrate(grid, sweep(), SensorModelParams())
         grids.append(grid.log_odds)
-    assert grids[0].tobytes() == grids[1].tobytes()
+    assert grids[0].tobytes() == grids[1].tobytes() == grids[2].tobytes()
     assert (grids[0] > 0).sum() > 10 and (grids[0] < 0).sum() > 100
 
 

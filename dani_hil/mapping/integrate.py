@@ -471,6 +471,9 @@ FEW_BUCKETS = 4
 #: table entry rather than once per pair (overlapping cones share most entries; below this the
 #: bookkeeping costs more than it saves). Either way the values are the same.
 SHARED_ENTRIES_MIN_PAIRS = 6000
+#: Below that, per table entry as well when the table has at most this many entries per pair
+#: (its entries found by marking them in a table-sized mask, whose scan is then cheap).
+MARKED_ENTRIES_RATIO = 8
 
 
 def _all_usable(r: SonarReadings) -> bool:
@@ -668,16 +671,25 @@ def _fuse(
     n_pairs = ri.shape[0]
     if n_pairs == 0:
         return
-    if b.position is not None and one_cell and n_pairs >= SHARED_ENTRIES_MIN_PAIRS:
-        # One sensor position: range and bearing of each table entry once, then per pair.
+    # One sensor position: range and bearing of each table entry once, then per pair (the
+    # entries by merging the slices when there are many pairs, by marking them in the table
+    # when it is small next to the pairs), else per pair.
+    shared = b.position is not None and one_cell
+    n_entries = tab.dxy_m.shape[1]
+    if shared and n_pairs >= SHARED_ENTRIES_MIN_PAIRS:
         entries, which = _distinct_entries(near.start, near.stop, length, n_pairs)
         ei = entries[which]
+    else:
+        ei = _expand(near.start, length, n_pairs)
+        shared = shared and n_entries <= MARKED_ENTRIES_RATIO * n_pairs
+        if shared:
+            entries, which = _marked_entries(ei, n_entries)
+    if shared:
         d = tab.dxy_m.take(entries, axis=1)
         d += b.off
         r = np.hypot(d[0], d[1])[which]
         th = np.arctan2(d[1], d[0])[which]
     else:
-        ei = _expand(near.start, length, n_pairs)
         d = tab.dxy_m.take(ei, axis=1)
         d += b.off if b.position is not None else b.off.take(ri, axis=1)
         r = np.hypot(d[0], d[1])
@@ -781,6 +793,17 @@ def _runs(start: NDArray[np.int32], stop: NDArray[np.int32]) -> _Runs:
     run = np.empty_like(run_of_sorted)
     run[order] = run_of_sorted
     return _Runs(run_start, run_len, run_first, run, int(np.add.reduce(run_len)))
+
+
+def _marked_entries(ei: IntArray, n_entries: int) -> tuple[IntArray, IntArray]:
+    """``_distinct_entries`` of the pairs' table entries ``ei``, by marking them in a mask
+    over the table's ``n_entries`` (no sort; the mask's scan costs little in a small table)."""
+    mark = np.zeros(n_entries, np.bool_)
+    mark[ei] = True
+    entries = mark.nonzero()[0]
+    slot = np.empty(n_entries, np.int64)
+    slot[entries] = np.arange(entries.shape[0])
+    return entries, slot[ei]
 
 
 def _distinct_entries(
