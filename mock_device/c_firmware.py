@@ -31,6 +31,9 @@ from mock_device.scene import Scene
 FIRMWARE_VERSION = b"mock-c"
 ROOT = Path(__file__).resolve().parents[1] / "firmware_proto"
 LIBRARY = ROOT / "build" / "libdani_fw_sim.so"
+# Held (flock) around every make in firmware_proto/: by this module, the tests and
+# scripts/avr_robot, so processes building at once never read a half-written output.
+BUILD_LOCK = ROOT / "build" / ".build.lock"
 SOURCES = (
     "firmware/dani_fw.c",
     "firmware/dani_fw.h",
@@ -69,7 +72,7 @@ def ensure_library() -> Path:
             "(apt-get install build-essential) or use --firmware python"
         )
     LIBRARY.parent.mkdir(parents=True, exist_ok=True)
-    with open(LIBRARY.parent / ".firmware.lock", "w") as lock:  # one build at a time
+    with open(BUILD_LOCK, "w") as lock:  # one build at a time
         fcntl.flock(lock, fcntl.LOCK_EX)
         if _stale():
             done = subprocess.run(

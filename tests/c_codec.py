@@ -6,12 +6,14 @@ Built with `make -C firmware_proto`; lets the same tests run against both implem
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import subprocess
 from pathlib import Path
 
 from dani_hil.protocol import BAD_REASONS, BY_ID, MAX_PAYLOAD, BadFrame, Frame, Message
 from dani_hil.protocol.base import from_wire_values
 from dani_hil.protocol.framing import _CODECS
+from mock_device.c_firmware import BUILD_LOCK
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "firmware_proto" / "build"
@@ -20,13 +22,22 @@ RX_NONE, RX_FRAME = 0, 1
 RX_REASONS = {i + 2: reason for i, reason in enumerate(BAD_REASONS)}
 
 
+def make(*targets: str) -> None:
+    """``make`` in firmware_proto/ under the build lock the mock and scripts/avr_robot take:
+    tests on several xdist workers may build at once."""
+    BUILD.mkdir(parents=True, exist_ok=True)
+    with open(BUILD_LOCK, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        subprocess.run(
+            ["make", "-s", "-C", str(ROOT / "firmware_proto"), *targets],
+            check=True,
+            timeout=300,
+            capture_output=True,
+        )
+
+
 def build_c() -> None:
-    subprocess.run(
-        ["make", "-s", "-C", str(ROOT / "firmware_proto"), "all"],
-        check=True,
-        timeout=300,
-        capture_output=True,
-    )
+    make("all")
 
 
 class CFrame(ctypes.Structure):

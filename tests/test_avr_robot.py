@@ -29,6 +29,7 @@ import pytest
 
 from dani_hil.protocol import SCHEMA_HASH, Decoder, Frame, encode
 from dani_hil.protocol.messages import Arm, Encoders, Hello, MotorCmd, Sonar, Status
+from tests.c_codec import make
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "avr_robot"
@@ -237,9 +238,7 @@ def test_check_passes_against_the_simulated_mega(tmp_path: Path) -> None:
 
 
 def test_avr_tests_fail_on_a_wrong_vector(tmp_path: Path) -> None:
-    subprocess.run(
-        ["make", "-s", "-C", str(FIRMWARE), "avr", "build/avr_run"], check=True, capture_output=True
-    )
+    make("avr", "build/avr_run")
     text = (FIRMWARE / "vectors" / "messages.vec").read_text()
     wrong = tmp_path / "wrong.vec"
     wrong.write_text(text.replace('"seq": 240, "msg": "HELLO"', '"seq": 241, "msg": "HELLO"', 1))
