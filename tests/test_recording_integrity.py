@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from dani_hil.recording.channels import RAW_RX
 from dani_hil.recording.reader import RecordedMessage, read_recording
 
 CLI = [sys.executable, "-m", "dani_hil.cli.main"]
@@ -37,15 +38,19 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def xor_middle_chunk(source: Path, target: Path) -> int:
-    """A copy of ``source`` with 64 bytes XORed in the middle of its middle chunk's data;
-    returns that chunk's number (1-based, file order)."""
+    """A copy of ``source`` with 64 bytes XORed in the middle of the data of the middle chunk
+    of those holding received bytes (a chunk of only a map and a few poses, written in a few
+    ms, lands in the middle now and then: its loss leaves no gap in the frames); returns that
+    chunk's number (1-based, file order)."""
     data = bytearray(source.read_bytes())
     with open(source, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
     chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert len(chunks) >= 5
-    middle = len(chunks) // 2
+    rx = {c.id for c in summary.channels.values() if c.topic == RAW_RX}
+    with_rx = [i for i, c in enumerate(chunks) if rx & c.message_index_offsets.keys()]
+    middle = with_rx[len(with_rx) // 2]
     chunk = chunks[middle]
     # The compressed records end the chunk record: hit the middle of them.
     at = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size // 2 - 32
