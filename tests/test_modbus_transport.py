@@ -248,10 +248,11 @@ def test_mbpoll_reads_the_documented_identity(kind: str) -> None:
 
 
 def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Path) -> None:
-    # rtf 3: the 250 ms failsafe is 83 ms of real time. Modbus adds a poll period to every
-    # reading's way in; at rtf 10 a loaded 2-core machine makes the mission re-arm often, and
-    # at rtf 4 a host with its CPU stolen (st 20-45 %) braked 1410 steps and ran out of time.
-    mock = MockEndpoint("mock:paper-2?seed=1&rtf=3&modbus")
+    # rtf 2: the 100 ms control step is 50 ms of real time. Modbus adds a poll period to every
+    # reading's way in: at rtf 3 a step took 24 ms (median) of its 33 on a quiet machine, and a
+    # host sharing a loaded 2-core machine with another test braked 913 steps and ran out of
+    # time (at rtf 4 with its CPU stolen, st 20-45 %: 1410 steps).
+    mock = MockEndpoint("mock:paper-2?seed=1&rtf=2&modbus")
     try:
         done = subprocess.run(
             [sys.executable, "-m", "dani_hil.cli.main", "run",
