@@ -25,7 +25,9 @@ from dani_hil.fleet.zsession import open_session
 pytest.importorskip("zenoh")
 import zenoh
 
-pytestmark = pytest.mark.timeout(180)
+# One fleet (a mock, three hosts, a merger) at a time under xdist: two would share the CPU the
+# hosts need to keep up with their robots.
+pytestmark = [pytest.mark.timeout(180), pytest.mark.xdist_group("fleet")]
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = "tests/scenes/fleet-short.toml"
 

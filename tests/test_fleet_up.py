@@ -15,7 +15,9 @@ from dani_hil.mapping.files import load_npz
 from dani_hil.transport.mock_scene import scene_truth
 
 pytest.importorskip("zenoh")
-pytestmark = pytest.mark.timeout(420)
+# One fleet (a mock, three hosts, a merger) at a time under xdist: two would share the CPU the
+# hosts need to keep up with their robots.
+pytestmark = [pytest.mark.timeout(420), pytest.mark.xdist_group("fleet")]
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = "tests/scenes/fleet-short.toml"
 
