@@ -34,9 +34,10 @@ from dani_hil.transport import open_endpoint
 from dani_hil.transport.mock import MockEndpoint
 from dani_hil.transport.modbus import ModbusTransport, parse_modbus_url
 
-# rtf 3, not 5: the telemetry rings hold 1.28 s of device time, 0.43 s of a host stalled by a
-# loaded machine at rtf 3 (0.26 s at rtf 5 lost records in CI: frames_lost 173).
-MOCK = "mock:paper-1?seed=1&rtf=3"
+# rtf 2, not 5: the telemetry rings hold 1.28 s of device time, 0.64 s of a host stalled by a
+# loaded machine at rtf 2 (0.26 s at rtf 5 lost records in CI: frames_lost 173; 0.43 s at
+# rtf 3 beside another test on both cores at load 5-8: frames_lost 400 over RTU, 58 over TCP).
+MOCK = "mock:paper-1?seed=1&rtf=2"
 CALIBRATED = Path(__file__).parent / "scenes" / "mock-true-geometry.toml"
 Collector = contract.Collector
 wait_for = contract.wait_for
@@ -65,7 +66,7 @@ def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
 
 @pytest.fixture(scope="module")
 def rtf() -> float:
-    return 3.0  # MOCK's
+    return 2.0  # MOCK's
 
 
 @pytest.fixture
