@@ -15,6 +15,7 @@ import numpy as np
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal
+from textual.css.query import NoMatches
 from textual.widgets import DataTable, Footer, Header
 
 from dani_hil.fleet.merger import FleetMerger, RobotView
@@ -79,7 +80,10 @@ class FleetMonitor(App[None]):
 
     def refresh_view(self) -> None:
         grid, robots = self.merger.snapshot()
-        table = self.query_one(DataTable)
+        try:
+            table = self.query_one(DataTable)
+        except NoMatches:  # the timer fired while the app is closing: the screen is gone
+            return
         table.clear()
         for row in robot_rows(robots):
             table.add_row(*row)
