@@ -34,9 +34,10 @@ from dani_hil.transport import open_endpoint
 from dani_hil.transport.mock import MockEndpoint
 from dani_hil.transport.modbus import ModbusTransport, parse_modbus_url
 
-# rtf 3, not 5: the telemetry rings hold 1.28 s of device time, 0.43 s of a host stalled by a
-# loaded machine at rtf 3 (0.26 s at rtf 5 lost records in CI: frames_lost 173).
-MOCK = "mock:paper-1?seed=1&rtf=3"
+# rtf 2, not 5: the telemetry rings hold 1.28 s of device time, 0.64 s of a host stalled by a
+# loaded machine at rtf 2 (0.26 s at rtf 5 lost records in CI: frames_lost 173; 0.43 s at
+# rtf 3 beside another test on both cores at load 5-8: frames_lost 400 over RTU, 58 over TCP).
+MOCK = "mock:paper-1?seed=1&rtf=2"
 CALIBRATED = Path(__file__).parent / "scenes" / "mock-true-geometry.toml"
 Collector = contract.Collector
 wait_for = contract.wait_for
@@ -65,7 +66,7 @@ def robot(request: pytest.FixtureRequest) -> Iterator[Robot]:
 
 @pytest.fixture(scope="module")
 def rtf() -> float:
-    return 3.0  # MOCK's
+    return 2.0  # MOCK's
 
 
 @pytest.fixture
@@ -248,10 +249,11 @@ def test_mbpoll_reads_the_documented_identity(kind: str) -> None:
 
 
 def test_dani_hil_run_completes_the_paper2_mission_over_modbus_rtu(tmp_path: Path) -> None:
-    # rtf 3: the 250 ms failsafe is 83 ms of real time. Modbus adds a poll period to every
-    # reading's way in; at rtf 10 a loaded 2-core machine makes the mission re-arm often, and
-    # at rtf 4 a host with its CPU stolen (st 20-45 %) braked 1410 steps and ran out of time.
-    mock = MockEndpoint("mock:paper-2?seed=1&rtf=3&modbus")
+    # rtf 2: the 100 ms control step is 50 ms of real time. Modbus adds a poll period to every
+    # reading's way in: at rtf 3 a step took 24 ms (median) of its 33 on a quiet machine, and a
+    # host sharing a loaded 2-core machine with another test braked 913 steps and ran out of
+    # time (at rtf 4 with its CPU stolen, st 20-45 %: 1410 steps).
+    mock = MockEndpoint("mock:paper-2?seed=1&rtf=2&modbus")
     try:
         done = subprocess.run(
             [sys.executable, "-m", "dani_hil.cli.main", "run",
