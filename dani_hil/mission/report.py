@@ -210,13 +210,13 @@ def _write(path: Path, data: bytes) -> Path:
     return path
 
 
-def pose_error(trajectory_csv_path: Path) -> dict[str, Any]:
-    """How far the estimated pose was from the mock's true one (a ``trajectory.csv``): at the end
-    and at worst (m), and the heading at the end (deg). Drift moves every wall mapped after it,
-    so these explain a map's cells off the true surface. None without the true columns."""
+def pose_error(path: Path) -> dict[str, Any]:
+    """How far the estimated pose was from the mock's true one (``path``, a ``trajectory.csv``):
+    at the end and at worst (m), and the heading at the end (deg). Drift moves every wall
+    mapped after it, so these explain a map's cells off the true surface. None without the
+    true columns."""
     none: dict[str, Any] = {"pose_error_end_m": None, "pose_error_max_m": None,
                             "yaw_error_end_deg": None}  # fmt: skip
-    path = trajectory_csv_path
     if not path.exists():
         return none
     with path.open(newline="") as f:
