@@ -21,6 +21,7 @@ import logging
 import math
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -176,6 +177,25 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, handler)
 
 
+#: How long an interrupted run waits for its mission thread to stop the robot and report.
+STOP_WAIT_S = 5.0
+
+
+def _stopped_result(mission: Mission) -> MissionResult | None:
+    """The mission's result once it has stopped: a TUI closed by SIGTERM returns while the
+    mission thread is still stopping the motors (it ends within a control period or two), and
+    its files must still be written. None if it does not report within ``STOP_WAIT_S``."""
+    if mission.result is None:
+        mission.request_stop(ExitReason.INTERRUPTED, "interrupted")
+        deadline = time.monotonic() + STOP_WAIT_S
+        try:
+            while mission.result is None and time.monotonic() < deadline:
+                time.sleep(0.02)
+        except KeyboardInterrupt:  # a second signal: stop waiting
+            pass
+    return mission.result
+
+
 def _truth_in_background(scene: str | None, resolution_m: float) -> Future[SceneTruth] | None:
     """The scene's truth map, asked of the mock while the mission runs (a subprocess: seconds on
     a loaded machine), so a run that ends (or is stopped) reports at once."""
@@ -282,9 +302,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             interrupted = signals.received
     except KeyboardInterrupt:
         interrupted = True
-        if mission.result is None:  # interrupted before the mission could report
+        result_or_none = _stopped_result(mission)
+        if result_or_none is None:  # interrupted before the mission could report
             return fail(PROG, "interrupted", 130)
-        result = mission.result
+        result = result_or_none
     finally:
         if recorder is not None:
             recorder.close()
