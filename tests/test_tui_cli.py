@@ -45,6 +45,17 @@ def test_in_a_real_terminal_it_links_shows_and_q_exits(tmp_path) -> None:
         assert term.wait(15.0) == 0, term.seen[-2000:]
 
 
+def test_in_a_real_terminal_sigterm_stops_it_as_an_interruption(tmp_path) -> None:
+    """SIGTERM quits from the app's own loop (the controller stops the motors, the link and the
+    mock close), exit 130."""
+    import signal
+
+    with Terminal("monitor", "--port", "mock:paper-1?seed=1&rtf=1", "--out", tmp_path) as term:
+        assert term.read_until(b"linked to", 30.0), term.seen[-2000:]
+        term.proc.send_signal(signal.SIGTERM)
+        assert term.wait(15.0) == 130, term.seen[-2000:]
+
+
 def test_config_file_is_laid_over_hello_ack_not_over_the_defaults(tmp_path, monkeypatch) -> None:
     """`monitor --config FILE`: what the file does not set comes from the device's HELLO_ACK,
     both in the controller's config and in the geometry its teleop drives with."""
@@ -66,6 +77,7 @@ def test_config_file_is_laid_over_hello_ack_not_over_the_defaults(tmp_path, monk
 
         def __init__(self, controller) -> None:
             self.controller = controller
+            self.signalled = False
 
         def run(self) -> int:
             controller = self.controller

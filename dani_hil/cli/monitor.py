@@ -120,4 +120,4 @@ def main(argv: Sequence[str] | None = None) -> int:
             recorder.close()
         if live is not None:
             live.close()
-    return int(code or 0)
+    return 130 if app.signalled else int(code or 0)  # SIGTERM: an interruption

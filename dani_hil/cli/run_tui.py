@@ -160,7 +160,7 @@ def run_in_tui(mission: Mission) -> MissionResult:
     app = create_app(controller, mode="mission")
     app.run()
     result = controller.result or mission.result
-    if result is None:  # the app closed before the mission thread finished
+    if result is None or app.signalled:  # closed before the mission finished, or by SIGTERM
         mission.request_stop(ExitReason.INTERRUPTED, "TUI closed")
         raise KeyboardInterrupt
     return result

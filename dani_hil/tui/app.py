@@ -7,8 +7,11 @@ event loop). ``create_app`` is the one factory used by the CLI and the tests.
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import contextlib
+import signal
+import sys
 import threading
 import time
 from typing import ClassVar, Literal
@@ -117,6 +120,7 @@ class DaniHilApp(App[int]):
         self.log_lines: collections.deque[LogLine] = collections.deque(maxlen=1000)
         self._last_model_t = time.monotonic()
         self._worker: Worker[None] | None = None
+        self.signalled = False  # SIGTERM ended the app (an interruption, not the user's q)
         self.main_screen = MainScreen()
         self.sub_title = mode
 
@@ -130,6 +134,20 @@ class DaniHilApp(App[int]):
         )
         if self.stale_after_s is not None:
             self.set_interval(1.0, self._check_stale)
+        self._quit_on_sigterm()
+
+    def _quit_on_sigterm(self) -> None:
+        """SIGTERM quits as q does, from the app's own loop: raised as an exception from a
+        Python signal handler it could land inside one of textual's callbacks and be lost, and
+        the app kept running."""
+        if sys.platform == "win32" or threading.current_thread() is not threading.main_thread():
+            return
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, self._on_sigterm)
+
+    def _on_sigterm(self) -> None:
+        self.signalled = True
+        self.run_worker(self.action_quit(), exclusive=False)
 
     def on_unmount(self) -> None:
         """However the app ends (q, ctrl+c, an error), the controller must stop the robot."""
