@@ -282,7 +282,10 @@ def test_health_counts_traffic_and_device_counters(robot: Robot, events: Collect
     link = health.link
     assert link.rx_frames > 100 and link.tx_frames > 0
     assert link.rx_frames_per_s > 100  # ~125 frames/s of device time x rtf (3 or 5)
-    assert link.bad_frames == {} and link.frames_lost == 0
+    # A clean link corrupts nothing. A host starved of CPU may lose a frame now and then: the
+    # device drops what nobody reads, as a UART does (two of 1714 behind socat in a parallel
+    # run); counting losses is test_driver_faults' job.
+    assert link.bad_frames == {} and link.frames_lost <= link.rx_frames // 100
     # Plausible, not fast: the link benchmark measures speed; this machine is shared.
     assert link.command_rtt_median_s is not None and 0 < link.command_rtt_median_s < 0.5
     assert link.timesync_offset_s is not None
