@@ -13,17 +13,9 @@ from dani_hil.robot import odometry
 WIRE_MAX_WHEEL_SPEED_RAD_S = 32.767
 
 
-class DriveGeometry(Protocol):
-    """What the driver needs from a robot configuration (RobotConfig satisfies it)."""
-
-    @property
-    def wheel_radius_left_m(self) -> float: ...
-
-    @property
-    def wheel_radius_right_m(self) -> float: ...
-
-    @property
-    def half_wheelbase_m(self) -> float: ...
+class DriveGeometry(odometry.WheelGeometry, Protocol):
+    """What the driver needs from a robot configuration (RobotConfig satisfies it): the
+    kinematics' geometry and the wheel speed limit."""
 
     @property
     def max_wheel_speed_rad_s(self) -> float: ...
