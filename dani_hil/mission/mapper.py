@@ -184,11 +184,13 @@ class MissionMapper:
         return shed
 
     def echoes_memory_s(self) -> float:
-        """How long an echo is kept: long enough for the front stop and for the echo guard."""
+        """How long an echo is kept: long enough for the front stop and for the echo guard
+        (its echoes and its wall lines)."""
         s = self.settings
         if s.safety.echo_guard_margin_m is None:
             return s.safety.front_memory_s
-        return max(s.safety.front_memory_s, s.safety.echo_guard_memory_s)
+        walls_s = s.safety.wall_memory_s if s.safety.wall_continuation_m is not None else 0.0
+        return max(s.safety.front_memory_s, s.safety.echo_guard_memory_s, walls_s)
 
     def forget_echoes_before(self, t_s: float) -> None:
         self.recent_echoes = [e for e in self.recent_echoes if e[0] >= t_s]

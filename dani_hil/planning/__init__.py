@@ -27,6 +27,7 @@ from dani_hil.planning.safety import (
     safe_steps,
     segment_clearance_m,
 )
+from dani_hil.planning.wall_lines import met_at_grazing, points_along, wall_segments
 
 __all__ = [
     "Attraction",
@@ -51,12 +52,15 @@ __all__ = [
     "echoes_in_robot_frame",
     "free_space",
     "heading_to_twist",
+    "met_at_grazing",
     "motion_is_safe",
     "obstacle_mask",
     "paper_potential",
+    "points_along",
     "repulsive_force",
     "repulsive_potential",
     "resultant_force",
     "safe_steps",
     "segment_clearance_m",
+    "wall_segments",
 ]
