@@ -18,9 +18,9 @@ from dani_hil.planning import (
     echo_arc_points,
     echoes_block_motion,
     echoes_in_robot_frame,
+    extended,
     met_at_grazing,
     motion_is_safe,
-    points_along,
     wall_segments,
 )
 from dani_hil.robot import odometry
@@ -116,7 +116,7 @@ def front_blocked(
     """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
     ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``, each
     spread over its range's arc across the cone: ``planning.echo_arc_points``; and the walls
-    met at a grazing angle: ``wall_guard_points``), both in the robot's frame: each echo (a
+    met at a grazing angle: ``wall_guard_segments``), both in the robot's frame: each echo (a
     row of ``echoes``: t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m, world
     frame) moved by the odometry since its reading."""
     if not echoes:
@@ -136,28 +136,31 @@ def front_blocked(
     keep_out = s.planner.robot_radius_m + guard
     recent = rows[rows[:, 0] >= t_now_s - s.safety.echo_guard_memory_s]
     arcs = echo_arc_points(recent[:, 4:6], recent[:, 6], recent[:, 7], beam_half_width_rad)
-    points = np.vstack([arcs, wall_guard_points(rows, t_now_s, pose, s)])
-    local_points = echoes_in_robot_frame(points, pose.x_m, pose.y_m, pose.yaw_rad)
-    return echoes_block_motion(local_points, v, omega, ahead_m, keep_out)
+    arcs_local = echoes_in_robot_frame(arcs, pose.x_m, pose.y_m, pose.yaw_rad)
+    walls = wall_guard_segments(rows, t_now_s, pose, s)
+    walls_local = np.hstack([
+        echoes_in_robot_frame(walls[:, 0:2], pose.x_m, pose.y_m, pose.yaw_rad),
+        echoes_in_robot_frame(walls[:, 2:4], pose.x_m, pose.y_m, pose.yaw_rad),
+    ])  # fmt: skip
+    return echoes_block_motion(arcs_local, v, omega, ahead_m, keep_out, walls=walls_local)
 
 
-def wall_guard_points(
+def wall_guard_segments(
     echoes: FloatArray, t_now_s: float, pose: Pose2D, settings: MissionSettings
 ) -> FloatArray:
-    """Points (M, 2, world frame) on the straight walls in the echoes of the last
-    ``wall_memory_s`` near the robot, and on their lines ``wall_continuation_m`` past their
-    ends, for the walls the motion meets at a grazing angle (``planning.wall_lines``)."""
+    """Segments (K, 4, world frame): the straight walls in the echoes of the last
+    ``wall_memory_s`` near the robot that the motion meets at a grazing angle, each
+    lengthened by ``wall_continuation_m`` at both ends (``planning.wall_lines``)."""
     s = settings.safety
     if s.wall_continuation_m is None:
-        return np.zeros((0, 2))
+        return np.zeros((0, 4))
     rows = echoes[echoes[:, 0] >= t_now_s - s.wall_memory_s]
     # a wall matters when its continuation can reach the robot: echoes within the
     # continuation and a little more
     reach = s.wall_continuation_m + 2.0 * settings.planner.robot_radius_m
     near = np.hypot(rows[:, 1] - pose.x_m, rows[:, 2] - pose.y_m) <= reach
     walls = wall_segments(rows[near, 1:3])
-    grazing = met_at_grazing(walls, pose.yaw_rad, s.wall_grazing_rad)
-    return points_along(grazing, s.wall_continuation_m)
+    return extended(met_at_grazing(walls, pose.yaw_rad, s.wall_grazing_rad), s.wall_continuation_m)
 
 
 def wheel_speeds(

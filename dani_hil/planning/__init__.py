@@ -26,8 +26,9 @@ from dani_hil.planning.safety import (
     motion_is_safe,
     safe_steps,
     segment_clearance_m,
+    segment_distances,
 )
-from dani_hil.planning.wall_lines import met_at_grazing, points_along, wall_segments
+from dani_hil.planning.wall_lines import extended, met_at_grazing, wall_segments
 
 __all__ = [
     "Attraction",
@@ -50,17 +51,18 @@ __all__ = [
     "echo_arc_points",
     "echoes_block_motion",
     "echoes_in_robot_frame",
+    "extended",
     "free_space",
     "heading_to_twist",
     "met_at_grazing",
     "motion_is_safe",
     "obstacle_mask",
     "paper_potential",
-    "points_along",
     "repulsive_force",
     "repulsive_potential",
     "resultant_force",
     "safe_steps",
     "segment_clearance_m",
+    "segment_distances",
     "wall_segments",
 ]

@@ -96,6 +96,7 @@ def echoes_block_motion(
     sensor_xy_m: tuple[float, float] = (0.0, 0.0),
     stop_distance_m: float = 0.0,
     front_half_angle_rad: float = 0.0,
+    walls: FloatArray | None = None,
 ) -> bool:
     """The last line of defence, in the robot's own frame (x ahead, y left, metres): True
     when recent sonar echoes say the commanded motion must not go forward, whatever the map
@@ -112,9 +113,14 @@ def echoes_block_motion(
       than ``keep_out_m`` (its radius plus a margin) to an echo, and closer than it stands
       now: a robot already that close may still move away or along, so it can back out.
 
+    ``walls`` (K, 4: x0, y0, x1, y1, same frame): segments that count as echoes all along
+    (``planning.wall_lines``), measured exactly rather than at sampled points, so a robot
+    driving parallel to one is not blocked by the spacing of samples.
+
     A disc turning in place sweeps no new space: ``v_m_s <= 0`` is never blocked here."""
     pts = np.asarray(echoes_xy_m, dtype=np.float64).reshape(-1, 2)
-    if v_m_s <= 0.0 or pts.shape[0] == 0:
+    seg = np.zeros((0, 4)) if walls is None else np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+    if v_m_s <= 0.0 or pts.shape[0] + seg.shape[0] == 0:
         return False
     sx, sy = sensor_xy_m
     dx, dy = pts[:, 0] - sx, pts[:, 1] - sy
@@ -130,9 +136,21 @@ def echoes_block_motion(
     x = np.where(curved, np.sin(heading) * s / safe_k, s)
     y = np.where(curved, (1.0 - np.cos(heading)) * s / safe_k, 0.0)
     dist = np.hypot(pts[:, 0][:, None] - x[None, :], pts[:, 1][:, None] - y[None, :])
+    dist = np.vstack([dist, segment_distances(seg, np.column_stack([x, y]))])
     here = float(dist[:, 0].min())
     along = float(dist.min())
     return along < keep_out_m and along < here - 1e-9
+
+
+def segment_distances(segments: FloatArray, points: FloatArray) -> FloatArray:
+    """Distance (K, S) from each of the points (S, 2) to each segment (K, 4: x0, y0, x1, y1)."""
+    a = segments[:, None, 0:2]
+    ab = segments[:, None, 2:4] - a
+    ap = points[None, :, :] - a
+    length2 = np.maximum((ab * ab).sum(axis=2), 1e-18)
+    t = np.clip((ap * ab).sum(axis=2) / length2, 0.0, 1.0)
+    off = ap - t[..., None] * ab
+    return np.hypot(off[..., 0], off[..., 1])  # type: ignore[no-any-return]
 
 
 def motion_is_safe(

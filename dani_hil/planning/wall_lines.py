@@ -53,21 +53,13 @@ def wall_segments(
     return np.array(found, dtype=np.float64).reshape(-1, 4)
 
 
-def points_along(segments: FloatArray, past_ends_m: float, spacing_m: float = 0.04) -> FloatArray:
-    """Points (M, 2) at most ``spacing_m`` apart along each segment and on its line for
-    ``past_ends_m`` past both ends: the wall, and where it goes on if it does."""
+def extended(segments: FloatArray, past_ends_m: float) -> FloatArray:
+    """Each segment (K, 4) lengthened by ``past_ends_m`` at both ends, on its own line: the
+    wall, and where it goes on if it does."""
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
-    if seg.shape[0] == 0:
-        return np.zeros((0, 2))
     a, b = seg[:, 0:2], seg[:, 2:4]
-    span = np.hypot(*(b - a).T)
-    direction = (b - a) / np.maximum(span, 1e-9)[:, None]
-    out = []
-    for start, unit, length in zip(a, direction, span, strict=True):
-        count = max(2, math.ceil((length + 2.0 * past_ends_m) / spacing_m) + 1)
-        along = np.linspace(-past_ends_m, length + past_ends_m, count)
-        out.append(start + along[:, None] * unit)
-    return np.concatenate(out)
+    direction = (b - a) / np.maximum(np.hypot(*(b - a).T), 1e-9)[:, None]
+    return np.hstack([a - past_ends_m * direction, b + past_ends_m * direction])
 
 
 def met_at_grazing(segments: FloatArray, heading_rad: float, grazing_rad: float) -> FloatArray:

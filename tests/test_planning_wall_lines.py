@@ -1,0 +1,131 @@
+"""Straight walls from echo points (``planning.wall_lines``) and the echo guard's use of them:
+a wall seen beside the robot keeps it off its continuation when the robot closes on it at a
+grazing angle, where the sonar ahead cannot see it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from dani_hil.mission.safety import front_blocked
+from dani_hil.mission.settings import MissionSettings, SafetySettings
+from dani_hil.planning import (
+    echoes_block_motion,
+    extended,
+    met_at_grazing,
+    segment_distances,
+    wall_segments,
+)
+from dani_hil.robot.odometry import Pose2D
+
+RNG = np.random.default_rng(7)
+
+
+def noisy_line(
+    a: tuple[float, float], b: tuple[float, float], n: int, sigma_m: float
+) -> npt.NDArray[np.float64]:
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    pts = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+    noisy: npt.NDArray[np.float64] = pts + RNG.normal(0.0, sigma_m, pts.shape)
+    return noisy
+
+
+def test_a_noisy_wall_is_found_with_its_direction_and_extent() -> None:
+    pts = noisy_line((0.0, 1.0), (0.0, 1.6), 12, 0.012)
+    seg = wall_segments(pts)
+    assert seg.shape == (1, 4)
+    x0, y0, x1, y1 = seg[0]
+    assert abs(math.remainder(math.atan2(y1 - y0, x1 - x0), math.pi)) == pytest.approx(
+        math.pi / 2, abs=math.radians(6.0)
+    )
+    assert sorted([y0, y1]) == pytest.approx([1.0, 1.6], abs=0.05)
+    assert max(abs(x0), abs(x1)) < 0.03
+
+
+def test_two_walls_of_a_corner_and_scattered_echoes() -> None:
+    wall_a = noisy_line((0.0, 0.0), (1.0, 0.0), 15, 0.01)
+    wall_b = noisy_line((0.0, 0.1), (0.0, 0.9), 12, 0.01)
+    scatter = RNG.uniform(1.5, 3.0, (10, 2))  # lone echoes far off: no wall
+    seg = wall_segments(np.vstack([wall_a, scatter, wall_b]))
+    assert seg.shape == (2, 4)
+    spans = sorted(float(np.hypot(s[2] - s[0], s[3] - s[1])) for s in seg)
+    assert spans == pytest.approx([0.8, 1.0], abs=0.06)
+
+
+def test_a_wall_splits_at_a_doorway_wider_than_the_gap_allowed() -> None:
+    left = noisy_line((0.0, 0.0), (0.6, 0.0), 8, 0.005)
+    right = noisy_line((1.5, 0.0), (2.1, 0.0), 8, 0.005)  # a 0.9 m doorway between
+    seg = wall_segments(np.vstack([left, right]), max_gap_m=0.6)
+    assert seg.shape == (2, 4)
+    assert wall_segments(np.vstack([left, right]), max_gap_m=1.0).shape == (1, 4)
+
+
+def test_too_few_or_too_short_runs_are_no_wall() -> None:
+    assert wall_segments(noisy_line((0.0, 0.0), (0.5, 0.0), 4, 0.005)).shape == (0, 4)
+    assert wall_segments(noisy_line((0.0, 0.0), (0.08, 0.0), 8, 0.002)).shape == (0, 4)
+    assert wall_segments(np.zeros((0, 2))).shape == (0, 4)
+    assert wall_segments(RNG.uniform(0.0, 3.0, (12, 2))).shape == (0, 4)
+
+
+def test_a_wall_extended_goes_on_along_its_own_line() -> None:
+    seg = extended(np.array([[0.0, 1.0, 0.0, 1.5]]), 1.0)
+    assert seg[0].tolist() == pytest.approx([0.0, 0.0, 0.0, 2.5])
+    assert extended(np.zeros((0, 4)), 1.0).shape == (0, 4)
+
+
+def test_the_guard_measures_walls_exactly_along_them() -> None:
+    wall = np.array([[0.25, -1.0, 0.25, 1.0]])  # 0.25 m to the left, inside a 0.26 m keep-out
+    distances = segment_distances(wall, np.array([[0.0, 0.0], [0.0, 2.0]]))
+    assert distances[0].tolist() == pytest.approx([0.25, math.hypot(0.25, 1.0)])
+    # driving along it keeps the distance: not blocked; turning into it is
+    along = np.zeros((0, 2))
+    assert not echoes_block_motion(along, 0.2, 0.0, 0.3, 0.26, walls=wall[:, [1, 0, 3, 2]])
+    assert echoes_block_motion(along, 0.2, 1.0, 0.3, 0.26, walls=wall[:, [1, 0, 3, 2]])
+
+
+def test_only_walls_met_at_a_grazing_angle_count() -> None:
+    walls = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]])  # along y, along x
+    heading = math.radians(110.0)  # 20 deg off the first wall, 70 deg off the second
+    kept = met_at_grazing(walls, heading, math.radians(40.0))
+    assert kept.tolist() == [walls[0].tolist()]
+    assert met_at_grazing(walls, heading + math.pi, math.radians(40.0)).shape == (1, 4)
+
+
+# -- the echo guard -------------------------------------------------------------------------
+
+
+def wall_echoes(t_s: float) -> list[tuple[float, ...]]:
+    """A sweep's echoes from a wall along x = 0, the robot standing at (0.35, 0) heading
+    along it (+y): the beams within 30 deg of the wall's normal echo (a smooth wall), rows
+    as the mission keeps them (t, x, y, servo, sensor x, y, yaw, range)."""
+    rows = []
+    for servo_deg in range(60, 91, 3):
+        yaw = math.radians(90.0 + servo_deg)
+        rng = 0.35 / -math.cos(yaw) + RNG.normal(0.0, 0.01)
+        x, y = 0.35 + rng * math.cos(yaw), rng * math.sin(yaw)
+        rows.append((t_s, x, y, math.radians(servo_deg), 0.35, 0.0, yaw, rng))
+    return rows
+
+
+def blocked(pose: Pose2D, wall_continuation_m: float | None) -> bool:
+    settings = MissionSettings(
+        goal_xy_m=(0.0, 5.0), safety=SafetySettings(wall_continuation_m=wall_continuation_m)
+    )
+    return front_blocked(wall_echoes(0.0), 4.0, pose, 0.15, 0.0, 0.1, (0.0, 0.0), settings,
+                         math.radians(7.5))  # fmt: skip
+
+
+def test_a_robot_closing_on_a_silent_wall_at_a_grazing_angle_is_stopped() -> None:
+    # 0.6 m on, 0.05 m from touching, heading 20 deg into the wall: the echoes lie 0.6 m
+    # behind, beyond the echo guard's keep-out; the wall's continuation is not
+    closing = Pose2D(0.25, 0.6, math.radians(110.0))
+    assert blocked(closing, 1.0)
+    assert not blocked(closing, None)
+    # driving along the wall, or away from it, is never blocked by its continuation
+    assert not blocked(Pose2D(0.25, 0.6, math.radians(90.0)), 1.0)
+    assert not blocked(Pose2D(0.25, 0.6, math.radians(70.0)), 1.0)
+    # past the continuation's end the wall's line no longer counts
+    assert not blocked(Pose2D(0.25, 1.6, math.radians(110.0)), 1.0)
