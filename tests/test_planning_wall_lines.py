@@ -101,7 +101,7 @@ def wall_echoes(t_s: float) -> list[tuple[float, ...]]:
     """A sweep's echoes from a wall along x = 0, the robot standing at (0.35, 0) heading
     along it (+y): the beams within 30 deg of the wall's normal echo (a smooth wall), rows
     as the mission keeps them (t, x, y, servo, sensor x, y, yaw, range)."""
-    rows = []
+    rows: list[tuple[float, ...]] = []
     for servo_deg in range(60, 91, 3):
         yaw = math.radians(90.0 + servo_deg)
         rng = 0.35 / -math.cos(yaw) + RNG.normal(0.0, 0.01)
