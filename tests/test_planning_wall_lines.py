@@ -97,24 +97,25 @@ def test_only_walls_met_at_a_grazing_angle_count() -> None:
 # -- the echo guard -------------------------------------------------------------------------
 
 
-def wall_echoes(t_s: float) -> list[tuple[float, ...]]:
+def wall_echoes(t_s: float, on_body: float = 0.0) -> list[tuple[float, ...]]:
     """A sweep's echoes from a wall along x = 0, the robot standing at (0.35, 0) heading
     along it (+y): the beams within 30 deg of the wall's normal echo (a smooth wall), rows
-    as the mission keeps them (t, x, y, servo, sensor x, y, yaw, range)."""
+    as the mission keeps them (t, x, y, servo, sensor x, y, yaw, range, on_body)."""
     rows: list[tuple[float, ...]] = []
     for servo_deg in range(60, 91, 3):
         yaw = math.radians(90.0 + servo_deg)
         rng = 0.35 / -math.cos(yaw) + RNG.normal(0.0, 0.01)
         x, y = 0.35 + rng * math.cos(yaw), rng * math.sin(yaw)
-        rows.append((t_s, x, y, math.radians(servo_deg), 0.35, 0.0, yaw, rng))
+        rows.append((t_s, x, y, math.radians(servo_deg), 0.35, 0.0, yaw, rng, on_body))
     return rows
 
 
-def blocked(pose: Pose2D, wall_continuation_m: float | None) -> bool:
+def blocked(pose: Pose2D, wall_continuation_m: float | None, on_body: float = 0.0) -> bool:
     settings = MissionSettings(
         goal_xy_m=(0.0, 5.0), safety=SafetySettings(wall_continuation_m=wall_continuation_m)
     )
-    return front_blocked(wall_echoes(0.0), 4.0, pose, 0.15, 0.0, 0.1, (0.0, 0.0), settings,
+    echoes = wall_echoes(0.0, on_body)
+    return front_blocked(echoes, 4.0, pose, 0.15, 0.0, 0.1, (0.0, 0.0), settings,
                          math.radians(7.5))  # fmt: skip
 
 
@@ -129,3 +130,5 @@ def test_a_robot_closing_on_a_silent_wall_at_a_grazing_angle_is_stopped() -> Non
     assert not blocked(Pose2D(0.25, 0.6, math.radians(70.0)), 1.0)
     # past the continuation's end the wall's line no longer counts
     assert not blocked(Pose2D(0.25, 1.6, math.radians(110.0)), 1.0)
+    # echoes that may come off another robot's body make no wall (it moves)
+    assert not blocked(closing, 1.0, on_body=1.0)

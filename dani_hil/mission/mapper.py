@@ -146,9 +146,10 @@ class MissionMapper:
         self._pending: list[SonarReading] = []
         self._fused = ReportedMap()  # every batch fused, for the reported map
         self._before: SonarReading | None = None  # the last reading mapped
-        #: (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m): recent echoes, world
-        #: frame (axis point and the sensor pose it was read from), for the front stop and guard
-        self.recent_echoes: list[tuple[float, float, float, float, float, float, float, float]] = []
+        #: (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m, on_body): recent
+        #: echoes, world frame (axis point and the sensor pose it was read from; on_body 1.0
+        #: when it may come from another robot's body), for the front stop and the echo guard
+        self.recent_echoes: list[tuple[float, ...]] = []
         #: the other robots' positions now (a fleet): echoes off their bodies are not fused
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
         #: the last reading's beam: start, end, whether it echoed (for observers)
@@ -230,12 +231,13 @@ class MissionMapper:
         # echoes for the front stop and the echo guard, in the world frame (kept while young
         # enough for either, also while the robot stands and nothing reads them)
         self.forget_echoes_before(float(t[-1]) - self.echoes_memory_s())
+        on_body = np.isnan(fused_rng)
         for i in np.flatnonzero(~no_echo):
             ex = sx[i] + rng[i] * math.cos(syaw[i])
             ey = sy[i] + rng[i] * math.sin(syaw[i])
             self.recent_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i]),
                                        float(sx[i]), float(sy[i]), float(syaw[i]),
-                                       float(rng[i])))  # fmt: skip
+                                       float(rng[i]), float(on_body[i])))  # fmt: skip
         last = len(readings) - 1
         end_r = rng[last] if not no_echo[last] else self.model.max_range_m
         self.last_beam = (

@@ -47,7 +47,8 @@ def safe_speed(
 ) -> tuple[float, str | None]:
     """Forward speed after the safety checks (map look-ahead with the keep-out of
     ``checked``, unknown space ahead, sonar front stop and echo guard on ``echoes``, rows of
-    (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m) in the world frame), and
+    (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m, on_body) in the world
+    frame: ``dani_hil.mission.mapper.MissionMapper.recent_echoes``), and
     why it was zeroed (None: it was not). ``reaction_s``: how late the command lands (device
     s); the echo guard looks that much further ahead."""
     if v <= 0.0:
@@ -117,8 +118,7 @@ def front_blocked(
     ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``, each
     spread over its range's arc across the cone: ``planning.echo_arc_points``; and the walls
     met at a grazing angle: ``wall_guard_segments``), both in the robot's frame: each echo (a
-    row of ``echoes``: t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m, world
-    frame) moved by the odometry since its reading."""
+    row of ``echoes``, world frame) moved by the odometry since its reading."""
     if not echoes:
         return False
     s = settings
@@ -149,12 +149,14 @@ def wall_guard_segments(
     echoes: FloatArray, t_now_s: float, pose: Pose2D, settings: MissionSettings
 ) -> FloatArray:
     """Segments (K, 4, world frame): the straight walls in the echoes of the last
-    ``wall_memory_s`` near the robot that the motion meets at a grazing angle, each
+    ``wall_memory_s`` near the robot (not those off other robots' bodies) that the motion
+    meets at a grazing angle, each
     lengthened by ``wall_continuation_m`` at both ends (``planning.wall_lines``)."""
     s = settings.safety
     if s.wall_continuation_m is None:
         return np.zeros((0, 4))
-    rows = echoes[echoes[:, 0] >= t_now_s - s.wall_memory_s]
+    # another robot's body is no wall, and it moves
+    rows = echoes[(echoes[:, 0] >= t_now_s - s.wall_memory_s) & (echoes[:, 8] == 0.0)]
     # a wall matters when its continuation can reach the robot: echoes within the
     # continuation and a little more
     reach = s.wall_continuation_m + 2.0 * settings.planner.robot_radius_m
