@@ -1,6 +1,6 @@
 """Straight walls from echo points (``planning.wall_lines``) and the echo guard's use of them:
-a wall seen beside the robot keeps it off its continuation when the robot closes on it at a
-grazing angle, where the sonar ahead cannot see it."""
+a wall seen beside the robot keeps it off the wall's continuation, which the sonar ahead does
+not see (a beam skimming a smooth wall never comes back), up to where a beam says it stops."""
 
 from __future__ import annotations
 
@@ -12,13 +12,7 @@ import pytest
 
 from dani_hil.mission.safety import front_blocked
 from dani_hil.mission.settings import MissionSettings, SafetySettings
-from dani_hil.planning import (
-    echoes_block_motion,
-    extended,
-    met_at_grazing,
-    segment_distances,
-    wall_segments,
-)
+from dani_hil.planning import continued, echoes_block_motion, segment_distances, wall_segments
 from dani_hil.robot.odometry import Pose2D
 
 RNG = np.random.default_rng(7)
@@ -70,10 +64,24 @@ def test_too_few_or_too_short_runs_are_no_wall() -> None:
     assert wall_segments(RNG.uniform(0.0, 3.0, (12, 2))).shape == (0, 4)
 
 
-def test_a_wall_extended_goes_on_along_its_own_line() -> None:
-    seg = extended(np.array([[0.0, 1.0, 0.0, 1.5]]), 1.0)
-    assert seg[0].tolist() == pytest.approx([0.0, 0.0, 0.0, 2.5])
-    assert extended(np.zeros((0, 4)), 1.0).shape == (0, 4)
+def test_a_wall_goes_on_along_its_own_line_until_a_beam_says_it_stops() -> None:
+    wall = np.array([[0.0, 1.0, 0.0, 1.5]])  # along x = 0, seen from the room at x > 0
+    half, incidence = math.radians(7.5), math.radians(30.0)
+    no_beams = np.zeros((0, 4))
+    assert continued(wall, 1.0, no_beams, half, incidence)[0].tolist() == pytest.approx(
+        [0.0, 0.0, 0.0, 2.5]
+    )
+    # a beam square to the wall's line at y = 2.0 reached 1.0 m past it (a doorway): the
+    # continuation beyond y = 1.5 stops short of y = 2.0; the other end goes on
+    doorway = np.array([[0.6, 2.0, math.pi, 1.6]])
+    ends = continued(wall, 1.0, doorway, half, incidence)[0]
+    assert ends[1] == pytest.approx(0.0) and 1.8 <= ends[3] < 2.0
+    # an echo nearer than the line, or a beam skimming it, says nothing about the wall
+    short = np.array([[0.6, 2.0, math.pi, 0.5]])
+    skimming = np.array([[0.3, 1.6, math.radians(95.0), 3.0]])
+    for beams in (short, skimming):
+        assert continued(wall, 1.0, beams, half, incidence)[0][3] == pytest.approx(2.5)
+    assert continued(np.zeros((0, 4)), 1.0, doorway, half, incidence).shape == (0, 4)
 
 
 def test_the_guard_measures_walls_exactly_along_them() -> None:
@@ -84,14 +92,6 @@ def test_the_guard_measures_walls_exactly_along_them() -> None:
     along = np.zeros((0, 2))
     assert not echoes_block_motion(along, 0.2, 0.0, 0.3, 0.26, walls=wall[:, [1, 0, 3, 2]])
     assert echoes_block_motion(along, 0.2, 1.0, 0.3, 0.26, walls=wall[:, [1, 0, 3, 2]])
-
-
-def test_only_walls_met_at_a_grazing_angle_count() -> None:
-    walls = np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]])  # along y, along x
-    heading = math.radians(110.0)  # 20 deg off the first wall, 70 deg off the second
-    kept = met_at_grazing(walls, heading, math.radians(40.0))
-    assert kept.tolist() == [walls[0].tolist()]
-    assert met_at_grazing(walls, heading + math.pi, math.radians(40.0)).shape == (1, 4)
 
 
 # -- the echo guard -------------------------------------------------------------------------
@@ -110,25 +110,36 @@ def wall_echoes(t_s: float, on_body: float = 0.0) -> list[tuple[float, ...]]:
     return rows
 
 
-def blocked(pose: Pose2D, wall_continuation_m: float | None, on_body: float = 0.0) -> bool:
+def blocked(
+    pose: Pose2D,
+    wall_continuation_m: float | None,
+    on_body: float = 0.0,
+    beams: tuple[tuple[float, ...], ...] = (),
+) -> bool:
     settings = MissionSettings(
         goal_xy_m=(0.0, 5.0), safety=SafetySettings(wall_continuation_m=wall_continuation_m)
     )
     echoes = wall_echoes(0.0, on_body)
     return front_blocked(echoes, 4.0, pose, 0.15, 0.0, 0.1, (0.0, 0.0), settings,
-                         math.radians(7.5))  # fmt: skip
+                         math.radians(7.5), beams)  # fmt: skip
 
 
-def test_a_robot_closing_on_a_silent_wall_at_a_grazing_angle_is_stopped() -> None:
+def test_a_robot_closing_on_a_silent_wall_is_stopped() -> None:
     # 0.6 m on, 0.05 m from touching, heading 20 deg into the wall: the echoes lie 0.6 m
     # behind, beyond the echo guard's keep-out; the wall's continuation is not
     closing = Pose2D(0.25, 0.6, math.radians(110.0))
     assert blocked(closing, 1.0)
     assert not blocked(closing, None)
+    # turned toward it while the sweep looks elsewhere: the same
+    assert blocked(Pose2D(0.25, 0.6, math.radians(160.0)), 1.0)
     # driving along the wall, or away from it, is never blocked by its continuation
     assert not blocked(Pose2D(0.25, 0.6, math.radians(90.0)), 1.0)
     assert not blocked(Pose2D(0.25, 0.6, math.radians(70.0)), 1.0)
     # past the continuation's end the wall's line no longer counts
     assert not blocked(Pose2D(0.25, 1.6, math.radians(110.0)), 1.0)
+    # a beam that crossed the line square to it at y = 0.5 without an echo (a doorway there)
+    # ends the continuation before it
+    doorway = ((1.0, 0.8, 0.5, math.pi, 1.5),)
+    assert not blocked(closing, 1.0, beams=doorway)
     # echoes that may come off another robot's body make no wall (it moves)
     assert not blocked(closing, 1.0, on_body=1.0)

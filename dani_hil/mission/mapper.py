@@ -90,6 +90,12 @@ def place_readings(
 BODY_ECHO_MARGIN_M = 0.15
 
 
+#: How far a beam with no echo within range vouches for the wall lines the echo guard keeps
+#: out of being absent (``MissionMapper.recent_beams``): only beams near a wall's normal count
+#: there, where a wall would echo; a lone lost echo (the mock drops ~2 %) refutes no more.
+SILENT_BEAM_REACH_M = 1.5
+
+
 def without_body_echoes(
     range_m: FloatArray,
     status: npt.NDArray[np.int_],
@@ -150,6 +156,10 @@ class MissionMapper:
         #: echoes, world frame (axis point and the sensor pose it was read from; on_body 1.0
         #: when it may come from another robot's body), for the front stop and the echo guard
         self.recent_echoes: list[tuple[float, ...]] = []
+        #: (t_s, sensor x_m, y_m, yaw_rad, reach_m): every recent beam, world frame, and how
+        #: far it says the cone is empty (an echo's range; SILENT_BEAM_REACH_M for none), for
+        #: where the walls the echo guard keeps out of stop (planning.wall_lines.continued)
+        self.recent_beams: list[tuple[float, ...]] = []
         #: the other robots' positions now (a fleet): echoes off their bodies are not fused
         self.other_robots_xy: Callable[[], Sequence[tuple[float, float]]] | None = None
         #: the last reading's beam: start, end, whether it echoed (for observers)
@@ -195,6 +205,7 @@ class MissionMapper:
 
     def forget_echoes_before(self, t_s: float) -> None:
         self.recent_echoes = [e for e in self.recent_echoes if e[0] >= t_s]
+        self.recent_beams = [b for b in self.recent_beams if b[0] >= t_s]
 
     def _fuse(self, readings: list[SonarReading], *, static_pose: bool = False) -> None:
         """Fuse ``readings`` (each placed with the pose at its own time) in one batch."""
@@ -238,6 +249,9 @@ class MissionMapper:
             self.recent_echoes.append((float(t[i]), float(ex), float(ey), float(servo[i]),
                                        float(sx[i]), float(sy[i]), float(syaw[i]),
                                        float(rng[i]), float(on_body[i])))  # fmt: skip
+        reach = np.where(no_echo, SILENT_BEAM_REACH_M, rng)
+        self.recent_beams.extend(zip(t.tolist(), sx.tolist(), sy.tolist(), syaw.tolist(),
+                                     reach.tolist(), strict=True))  # fmt: skip
         last = len(readings) - 1
         end_r = rng[last] if not no_echo[last] else self.model.max_range_m
         self.last_beam = (

@@ -148,7 +148,7 @@ class Pilot:
         v, why = safe_speed(
             prob, grid.resolution_m, grid.origin_xy_m, pose, v, omega, checked, self.settings,
             mapper.recent_echoes, t_now_s, sonar_mount_xy_m(config),
-            0.5 * config.sonar_model.beam_width_rad, self.reaction_s(),
+            0.5 * config.sonar_model.beam_width_rad, self.reaction_s(), mapper.recent_beams,
         )  # fmt: skip
         if why is not None:
             self.detail = why

@@ -15,11 +15,10 @@ import numpy.typing as npt
 from dani_hil.mission.settings import MissionSettings
 from dani_hil.planning import (
     PlannerParams,
+    continued,
     echo_arc_points,
     echoes_block_motion,
     echoes_in_robot_frame,
-    extended,
-    met_at_grazing,
     motion_is_safe,
     wall_segments,
 )
@@ -28,6 +27,11 @@ from dani_hil.robot.config import Geometry, RobotConfig
 from dani_hil.robot.odometry import Pose2D
 
 FloatArray = npt.NDArray[np.float64]
+
+
+#: A wall seen within this of its normal echoes (the mock's surface lobe has sigma 22°): a
+#: beam that near a wall line's normal passed it without an echo says the wall stops there.
+WALL_ECHO_INCIDENCE_RAD = math.radians(30.0)
 
 
 def safe_speed(
@@ -44,13 +48,15 @@ def safe_speed(
     sensor_xy_m: tuple[float, float],
     beam_half_width_rad: float,
     reaction_s: float = 0.0,
+    beams: Sequence[tuple[float, ...]] = (),
 ) -> tuple[float, str | None]:
     """Forward speed after the safety checks (map look-ahead with the keep-out of
     ``checked``, unknown space ahead, sonar front stop and echo guard on ``echoes``, rows of
     (t_s, x_m, y_m, servo_rad, sensor x_m, y_m, yaw_rad, range_m, on_body) in the world
     frame: ``dani_hil.mission.mapper.MissionMapper.recent_echoes``), and
     why it was zeroed (None: it was not). ``reaction_s``: how late the command lands (device
-    s); the echo guard looks that much further ahead."""
+    s); the echo guard looks that much further ahead. ``beams``: ``MissionMapper.recent_beams``,
+    where the walls the guard keeps out of stop."""
     if v <= 0.0:
         return v, None
     s = settings
@@ -65,7 +71,7 @@ def safe_speed(
         # never echoed (specular, or not yet swept) is never driven into.
         return 0.0, "space ahead not yet seen free: turning/waiting for the sweep"
     if front_blocked(echoes, t_now_s, pose, v, omega, ahead + v * reaction_s, sensor_xy_m, s,
-                     beam_half_width_rad):  # fmt: skip
+                     beam_half_width_rad, beams):  # fmt: skip
         return 0.0, "a recent sonar echo blocks the motion (robot frame): turning only"
     return v, None
 
@@ -113,6 +119,7 @@ def front_blocked(
     sensor_xy_m: tuple[float, float],
     settings: MissionSettings,
     beam_half_width_rad: float,
+    beams: Sequence[tuple[float, ...]] = (),
 ) -> bool:
     """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
     ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``, each
@@ -137,7 +144,8 @@ def front_blocked(
     recent = rows[rows[:, 0] >= t_now_s - s.safety.echo_guard_memory_s]
     arcs = echo_arc_points(recent[:, 4:6], recent[:, 6], recent[:, 7], beam_half_width_rad)
     arcs_local = echoes_in_robot_frame(arcs, pose.x_m, pose.y_m, pose.yaw_rad)
-    walls = wall_guard_segments(rows, t_now_s, pose, s)
+    walls = wall_guard_segments(rows, np.array(beams).reshape(-1, 5), t_now_s, pose, s,
+                                beam_half_width_rad)  # fmt: skip
     walls_local = np.hstack([
         echoes_in_robot_frame(walls[:, 0:2], pose.x_m, pose.y_m, pose.yaw_rad),
         echoes_in_robot_frame(walls[:, 2:4], pose.x_m, pose.y_m, pose.yaw_rad),
@@ -146,23 +154,33 @@ def front_blocked(
 
 
 def wall_guard_segments(
-    echoes: FloatArray, t_now_s: float, pose: Pose2D, settings: MissionSettings
+    echoes: FloatArray,
+    beams: FloatArray,
+    t_now_s: float,
+    pose: Pose2D,
+    settings: MissionSettings,
+    beam_half_width_rad: float,
 ) -> FloatArray:
     """Segments (K, 4, world frame): the straight walls in the echoes of the last
-    ``wall_memory_s`` near the robot (not those off other robots' bodies) that the motion
-    meets at a grazing angle, each
-    lengthened by ``wall_continuation_m`` at both ends (``planning.wall_lines``)."""
+    ``wall_memory_s`` near the robot (not those off other robots' bodies), each continued
+    along its line up to ``wall_continuation_m`` past its ends, as far as no beam of
+    ``beams`` (rows of ``MissionMapper.recent_beams``) says it stops (``planning.wall_lines``)."""
     s = settings.safety
-    if s.wall_continuation_m is None:
+    if s.wall_continuation_m is None or echoes.shape[0] == 0:
         return np.zeros((0, 4))
+    since = t_now_s - s.wall_memory_s
     # another robot's body is no wall, and it moves
-    rows = echoes[(echoes[:, 0] >= t_now_s - s.wall_memory_s) & (echoes[:, 8] == 0.0)]
+    rows = echoes[(echoes[:, 0] >= since) & (echoes[:, 8] == 0.0)]
     # a wall matters when its continuation can reach the robot: echoes within the
     # continuation and a little more
     reach = s.wall_continuation_m + 2.0 * settings.planner.robot_radius_m
     near = np.hypot(rows[:, 1] - pose.x_m, rows[:, 2] - pose.y_m) <= reach
     walls = wall_segments(rows[near, 1:3])
-    return extended(met_at_grazing(walls, pose.yaw_rad, s.wall_grazing_rad), s.wall_continuation_m)
+    if walls.shape[0] == 0:
+        return walls
+    recent = beams[beams[:, 0] >= since, 1:5] if beams.shape[0] else np.zeros((0, 4))
+    return continued(walls, s.wall_continuation_m, recent, beam_half_width_rad,
+                     WALL_ECHO_INCIDENCE_RAD)  # fmt: skip
 
 
 def wheel_speeds(

@@ -125,11 +125,12 @@ class SafetySettings:
         6.0, "safety", "s", NON_NEGATIVE, "echo guard: how long an echo is kept"
     )
     # A wall beside the path goes silent ahead of the robot (a beam that skims a smooth wall
-    # does not come back), so a heading estimate a few degrees off closes on it unseen: the
-    # echo guard also keeps out of straight walls fitted to the echoes (planning.wall_lines)
-    # and of their continuation this far past the last echo, when the motion meets the wall
-    # at less than wall_grazing_rad (at a steeper angle the sonar sees the wall itself). The
-    # sweep comes back to a side about every 10 s, 1 to 2 m of travel. None: off.
+    # does not come back), so a heading estimate a few degrees off closes on it unseen, and a
+    # turn toward a wall seen seconds ago meets it while the sweep looks elsewhere: the echo
+    # guard also keeps out of straight walls fitted to the echoes (planning.wall_lines) and
+    # of their lines this far past the last echo, up to where a beam that would have echoed
+    # from them passed (a doorway, the wall's end). The sweep comes back to a side about every
+    # 10 s, 1 to 2 m of travel. None: off.
     wall_continuation_m: float | None = setting(
         1.0,
         "safety",
@@ -139,13 +140,6 @@ class SafetySettings:
     )
     wall_memory_s: float = setting(
         12.0, "safety", "s", NON_NEGATIVE, "echo guard: how long echoes count for wall lines"
-    )
-    wall_grazing_rad: float = setting(
-        math.radians(40.0),
-        "safety",
-        "rad",
-        HALF_TURN,
-        "echo guard: a wall's continuation counts when met at less than this angle",
     )
     # stopping distance added to one period's travel
     lookahead_stop_m: float = setting(

@@ -28,7 +28,7 @@ from dani_hil.planning.safety import (
     segment_clearance_m,
     segment_distances,
 )
-from dani_hil.planning.wall_lines import extended, met_at_grazing, wall_segments
+from dani_hil.planning.wall_lines import continued, wall_segments
 
 __all__ = [
     "Attraction",
@@ -47,14 +47,13 @@ __all__ = [
     "candidate_headings",
     "choose_heading",
     "command_for",
+    "continued",
     "cover_points",
     "echo_arc_points",
     "echoes_block_motion",
     "echoes_in_robot_frame",
-    "extended",
     "free_space",
     "heading_to_twist",
-    "met_at_grazing",
     "motion_is_safe",
     "obstacle_mask",
     "paper_potential",

@@ -6,8 +6,10 @@ shallow angle goes silent ahead of it: the sweep saw it beside the robot, the be
 skim it and come back empty. The echo guard (``planning.safety.echoes_block_motion``) knows
 only points that echoed; these functions give it the wall's continuation as well, so a robot
 whose heading estimate is off and that closes on the wall at a few degrees stops before it
-touches, whatever the map says. Pure functions on arrays: lines are found with a small Hough
-vote over the points, split where they have gaps, and refitted by least squares."""
+touches, whatever the map says. A continuation ends where a beam that would have echoed from
+it (in its cone, near the wall's normal) passed without: a doorway, a wall's end. Pure
+functions on arrays: lines are found with a small Hough vote over the points, split where they
+have gaps, and refitted by least squares."""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+#: A beam vouches for a wall point being free only this far short of its reach (range noise).
+_REACH_MARGIN_M = 0.05
 #: Normal directions the vote tries (the refit then finds the exact one).
 _VOTE_ANGLES_RAD = np.radians(np.arange(0.0, 180.0, 3.0))
 
@@ -53,21 +57,65 @@ def wall_segments(
     return np.array(found, dtype=np.float64).reshape(-1, 4)
 
 
-def extended(segments: FloatArray, past_ends_m: float) -> FloatArray:
-    """Each segment (K, 4) lengthened by ``past_ends_m`` at both ends, on its own line: the
-    wall, and where it goes on if it does."""
+def continued(
+    segments: FloatArray,
+    past_ends_m: float,
+    beams: FloatArray,
+    half_width_rad: float,
+    echo_incidence_rad: float,
+    spacing_m: float = 0.08,
+) -> FloatArray:
+    """Each wall segment (K, 4) lengthened along its own line at both ends by up to
+    ``past_ends_m``, as far as no beam says the wall stops: a continuation ends before its
+    first point that a beam in ``beams`` (B, 4: sensor x, y, yaw, reach) passed short of its
+    reach (an echo's range, or how far a silent beam vouches for), with the point inside its
+    cone and seen at less than ``echo_incidence_rad`` from the wall's normal (had the wall
+    gone on there, that beam would have echoed from it: a doorway, the wall's end)."""
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    if seg.shape[0] == 0:
+        return seg
     a, b = seg[:, 0:2], seg[:, 2:4]
     direction = (b - a) / np.maximum(np.hypot(*(b - a).T), 1e-9)[:, None]
-    return np.hstack([a - past_ends_m * direction, b + past_ends_m * direction])
+    normal = np.column_stack([-direction[:, 1], direction[:, 0]])
+    count = max(1, math.ceil(past_ends_m / spacing_m))
+    steps = np.arange(1, count + 1) * (past_ends_m / count)  # at most spacing_m apart
+    # (K, 2 ends, S steps, 2): the points past b (along +direction) and before a
+    outward = np.stack([direction, -direction], axis=1)
+    ends = np.stack([b, a], axis=1)
+    points = ends[:, :, None, :] + steps[None, None, :, None] * outward[:, :, None, :]
+    refuted = _refuted(points, normal, np.asarray(beams, dtype=np.float64).reshape(-1, 4),
+                       half_width_rad, echo_incidence_rad)  # fmt: skip
+    # a continuation goes as far as the step before its first refuted point
+    first = np.where(refuted.any(axis=2), refuted.argmax(axis=2), steps.size)
+    reach = np.where(first > 0, steps[np.maximum(first - 1, 0)], 0.0)
+    new_b = b + reach[:, 0:1] * direction
+    new_a = a - reach[:, 1:2] * direction
+    return np.hstack([new_a, new_b])
 
 
-def met_at_grazing(segments: FloatArray, heading_rad: float, grazing_rad: float) -> FloatArray:
-    """The segments a motion along ``heading_rad`` meets at less than ``grazing_rad``: the
-    walls whose continuation a sonar ahead would not see (a steeper wall echoes)."""
-    seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
-    along = np.arctan2(seg[:, 3] - seg[:, 1], seg[:, 2] - seg[:, 0])
-    return seg[np.abs(np.sin(along - heading_rad)) < math.sin(grazing_rad)]
+def _refuted(
+    points: FloatArray,
+    normal: FloatArray,
+    beams: FloatArray,
+    half_width_rad: float,
+    echo_incidence_rad: float,
+) -> npt.NDArray[np.bool_]:
+    """Which points (K, 2, S, 2) on the lines of walls with normals (K, 2) a beam of
+    ``beams`` says are free (see ``continued``)."""
+    if beams.shape[0] == 0:
+        return np.zeros(points.shape[:3], dtype=bool)
+    sx, sy, yaw, reach = (beams[:, i] for i in range(4))
+    dx = points[..., 0, None] - sx  # (K, 2, S, B)
+    dy = points[..., 1, None] - sy
+    dist2 = dx * dx + dy * dy
+    # squared forms throughout: no square root or arctangent over (K, 2, S, B)
+    along = dx * np.cos(yaw) + dy * np.sin(yaw)
+    in_cone = (along > 0.0) & (along * along >= math.cos(half_width_rad) ** 2 * dist2)
+    facing = dx * normal[:, None, None, None, 0] + dy * normal[:, None, None, None, 1]
+    near_normal = facing * facing >= math.cos(echo_incidence_rad) ** 2 * dist2
+    short = np.maximum(reach - _REACH_MARGIN_M, 0.0)
+    passed = dist2 < short * short
+    return np.asarray((in_cone & near_normal & passed).any(axis=3))
 
 
 def _strongest_line(points: FloatArray, tolerance_m: float) -> npt.NDArray[np.bool_]:
