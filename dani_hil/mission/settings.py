@@ -138,8 +138,10 @@ class SafetySettings:
         NON_NEGATIVE,
         "echo guard: keep out of a wall's line this far past its last echo (null: off)",
     )
+    # long enough for two passes of the sweep over a side: a sweep from close by sees only a
+    # hand's breadth of wall
     wall_memory_s: float = setting(
-        12.0, "safety", "s", NON_NEGATIVE, "echo guard: how long echoes count for wall lines"
+        20.0, "safety", "s", NON_NEGATIVE, "echo guard: how long echoes count for wall lines"
     )
     # stopping distance added to one period's travel
     lookahead_stop_m: float = setting(

@@ -23,7 +23,7 @@ FloatArray = npt.NDArray[np.float64]
 #: A beam vouches for a wall point being free only this far short of its reach (range noise).
 _REACH_MARGIN_M = 0.05
 #: Normal directions the vote tries (the refit then finds the exact one).
-_VOTE_ANGLES_RAD = np.radians(np.arange(0.0, 180.0, 3.0))
+_VOTE_ANGLES_RAD = np.radians(np.arange(0.0, 180.0, 4.0))
 
 
 def wall_segments(
@@ -102,20 +102,29 @@ def _refuted(
 ) -> npt.NDArray[np.bool_]:
     """Which points (K, 2, S, 2) on the lines of walls with normals (K, 2) a beam of
     ``beams`` says are free (see ``continued``)."""
+    free = np.zeros(points.shape[:3], dtype=bool)
     if beams.shape[0] == 0:
-        return np.zeros(points.shape[:3], dtype=bool)
+        return free
     sx, sy, yaw, reach = (beams[:, i] for i in range(4))
-    dx = points[..., 0, None] - sx  # (K, 2, S, B)
-    dy = points[..., 1, None] - sy
-    dist2 = dx * dx + dy * dy
-    # squared forms throughout: no square root or arctangent over (K, 2, S, B)
-    along = dx * np.cos(yaw) + dy * np.sin(yaw)
-    in_cone = (along > 0.0) & (along * along >= math.cos(half_width_rad) ** 2 * dist2)
-    facing = dx * normal[:, None, None, None, 0] + dy * normal[:, None, None, None, 1]
-    near_normal = facing * facing >= math.cos(echo_incidence_rad) ** 2 * dist2
-    short = np.maximum(reach - _REACH_MARGIN_M, 0.0)
-    passed = dist2 < short * short
-    return np.asarray((in_cone & near_normal & passed).any(axis=3))
+    ux, uy = np.cos(yaw), np.sin(yaw)
+    short2 = np.maximum(reach - _REACH_MARGIN_M, 0.0) ** 2
+    cos2_cone = math.cos(half_width_rad) ** 2
+    cos2_normal = math.cos(echo_incidence_rad) ** 2
+    # only beams whose axis comes within the cone and the incidence of a wall's normal can
+    # see one of its points that near the normal: (K, B), then each wall's few beams
+    axis_facing = np.abs(normal @ np.vstack([ux, uy]))
+    candidates = axis_facing >= math.cos(echo_incidence_rad + half_width_rad)
+    for k in np.flatnonzero(candidates.any(axis=1)):
+        j = np.flatnonzero(candidates[k])
+        dx = points[k, :, :, 0, None] - sx[j]  # (2, S, J), squared forms: no roots
+        dy = points[k, :, :, 1, None] - sy[j]
+        dist2 = dx * dx + dy * dy
+        along = dx * ux[j] + dy * uy[j]
+        in_cone = (along > 0.0) & (along * along >= cos2_cone * dist2)
+        facing = dx * normal[k, 0] + dy * normal[k, 1]
+        near_normal = facing * facing >= cos2_normal * dist2
+        free[k] = (in_cone & near_normal & (dist2 < short2[j])).any(axis=2)
+    return free
 
 
 def _strongest_line(points: FloatArray, tolerance_m: float) -> npt.NDArray[np.bool_]:
