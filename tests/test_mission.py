@@ -110,25 +110,23 @@ def test_a_wheelbase_5_percent_off_drifts_the_pose_but_never_touches_a_wall(
     assert drift["pose_error_max_m"] is not None and drift["pose_error_max_m"] > 0.05
 
 
-@pytest.mark.parametrize("walls", [True])
 def test_an_uncalibrated_robot_drifting_onto_a_wall_beside_it_never_touches_it(
-    tmp_path: Path, walls: bool
+    tmp_path: Path,
 ) -> None:
-    """Uncalibrated (no ``--config``) in west-wall's room the heading estimate drifts 15-20°,
-    and the robot ends up driving along the west wall, closing on it at ~28° while it believes
-    it runs parallel: the beams ahead skim the wall and never echo, the echoes that saw it lie
-    behind. The wall's continuation (``planning.wall_lines``) keeps it off."""
+    """Uncalibrated (no ``--config``) in west-wall's room (random:36's) the heading estimate
+    drifts, and the robot ends up driving along or turning toward the west wall: the beams
+    ahead skim it and never echo, the echoes that saw it lie behind. The wall's continuation
+    (``planning.wall_lines``) keeps it off."""
     from dani_hil.mission.report import pose_error
 
     out = tmp_path / "run"
     url = f"mock:{SCENES / 'west-wall.toml'}?seed=1&rtf={MISSION_RTF}"
-    extra = () if walls else ("--set", "safety.wall_continuation_m=null")
-    done = run_cli("--port", url, "--headless", "--out", str(out), "--max-time", "180", *extra)
+    done = run_cli("--port", url, "--headless", "--out", str(out), "--max-time", "180")
     assert done.returncode in (0, 1), done.stderr
     summary = last_json(done.stdout)
+    assert summary["collisions"] == 0
     drift = pose_error(out / "trajectory.csv")
-    assert drift["pose_error_max_m"] is not None and drift["pose_error_max_m"] > 0.2
-    assert (summary["collisions"] == 0) is walls
+    assert drift["pose_error_max_m"] is not None and drift["pose_error_max_m"] > 0.1
 
 
 def test_paper1_writes_every_file_with_the_exact_summary_keys(

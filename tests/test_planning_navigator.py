@@ -257,13 +257,13 @@ def test_echoes_in_the_robot_frame_block_forward_motion_into_them() -> None:
 def test_the_front_stop_in_the_robot_frame() -> None:
     # an echo 0.25 m ahead of the sensor, 10 deg off: the front stop (0.3 m, 20 deg) holds
     echo = np.array([[0.25 * math.cos(0.17), 0.25 * math.sin(0.17)]])
-    front = {"stop_distance_m": 0.3, "front_half_angle_rad": math.radians(20)}
-    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
-    assert not echoes_block_motion(echo * 1.5, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
+    front = (0.3, math.radians(20))  # stop distance, half angle
+    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), *front)
+    assert not echoes_block_motion(echo * 1.5, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), *front)
     # seen from a sensor mounted 0.1 m to the left it lies 13 deg to the right: still ahead
-    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.1), **front)
+    assert echoes_block_motion(echo, 0.2, 0.0, 0.0, 0.0, (0.0, 0.1), *front)
     aside = np.array([[0.0, 0.25]])  # 90 deg to the left
-    assert not echoes_block_motion(aside, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), **front)
+    assert not echoes_block_motion(aside, 0.2, 0.0, 0.0, 0.0, (0.0, 0.0), *front)
 
 
 def test_non_finite_pose_is_a_caller_error() -> None:

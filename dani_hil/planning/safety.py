@@ -96,6 +96,7 @@ def echoes_block_motion(
     sensor_xy_m: tuple[float, float] = (0.0, 0.0),
     stop_distance_m: float = 0.0,
     front_half_angle_rad: float = 0.0,
+    *,
     walls: FloatArray | None = None,
 ) -> bool:
     """The last line of defence, in the robot's own frame (x ahead, y left, metres): True
