@@ -113,14 +113,15 @@ def test_a_wheelbase_5_percent_off_drifts_the_pose_but_never_touches_a_wall(
 def test_an_uncalibrated_robot_drifting_onto_a_wall_beside_it_never_touches_it(
     tmp_path: Path,
 ) -> None:
-    """Uncalibrated (no ``--config``) in west-wall's room (random:36's) the heading estimate
-    drifts, and the robot ends up driving along or turning toward the west wall: the beams
-    ahead skim it and never echo, the echoes that saw it lie behind. The wall's continuation
-    (``planning.wall_lines``) keeps it off."""
+    """Uncalibrated (no ``--config``) in random:36's room, seed 1, the heading estimate drifts
+    by 10-20° and the robot ends up driving along and turning toward the west wall: the beams
+    ahead skim it and never echo, the echoes that saw it lie behind. Without the walls'
+    continuations (``--set safety.wall_continuation_m=null``) 2 of 3 such runs touched it (3
+    and 5 times); with them none of 6 did (``planning.wall_lines``)."""
     from dani_hil.mission.report import pose_error
 
     out = tmp_path / "run"
-    url = f"mock:{SCENES / 'west-wall.toml'}?seed=1&rtf={MISSION_RTF}"
+    url = f"mock:random:36?seed=1&rtf={MISSION_RTF}"
     done = run_cli("--port", url, "--headless", "--out", str(out), "--max-time", "180")
     assert done.returncode in (0, 1), done.stderr
     summary = last_json(done.stdout)
