@@ -123,9 +123,10 @@ def front_blocked(
 ) -> bool:
     """The front stop (echoes taken within ``front_half_angle_rad`` of ahead, for
     ``front_memory_s``) and the echo guard (every echo, for ``echo_guard_memory_s``, each
-    spread over its range's arc across the cone: ``planning.echo_arc_points``; and the walls
-    met at a grazing angle: ``wall_guard_segments``), both in the robot's frame: each echo (a
-    row of ``echoes``, world frame) moved by the odometry since its reading."""
+    spread over its range's arc across the cone: ``planning.echo_arc_points``; and the
+    straight walls in them, continued past their ends: ``wall_guard_segments``), both in the
+    robot's frame: each echo (a row of ``echoes``, world frame) moved by the odometry since
+    its reading."""
     if not echoes:
         return False
     s = settings
