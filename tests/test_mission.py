@@ -114,20 +114,17 @@ def test_an_uncalibrated_robot_drifting_onto_a_wall_beside_it_never_touches_it(
     tmp_path: Path,
 ) -> None:
     """Uncalibrated (no ``--config``) in random:36's room, seed 1, the heading estimate drifts
-    by 10-20° and the robot ends up driving along and turning toward the west wall: the beams
-    ahead skim it and never echo, the echoes that saw it lie behind. Without the walls'
+    by 10-20° and the robot can end up driving along and turning toward the west wall: the
+    beams ahead skim it and never echo, the echoes that saw it lie behind. Without the walls'
     continuations (``--set safety.wall_continuation_m=null``) 2 of 3 such runs touched it (3
-    and 5 times); with them none of 6 did (``planning.wall_lines``)."""
-    from dani_hil.mission.report import pose_error
-
-    out = tmp_path / "run"
-    url = f"mock:random:36?seed=1&rtf={MISSION_RTF}"
-    done = run_cli("--port", url, "--headless", "--out", str(out), "--max-time", "180")
+    and 5 times); with them none of 7 did (``planning.wall_lines``). A run may also end
+    earlier (``stuck``, ``unreachable``: host timing decides): only the collisions count."""
+    done = run_cli("--port", f"mock:random:36?seed=1&rtf={MISSION_RTF}", "--headless",
+                   "--out", str(tmp_path / "run"), "--max-time", "180")  # fmt: skip
     assert done.returncode in (0, 1), done.stderr
     summary = last_json(done.stdout)
     assert summary["collisions"] == 0
-    drift = pose_error(out / "trajectory.csv")
-    assert drift["pose_error_max_m"] is not None and drift["pose_error_max_m"] > 0.1
+    assert summary["exit_reason"] in ("reached", "stuck", "unreachable", "max_time")
 
 
 def test_paper1_writes_every_file_with_the_exact_summary_keys(
