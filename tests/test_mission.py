@@ -411,13 +411,29 @@ def test_bench_mission_summarises_a_scene_list_without_the_paper_scenes(tmp_path
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run(
         [sys.executable, "-m", "scripts.bench", "mission", "--json", "--scenes", f"{DOORWAY}",
-         "--rtf", "10", "--max-time", "5",
+         "--rtf", "10", "--max-time", "5", "--mock", "slip=0",
          "--config", str(CALIBRATED), "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False,
         cwd=root,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    summary = last_json(done.stdout)["summary"]
+    report = last_json(done.stdout)
+    summary = report["summary"]
     assert isinstance(summary, dict)
     assert summary["runs"] == 1 and summary["reached"] == 0  # 5 s is too short to get there
     assert "paper_2_3_smaller_than_1" not in summary
+    assert report["mock"] == "slip=0"
+
+
+def test_bench_mission_passes_its_mock_options_to_the_mock() -> None:
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, "-m", "scripts.bench", "mission", "--json", "--scenes", f"{DOORWAY}",
+         "--rtf", "10", "--max-time", "5", "--mock", "slip=-1"],
+        capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False,
+        cwd=root,
+    )  # fmt: skip
+    scenes = last_json(done.stdout)["scenes"]
+    assert isinstance(scenes, dict)
+    row = scenes[str(DOORWAY)]
+    assert "--slip must not be negative" in row["error"]

@@ -1,17 +1,18 @@
 """Benchmark the whole mission on the mock: ``dani-hil run`` on many scenes, one JSON line last.
 
     python -m scripts.bench mission [--rtf 10] [--config FILE] [--scenes paper-1,random:3,...]
-                                    [--max-time 300] [--jobs 1] [--out DIR]
+                                    [--max-time 300] [--jobs 1] [--out DIR] [--mock slip=0]
 
 Each scene runs as a real ``dani-hil run --port mock:SCENE?seed=S&rtf=R --headless --out DIR``
-subprocess (the mock on a pty, device time at ``rtf``). Per scene: reached_goal, collisions,
-exit_reason, occupied_f1 (and the other map scores), the strict map scores and the distance of
-the occupied cells to the true surface (``mapping.evaluate.evaluate_strict``), known area
-(coverage x the true free area, m², from the map file's free/occupied cells), sim and wall
-time, and the pose error against the mock's truth (end, worst, heading at the end: odometry
-drift, which shifts every wall mapped after it). The last stdout line is ``{"rtf": ...,
-"config": ..., "scenes": {name: {...}}, "summary": {...}, "strict": {...}}`` (``strict``: the
-strict figures over all runs).
+subprocess (the mock on a pty, device time at ``rtf``; ``--mock`` adds the mock's own URL
+options, e.g. ``slip=0`` for wheels that never slip: the map without odometry drift). Per
+scene: reached_goal, collisions, exit_reason, occupied_f1 (and the other map scores), the
+strict map scores and the distance of the occupied cells to the true surface
+(``mapping.evaluate.evaluate_strict``), known area (coverage x the true free area, m², from
+the map file's free/occupied cells), sim and wall time, and the pose error against the mock's
+truth (end, worst, heading at the end: odometry drift, which shifts every wall mapped after
+it). The last stdout line is ``{"rtf": ..., "config": ..., "mock": ..., "scenes": {name:
+{...}}, "summary": {...}, "strict": {...}}`` (``strict``: the strict figures over all runs).
 
 Host figures (``host_*``, from each run's ``summary.json``): CPU seconds per device second while
 navigating, braked steps (the host fell behind), readings shed, control step p50/p99 (ms), the
@@ -139,6 +140,8 @@ def run_scene(
 ) -> dict[str, Any]:
     out = root / scene.replace(":", "_").replace("/", "_")
     url = f"mock:{scene}?seed={args.seed}&rtf={args.rtf if rtf is None else rtf:g}"
+    if args.mock:
+        url += f"&{args.mock}"
     cmd = [sys.executable, "-m", "dani_hil.cli.main", "run", "--port", url, "--headless"]
     cmd += ["--out", str(out), "--max-time", f"{args.max_time:g}"]
     if args.config:
@@ -188,6 +191,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=600.0, help="real seconds per run")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel (mind the cores)")
     p.add_argument("--out", type=Path, help="keep every run's files here")
+    p.add_argument(
+        "--mock",
+        metavar="QUERY",
+        help="more of the mock's URL options, e.g. slip=0 (perfect wheels: the map without "
+        "pose drift)",
+    )
     clean_help = (
         "also search the highest rtf with no braked step on the first scene, e.g. 5,10,20,50"
     )
@@ -240,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
             {
                 "rtf": args.rtf,
                 "config": config,
+                "mock": args.mock,
                 "scenes": results,
                 "summary": summary,
                 "strict": strict,
