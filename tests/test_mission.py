@@ -334,6 +334,27 @@ def test_unreachable_goal_exits_non_zero_and_says_so(tmp_path: Path) -> None:
     assert summary["reached_goal"] is False and summary["collisions"] == 0
 
 
+def test_a_goal_behind_a_wall_is_given_up_only_after_driving_up_to_it(tmp_path: Path) -> None:
+    # The static sweep leaves a way round the dividing wall through unknown space; once the wall
+    # closes it, the robot drives to the point of its half nearest the goal before it gives up.
+    from dani_hil.recording import channels as ch
+    from dani_hil.recording.reader import read_recording
+
+    done = run_cli("--port", f"mock:{DIVIDED}?rtf={RTF}", "--headless", "--config",
+                   str(CALIBRATED), "--max-time", "120", "--out", str(tmp_path))  # fmt: skip
+    assert done.returncode == 1, done.stderr
+    summary = last_json(done.stdout)
+    assert summary["exit_reason"] == "unreachable" and summary["collisions"] == 0
+    decisions = [m.json() for m in read_recording(tmp_path / "session.mcap").topic(ch.DECISIONS)]
+    assert any(d["status"] == "approaching" for d in decisions)
+    assert "looked from near it" in str(decisions[-1]["detail"])
+    with (tmp_path / "trajectory.csv").open() as f:
+        *_, last = csv.DictReader(f)
+    # the wall's face is at x = 1.9 m, its look-out point 0.27 m (the passage keep-out) and a
+    # cell before it; the run ended at x 0.35-0.4 m when it gave up at once
+    assert float(last["true_x_m"]) > 1.2
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [

@@ -377,3 +377,72 @@ def test_a_passage_is_taken_when_the_way_round_is_much_longer() -> None:
 def test_passage_saving_must_be_non_negative() -> None:
     with pytest.raises(ConfigError, match="passage_saving_m"):
         PlannerParams(passage_saving_m=-0.5)
+
+
+# -- looking closer before giving up ---------------------------------------------------------
+
+APPROACH = PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07, approach_m=0.5)
+
+
+def test_an_enclosed_goal_is_given_up_only_from_the_reachable_point_nearest_it() -> None:
+    grid = room()
+    grid[25, 40:50] = grid[35, 40:50] = 0.95
+    grid[25:36, 40] = grid[25:36, 49] = 0.95  # a closed box around (4.45, 3.05)
+    decisions, path = drive(Navigator(APPROACH), grid, (0.6, 0.6), (4.45, 3.05))
+    statuses = [d.status for d in decisions]
+    assert statuses[-1] is NavStatus.UNREACHABLE
+    assert set(statuses[:-1]) == {NavStatus.APPROACHING} and len(statuses) > 20
+    assert "looked from near it" in decisions[-1].reason
+    assert all(d.passage and d.mode == "approach" for d in decisions[:-1])
+    # it ends facing the box's left wall (cell centres x = 4.05), by the free cell nearest the
+    # goal at the passage keep-out (0.27 m): the centre (3.75, 3.05)
+    end = path[-1]
+    assert math.dist(end, (3.75, 3.05)) <= APPROACH.goal_tolerance_m + RES
+    # from there, asked again, it does not set off anywhere: no nearer point to look from
+    d = Navigator(APPROACH).step(grid, RES, (0, 0), (*end, 0.0), (4.45, 3.05))
+    assert d.status is NavStatus.UNREACHABLE
+
+
+def test_a_gap_drawn_closed_is_driven_to_and_through_once_a_closer_look_opens_it() -> None:
+    # a wall across the room at x = 3.05 whose 0.9 m door holds one cell drawn occupied in
+    # front of its edge (what a far view of an oblique face leaves)
+    grid = room()
+    grid[:, 30] = 0.95
+    grid[16:25, 30] = 0.1
+    grid[20, 29] = 0.95
+    nav = Navigator(APPROACH)
+    x, y, yaw = 0.6, 0.6, 0.0
+    goal = (5.0, 2.0)
+    statuses = []
+    for _ in range(600):
+        if math.dist((x, y), (3.0, 2.0)) < 1.0:
+            grid[20, 29] = 0.1  # the closer look clears it
+        d = nav.step(grid, RES, (0.0, 0.0), (x, y, yaw), goal)
+        statuses.append(d.status)
+        if d.terminal:
+            break
+        assert d.target_xy_m is not None and d.heading_rad is not None
+        (x, y), yaw = d.target_xy_m, d.heading_rad
+    assert statuses[0] is NavStatus.APPROACHING
+    assert statuses[-1] is NavStatus.REACHED
+    assert NavStatus.UNREACHABLE not in statuses
+    # without the approach the far view's verdict ends it at once
+    grid[20, 29] = 0.95
+    no_look = Navigator(PASSAGES).step(grid, RES, (0, 0), (0.6, 0.6, 0.0), goal)
+    assert no_look.status is NavStatus.UNREACHABLE
+
+
+def test_an_approach_point_within_approach_m_is_not_driven_to() -> None:
+    grid = room()
+    grid[:, 12] = 0.95  # a wall across the room at x = 1.25: the goal behind it
+    d = Navigator(APPROACH).step(grid, RES, (0, 0), (0.75, 2.0, 0.0), (3.0, 2.0))
+    assert d.status is NavStatus.UNREACHABLE  # the nearest point (x 0.95) is 0.2 m away
+    d = Navigator(APPROACH).step(grid, RES, (0, 0), (0.3, 0.4, 0.0), (3.0, 2.0))
+    assert d.status is NavStatus.APPROACHING
+
+
+def test_approach_settings_are_checked() -> None:
+    with pytest.raises(ConfigError, match="approach_m"):
+        PlannerParams(approach_m=-1.0)
+    with pytest.raises(ConfigError, match="approach_gain_m"):
+        PlannerParams(approach_gain_m=math.nan)

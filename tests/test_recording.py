@@ -84,7 +84,8 @@ def test_run_then_replay_gives_a_bit_identical_map(recorded_run: Path, tmp_path:
     steps = [m.json()["device_time_us"] for m in recording.topic(ch.STEPS)]
     assert [d["device_time_us"] for d in decisions] == steps
     statuses = {d["status"] for d in decisions}
-    assert statuses <= {"moving", "escaping", "reached", "stuck", "unreachable", None}
+    known = {"moving", "escaping", "approaching", "reached", "stuck", "unreachable", None}
+    assert statuses <= known
     # What the host decided depends on how well it kept up (a loaded machine brakes every
     # step): each kind of step is checked for what it must say, and the map for what the
     # replay rebuilds from the recording, whichever steps planned.

@@ -536,8 +536,13 @@ class MissionSettings:
     # A passage narrower than that, when it is the only way to the goal (a door about 0.9 m wide,
     # see dani_hil.planning.navigator), is driven with half a cell's diagonal as the margin,
     # slowly; the wheels still drive only into space seen free (known_space_only).
+    # With no known way to the goal the robot first drives to the reachable point nearest it,
+    # when that is over 0.5 m away, to look from there (random:36's gap between boxes, seen
+    # only from 2 m, was drawn closed).
     planner: PlannerParams = field(
-        default_factory=lambda: PlannerParams(safety_margin_m=0.12, passage_margin_m=0.07)
+        default_factory=lambda: PlannerParams(
+            safety_margin_m=0.12, passage_margin_m=0.07, approach_m=0.5
+        )
     )
 
     def __post_init__(self) -> None:

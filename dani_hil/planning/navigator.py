@@ -20,6 +20,12 @@ the one before, so the robot cannot cycle between traps. A goal the navigation f
 reach from the robot is reported UNREACHABLE: the mission stops the motors, reports, exits
 non-zero.
 
+Mode "approach" (when ``params.approach_m``): before that verdict the robot drives to the point
+nearest the goal that it can reach (steps checked with the passage margin), to look from there:
+a gap seen only from afar is often drawn closed. UNREACHABLE comes from there, or when no
+reachable point is nearer the goal by ``approach_gain_m`` than the last one reached; a way
+that opens meanwhile returns the mode to "field".
+
 Passages (``params.passage_margin_m``): when the keep-out leaves no way from the robot to the
 goal, or only one longer by ``params.passage_saving_m`` than the robot's straight-line distance
 and than the way through passages, the navigation function is rebuilt with the smaller passage
@@ -54,6 +60,7 @@ class NavStatus(Enum):
     REACHED = "reached"  # within goal tolerance: stop
     STUCK = "stuck"  # local minimum and no escape (or the escape is blocked): stop
     UNREACHABLE = "unreachable"  # the known map has no path to the goal: stop
+    APPROACHING = "approaching"  # no known path: driving to the reachable point nearest the goal
 
     @property
     def terminal(self) -> bool:
@@ -67,7 +74,7 @@ class Decision:
     status: NavStatus
     heading_rad: float | None  # where to drive (None when terminal)
     target_xy_m: tuple[float, float] | None  # the point one step ahead on that heading
-    mode: str  # "field" or "escape"
+    mode: str  # "field", "escape" or "approach"
     distance_to_goal_m: float  # Euclidean
     potential: float  # the followed potential at the robot (nan when not evaluated)
     clearance_m: float  # robot surface to the nearest obstacle cell centre (inf if none near)
@@ -142,6 +149,30 @@ class _Route:
     d_here: float  # the navigation function's distance at the robot
 
 
+@dataclass
+class _Approach:
+    """Where the robot drives to look when the known map has no way to the goal."""
+
+    target: FloatArray  # the reachable point nearest the goal (m)
+    goal_m: float  # its distance to the goal
+    graph: GoalGraph
+    navfn: NavigationFunction
+
+
+def nearest_reachable(
+    free: BoolArray, frame: GridFrame, here: FloatArray, reach_cells: int, goal: FloatArray
+) -> FloatArray | None:
+    """The centre of the free cell nearest ``goal`` (straight line) among those the navigation
+    function connects to ``here``; None when ``here`` reaches none."""
+    from_here = GoalGraph(free, frame, here, reach_cells * frame.resolution_m).distance_m()
+    rows, cols = np.nonzero(np.isfinite(from_here))
+    if rows.size == 0:
+        return None
+    centres = frame.centres_of(rows, cols)
+    nearest: FloatArray = centres[int(np.argmin(np.hypot(*(centres - goal).T)))]
+    return nearest
+
+
 class Navigator:
     """Call :meth:`step` each control period with the latest map, pose and goal.
 
@@ -175,6 +206,8 @@ class Navigator:
         self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
         self._passage_of: tuple[PlannerParams, PlannerParams] | None = None
+        self._approach: _Approach | None = None
+        self._approached_m = math.inf  # goal distance of the nearest approach point reached
 
     @property
     def mode(self) -> str:
@@ -312,6 +345,11 @@ class Navigator:
         goal_row, goal_col = frame.cells_of(goal_xy)
         if mask[goal_row, goal_col]:
             return self._stop(scene, NavStatus.UNREACHABLE, "goal cell is an obstacle")
+        if self._mode == "approach":
+            if not math.isfinite(self._route(scene).d_here):
+                return self._approach_step(scene, moved)
+            self._mode, self._approach = "field", None  # the map opened a way: plan to the goal
+            self.restart_progress()
         if self._mode == "escape":
             field = self._field_potential(scene)
             if field is not None and float(field[0](here[None, :])[0]) < self._escape_exit_u:
@@ -361,7 +399,7 @@ class Navigator:
         p = self.params
         field = self._field_potential(s)
         if field is None:
-            return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
+            return self._unreachable(s)
         u, d_here = field
         headings = candidate_headings(s.yaw_rad, p.candidate_count, p.fov_rad)
         checked = self._route(s).params if p.attraction is Attraction.GEODESIC else p
@@ -385,7 +423,7 @@ class Navigator:
         navfn, reach = route.navfn, route.reach_cells
         d_here = self._follow(route, s.here)
         if not math.isfinite(d_here):
-            return self._stop(s, NavStatus.UNREACHABLE, "no path to the goal on the known map")
+            return self._unreachable(s)
         if self._progress.update(d_here, moved, p):
             return self._stop(s, NavStatus.STUCK, "escape made no progress", d_here)
         headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
@@ -397,6 +435,69 @@ class Navigator:
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)
+
+    def _unreachable(self, s: _Scene) -> Decision:
+        """No way to the goal on the known map. With ``params.approach_m``, first drive to the
+        reachable point nearest the goal: a gap seen only from afar is often drawn closed (a
+        wall a cell in front of an oblique face, a cap across a box's end), and a closer look
+        opens it or confirms it. Each approach must end nearer the goal than the last one
+        (by ``approach_gain_m``), so the robot cannot go back and forth between them."""
+        p = self.params
+        no_path = "no path to the goal on the known map"
+        if p.approach_m is None:
+            return self._stop(s, NavStatus.UNREACHABLE, no_path)
+        narrow = self._passage_params()
+        free = self._free_space(s, narrow.keep_out_m)
+        reach = self._reach_cells(s, narrow)
+        target = nearest_reachable(free, s.frame, s.here, reach, s.goal)
+        if target is None:
+            return self._stop(s, NavStatus.UNREACHABLE, no_path)
+        goal_m = math.dist(target, s.goal)
+        near = math.dist(target, s.here) < max(p.approach_m, p.goal_tolerance_m)
+        if near or goal_m > self._approached_m - p.approach_gain_m:
+            return self._stop(s, NavStatus.UNREACHABLE, f"{no_path} (looked from near it)")
+        graph = GoalGraph(free, s.frame, target, p.goal_tolerance_m)
+        navfn = NavigationFunction(s.frame, free, graph.distance_m())
+        self._approach = _Approach(target, goal_m, graph, navfn)
+        self._mode = "approach"
+        self.restart_progress()
+        return self._approach_step(s, 0.0)
+
+    def _approach_step(self, s: _Scene, moved: float) -> Decision:
+        """Descend the navigation function to the approach point (steps checked with the
+        passage margin, candidates all around); there, or without progress, the goal is
+        reported UNREACHABLE and the next approach must end nearer to it."""
+        a = self._approach
+        assert a is not None
+        p = self.params
+        narrow = self._passage_params()
+        free = self._free_space(s, narrow.keep_out_m)
+        if a.graph.frame != s.frame:
+            a.graph = GoalGraph(free, s.frame, a.target, p.goal_tolerance_m)
+            a.navfn = NavigationFunction(s.frame, free, a.graph.distance_m())
+        elif a.graph.update(free):
+            a.navfn = NavigationFunction(s.frame, free, a.graph.distance_m())
+        navfn = replace(a.navfn, blocked=s.mask)
+        reach = self._reach_cells(s, narrow)
+        d_here = self._value(navfn, reach, s.here)
+        arrived = math.dist(s.here, a.target) <= p.goal_tolerance_m + s.frame.resolution_m
+        stalled = self._progress.update(d_here, moved, p)
+        headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
+
+        def distance(points: FloatArray) -> FloatArray:
+            return navfn.value(points, reach_cells=reach)
+
+        choice = None
+        if math.isfinite(d_here) and not (arrived or stalled):
+            choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, narrow)
+        if choice is None or not choice.lowers_potential:
+            self._approached_m = min(self._approached_m, a.goal_m)
+            self._mode, self._approach = "field", None
+            self.restart_progress()
+            why = "no path to the goal on the known map (looked from near it)"
+            return self._stop(s, NavStatus.UNREACHABLE, why)
+        to_look = f"no path known: to ({a.target[0]:.2f}, {a.target[1]:.2f}) to look"
+        return replace(self._move(s, NavStatus.APPROACHING, choice, to_look), passage=True)
 
     def _stop(
         self, s: _Scene, status: NavStatus, reason: str, potential: float = math.nan

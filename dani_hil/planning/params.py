@@ -71,6 +71,11 @@ class PlannerParams:
     stuck_min_progress_m: float = 0.1
     escape_candidate_count: int = 72  # all around while escaping: the robot turns in place
     escape_exit_margin: float = 1e-6
+    # When the known map has no way to the goal: first drive to the reachable point nearest the
+    # goal, when it is farther than this from the robot (None: report UNREACHABLE at once), and
+    # again only to a point closer to the goal by approach_gain_m than the last one reached.
+    approach_m: float | None = None
+    approach_gain_m: float = 0.2
 
     def __post_init__(self) -> None:
         positive = {
@@ -91,13 +96,17 @@ class PlannerParams:
             "stuck_min_progress_m": self.stuck_min_progress_m,
             "passage_saving_m": self.passage_saving_m,
             "escape_exit_margin": self.escape_exit_margin,
+            "approach_gain_m": self.approach_gain_m,
         }
         for name, value in non_negative.items():
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"PlannerParams.{name} must be >= 0, got {value!r}")
-        passage = self.passage_margin_m
-        if passage is not None and not (math.isfinite(passage) and passage >= 0):
-            raise ConfigError(f"PlannerParams.passage_margin_m must be >= 0, got {passage!r}")
+        for name, optional in (
+            ("passage_margin_m", self.passage_margin_m),
+            ("approach_m", self.approach_m),
+        ):
+            if optional is not None and not (math.isfinite(optional) and optional >= 0):
+                raise ConfigError(f"PlannerParams.{name} must be >= 0, got {optional!r}")
         if self.fov_rad > 2 * math.pi:
             raise ConfigError(f"PlannerParams.fov_rad must be <= 2 pi, got {self.fov_rad!r}")
         if not 0.5 < self.occupied_threshold < 1.0:

@@ -106,7 +106,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "state": _STR,  # MissionState
             "detail": _STR,  # the step's one-line reason (the TUI's note)
             "status": {"type": ["string", "null"]},  # NavStatus; null: the planner did not run
-            "mode": {"type": ["string", "null"]},  # "field" / "escape"
+            "mode": {"type": ["string", "null"]},  # "field" / "escape" / "approach"
             "heading_rad": {"type": ["number", "null"]},
             "left_rad_s": _NUM,
             "right_rad_s": _NUM,
