@@ -446,3 +446,20 @@ def test_approach_settings_are_checked() -> None:
         PlannerParams(approach_m=-1.0)
     with pytest.raises(ConfigError, match="approach_gain_m"):
         PlannerParams(approach_gain_m=math.nan)
+
+
+def test_a_goal_whose_only_seed_cell_lies_beyond_the_tolerance_is_still_reached() -> None:
+    # random:9: a cell 0.28 m from the goal keeps all but one of the cells around the goal out
+    # of the free space; that cell's centre is 0.094 m from the goal, and a robot standing on
+    # it 0.107 m away found every step away from it "higher": the escape stopped 7 mm short
+    grid = room(50, 80)
+    grid[32, 67] = 0.95  # the cell (6.75, 3.25)
+    goal = (7.0, 3.13)
+    nav = Navigator(PASSAGES)
+    nav.step(grid, RES, (0, 0), (7.05014, 3.03528, 2.13826), goal)
+    # where the run was: escaping (the descent of the navigation function alone; no public way
+    # into that mode at a given pose)
+    nav._mode, nav._escape_exit_u = "escape", -1.0
+    d = nav.step(grid, RES, (0, 0), (7.05014, 3.03528, 2.13826), goal)
+    assert d.status is NavStatus.ESCAPING, d.reason
+    assert d.target_xy_m is not None and math.dist(d.target_xy_m, goal) <= 0.1

@@ -281,6 +281,16 @@ class NavigationFunction:
     distance_m: FloatArray  # per cell, +inf where not free or not connected to the goal
     # Obstacle cells a point's hop to a free cell may not cross (see ``value``); None: no test.
     blocked: BoolArray | None = None
+    # The goal and the reach of its seed cells: points that near it, in sight of it, are valued
+    # at their straight-line distance (see ``value``); None: the cells' values alone.
+    goal_xy_m: FloatArray | None = None
+    goal_reach_m: float = 0.0
+
+    @classmethod
+    def of(cls, graph: GoalGraph) -> NavigationFunction:
+        """The distances ``graph`` gives, over its free space, to its goal."""
+        return cls(graph.frame, graph.free.copy(), graph.distance_m(), None, graph.goal,
+                   graph.goal_reach_m)  # fmt: skip
 
     @classmethod
     def build(
@@ -306,7 +316,7 @@ class NavigationFunction:
         least one cell) of the goal, each at its own straight-line distance, through one virtual
         source node, so a goal that is not at a cell centre is measured exactly.
         """
-        return cls(frame, free, GoalGraph(free, frame, goal_xy_m, goal_reach_m).distance_m())
+        return cls.of(GoalGraph(free, frame, goal_xy_m, goal_reach_m))
 
     def value(self, xy_m: FloatArray, reach_cells: int = 1) -> FloatArray:
         """Geodesic distance (m) from points (..., 2) to the goal.
@@ -315,14 +325,35 @@ class NavigationFunction:
         descent direction varies smoothly; elsewhere (next to the inflated obstacles) the best
         D(c) + |q − centre(c)| over free cells c within ``reach_cells`` of the point's cell
         whose straight line from the point crosses no ``blocked`` cell (a robot pressed against
-        a thin wall must not be led toward the free space on its far side).
+        a thin wall must not be led toward the free space on its far side). Within the seed
+        cells' reach of the goal, a point in sight of it is worth at most its straight-line
+        distance, as the seeds are: the goal itself is the minimum, not the nearest seed's
+        centre (with one seed left by the keep-out, 0.094 m from the goal, a robot on it 0.107 m
+        away found every step "higher" and stopped short of the 0.1 m tolerance).
         """
         xy = np.asarray(xy_m, dtype=np.float64)
         value = self._bilinear(xy)
         near = ~np.isfinite(value)
         if near.any():  # the hop, with its sight test, only where it is needed
             value[near] = self._hop(xy[near], reach_cells)
+        if self.goal_xy_m is not None:
+            self._toward_goal(xy, value)
         return value
+
+    def _toward_goal(self, xy: FloatArray, value: FloatArray) -> None:
+        goal = self.goal_xy_m
+        assert goal is not None
+        straight = np.hypot(xy[..., 0] - goal[0], xy[..., 1] - goal[1])
+        closer = (straight <= max(self.goal_reach_m, self.frame.resolution_m)) & ~(
+            straight >= value
+        )
+        if not closer.any():
+            return
+        if self.blocked is not None:
+            ends = np.broadcast_to(goal, xy[closer].shape)
+            seen = self._in_sight(xy[closer], ends, 1)
+            closer[closer] = seen
+        value[closer] = straight[closer]
 
     def _bilinear(self, xy: FloatArray) -> FloatArray:
         f = self.frame

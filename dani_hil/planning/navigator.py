@@ -223,9 +223,9 @@ class Navigator:
         graph = None if built is None else built[0]
         if graph is None or graph.frame != s.frame or not np.array_equal(graph.goal, goal):
             graph = GoalGraph(free, s.frame, goal, self.params.goal_tolerance_m)
-            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+            built = (graph, NavigationFunction.of(graph))
         elif graph.update(free):
-            built = (graph, NavigationFunction(s.frame, free, graph.distance_m()))
+            built = (graph, NavigationFunction.of(graph))
         assert built is not None
         if built[1].blocked is not s.mask:
             built = (graph, replace(built[1], blocked=s.mask))
@@ -457,7 +457,7 @@ class Navigator:
         if near or goal_m > self._approached_m - p.approach_gain_m:
             return self._stop(s, NavStatus.UNREACHABLE, f"{no_path} (looked from near it)")
         graph = GoalGraph(free, s.frame, target, p.goal_tolerance_m)
-        navfn = NavigationFunction(s.frame, free, graph.distance_m())
+        navfn = NavigationFunction.of(graph)
         self._approach = _Approach(target, goal_m, graph, navfn)
         self._mode = "approach"
         self.restart_progress()
@@ -474,9 +474,9 @@ class Navigator:
         free = self._free_space(s, narrow.keep_out_m)
         if a.graph.frame != s.frame:
             a.graph = GoalGraph(free, s.frame, a.target, p.goal_tolerance_m)
-            a.navfn = NavigationFunction(s.frame, free, a.graph.distance_m())
+            a.navfn = NavigationFunction.of(a.graph)
         elif a.graph.update(free):
-            a.navfn = NavigationFunction(s.frame, free, a.graph.distance_m())
+            a.navfn = NavigationFunction.of(a.graph)
         navfn = replace(a.navfn, blocked=s.mask)
         reach = self._reach_cells(s, narrow)
         d_here = self._value(navfn, reach, s.here)
