@@ -208,6 +208,7 @@ class Navigator:
         self._passage_of: tuple[PlannerParams, PlannerParams] | None = None
         self._approach: _Approach | None = None
         self._approached_m = math.inf  # goal distance of the nearest approach point reached
+        self._nearest_of: tuple[BoolArray, tuple[int, ...], FloatArray | None] | None = None
 
     @property
     def mode(self) -> str:
@@ -449,7 +450,16 @@ class Navigator:
         narrow = self._passage_params()
         free = self._free_space(s, narrow.keep_out_m)
         reach = self._reach_cells(s, narrow)
-        target = nearest_reachable(free, s.frame, s.here, reach, s.goal)
+        # a whole search from the robot: kept while the free space and the robot's cell stay
+        # (a robot standing still to confirm the verdict asks every control period)
+        key = (*(int(v) for v in s.frame.cells_of(s.here)), reach)
+        if (
+            self._nearest_of is None
+            or self._nearest_of[0] is not free
+            or self._nearest_of[1] != key
+        ):
+            self._nearest_of = (free, key, nearest_reachable(free, s.frame, s.here, reach, s.goal))
+        target = self._nearest_of[2]
         if target is None:
             return self._stop(s, NavStatus.UNREACHABLE, no_path)
         goal_m = math.dist(target, s.goal)
