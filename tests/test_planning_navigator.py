@@ -463,3 +463,33 @@ def test_a_goal_whose_only_seed_cell_lies_beyond_the_tolerance_is_still_reached(
     d = nav.step(grid, RES, (0, 0), (7.05014, 3.03528, 2.13826), goal)
     assert d.status is NavStatus.ESCAPING, d.reason
     assert d.target_xy_m is not None and math.dist(d.target_xy_m, goal) <= 0.1
+
+
+def test_an_escape_inside_the_keep_out_goes_on_with_the_passage_margin() -> None:
+    # random:26, uncalibrated, seed 2: the robot 0.30 m from mapped cells on three sides (the
+    # keep-out is 0.32 m); every step that descended came nearer one of them, the steps that
+    # kept away climbed, and the escape stopped "stuck" after 50 s of a 300 s budget
+    cells = [(2.85, 1.35), (2.85, 1.45), (2.85, 1.95), (2.95, 1.45), (2.95, 1.55), (2.95, 1.65),
+             (2.95, 1.75), (2.95, 1.85), (2.95, 1.95), (2.95, 2.05), (3.15, 1.45), (3.15, 2.15),
+             (3.25, 1.45), (3.85, 1.35), (3.85, 1.45), (3.95, 1.05), (3.95, 1.15), (3.95, 1.25),
+             (3.95, 1.35), (3.95, 1.45), (3.95, 1.55), (4.05, 0.55), (4.05, 0.65), (4.05, 0.75),
+             (4.05, 0.85), (4.05, 0.95), (4.05, 1.05), (4.05, 1.15), (4.05, 1.45), (4.15, 0.55),
+             (4.15, 0.65), (4.15, 0.75), (4.15, 0.95), (4.15, 1.05), (4.15, 1.55), (4.25, 0.65),
+             (4.25, 1.55), (4.35, 1.55), (4.45, 1.65)]  # fmt: skip
+    grid = room(45, 65)
+    for x, y in cells:
+        grid[round(y / RES - 0.5), round(x / RES - 0.5)] = 0.95
+    pose, goal = (3.5524, 1.3135, 2.2617), (5.9, 2.87)
+    usual = Navigator(PlannerParams(safety_margin_m=0.12))
+    usual.step(grid, RES, (0, 0), pose, goal)
+    usual._mode, usual._escape_exit_u = "escape", -1.0  # where the run was
+    assert usual.step(grid, RES, (0, 0), pose, goal).status is NavStatus.STUCK
+    nav = Navigator(PASSAGES)
+    nav.step(grid, RES, (0, 0), pose, goal)
+    nav._mode, nav._escape_exit_u = "escape", -1.0
+    d = nav.step(grid, RES, (0, 0), pose, goal)
+    assert d.status is NavStatus.ESCAPING and d.passage and "passage margin" in d.reason
+    assert d.target_xy_m is not None
+    # the step stays a robot radius and half a cell from every mapped cell's centre (the
+    # keep-out is measured from the nearest obstacle of the point's cell: cell-quantised)
+    assert min(math.dist(d.target_xy_m, c) for c in cells) > PASSAGES.robot_radius_m + RES / 2

@@ -433,6 +433,14 @@ class Navigator:
             return navfn.value(points, reach_cells=reach)
 
         choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, route.params)
+        narrow = self._passage_params()
+        if not choice.lowers_potential and narrow is not route.params:
+            # a robot inside the keep-out (a wall mapped late beside it, drift) may step only
+            # away from it, uphill; the passage margin lets it go on along the way
+            choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, narrow)
+            if choice.lowers_potential:
+                decision = self._move(s, NavStatus.ESCAPING, choice, f"{reason} (passage margin)")
+                return replace(decision, passage=True)
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)
