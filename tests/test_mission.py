@@ -347,7 +347,8 @@ def test_a_goal_behind_a_wall_is_given_up_only_after_driving_up_to_it(tmp_path: 
     assert summary["exit_reason"] == "unreachable" and summary["collisions"] == 0
     decisions = [m.json() for m in read_recording(tmp_path / "session.mcap").topic(ch.DECISIONS)]
     assert any(d["status"] == "approaching" for d in decisions)
-    assert "looked from near it" in str(decisions[-1]["detail"])
+    detail = str(decisions[-1]["detail"])
+    assert "no path to the goal" in detail and "look from" in detail
     with (tmp_path / "trajectory.csv").open() as f:
         *_, last = csv.DictReader(f)
     # the wall's face is at x = 1.9 m, its look-out point 0.27 m (the passage keep-out) and a
@@ -458,3 +459,9 @@ def test_bench_mission_passes_its_mock_options_to_the_mock() -> None:
     assert isinstance(scenes, dict)
     row = scenes[str(DOORWAY)]
     assert "--slip must not be negative" in row["error"]
+    # its own seed and rtf are not the mock's options to give twice
+    twice = subprocess.run(
+        [sys.executable, "-m", "scripts.bench", "mission", "--mock", "rtf=3"],
+        capture_output=True, text=True, timeout=60, check=False, cwd=root,
+    )  # fmt: skip
+    assert twice.returncode == 2 and "--rtf" in twice.stderr.strip().splitlines()[-1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from dani_hil.planning import (
     Attraction,
     Decision,
     GridFrame,
+    NavigationFunction,
     Navigator,
     NavStatus,
     NearestObstacles,
@@ -392,7 +394,7 @@ def test_an_enclosed_goal_is_given_up_only_from_the_reachable_point_nearest_it()
     statuses = [d.status for d in decisions]
     assert statuses[-1] is NavStatus.UNREACHABLE
     assert set(statuses[:-1]) == {NavStatus.APPROACHING} and len(statuses) > 20
-    assert "looked from near it" in decisions[-1].reason
+    assert "looked from the nearest reachable point" in decisions[-1].reason
     assert all(d.passage and d.mode == "approach" for d in decisions[:-1])
     # it ends facing the box's left wall (cell centres x = 4.05), by the free cell nearest the
     # goal at the passage keep-out (0.27 m): the centre (3.75, 3.05)
@@ -493,3 +495,76 @@ def test_an_escape_inside_the_keep_out_goes_on_with_the_passage_margin() -> None
     # the step stays a robot radius and half a cell from every mapped cell's centre (the
     # keep-out is measured from the nearest obstacle of the point's cell: cell-quantised)
     assert min(math.dist(d.target_xy_m, c) for c in cells) > PASSAGES.robot_radius_m + RES / 2
+
+
+def drive_confirming(nav: Navigator, grid: np.ndarray, start: tuple[float, float],
+                     goal: tuple[float, float], change: Callable[[np.ndarray, float, float, int],
+                                                                 None],
+                     plans: int = 3000, confirm: int = 50,
+                     ) -> tuple[list[Decision], tuple[float, float]]:  # fmt: skip
+    """As the mission drives: an UNREACHABLE verdict ends the run only after ``confirm`` plans
+    in a row (5 s at 10 Hz), the robot standing still meanwhile; ``change`` edits the map
+    before each plan (what the sonar would show from there)."""
+    x, y, yaw = start[0], start[1], 0.0
+    decisions: list[Decision] = []
+    held = 0
+    for i in range(plans):
+        change(grid, x, y, i)
+        d = nav.step(grid, RES, (0.0, 0.0), (x, y, yaw), goal)
+        decisions.append(d)
+        held = held + 1 if d.status is NavStatus.UNREACHABLE else 0
+        if held >= confirm or (d.terminal and d.status is not NavStatus.UNREACHABLE):
+            break
+        if d.status is not NavStatus.UNREACHABLE:
+            assert d.target_xy_m is not None and d.heading_rad is not None
+            (x, y), yaw = d.target_xy_m, d.heading_rad
+    return decisions, (x, y)
+
+
+def test_an_approach_whose_point_is_lost_on_the_way_sets_off_for_the_next_one() -> None:
+    # the box of the enclosed-goal test; on the way a cell beside its left wall is mapped,
+    # which takes the point in front of it out of the free space
+    grid = room()
+    grid[25, 40:50] = grid[35, 40:50] = 0.95
+    grid[25:36, 40] = grid[25:36, 49] = 0.95
+
+    def wall_mapped_closer(g: np.ndarray, x: float, y: float, i: int) -> None:
+        if x > 2.0:
+            g[30, 39] = 0.95
+
+    nav = Navigator(APPROACH)
+    decisions, end = drive_confirming(nav, grid, (0.6, 0.6), (4.45, 3.05), wall_mapped_closer)
+    reasons = [d.reason for d in decisions if d.status is NavStatus.UNREACHABLE]
+    assert "the way to the point to look from is lost" in reasons[0]
+    assert any("looked from the nearest reachable point" in r for r in reasons)
+    # it went on to the next nearest point (beside the box's lower-left corner), not stopping
+    # where the first one was lost, 2.8 m from the goal
+    assert math.dist(end, (4.45, 3.05)) < 1.0
+
+
+def test_a_map_that_flickers_open_and_shut_ends_the_approaches_after_the_limit() -> None:
+    # a door cell flips each plan: each closing could start a new approach
+    grid = room()
+    grid[:, 30] = 0.95
+    grid[2:11, 30] = 0.1
+
+    def flicker(g: np.ndarray, x: float, y: float, i: int) -> None:
+        g[6, 30] = 0.95 if i % 2 else 0.1
+
+    decisions, _ = drive_confirming(Navigator(APPROACH), grid, (2.5, 3.5), (3.6, 3.5), flicker)
+    assert decisions[-1].terminal and len(decisions) < 3000
+    approaching = [d.status is NavStatus.APPROACHING for d in decisions]
+    starts = sum(1 for a, b in itertools.pairwise(approaching) if b and not a)
+    assert 1 <= starts <= APPROACH.approach_limit
+
+
+def test_the_navigation_function_of_a_single_point_by_the_goal_is_its_distance() -> None:
+    nav = Navigator(PASSAGES)
+    d = nav.step(room(), RES, (0, 0), (1.03, 1.02, 0.0), (1.0, 1.0))
+    assert d.status is NavStatus.REACHED
+    assert nav.planned_path().shape[1] == 2  # a point by the goal: no shape error
+    navfn = NavigationFunction.build(obstacle_mask(room(), PASSAGES),
+                                     GridFrame.of(room(), RES, (0, 0)), np.array([1.0, 1.0]),
+                                     PASSAGES.keep_out_m, PASSAGES.goal_tolerance_m)  # fmt: skip
+    assert navfn.value(np.array([1.03, 1.04])) == pytest.approx(0.05)
+    assert navfn.value(np.array([1.0, 1.0])) == 0.0

@@ -289,8 +289,13 @@ class NavigationFunction:
     @classmethod
     def of(cls, graph: GoalGraph) -> NavigationFunction:
         """The distances ``graph`` gives, over its free space, to its goal."""
-        return cls(graph.frame, graph.free.copy(), graph.distance_m(), None, graph.goal,
-                   graph.goal_reach_m)  # fmt: skip
+        return cls(
+            frame=graph.frame,
+            free=graph.free.copy(),
+            distance_m=graph.distance_m(),
+            goal_xy_m=graph.goal,
+            goal_reach_m=graph.goal_reach_m,
+        )
 
     @classmethod
     def build(
@@ -341,19 +346,22 @@ class NavigationFunction:
         return value
 
     def _toward_goal(self, xy: FloatArray, value: FloatArray) -> None:
+        """``value`` (same shape as ``xy[..., 0]``) lowered in place to the straight-line
+        distance of the points near the goal and in sight of it."""
         goal = self.goal_xy_m
         assert goal is not None
-        straight = np.hypot(xy[..., 0] - goal[0], xy[..., 1] - goal[1])
-        closer = (straight <= max(self.goal_reach_m, self.frame.resolution_m)) & ~(
-            straight >= value
-        )
+        points = xy.reshape(-1, 2)
+        flat = value.reshape(-1)  # a view: value is a fresh array of the points' shape
+        radius = max(self.goal_reach_m, self.frame.resolution_m)
+        straight = np.hypot(points[:, 0] - goal[0], points[:, 1] - goal[1])
+        closer = (straight <= radius) & ~(straight >= flat)
         if not closer.any():
             return
         if self.blocked is not None:
-            ends = np.broadcast_to(goal, xy[closer].shape)
-            seen = self._in_sight(xy[closer], ends, 1)
-            closer[closer] = seen
-        value[closer] = straight[closer]
+            ends = np.broadcast_to(goal, points[closer].shape)
+            reach = math.ceil(radius / self.frame.resolution_m)  # quarter-cell samples all along
+            closer[closer] = self._in_sight(points[closer], ends, reach)
+        flat[closer] = straight[closer]
 
     def _bilinear(self, xy: FloatArray) -> FloatArray:
         f = self.frame

@@ -53,6 +53,8 @@ from dani_hil.planning.grid import BoolArray, FloatArray, GridFrame, cover_point
 from dani_hil.planning.navfn import GoalGraph, NavigationFunction, free_space
 from dani_hil.planning.params import Attraction, PlannerParams
 
+NO_PATH = "no path to the goal on the known map"
+
 
 class NavStatus(Enum):
     MOVING = "moving"  # follow heading_rad / target_xy_m (field mode)
@@ -209,6 +211,7 @@ class Navigator:
         self._approach: _Approach | None = None
         self._approached_m = math.inf  # goal distance of the nearest approach point reached
         self._nearest_of: tuple[BoolArray, tuple[int, ...], FloatArray | None] | None = None
+        self._approaches = 0  # approaches started toward this goal
 
     @property
     def mode(self) -> str:
@@ -439,8 +442,8 @@ class Navigator:
             # away from it, uphill; the passage margin lets it go on along the way
             choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, narrow)
             if choice.lowers_potential:
-                decision = self._move(s, NavStatus.ESCAPING, choice, f"{reason} (passage margin)")
-                return replace(decision, passage=True)
+                return self._move(s, NavStatus.ESCAPING, choice, f"{reason} (passage margin)",
+                                  passage=True)  # fmt: skip
         if not choice.lowers_potential:
             return self._stop(s, NavStatus.STUCK, "escape blocked: no safe step descends", d_here)
         return self._move(s, NavStatus.ESCAPING, choice, reason)
@@ -449,42 +452,48 @@ class Navigator:
         """No way to the goal on the known map. With ``params.approach_m``, first drive to the
         reachable point nearest the goal: a gap seen only from afar is often drawn closed (a
         wall a cell in front of an oblique face, a cap across a box's end), and a closer look
-        opens it or confirms it. Each approach must end nearer the goal than the last one
-        (by ``approach_gain_m``), so the robot cannot go back and forth between them."""
+        opens it or confirms it. An approach must end nearer the goal than the last one that
+        arrived (by ``approach_gain_m``), and there are at most ``approach_limit`` per goal, so
+        the robot cannot go back and forth between them."""
         p = self.params
-        no_path = "no path to the goal on the known map"
         if p.approach_m is None:
-            return self._stop(s, NavStatus.UNREACHABLE, no_path)
+            return self._stop(s, NavStatus.UNREACHABLE, NO_PATH)
+        if self._approaches >= p.approach_limit:
+            return self._stop(
+                s, NavStatus.UNREACHABLE, f"{NO_PATH} (looked from {self._approaches} points)"
+            )
         narrow = self._passage_params()
         free = self._free_space(s, narrow.keep_out_m)
-        reach = self._reach_cells(s, narrow)
-        # a whole search from the robot: kept while the free space and the robot's cell stay
-        # (a robot standing still to confirm the verdict asks every control period)
-        key = (*(int(v) for v in s.frame.cells_of(s.here)), reach)
-        if (
-            self._nearest_of is None
-            or self._nearest_of[0] is not free
-            or self._nearest_of[1] != key
-        ):
-            self._nearest_of = (free, key, nearest_reachable(free, s.frame, s.here, reach, s.goal))
-        target = self._nearest_of[2]
+        target = self._nearest_target(s, free, self._reach_cells(s, narrow))
         if target is None:
-            return self._stop(s, NavStatus.UNREACHABLE, no_path)
+            return self._stop(s, NavStatus.UNREACHABLE, NO_PATH)
         goal_m = math.dist(target, s.goal)
         near = math.dist(target, s.here) < max(p.approach_m, p.goal_tolerance_m)
         if near or goal_m > self._approached_m - p.approach_gain_m:
-            return self._stop(s, NavStatus.UNREACHABLE, f"{no_path} (looked from near it)")
+            return self._stop(s, NavStatus.UNREACHABLE, f"{NO_PATH} (no nearer point to look from)")
         graph = GoalGraph(free, s.frame, target, p.goal_tolerance_m)
-        navfn = NavigationFunction.of(graph)
-        self._approach = _Approach(target, goal_m, graph, navfn)
+        self._approach = _Approach(target, goal_m, graph, NavigationFunction.of(graph))
+        self._approaches += 1
         self._mode = "approach"
         self.restart_progress()
         return self._approach_step(s, 0.0)
 
+    def _nearest_target(self, s: _Scene, free: BoolArray, reach: int) -> FloatArray | None:
+        """``nearest_reachable`` from the robot, a whole search: kept while the obstacle mask
+        (hence ``free``, the same array) and the robot's cell stay (a robot standing still to
+        confirm the verdict asks every control period)."""
+        key = (*(int(v) for v in s.frame.cells_of(s.here)), reach)
+        got = self._nearest_of
+        if got is None or got[0] is not free or got[1] != key:
+            got = (free, key, nearest_reachable(free, s.frame, s.here, reach, s.goal))
+            self._nearest_of = got
+        return got[2]
+
     def _approach_step(self, s: _Scene, moved: float) -> Decision:
         """Descend the navigation function to the approach point (steps checked with the
-        passage margin, candidates all around); there, or without progress, the goal is
-        reported UNREACHABLE and the next approach must end nearer to it."""
+        passage margin, candidates all around). There the goal is reported UNREACHABLE, and
+        only a point nearer the goal is approached next; a way to the point lost on the way
+        (the map changed, no progress) ends the approach without that record."""
         a = self._approach
         assert a is not None
         p = self.params
@@ -498,7 +507,9 @@ class Navigator:
         navfn = replace(a.navfn, blocked=s.mask)
         reach = self._reach_cells(s, narrow)
         d_here = self._value(navfn, reach, s.here)
-        arrived = math.dist(s.here, a.target) <= p.goal_tolerance_m + s.frame.resolution_m
+        if math.dist(s.here, a.target) <= p.goal_tolerance_m + s.frame.resolution_m:
+            self._approached_m = min(self._approached_m, a.goal_m)
+            return self._end_approach(s, f"{NO_PATH} (looked from the nearest reachable point)")
         stalled = self._progress.update(d_here, moved, p)
         headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
 
@@ -506,16 +517,17 @@ class Navigator:
             return navfn.value(points, reach_cells=reach)
 
         choice = None
-        if math.isfinite(d_here) and not (arrived or stalled):
+        if math.isfinite(d_here) and not stalled:
             choice = choose_heading(distance, s.obstacles, s.here, headings, s.step_m, narrow)
         if choice is None or not choice.lowers_potential:
-            self._approached_m = min(self._approached_m, a.goal_m)
-            self._mode, self._approach = "field", None
-            self.restart_progress()
-            why = "no path to the goal on the known map (looked from near it)"
-            return self._stop(s, NavStatus.UNREACHABLE, why)
+            return self._end_approach(s, f"{NO_PATH} (the way to the point to look from is lost)")
         to_look = f"no path known: to ({a.target[0]:.2f}, {a.target[1]:.2f}) to look"
-        return replace(self._move(s, NavStatus.APPROACHING, choice, to_look), passage=True)
+        return self._move(s, NavStatus.APPROACHING, choice, to_look, passage=narrow is not p)
+
+    def _end_approach(self, s: _Scene, reason: str) -> Decision:
+        self._mode, self._approach = "field", None
+        self.restart_progress()
+        return self._stop(s, NavStatus.UNREACHABLE, reason)
 
     def _stop(
         self, s: _Scene, status: NavStatus, reason: str, potential: float = math.nan
@@ -523,13 +535,18 @@ class Navigator:
         return Decision(status, None, None, self._mode, s.to_goal_m, potential, s.clearance_m,
                         reason, escapes=self._escapes)  # fmt: skip
 
-    def _move(self, s: _Scene, status: NavStatus, choice: Choice, reason: str) -> Decision:
+    def _move(
+        self, s: _Scene, status: NavStatus, choice: Choice, reason: str, passage: bool | None = None
+    ) -> Decision:
+        """A step along ``choice``'s best heading; ``passage``: the step was checked with the
+        passage margin (None: when this plan's route is the passage one)."""
         assert choice.best is not None
         target = choice.targets_xy_m[choice.best]
-        route = self._route_of
-        passage = route is not None and route[0] is s and route[1].passage
-        if passage:
-            reason += " (through a passage narrower than the keep-out)"
+        if passage is None:
+            route = self._route_of
+            passage = route is not None and route[0] is s and route[1].passage
+            if passage:
+                reason += " (through a passage narrower than the keep-out)"
         return Decision(
             status=status,
             heading_rad=float(choice.headings_rad[choice.best]),

@@ -73,9 +73,12 @@ class PlannerParams:
     escape_exit_margin: float = 1e-6
     # When the known map has no way to the goal: first drive to the reachable point nearest the
     # goal, when it is farther than this from the robot (None: report UNREACHABLE at once), and
-    # again only to a point closer to the goal by approach_gain_m than the last one reached.
+    # again only to a point closer to the goal by approach_gain_m than the last one reached;
+    # at most approach_limit approaches per goal (a map that flickers open and shut must not
+    # send the robot back and forth for ever).
     approach_m: float | None = None
     approach_gain_m: float = 0.2
+    approach_limit: int = 4
 
     def __post_init__(self) -> None:
         positive = {
@@ -109,6 +112,10 @@ class PlannerParams:
                 raise ConfigError(f"PlannerParams.{name} must be >= 0, got {optional!r}")
         if self.fov_rad > 2 * math.pi:
             raise ConfigError(f"PlannerParams.fov_rad must be <= 2 pi, got {self.fov_rad!r}")
+        if self.approach_limit < 1:
+            raise ConfigError(
+                f"PlannerParams.approach_limit must be >= 1, got {self.approach_limit!r}"
+            )
         if not 0.5 < self.occupied_threshold < 1.0:
             raise ConfigError(
                 f"PlannerParams.occupied_threshold must be in (0.5, 1), got "

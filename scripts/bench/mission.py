@@ -32,6 +32,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qsl
 
 from dani_hil.mission.report import (
     STRICT_KEYS,  # the summary's strict map figures
@@ -202,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--clean-rtf", metavar="RTF,...", help=clean_help)
     args = p.parse_args(argv)
+    if args.mock and {k for k, _ in parse_qsl(args.mock)} & {"seed", "rtf"}:
+        p.error("--mock: give seed and rtf with --seed and --rtf")
     scenes = args.scenes.split(",") if args.scenes else DEFAULT_SCENES
     with tempfile.TemporaryDirectory(prefix="bench-mission-") as tmp:
         root = args.out or Path(tmp)
