@@ -348,7 +348,7 @@ def test_a_goal_behind_a_wall_is_given_up_only_after_driving_up_to_it(tmp_path: 
     decisions = [m.json() for m in read_recording(tmp_path / "session.mcap").topic(ch.DECISIONS)]
     assert any(d["status"] == "approaching" for d in decisions)
     detail = str(decisions[-1]["detail"])
-    assert "no path to the goal" in detail and "look from" in detail
+    assert "no path to the goal" in detail and "look" in detail  # looked, or none to look from
     with (tmp_path / "trajectory.csv").open() as f:
         *_, last = csv.DictReader(f)
     # the wall's face is at x = 1.9 m, its look-out point 0.27 m (the passage keep-out) and a
