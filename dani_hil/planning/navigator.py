@@ -23,8 +23,8 @@ non-zero.
 Mode "approach" (when ``params.approach_m``): before that verdict the robot drives to the point
 nearest the goal that it can reach (steps checked with the passage margin), to look from there:
 a gap seen only from afar is often drawn closed. UNREACHABLE comes from there, or when no
-reachable point is nearer the goal by ``approach_gain_m`` than the last one reached; a way
-that opens meanwhile returns the mode to "field".
+reachable point is nearer the goal by ``approach_gain_m`` than the last one arrived at, or
+after ``approach_limit`` approaches; a way that opens meanwhile returns the mode to "field".
 
 Passages (``params.passage_margin_m``): when the keep-out leaves no way from the robot to the
 goal, or only one longer by ``params.passage_saving_m`` than the robot's straight-line distance
@@ -151,14 +151,29 @@ class _Route:
     d_here: float  # the navigation function's distance at the robot
 
 
+Built = tuple[GoalGraph, NavigationFunction]
+
+
+def kept_navigation(
+    built: Built | None, free: BoolArray, frame: GridFrame, goal: FloatArray, reach_m: float
+) -> Built:
+    """``built``'s graph and navigation function taken over ``free``: searched again only near
+    the cells that changed (``GoalGraph.update``), built anew for another frame or goal."""
+    if built is None or built[0].frame != frame or not np.array_equal(built[0].goal, goal):
+        graph = GoalGraph(free, frame, goal, reach_m)
+        return graph, NavigationFunction.of(graph)
+    if built[0].update(free):
+        return built[0], NavigationFunction.of(built[0])
+    return built
+
+
 @dataclass
 class _Approach:
     """Where the robot drives to look when the known map has no way to the goal."""
 
     target: FloatArray  # the reachable point nearest the goal (m)
     goal_m: float  # its distance to the goal
-    graph: GoalGraph
-    navfn: NavigationFunction
+    built: Built  # the navigation function to the target
 
 
 def nearest_reachable(
@@ -204,7 +219,7 @@ class Navigator:
         self._progress = _Progress()
         self._progress_navfn: NavigationFunction | None = None
         self._navfn: NavigationFunction | None = None  # the last one followed
-        self._built: dict[bool, tuple[GoalGraph, NavigationFunction]] = {}
+        self._built: dict[bool, Built] = {}
         self._free: dict[float, tuple[int, BoolArray]] = {}  # keep-out -> (mask hash, space)
         self._route_of: tuple[_Scene, _Route] | None = None
         self._passage_of: tuple[PlannerParams, PlannerParams] | None = None
@@ -222,17 +237,10 @@ class Navigator:
         change (a new obstacle cell deep inside a wall changes the mask, not the free space),
         on the kept graph where only the frame stayed (``GoalGraph.update``: only the edges
         near the changed cells); its hops are checked against this plan's obstacle mask."""
-        goal = s.goal
-        built = self._built.get(passage)
-        graph = None if built is None else built[0]
-        if graph is None or graph.frame != s.frame or not np.array_equal(graph.goal, goal):
-            graph = GoalGraph(free, s.frame, goal, self.params.goal_tolerance_m)
-            built = (graph, NavigationFunction.of(graph))
-        elif graph.update(free):
-            built = (graph, NavigationFunction.of(graph))
-        assert built is not None
+        built = kept_navigation(self._built.get(passage), free, s.frame, s.goal,
+                                self.params.goal_tolerance_m)  # fmt: skip
         if built[1].blocked is not s.mask:
-            built = (graph, replace(built[1], blocked=s.mask))
+            built = (built[0], replace(built[1], blocked=s.mask))
         self._built[passage] = built
         return built[1]
 
@@ -471,8 +479,8 @@ class Navigator:
         near = math.dist(target, s.here) < max(p.approach_m, p.goal_tolerance_m)
         if near or goal_m > self._approached_m - p.approach_gain_m:
             return self._stop(s, NavStatus.UNREACHABLE, f"{NO_PATH} (no nearer point to look from)")
-        graph = GoalGraph(free, s.frame, target, p.goal_tolerance_m)
-        self._approach = _Approach(target, goal_m, graph, NavigationFunction.of(graph))
+        built = kept_navigation(None, free, s.frame, target, p.goal_tolerance_m)
+        self._approach = _Approach(target, goal_m, built)
         self._approaches += 1
         self._mode = "approach"
         self.restart_progress()
@@ -499,17 +507,13 @@ class Navigator:
         p = self.params
         narrow = self._passage_params()
         free = self._free_space(s, narrow.keep_out_m)
-        if a.graph.frame != s.frame:
-            a.graph = GoalGraph(free, s.frame, a.target, p.goal_tolerance_m)
-            a.navfn = NavigationFunction.of(a.graph)
-        elif a.graph.update(free):
-            a.navfn = NavigationFunction.of(a.graph)
-        navfn = replace(a.navfn, blocked=s.mask)
-        reach = self._reach_cells(s, narrow)
-        d_here = self._value(navfn, reach, s.here)
         if math.dist(s.here, a.target) <= p.goal_tolerance_m + s.frame.resolution_m:
             self._approached_m = min(self._approached_m, a.goal_m)
             return self._end_approach(s, f"{NO_PATH} (looked from the nearest reachable point)")
+        a.built = kept_navigation(a.built, free, s.frame, a.target, p.goal_tolerance_m)
+        navfn = replace(a.built[1], blocked=s.mask)
+        reach = self._reach_cells(s, narrow)
+        d_here = self._value(navfn, reach, s.here)
         stalled = self._progress.update(d_here, moved, p)
         headings = candidate_headings(s.yaw_rad, p.escape_candidate_count, 2 * math.pi)
 
